@@ -1,0 +1,601 @@
+"""The shoegear's physics: lever, spring, friction, stiction and cable stop.
+
+This is the one place where the shoegear's equations live. The virtual rig,
+the identification and the rail simulator all call it.
+
+The mechanism (paper §5, Fig. 12): an arm of length ``a`` (pivot to sliding
+plate, 428 mm) pivots on a shaft; a preloaded spring acts on it at ``b``
+(pivot to spring, 65 mm); a cable stop holds it at the maximum working height,
+where the arm stands at ``theta0 = 7.06°`` above the horizontal. A vertical
+load ``P`` on the plate pushes it down.
+
+Reduction to one degree of freedom
+----------------------------------
+The generalised coordinate is the plate's *deflection* ``d`` [m]: its downward
+travel from the cable stop. Torques about the pivot, divided by ``a``, give
+plate-equivalent forces, and with the small-angle lever (the arm swings
+between +7.06° and about −3°, so ``cos`` factors stay within 1 % of one) the
+equation of motion is
+
+.. math::
+
+    m\\,\\ddot d = P(t) - F_s(d) - c\\,\\dot d - c_2\\,\\dot d\\,|\\dot d| - F_f,
+    \\qquad F_s(d) = F_0 + k\\,d + k_3\\,d^3,
+
+which is the paper's Eq. (3) (``k/l^2`` is the plate stiffness, ``N`` the
+preload) with a spring law that may harden or soften, viscous and quadratic
+damping, and dry friction ``F_f`` in the pivot: ``F_f = F_c\\,\\mathrm{sign}(\\dot d)``
+while sliding; while stuck, friction holds any net force up to the break-away
+(stiction) force ``F_s >= F_c``. The cable stop sits at ``d = d_stop`` (0 by
+definition of the deflection): the plate cannot rise above it; arriving with
+velocity ``v`` it rebounds with ``-e v`` (restitution ``e``), and it rests on it
+while the net force pushes upward. The plate-equivalent stiffness relates to
+the spring's own by the lever ratio, ``k = k_spring (b/a)^2`` (paper §5:
+11300 N/m × (65/428)² = 260.6 N/m).
+
+Integration is event-driven: within each phase (sliding in one direction,
+stuck, resting on the stop) the equation is smooth and is integrated with a
+high-order Runge–Kutta method (DOP853, rtol 1e-10); velocity zero crossings,
+stop impacts and load breakpoints are located as events, and the stick /
+slip / rebound decision is taken exactly there. No smoothed sign function is
+used anywhere, so the trajectory is trustworthy as ground truth.
+
+Units are SI throughout: m, s, N, kg.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from scipy.integrate import solve_ivp
+from scipy.optimize import brentq
+
+from .errors import ParameterError
+
+__all__ = [
+    "Lever",
+    "Shoegear",
+    "LoadProtocol",
+    "Trajectory",
+    "EFFECTS",
+    "spring_force",
+    "tangent_stiffness",
+    "rest_deflection",
+    "natural_frequency",
+    "simulate",
+    "decay_time",
+]
+
+#: The effect vocabulary of CONTRACT §3, in a fixed order.
+EFFECTS = (
+    "viscous_damping",
+    "coulomb_friction",
+    "stiction",
+    "quadratic_damping",
+    "cubic_stiffness",
+    "end_stop",
+)
+
+
+@dataclass(frozen=True)
+class Lever:
+    """Geometry of the shoegear lever (paper §5).
+
+    Attributes
+    ----------
+    pivot_to_plate : float
+        Rotating shaft to sliding-plate centre, ``a`` [m].
+    pivot_to_spring : float
+        Rotating shaft to the spring, ``b`` [m].
+    stop_angle : float
+        Arm angle above the horizontal at the cable stop (maximum working
+        height) [rad]. Paper: 7.06°, i.e. the plate 52.6 mm above the shaft.
+    """
+
+    pivot_to_plate: float = 0.428
+    pivot_to_spring: float = 0.065
+    stop_angle: float = math.radians(7.06)
+
+    def __post_init__(self):
+        if not (self.pivot_to_plate > 0 and self.pivot_to_spring > 0):
+            raise ParameterError("lever lengths must be positive [m]")
+
+    @property
+    def ratio(self) -> float:
+        """Lever ratio ``b / a`` [-]."""
+        return self.pivot_to_spring / self.pivot_to_plate
+
+    def plate_stiffness(self, spring_stiffness: float) -> float:
+        """Plate-equivalent stiffness [N/m] of a spring of stiffness [N/m] at ``b``."""
+        return spring_stiffness * self.ratio**2
+
+    def spring_stiffness(self, plate_stiffness: float) -> float:
+        """Spring stiffness [N/m] at ``b`` giving a plate stiffness [N/m]."""
+        return plate_stiffness / self.ratio**2
+
+    def arm_angle(self, deflection):
+        """Arm angle above the horizontal [rad] at a plate deflection [m]."""
+        s = math.sin(self.stop_angle) - np.asarray(deflection, float) / self.pivot_to_plate
+        return np.arcsin(np.clip(s, -1.0, 1.0))
+
+    def plate_position(self, deflection):
+        """Plate centre relative to the pivot [m] at a deflection [m].
+
+        The plate moves on an arc of radius ``a``: it goes down by exactly the
+        deflection and sideways by ``a (cos θ − cos θ0)``.
+
+        Returns
+        -------
+        x, y : ndarray
+            Horizontal (away from the pivot) and vertical (up) position [m].
+        """
+        th = self.arm_angle(deflection)
+        return self.pivot_to_plate * np.cos(th), self.pivot_to_plate * np.sin(th)
+
+
+@dataclass(frozen=True)
+class Shoegear:
+    """Plate-equivalent parameters of the one-degree-of-freedom shoegear.
+
+    Every force, stiffness and damping is as felt at the sliding plate.
+
+    Attributes
+    ----------
+    equivalent_mass : float
+        Mass that the plate's motion carries [kg].
+    stiffness : float
+        Linear spring term ``k`` [N/m].
+    threshold_force : float
+        Preload ``F0``: the load at which the plate leaves the stop, friction
+        taken out [N].
+    cubic_stiffness : float
+        ``k3`` [N/m^3]; positive hardens, negative softens.
+    viscous_damping : float
+        ``c`` [N s/m].
+    quadratic_damping : float
+        ``c2`` [N s^2/m^2].
+    coulomb_friction : float
+        Sliding friction ``Fc`` [N].
+    stiction_force : float or None
+        Break-away force ``Fs >= Fc`` [N]; None means ``Fs = Fc``.
+    restitution : float
+        Coefficient of restitution at the cable stop, in [0, 1) [-].
+    stop_deflection : float
+        Deflection at which the cable stop holds the plate [m]; 0 by the
+        definition of the deflection.
+    """
+
+    equivalent_mass: float
+    stiffness: float
+    threshold_force: float
+    cubic_stiffness: float = 0.0
+    viscous_damping: float = 0.0
+    quadratic_damping: float = 0.0
+    coulomb_friction: float = 0.0
+    stiction_force: float | None = None
+    restitution: float = 0.0
+    stop_deflection: float = 0.0
+
+    def __post_init__(self):
+        checks = {
+            "equivalent_mass": self.equivalent_mass > 0,
+            "stiffness": self.stiffness > 0,
+            "viscous_damping": self.viscous_damping >= 0,
+            "quadratic_damping": self.quadratic_damping >= 0,
+            "coulomb_friction": self.coulomb_friction >= 0,
+            "restitution": 0 <= self.restitution < 1,
+        }
+        bad = [k for k, ok in checks.items() if not ok]
+        if bad:
+            raise ParameterError(f"Shoegear: impossible value for {', '.join(bad)}")
+        if self.stiction_force is not None and self.stiction_force < self.coulomb_friction:
+            raise ParameterError("Shoegear: stiction_force must be >= coulomb_friction [N]")
+
+    @property
+    def breakaway_force(self) -> float:
+        """Largest net force that static friction holds [N]."""
+        return self.coulomb_friction if self.stiction_force is None else self.stiction_force
+
+    def with_(self, **changes) -> "Shoegear":
+        """A copy with some parameters changed."""
+        return replace(self, **changes)
+
+
+def spring_force(deflection, shoe: Shoegear):
+    """Spring force at the plate, ``F0 + k d + k3 d^3`` [N], at a deflection [m].
+
+    The paper's Eq. (3) restoring term ``(k/l^2)·μ`` plus the preload ``N``,
+    with an optional cubic term.
+    """
+    d = np.asarray(deflection, float)
+    return shoe.threshold_force + shoe.stiffness * d + shoe.cubic_stiffness * d**3
+
+
+def tangent_stiffness(deflection, shoe: Shoegear):
+    """Tangent stiffness ``dF_s/dd = k + 3 k3 d^2`` [N/m] at a deflection [m]."""
+    d = np.asarray(deflection, float)
+    return shoe.stiffness + 3.0 * shoe.cubic_stiffness * d**2
+
+
+def rest_deflection(load: float, shoe: Shoegear, friction_side: float = 0.0) -> float:
+    """Deflection [m] where the spring balances a load [N] plus friction.
+
+    Solves ``F_s(d) = load - friction_side·Fc`` for ``d >= d_stop``; returns
+    ``d_stop`` when the load cannot lift the plate off the stop.
+
+    Parameters
+    ----------
+    load : float
+        Vertical load on the plate [N].
+    shoe : Shoegear
+    friction_side : float
+        +1 for a plate that arrived moving down (loading: friction holds it
+        back, it rests at the upper edge of the band), -1 for one that arrived
+        moving up (unloading), 0 for the friction-free equilibrium [-].
+    """
+    target = load - friction_side * shoe.coulomb_friction
+    d0 = shoe.stop_deflection
+    if target <= spring_force(d0, shoe):
+        return d0
+    lin = d0 + (target - spring_force(d0, shoe)) / shoe.stiffness
+    if shoe.cubic_stiffness == 0.0:
+        return float(lin)
+    g = lambda d: float(spring_force(d, shoe)) - target  # noqa: E731
+    hi = max(2 * lin, d0 + 1e-3)
+    while g(hi) < 0:
+        hi = d0 + 2 * (hi - d0)
+        if hi > 100:
+            raise ParameterError("no equilibrium: the spring softens below the load")
+    # a softening spring has its maximum beyond hi only if k3 < 0; look for
+    # the first root above the stop
+    return float(brentq(g, d0, hi, xtol=1e-15, rtol=1e-14))
+
+
+def natural_frequency(shoe: Shoegear, deflection: float) -> float:
+    """Undamped small-oscillation frequency [Hz] about a deflection [m].
+
+    ``sqrt(k_t(d) / m) / 2π`` with the tangent stiffness ``k_t``.
+    """
+    kt = float(tangent_stiffness(deflection, shoe))
+    if kt <= 0:
+        return float("nan")
+    return math.sqrt(kt / shoe.equivalent_mass) / (2 * math.pi)
+
+
+@dataclass(frozen=True)
+class LoadProtocol:
+    """A piecewise-linear load history ``P(t)`` [N].
+
+    Attributes
+    ----------
+    times : tuple of float
+        Breakpoints [s], non-decreasing. A repeated time is a step.
+    loads : tuple of float
+        Load at each breakpoint [N]. Between breakpoints the load is linear;
+        at a step the later value holds (right-continuous). Before the first
+        and after the last breakpoint the load is constant.
+    """
+
+    times: tuple
+    loads: tuple
+
+    def __post_init__(self):
+        t = np.asarray(self.times, float)
+        if t.ndim != 1 or t.size == 0 or t.size != len(self.loads):
+            raise ParameterError("LoadProtocol: times and loads must be equal-length 1-D")
+        if np.any(np.diff(t) < 0):
+            raise ParameterError("LoadProtocol: times must be non-decreasing [s]")
+
+    @classmethod
+    def constant(cls, load: float) -> "LoadProtocol":
+        """A constant load [N]."""
+        return cls((0.0,), (float(load),))
+
+    @classmethod
+    def step(cls, t_step: float, before: float, after: float) -> "LoadProtocol":
+        """A sudden change from ``before`` to ``after`` [N] at ``t_step`` [s]."""
+        return cls((t_step, t_step), (float(before), float(after)))
+
+    def segments(self, t0: float, t1: float):
+        """Yield ``(ta, tb, pa, pb)``: linear pieces covering ``[t0, t1]``."""
+        t = list(map(float, self.times))
+        p = list(map(float, self.loads))
+        knots = [t0] + [x for x in t if t0 < x < t1] + [t1]
+        knots = sorted(set(knots))
+        for ta, tb in zip(knots[:-1], knots[1:]):
+            yield ta, tb, self.value_after(ta), self.value_before(tb)
+
+    def value_after(self, t: float) -> float:
+        """Load just after ``t`` (right limit) [N]."""
+        ts = np.asarray(self.times, float)
+        ps = np.asarray(self.loads, float)
+        i = int(np.searchsorted(ts, t, side="right"))  # first knot > t
+        if i == 0:
+            return float(ps[0])
+        if i == len(ts):
+            return float(ps[-1])
+        ta, tb, pa, pb = ts[i - 1], ts[i], ps[i - 1], ps[i]
+        return float(pa + (pb - pa) * (t - ta) / (tb - ta))
+
+    def value_before(self, t: float) -> float:
+        """Load just before ``t`` (left limit) [N]."""
+        ts = np.asarray(self.times, float)
+        ps = np.asarray(self.loads, float)
+        i = int(np.searchsorted(ts, t, side="left"))  # first knot >= t
+        if i == 0:
+            return float(ps[0])
+        if i == len(ts):
+            return float(ps[-1])
+        ta, tb, pa, pb = ts[i - 1], ts[i], ps[i - 1], ps[i]
+        return float(pa + (pb - pa) * (t - ta) / (tb - ta))
+
+    def __call__(self, t):
+        """Load at times ``t`` [s] (right-continuous) [N]."""
+        t = np.asarray(t, float)
+        out = np.vectorize(self.value_after, otypes=[float])(t)
+        return out
+
+
+@dataclass
+class Trajectory:
+    """A piecewise trajectory ``d(t)`` returned by :func:`simulate`.
+
+    Attributes
+    ----------
+    pieces : list
+        ``(t_start, t_end, kind, payload)``; ``kind`` is ``"ode"`` (payload:
+        a dense-output callable of t returning ``[d, v]``) or ``"hold"``
+        (payload: the constant deflection [m]).
+    events : list of tuple
+        ``(t [s], kind, d [m], v [m/s])`` with kind in ``stick``, ``slip``,
+        ``impact``, ``rest_on_stop``, ``leave_stop``.
+    t_end : float
+        End of the simulated interval [s].
+    """
+
+    pieces: list = field(default_factory=list)
+    events: list = field(default_factory=list)
+    t_end: float = 0.0
+
+    def __call__(self, t):
+        """Deflection [m] and velocity [m/s] at times ``t`` [s]."""
+        t = np.atleast_1d(np.asarray(t, float))
+        d = np.empty_like(t)
+        v = np.empty_like(t)
+        starts = np.array([p[0] for p in self.pieces])
+        idx = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(self.pieces) - 1)
+        for i in np.unique(idx):
+            sel = idx == i
+            t0, t1, kind, payload = self.pieces[i]
+            if kind == "hold":
+                d[sel] = payload
+                v[sel] = 0.0
+            else:
+                tt = np.clip(t[sel], t0, t1)
+                y = payload(tt)
+                d[sel] = y[0]
+                v[sel] = y[1]
+        return d, v
+
+    @property
+    def final_state(self):
+        """``(d [m], v [m/s])`` at the end of the simulation."""
+        d, v = self(np.array([self.t_end]))
+        return float(d[0]), float(v[0])
+
+    @property
+    def at_rest(self) -> bool:
+        """True when the last piece is a hold (stuck or on the stop)."""
+        return bool(self.pieces) and self.pieces[-1][2] == "hold"
+
+
+#: below this rebound speed [m/s] the plate stays on the stop (ends Zeno chatter)
+_REST_SPEED = 1e-5
+_MAX_PHASES = 200_000
+
+
+def simulate(shoe: Shoegear, load: LoadProtocol, t_end: float, *, d0: float | None = None,
+             v0: float = 0.0, t0: float = 0.0, rtol: float = 1e-10,
+             atol: float = 1e-13) -> Trajectory:
+    """Integrate the shoegear exactly through stick, slip and stop impacts.
+
+    Parameters
+    ----------
+    shoe : Shoegear
+        Plate-equivalent parameters.
+    load : LoadProtocol
+        Vertical load on the plate ``P(t)`` [N].
+    t_end : float
+        End time [s].
+    d0 : float, optional
+        Initial deflection [m]; default: the stop.
+    v0 : float
+        Initial velocity [m/s] (positive down).
+    t0 : float
+        Start time [s].
+    rtol, atol : float
+        Tolerances of the smooth phases (DOP853) [-], [m].
+
+    Returns
+    -------
+    Trajectory
+
+    Notes
+    -----
+    Equation of motion (module docstring; paper Eq. 3 extended)::
+
+        m d'' = P(t) - F0 - k d - k3 d^3 - c d' - c2 d'|d'| - Fc sign(d')
+
+    At ``d' = 0`` the plate sticks if ``|P - F_s(d)| <= F_break`` and otherwise
+    slides off in the direction of the net force. At the stop an arrival with
+    speed ``v`` rebounds with ``e v``; below 1e-5 m/s it rests there.
+    """
+    d_stop = shoe.stop_deflection
+    d = d_stop if d0 is None else float(d0)
+    if d < d_stop - 1e-12:
+        raise ParameterError("initial deflection is above the cable stop")
+    d = max(d, d_stop)
+    v = float(v0)
+    t = float(t0)
+    m = shoe.equivalent_mass
+    fc = shoe.coulomb_friction
+    fb = shoe.breakaway_force
+    traj = Trajectory(t_end=float(t_end))
+
+    def net_static(tt, dd):
+        return load.value_after(tt) - float(spring_force(dd, shoe))
+
+    n_phase = 0
+    while t < t_end - 1e-15:
+        n_phase += 1
+        if n_phase > _MAX_PHASES:
+            raise RuntimeError("shoegear simulation: too many stick/slip phases")
+        if v == 0.0:
+            # stuck (or resting on the stop): decide whether it moves now
+            on_stop = d <= d_stop + 1e-15
+            t_go, direction = _breakaway_time(load, shoe, d, t, t_end, on_stop)
+            if t_go > t:
+                traj.pieces.append((t, t_go, "hold", d))
+                t = t_go
+                if t >= t_end - 1e-15:
+                    break
+                traj.events.append((t, "leave_stop" if on_stop else "slip", d, 0.0))
+            s = direction
+        else:
+            s = 1.0 if v > 0 else -1.0
+
+        # ---- sliding in direction s, across load segments, until an event
+        event_kind = None
+        for ta, tb, pa, pb in load.segments(t, t_end):
+            if tb <= t:
+                continue
+            slope = (pb - pa) / (tb - ta)
+
+            def rhs(tt, y, pa=pa, ta=ta, slope=slope, s=s):
+                dd, vv = y
+                p = pa + slope * (tt - ta)
+                f = (p - shoe.threshold_force - shoe.stiffness * dd - shoe.cubic_stiffness * dd**3
+                     - shoe.viscous_damping * vv - shoe.quadratic_damping * vv * abs(vv) - s * fc)
+                return (vv, f / m)
+
+            def ev_zero_v(tt, y, s=s):
+                return y[1]
+            ev_zero_v.terminal = True
+            ev_zero_v.direction = -s
+
+            def ev_stop(tt, y):
+                return y[0] - d_stop
+            ev_stop.terminal = True
+            ev_stop.direction = -1
+
+            sol = solve_ivp(rhs, (t, tb), (d, v), method="DOP853", rtol=rtol, atol=atol,
+                            dense_output=True, events=(ev_zero_v, ev_stop))
+            if sol.status == -1:
+                raise RuntimeError(f"shoegear simulation failed: {sol.message}")
+            if sol.status == 1:
+                hit_v = sol.t_events[0].size > 0
+                hit_s = sol.t_events[1].size > 0
+                te_v = sol.t_events[0][0] if hit_v else np.inf
+                te_s = sol.t_events[1][0] if hit_s else np.inf
+                te = min(te_v, te_s)
+                traj.pieces.append((t, te, "ode", sol.sol))
+                if te_s <= te_v:
+                    event_kind = "stop"
+                    d, v = d_stop, float(sol.y_events[1][0][1])
+                else:
+                    event_kind = "zero_v"
+                    d, v = float(sol.y_events[0][0][0]), 0.0
+                t = float(te)
+                break
+            traj.pieces.append((t, tb, "ode", sol.sol))
+            t = float(tb)
+            d, v = float(sol.y[0, -1]), float(sol.y[1, -1])
+        if event_kind is None:
+            break  # reached t_end while sliding
+
+        if event_kind == "zero_v":
+            # at rest for an instant: it sticks if friction can hold the net
+            # force, otherwise the next pass of the loop slides it off at once
+            v = 0.0
+            if abs(net_static(t, d)) <= fb:
+                traj.events.append((t, "stick", d, 0.0))
+        else:  # stop impact
+            v_in = v
+            traj.events.append((t, "impact", d, v_in))
+            v_out = -shoe.restitution * v_in
+            if v_out < _REST_SPEED:
+                traj.events.append((t, "rest_on_stop", d, 0.0))
+                v = 0.0
+            else:
+                v = v_out
+    return traj
+
+
+def _breakaway_time(load: LoadProtocol, shoe: Shoegear, d: float, t: float, t_end: float,
+                    on_stop: bool):
+    """First time >= t at which a stuck plate starts to slide, and its direction.
+
+    The net static force ``P(t) - F_s(d)`` is linear on each load segment, so
+    the crossing of the friction band ``±F_break`` is found exactly. On the
+    stop only a downward break-away is possible.
+    """
+    fb = shoe.breakaway_force
+    fs = float(spring_force(d, shoe))
+    for ta, tb, pa, pb in load.segments(t, t_end):
+        fa, fbb = pa - fs, pb - fs
+        if fa > fb:
+            return ta, 1.0
+        if not on_stop and fa < -fb:
+            return ta, -1.0
+        cand = []
+        if fbb > fb and fbb != fa:
+            cand.append((ta + (fb - fa) / (fbb - fa) * (tb - ta), 1.0))
+        if not on_stop and fbb < -fb and fbb != fa:
+            cand.append((ta + (-fb - fa) / (fbb - fa) * (tb - ta), -1.0))
+        if cand:
+            tc, s = min(cand)
+            # step just past the crossing so that the net force is outside the band
+            return min(max(tc, ta), tb), s
+    return t_end, 0.0
+
+
+def decay_time(t, d, t_change: float, d_final: float, band: float = 1e-3) -> float:
+    """Decay time per CONTRACT §3 [s].
+
+    Time from the load change to the last instant at which the plate is
+    ``band`` or more from where it finally rests.
+
+    Parameters
+    ----------
+    t : array_like
+        Times [s], increasing, sampled densely enough to resolve the motion.
+    d : array_like
+        Deflection [m] (a fitted or smoothed trajectory, not noisy frames).
+    t_change : float
+        Time of the load change [s].
+    d_final : float
+        Final rest deflection [m].
+    band : float
+        Distance that counts as still moving [m]; the contract uses 1 mm.
+
+    Returns
+    -------
+    float
+        Decay time [s]; 0 if the plate never leaves the band after the
+        change; ``inf`` if it is still outside the band at the last sample.
+    """
+    t = np.asarray(t, float)
+    e = np.abs(np.asarray(d, float) - d_final) - band
+    after = t >= t_change
+    t, e = t[after], e[after]
+    out = np.nonzero(e >= 0)[0]
+    if out.size == 0:
+        return 0.0
+    i = out[-1]
+    if i == t.size - 1:
+        return float("inf")
+    # linear interpolation of the crossing between samples i and i+1
+    frac = e[i] / (e[i] - e[i + 1]) if e[i] != e[i + 1] else 0.0
+    return float(t[i] + frac * (t[i + 1] - t[i]) - t_change)
