@@ -44,12 +44,15 @@ class SceneGeometry:
         Half span of each bar of the ``+`` [m].
     marker_half_width : float
         Half width of each bar of the ``+`` [m].
+    plate_texture : float
+        Amplitude of the plate's brushed-metal texture [-].
     """
 
     pivot: tuple = (-0.4248, -0.0176)
     plate_half_size: tuple = (0.034, 0.012)
     marker_half_length: float = 0.008
     marker_half_width: float = 0.0015
+    plate_texture: float = 0.015
 
 
 @dataclass(frozen=True)
@@ -77,8 +80,8 @@ class Imaging:
     """
 
     exposure: float = 0.002
-    read_noise: float = 1.2
-    gain: float = 4.0
+    read_noise: float = 1.0
+    gain: float = 20.0
     flicker_amplitude: float = 0.02
     flicker_frequency: float = 100.0
     vignetting: float = 0.2
@@ -132,7 +135,7 @@ class _PlaneTexture:
         self.extent = extent
         self.res = resolution
         n = int(round(2 * extent / resolution))
-        self.img = _value_noise((n, n), rng)
+        self.img = _value_noise((n, n), rng, scales=(16, 48, 160), weights=(0.4, 0.35, 0.25))
 
     def __call__(self, X, Y):
         mu = ((X + self.extent) / self.res).astype(np.float32)
@@ -143,7 +146,7 @@ class _PlaneTexture:
 def _background(X, Y, fp, rng):
     """Static rig background at plane coordinates [m]: texture, structure, distractors."""
     tex = _PlaneTexture(rng)
-    v = 0.45 + 0.06 * tex(X, Y)
+    v = 0.45 + 0.06 * tex(X, Y)  # grain 1.6–16 mm: painted steel, not sandpaper
     # rig structure: a vertical post and a horizontal rail behind the plate
     post = _coverage(_sdf_box(X - 0.070, Y, 0.010, 1.0), fp)
     v = post * (0.62 + 0.02 * tex(Y, X)) + (1 - post) * v
@@ -171,6 +174,9 @@ def _background(X, Y, fp, rng):
     return v
 
 
+#: reflectance of the plate and of the painted marker [-]
+PLATE_VALUE = 0.20
+MARKER_VALUE = 0.88
 #: length of the arm visible beside the plate, from the plate centre [m]
 _ARM_VISIBLE = 0.10
 
@@ -190,9 +196,9 @@ def _moving_layer(X, Y, cx, cy, phi, geom: SceneGeometry, fp):
     a_plate = _coverage(_sdf_box(u, w, hu, hw), fp)
     a_mark = _coverage(_sdf_plus(u, w, geom.marker_half_length, geom.marker_half_width), fp)
     val = np.float32(0.40) * np.ones_like(u)
-    plate_val = 0.20 + 0.015 * np.sin(2 * math.pi * w / 0.0013) * np.sin(2 * math.pi * u / 0.011)
+    plate_val = PLATE_VALUE + geom.plate_texture * np.sin(2 * math.pi * w / 0.0013) * np.sin(2 * math.pi * u / 0.011)
     val = a_plate * plate_val + (1 - a_plate) * val
-    val = a_mark * 0.88 + (1 - a_mark) * val
+    val = a_mark * MARKER_VALUE + (1 - a_mark) * val
     alpha = np.maximum(a_arm, a_plate)
     return alpha, val
 

@@ -1,0 +1,305 @@
+"""A rig campaign (CONTRACT §1): loading and validation.
+
+A campaign is a folder with ``campaign.toml``; every path in it is relative
+to the folder. :func:`load_campaign` refuses anything malformed with one
+:class:`~shoerig.errors.CampaignError` whose message names the file and the
+key (``campaign.toml: [[static]][3].load_N: expected a number, got 'abc'``).
+"""
+
+from __future__ import annotations
+
+import glob
+import math
+import os
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .errors import CampaignError
+
+__all__ = ["Board", "CameraSpec", "RigSpec", "StaticRecord", "DynamicRecord", "Campaign",
+           "load_campaign", "campaign_to_dict", "DIRECTIONS"]
+
+DIRECTIONS = ("loading", "unloading")
+
+
+@dataclass(frozen=True)
+class Board:
+    """Calibration chessboard.
+
+    Attributes
+    ----------
+    inner_corners : tuple of int
+        Inner corners per row and per column.
+    square : float
+        Square size [m].
+    """
+
+    inner_corners: tuple
+    square: float
+
+
+@dataclass(frozen=True)
+class CameraSpec:
+    """``[camera]``: calibration images, plane image, board, optional ROI.
+
+    Attributes
+    ----------
+    calibration_images : tuple of Path
+        Chessboard images at varied poses (absolute paths).
+    plane_image : Path
+        The board lying flat in the plate's plane.
+    board : Board
+    marker_roi_px : tuple of int or None
+        ``(x, y, w, h)`` search window for the marker [px].
+    """
+
+    calibration_images: tuple
+    plane_image: Path
+    board: Board
+    marker_roi_px: tuple | None = None
+
+
+@dataclass(frozen=True)
+class RigSpec:
+    """``[rig]``: lever lengths [m] and the weighed moving mass [kg] (or None)."""
+
+    pivot_to_plate: float
+    pivot_to_spring: float
+    moving_mass: float | None = None
+
+
+@dataclass(frozen=True)
+class StaticRecord:
+    """One ``[[static]]`` record: a load [N] approached from one direction."""
+
+    load: float
+    direction: str
+    video: Path
+    marker_roi_px: tuple | None = None
+    index: int = 0
+
+
+@dataclass(frozen=True)
+class DynamicRecord:
+    """One ``[[dynamic]]`` record: a sudden load change [N] and free vibration."""
+
+    name: str
+    video: Path
+    load_before: float
+    load_after: float
+    timestamps: Path | None = None
+    marker_roi_px: tuple | None = None
+    index: int = 0
+
+
+@dataclass(frozen=True)
+class Campaign:
+    """A validated campaign."""
+
+    name: str
+    folder: Path
+    rig: RigSpec
+    camera: CameraSpec
+    static: tuple = field(default_factory=tuple)
+    dynamic: tuple = field(default_factory=tuple)
+
+
+# ------------------------------------------------------------------ checks
+class _Ctx:
+    """Names the file and the key path in error messages."""
+
+    def __init__(self, file: Path, folder: Path):
+        self.file = file
+        self.folder = folder
+
+    def fail(self, key: str, msg: str):
+        raise CampaignError(f"{self.file}: {key}: {msg}")
+
+    def table(self, data, key, known, required):
+        if not isinstance(data, dict):
+            self.fail(key, f"expected a table, got {type(data).__name__}")
+        unknown = sorted(set(data) - set(known))
+        if unknown:
+            self.fail(key, f"unknown key{'s' if len(unknown) > 1 else ''} {', '.join(map(repr, unknown))}"
+                           f" (known: {', '.join(sorted(known))})")
+        missing = [k for k in required if k not in data]
+        if missing:
+            self.fail(key, f"missing key{'s' if len(missing) > 1 else ''} {', '.join(map(repr, missing))}")
+
+    def number(self, data, key, path, *, positive=False, nonneg=False):
+        v = data[key]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            self.fail(path, f"expected a number, got {v!r}")
+        if positive and v <= 0:
+            self.fail(path, f"must be positive, got {v!r}")
+        if nonneg and v < 0:
+            self.fail(path, f"must not be negative, got {v!r}")
+        return float(v)
+
+    def string(self, data, key, path):
+        v = data[key]
+        if not isinstance(v, str) or not v.strip():
+            self.fail(path, f"expected a non-empty string, got {v!r}")
+        return v
+
+    def file_path(self, rel, path, *, folder_ok=False):
+        if not isinstance(rel, str) or not rel.strip():
+            self.fail(path, f"expected a file path, got {rel!r}")
+        p = (self.folder / rel).resolve()
+        if not p.exists():
+            self.fail(path, f"file not found: {rel} (looked in {self.folder})")
+        if p.is_dir() and not folder_ok:
+            self.fail(path, f"expected a file, found a folder: {rel}")
+        return p
+
+    def roi(self, data, key, path):
+        v = data[key]
+        if (not isinstance(v, list) or len(v) != 4
+                or not all(isinstance(x, int) and not isinstance(x, bool) for x in v)
+                or v[0] < 0 or v[1] < 0 or v[2] <= 0 or v[3] <= 0):
+            self.fail(path, f"expected [x, y, w, h] in whole pixels with w, h > 0, got {v!r}")
+        return tuple(v)
+
+
+_TOP = {"campaign", "rig", "camera", "static", "dynamic"}
+_CAMPAIGN = {"name"}
+_RIG = {"pivot_to_plate_mm", "pivot_to_spring_mm", "moving_mass_kg"}
+_CAMERA = {"calibration_images", "plane_image", "board", "marker_roi_px"}
+_BOARD = {"inner_corners", "square_mm"}
+_STATIC = {"load_N", "direction", "video", "marker_roi_px"}
+_DYNAMIC = {"name", "video", "load_before_N", "load_after_N", "timestamps", "marker_roi_px"}
+
+
+def load_campaign(path) -> Campaign:
+    """Read and validate a campaign (CONTRACT §1).
+
+    Parameters
+    ----------
+    path : str or Path
+        The campaign folder or its ``campaign.toml``.
+
+    Returns
+    -------
+    Campaign
+
+    Raises
+    ------
+    CampaignError
+        On anything malformed; the message names the file and the key.
+    """
+    p = Path(path)
+    file = p / "campaign.toml" if p.is_dir() else p
+    if not file.exists():
+        raise CampaignError(f"{file}: no campaign here (expected a folder with campaign.toml)")
+    folder = file.parent.resolve()
+    try:
+        with open(file, "rb") as fh:
+            data = tomllib.load(fh)
+    except tomllib.TOMLDecodeError as e:
+        raise CampaignError(f"{file}: not valid TOML: {e}") from None
+    except OSError as e:
+        raise CampaignError(f"{file}: cannot read: {e.strerror}") from None
+    c = _Ctx(file, folder)
+    c.table(data, "(top level)", _TOP, ["campaign", "rig", "camera"])
+
+    c.table(data["campaign"], "[campaign]", _CAMPAIGN, ["name"])
+    name = c.string(data["campaign"], "name", "[campaign].name")
+
+    r = data["rig"]
+    c.table(r, "[rig]", _RIG, ["pivot_to_plate_mm", "pivot_to_spring_mm"])
+    a = c.number(r, "pivot_to_plate_mm", "[rig].pivot_to_plate_mm", positive=True)
+    b = c.number(r, "pivot_to_spring_mm", "[rig].pivot_to_spring_mm", positive=True)
+    mass = c.number(r, "moving_mass_kg", "[rig].moving_mass_kg", positive=True) if "moving_mass_kg" in r else None
+    rig = RigSpec(a * 1e-3, b * 1e-3, mass)
+
+    cam = data["camera"]
+    c.table(cam, "[camera]", _CAMERA, ["calibration_images", "plane_image", "board"])
+    ci = cam["calibration_images"]
+    if isinstance(ci, str):
+        matches = sorted(glob.glob(os.path.join(str(folder), ci)))
+        if not matches:
+            c.fail("[camera].calibration_images", f"the pattern {ci!r} matches no file in {folder}")
+        cal = tuple(Path(m).resolve() for m in matches)
+    elif isinstance(ci, list) and ci:
+        cal = tuple(c.file_path(x, f"[camera].calibration_images[{i}]") for i, x in enumerate(ci))
+    else:
+        c.fail("[camera].calibration_images", f"expected a list of paths or a glob string, got {ci!r}")
+    plane = c.file_path(cam["plane_image"], "[camera].plane_image")
+    bd = cam["board"]
+    c.table(bd, "[camera].board", _BOARD, ["inner_corners", "square_mm"])
+    ic = bd["inner_corners"]
+    if (not isinstance(ic, list) or len(ic) != 2
+            or not all(isinstance(x, int) and not isinstance(x, bool) and x >= 2 for x in ic)):
+        c.fail("[camera].board.inner_corners", f"expected two whole numbers >= 2, got {ic!r}")
+    sq = c.number(bd, "square_mm", "[camera].board.square_mm", positive=True)
+    roi = c.roi(cam, "marker_roi_px", "[camera].marker_roi_px") if "marker_roi_px" in cam else None
+    camera = CameraSpec(cal, plane, Board(tuple(ic), sq * 1e-3), roi)
+
+    statics = []
+    for i, s in enumerate(_records(c, data, "static")):
+        key = f"[[static]][{i}]"
+        c.table(s, key, _STATIC, ["load_N", "direction", "video"])
+        load = c.number(s, "load_N", f"{key}.load_N", nonneg=True)
+        direction = s["direction"]
+        if direction not in DIRECTIONS:
+            c.fail(f"{key}.direction", f"expected 'loading' or 'unloading', got {direction!r}")
+        video = c.file_path(s["video"], f"{key}.video", folder_ok=True)
+        sroi = c.roi(s, "marker_roi_px", f"{key}.marker_roi_px") if "marker_roi_px" in s else None
+        statics.append(StaticRecord(load, direction, video, sroi, i))
+
+    dynamics = []
+    names = set()
+    for i, d in enumerate(_records(c, data, "dynamic")):
+        key = f"[[dynamic]][{i}]"
+        c.table(d, key, _DYNAMIC, ["name", "video", "load_before_N", "load_after_N"])
+        nm = c.string(d, "name", f"{key}.name")
+        if nm in names:
+            c.fail(f"{key}.name", f"duplicate record name {nm!r}")
+        names.add(nm)
+        video = c.file_path(d["video"], f"{key}.video", folder_ok=True)
+        lb = c.number(d, "load_before_N", f"{key}.load_before_N", nonneg=True)
+        la = c.number(d, "load_after_N", f"{key}.load_after_N", nonneg=True)
+        if lb == la:
+            c.fail(f"{key}.load_after_N", "equals load_before_N: a dynamic record needs a load change")
+        ts = c.file_path(d["timestamps"], f"{key}.timestamps") if "timestamps" in d else None
+        droi = c.roi(d, "marker_roi_px", f"{key}.marker_roi_px") if "marker_roi_px" in d else None
+        dynamics.append(DynamicRecord(nm, video, lb, la, ts, droi, i))
+
+    if not statics and not dynamics:
+        c.fail("(top level)", "no [[static]] or [[dynamic]] record: nothing to identify")
+    return Campaign(name, folder, rig, camera, tuple(statics), tuple(dynamics))
+
+
+def _records(c: _Ctx, data, key):
+    v = data.get(key, [])
+    if not isinstance(v, list):
+        c.fail(key, f"expected an array of tables [[{key}]], got {type(v).__name__}")
+    return v
+
+
+def campaign_to_dict(camp: Campaign) -> dict:
+    """The campaign as CONTRACT §1 TOML data, paths relative to its folder."""
+    rel = lambda p: os.path.relpath(p, camp.folder).replace(os.sep, "/")  # noqa: E731
+    cam = {
+        "calibration_images": [rel(p) for p in camp.camera.calibration_images],
+        "plane_image": rel(camp.camera.plane_image),
+        "board": {"inner_corners": list(camp.camera.board.inner_corners),
+                  "square_mm": camp.camera.board.square * 1e3},
+    }
+    if camp.camera.marker_roi_px:
+        cam["marker_roi_px"] = list(camp.camera.marker_roi_px)
+    rig = {"pivot_to_plate_mm": camp.rig.pivot_to_plate * 1e3,
+           "pivot_to_spring_mm": camp.rig.pivot_to_spring * 1e3}
+    if camp.rig.moving_mass is not None:
+        rig["moving_mass_kg"] = camp.rig.moving_mass
+    out = {"campaign": {"name": camp.name}, "rig": rig, "camera": cam, "static": [], "dynamic": []}
+    for s in camp.static:
+        out["static"].append({"load_N": s.load, "direction": s.direction, "video": rel(s.video)})
+    for d in camp.dynamic:
+        rec = {"name": d.name, "video": rel(d.video), "load_before_N": d.load_before,
+               "load_after_N": d.load_after}
+        if d.timestamps:
+            rec["timestamps"] = rel(d.timestamps)
+        out["dynamic"].append(rec)
+    return out

@@ -1,0 +1,124 @@
+"""The ``shoerig`` command line (CONTRACT §2).
+
+Exit status: 0 on success, 2 on bad input (one message on stderr, no
+traceback), 1 on an internal failure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from . import __version__
+from .errors import ShoerigInputError
+
+#: Verbs of CONTRACT §2 that later issues bring; ``demo`` says what is still to come.
+COMING = {
+    "calibrate": "camera calibration (issue #3)",
+    "track": "marker tracking (issue #3)",
+    "identify": "static and dynamic identification, model discrepancy (issue #4)",
+    "simulate": "shoegear on the conductor rail, speed sweep (issue #5)",
+    "run": "the whole chain with the HTML report (issue #6)",
+}
+
+
+def _parse_effects(text):
+    if text is None:
+        return None
+    items = [e.strip() for e in text.split(",") if e.strip()]
+    return [] if items == ["none"] else items
+
+
+def cmd_virtual_rig(args) -> int:
+    from .rig.virtual import draw_config, make_campaign, preset
+
+    if args.effects is not None:
+        if args.preset not in (None, "random"):
+            raise ShoerigInputError("--effects draws a random rig; it cannot be combined with --preset "
+                                    f"{args.preset!r}")
+        cfg = draw_config(args.seed, _parse_effects(args.effects))
+    else:
+        cfg = preset(args.preset or "paper", args.seed)
+    if args.format:
+        cfg = cfg.with_(video_format=args.format)
+    t0 = time.perf_counter()
+    truth = make_campaign(cfg, args.dir, overwrite=args.force, progress=not args.quiet)
+    dt = time.perf_counter() - t0
+    sg = truth["shoegear"]
+    print(f"wrote {args.dir}: {len(truth['static'])} static and {len(truth['dynamic'])} dynamic records "
+          f"in {dt:.1f} s")
+    print(f"  effects: {', '.join(truth['effects']) or 'none'}; plate stiffness "
+          f"{sg['plate_stiffness_N_per_m']:.1f} N/m, threshold {sg['threshold_force_N']:.1f} N, "
+          f"friction {sg['friction_force_N']:.3f} N (truth in truth.json)")
+    return 0
+
+
+def cmd_demo(args) -> int:
+    from .rig.virtual import make_campaign, preset
+
+    out = Path(args.out)
+    camp = out / "campaign"
+    t0 = time.perf_counter()
+    print(f"shoerig {__version__} demo: the 'paper' virtual campaign -> {camp}")
+    truth = make_campaign(preset("paper", args.seed), camp, overwrite=True, progress=not args.quiet)
+    dt = time.perf_counter() - t0
+    sg = truth["shoegear"]
+    dyn = truth["dynamic"][0]
+    print(f"  made in {dt:.1f} s: {len(truth['static'])} static records, dynamic '{dyn['name']}'")
+    print(f"  truth: plate stiffness {sg['plate_stiffness_N_per_m']:.1f} N/m "
+          f"(spring {sg['spring_stiffness_N_per_m']:.0f} N/m), threshold {sg['threshold_force_N']:.1f} N, "
+          f"dry friction {sg['friction_force_N']:.2f} N")
+    print(f"         natural frequency {dyn['natural_frequency_Hz']:.3f} Hz, decay below 1 mm "
+          f"{dyn['decay_time_s']:.2f} s (paper: 2.1 Hz, 2.7 s)")
+    print("still to come in the demo:")
+    for verb, what in COMING.items():
+        print(f"  - shoerig {verb}: {what}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="shoerig", description=__doc__.splitlines()[0])
+    p.add_argument("--version", action="version", version=f"shoerig {__version__}")
+    sub = p.add_subparsers(dest="verb", metavar="VERB")
+    sub.required = True
+
+    d = sub.add_parser("demo", help="make a virtual campaign and run the pipeline on it")
+    d.add_argument("--out", default="reports/demo", help="output folder (default: reports/demo)")
+    d.add_argument("--seed", type=int, default=0, help="seed of the virtual rig (default 0)")
+    d.add_argument("--quiet", action="store_true", help="no progress bars")
+    d.set_defaults(func=cmd_demo)
+
+    v = sub.add_parser("virtual-rig", help="write a campaign folder from the rig simulator")
+    v.add_argument("dir", help="campaign folder to create")
+    v.add_argument("--preset", default=None, help="paper (default), example (short records) or random")
+    v.add_argument("--seed", type=int, default=0, help="seed of every random draw (default 0)")
+    v.add_argument("--effects", default=None,
+                   help="comma-separated effects for a random rig, e.g. coulomb_friction,stiction "
+                        "(viscous_damping, coulomb_friction, stiction, quadratic_damping, "
+                        "cubic_stiffness, end_stop)")
+    v.add_argument("--format", choices=("avi", "png"), default=None,
+                   help="videos as MJPG AVI (default) or folders of PNG frames")
+    v.add_argument("--force", action="store_true", help="replace DIR if it exists")
+    v.add_argument("--quiet", action="store_true", help="no progress bars")
+    v.set_defaults(func=cmd_virtual_rig)
+    return p
+
+
+def main(argv=None) -> int:
+    """Run the command line; returns the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except ShoerigInputError as e:
+        print(f"shoerig: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("shoerig: interrupted (nothing half-written was left behind)", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

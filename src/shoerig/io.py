@@ -1,0 +1,347 @@
+"""All file I/O: TOML/JSON/CSV writing, video and image writing, atomic output.
+
+Physics and vision functions never open files; they take and return arrays.
+Everything written goes through :func:`atomic_path` or :func:`atomic_dir`, so
+an interrupted run never leaves a half-written file that a later run would
+trust.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import shutil
+import struct
+import tempfile
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .errors import ShoerigInputError
+
+__all__ = ["atomic_path", "atomic_dir", "write_json", "read_json", "dumps_toml", "write_toml",
+           "MjpgAviWriter", "VideoSink", "write_image", "write_timestamps"]
+
+
+@contextlib.contextmanager
+def atomic_path(path):
+    """Yield a temporary path beside ``path``; rename it into place on success."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent)
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.remove(tmp)
+        raise
+
+
+@contextlib.contextmanager
+def atomic_dir(path, *, overwrite: bool = False):
+    """Yield a temporary folder beside ``path``; move its entries into place on success.
+
+    Parameters
+    ----------
+    path : str or Path
+        The folder to produce.
+    overwrite : bool
+        Allow an existing non-empty folder: each top-level entry written
+        replaces the entry of the same name (each one atomically); other
+        entries are left alone. Without it such a folder is an input error and
+        nothing is touched.
+    """
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise ShoerigInputError(f"{path}: exists and is not a folder")
+    if path.exists() and any(path.iterdir()) and not overwrite:
+        raise ShoerigInputError(f"{path}: exists and is not empty (use --force to replace its campaign)")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent))
+    try:
+        yield tmp
+        if not path.exists():
+            os.replace(tmp, path)
+            return
+        # the files first, folders after, a campaign.toml last: a reader that
+        # finds the new campaign.toml finds everything it names
+        entries = sorted(tmp.iterdir(), key=lambda p: (p.name == "campaign.toml", p.is_file()))
+        for entry in entries:
+            dest = path / entry.name
+            if dest.exists():
+                old = path / f".{entry.name}.old-{os.getpid()}"
+                os.replace(dest, old)
+                os.replace(entry, dest)
+                if old.is_dir():
+                    shutil.rmtree(old, ignore_errors=True)
+                else:
+                    old.unlink()
+            else:
+                os.replace(entry, dest)
+        tmp.rmdir()
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def _jsonable(o):
+    if isinstance(o, dict):
+        return {str(k): _jsonable(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_jsonable(v) for v in o]
+    if isinstance(o, np.ndarray):
+        return _jsonable(o.tolist())
+    if isinstance(o, (np.floating, float)):
+        f = float(o)
+        return f if math.isfinite(f) else None
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.bool_,)):
+        return bool(o)
+    if isinstance(o, Path):
+        return str(o)
+    return o
+
+
+def write_json(path, data):
+    """Write JSON atomically (NaN and inf become null)."""
+    with atomic_path(path) as tmp:
+        with open(tmp, "w") as fh:
+            json.dump(_jsonable(data), fh, indent=1)
+            fh.write("\n")
+
+
+def read_json(path):
+    """Read a JSON file; a missing or malformed one is an input error naming it."""
+    try:
+        with open(path) as fh:
+            return json.load(fh)
+    except FileNotFoundError:
+        raise ShoerigInputError(f"{path}: file not found") from None
+    except json.JSONDecodeError as e:
+        raise ShoerigInputError(f"{path}: not valid JSON: {e}") from None
+
+
+def _toml_value(v):
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(round(v, 10))
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def dumps_toml(data: dict, comments: dict | None = None) -> str:
+    """TOML text for a dict of tables and arrays of tables (what campaigns need).
+
+    ``comments`` maps a table name to a comment line written above it.
+    """
+    comments = comments or {}
+    lines = []
+    for name, table in data.items():
+        if isinstance(table, list):
+            for item in table:
+                lines.append(f"[[{name}]]")
+                lines += [f"{k} = {_toml_value(v)}" for k, v in item.items()]
+                lines.append("")
+        else:
+            if name in comments:
+                lines.append(f"# {comments[name]}")
+            lines.append(f"[{name}]")
+            lines += [f"{k} = {_toml_value(v)}" for k, v in table.items()]
+            lines.append("")
+    return "\n".join(lines)
+
+
+def write_toml(path, data: dict, comments: dict | None = None):
+    """Write TOML atomically (see :func:`dumps_toml`)."""
+    with atomic_path(path) as tmp:
+        Path(tmp).write_text(dumps_toml(data, comments))
+
+
+def write_image(path, img):
+    """Write an 8-bit image (PNG) atomically."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    ok, buf = cv2.imencode(path.suffix or ".png", img)
+    if not ok:
+        raise OSError(f"{path}: could not encode image")
+    with atomic_path(path) as tmp:
+        Path(tmp).write_bytes(buf.tobytes())
+
+
+class MjpgAviWriter:
+    """Minimal streaming writer of Motion-JPEG in an AVI (RIFF) container.
+
+    OpenCV's writers either ignore the JPEG quality (FFmpeg backend) or
+    corrupt single-channel frames (built-in MJPEG backend); this writes each
+    frame as a JPEG from ``cv2.imencode`` at the requested quality into a
+    standard AVI 1.0 file with an ``idx1`` index, which OpenCV, FFmpeg and
+    common players read. Frame count and sizes are patched in at ``close``.
+
+    Parameters
+    ----------
+    path : str or Path
+    fps : float
+        Frame rate [1/s] (stored as a rational with denominator 1000).
+    size : tuple of int
+        ``(width, height)`` [px].
+    quality : int
+        JPEG quality [0–100].
+    """
+
+    def __init__(self, path, fps: float, size, quality: int = 85):
+        self.f = open(path, "wb")
+        self.w, self.h = int(size[0]), int(size[1])
+        self.fps = float(fps)
+        self.quality = int(quality)
+        self.index = []
+        self.max_chunk = 0
+        f = self.f
+        f.write(b"RIFF\0\0\0\0AVI ")
+        f.write(b"LIST" + struct.pack("<I", 4 + 8 + 56 + 8 + 4 + 8 + 56 + 8 + 40) + b"hdrl")
+        self._avih_pos = f.tell()
+        f.write(b"avih" + struct.pack("<I", 56) + bytes(56))
+        f.write(b"LIST" + struct.pack("<I", 4 + 8 + 56 + 8 + 40) + b"strl")
+        self._strh_pos = f.tell()
+        f.write(b"strh" + struct.pack("<I", 56) + bytes(56))
+        f.write(b"strf" + struct.pack("<I", 40))
+        f.write(struct.pack("<IiiHH4sIiiII", 40, self.w, self.h, 1, 24, b"MJPG", self.w * self.h * 3,
+                            0, 0, 0, 0))
+        self._movi_pos = f.tell()
+        f.write(b"LIST\0\0\0\0movi")
+        self._write_headers()
+
+    def _write_headers(self):
+        f = self.f
+        here = f.tell()
+        n = len(self.index)
+        us = int(round(1e6 / self.fps))
+        f.seek(self._avih_pos + 8)
+        f.write(struct.pack("<IIIIIIIIII16x", us, int(self.max_chunk * self.fps), 0, 0x10, n, 0, 1,
+                            self.max_chunk, self.w, self.h))
+        f.seek(self._strh_pos + 8)
+        f.write(struct.pack("<4s4sIHHIIIIIIIIhhhh", b"vids", b"MJPG", 0, 0, 0, 0, 1000,
+                            int(round(self.fps * 1000)), 0, n, self.max_chunk, 0xFFFFFFFF, 0,
+                            0, 0, self.w, self.h))
+        f.seek(here)
+
+    def write(self, frame):
+        """Append one 8-bit frame (grey or BGR)."""
+        ok, buf = cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, self.quality])
+        if not ok:
+            raise OSError("JPEG encoding failed")
+        data = buf.tobytes()
+        pos = self.f.tell()
+        self.f.write(b"00dc" + struct.pack("<I", len(data)) + data + (b"\0" if len(data) % 2 else b""))
+        self.index.append((pos - (self._movi_pos + 8), len(data)))
+        self.max_chunk = max(self.max_chunk, len(data))
+
+    def close(self):
+        """Write the index, patch the sizes and close the file."""
+        f = self.f
+        movi_end = f.tell()
+        f.write(b"idx1" + struct.pack("<I", 16 * len(self.index)))
+        for off, size in self.index:
+            f.write(b"00dc" + struct.pack("<III", 0x10, off, size))
+        end = f.tell()
+        f.seek(4)
+        f.write(struct.pack("<I", end - 8))
+        f.seek(self._movi_pos + 4)
+        f.write(struct.pack("<I", movi_end - self._movi_pos - 8))
+        self._write_headers()
+        f.close()
+
+
+class VideoSink:
+    """Streams 8-bit grey frames to an MJPG AVI or to a folder of PNG frames.
+
+    Parameters
+    ----------
+    path : str or Path
+        ``*.avi`` for MJPG video; anything else is a folder of
+        ``frame_00000.png`` files.
+    fps : float
+        Frame rate written in the file [1/s].
+    size : tuple of int
+        ``(width, height)`` [px].
+    quality : int
+        JPEG quality of MJPG frames [0–100].
+    """
+
+    def __init__(self, path, fps: float, size, quality: int = 85):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.size = tuple(size)
+        self.n = 0
+        self.is_video = self.path.suffix.lower() == ".avi"
+        if self.is_video:
+            fd, tmp = tempfile.mkstemp(prefix=f".{self.path.stem}.", suffix=".avi", dir=self.path.parent)
+            os.close(fd)
+            self.tmp = Path(tmp)
+            self.w = MjpgAviWriter(self.tmp, fps, self.size, quality)
+        else:
+            self.tmp = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.", dir=self.path.parent))
+
+    def write(self, frame):
+        """Append one frame (uint8, shape (height, width))."""
+        if frame.dtype != np.uint8 or frame.shape != (self.size[1], self.size[0]):
+            raise ValueError("frame must be uint8 of shape (height, width)")
+        if self.is_video:
+            self.w.write(frame)
+        else:
+            cv2.imwrite(str(self.tmp / f"frame_{self.n:05d}.png"), frame)
+        self.n += 1
+
+    def close(self):
+        """Finish and move the video into place."""
+        if self.is_video:
+            self.w.close()
+        if self.path.exists():
+            if self.path.is_dir():
+                shutil.rmtree(self.path)
+            else:
+                self.path.unlink()
+        os.replace(self.tmp, self.path)
+
+    def abort(self):
+        """Drop what was written."""
+        if self.is_video:
+            self.w.f.close()
+            with contextlib.suppress(FileNotFoundError):
+                self.tmp.unlink()
+        else:
+            shutil.rmtree(self.tmp, ignore_errors=True)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+        return False
+
+
+def write_timestamps(path, frames, times):
+    """Write a ``frame,time_s`` CSV atomically (frame: index in the video; time [s])."""
+    with atomic_path(path) as tmp:
+        with open(tmp, "w") as fh:
+            fh.write("frame,time_s\n")
+            for f, t in zip(frames, times):
+                fh.write(f"{int(f)},{float(t):.9f}\n")
