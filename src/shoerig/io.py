@@ -23,7 +23,7 @@ import numpy as np
 from .errors import ShoerigInputError
 
 __all__ = ["atomic_path", "atomic_dir", "write_json", "read_json", "dumps_toml", "write_toml",
-           "MjpgAviWriter", "VideoSink", "write_image", "write_timestamps"]
+           "MjpgAviWriter", "VideoSink", "write_image", "write_timestamps", "to_jsonable"]
 
 
 @contextlib.contextmanager
@@ -89,13 +89,14 @@ def atomic_dir(path, *, overwrite: bool = False):
         raise
 
 
-def _jsonable(o):
+def to_jsonable(o):
+    """Plain JSON types for dicts, lists, NumPy values and paths (NaN and inf become None)."""
     if isinstance(o, dict):
-        return {str(k): _jsonable(v) for k, v in o.items()}
+        return {str(k): to_jsonable(v) for k, v in o.items()}
     if isinstance(o, (list, tuple)):
-        return [_jsonable(v) for v in o]
+        return [to_jsonable(v) for v in o]
     if isinstance(o, np.ndarray):
-        return _jsonable(o.tolist())
+        return to_jsonable(o.tolist())
     if isinstance(o, (np.floating, float)):
         f = float(o)
         return f if math.isfinite(f) else None
@@ -112,7 +113,7 @@ def write_json(path, data):
     """Write JSON atomically (NaN and inf become null)."""
     with atomic_path(path) as tmp:
         with open(tmp, "w") as fh:
-            json.dump(_jsonable(data), fh, indent=1)
+            json.dump(to_jsonable(data), fh, indent=1)
             fh.write("\n")
 
 

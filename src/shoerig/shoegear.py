@@ -243,13 +243,13 @@ def rest_deflection(load: float, shoe: Shoegear, friction_side: float = 0.0) -> 
     if shoe.cubic_stiffness == 0.0:
         return float(lin)
     g = lambda d: float(spring_force(d, shoe)) - target  # noqa: E731
-    hi = max(2 * lin, d0 + 1e-3)
-    while g(hi) < 0:
-        hi = d0 + 2 * (hi - d0)
-        if hi > 100:
-            raise ParameterError("no equilibrium: the spring softens below the load")
-    # a softening spring has its maximum beyond hi only if k3 < 0; look for
-    # the first root above the stop
+    if shoe.cubic_stiffness > 0:
+        hi = lin  # hardening: the cubic term only adds force, so g(lin) >= 0
+    else:
+        # softening: the force peaks where the tangent stiffness vanishes
+        hi = d0 + math.sqrt(-shoe.stiffness / (3 * shoe.cubic_stiffness))
+        if g(hi) < 0:
+            raise ParameterError(f"no equilibrium: the softening spring never reaches {target:.1f} N")
     return float(brentq(g, d0, hi, xtol=1e-15, rtol=1e-14))
 
 

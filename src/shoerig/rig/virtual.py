@@ -37,7 +37,7 @@ import numpy as np
 
 from .. import __version__
 from ..errors import ParameterError, ShoerigInputError
-from ..io import VideoSink, atomic_dir, write_image, write_json, write_timestamps, write_toml
+from ..io import VideoSink, atomic_dir, to_jsonable, write_image, write_json, write_timestamps, write_toml
 from ..shoegear import (EFFECTS, Lever, LoadProtocol, Shoegear, decay_time, natural_frequency,
                         rest_deflection, simulate)
 from ..vision.camera import CameraModel, pose_look_at, project_plane_points
@@ -572,7 +572,7 @@ def make_campaign(cfg: RigConfig, out_dir, *, overwrite: bool = False, progress:
         write_toml(tmp / "campaign.toml", toml,
                    comments={"campaign": f"written by shoerig {__version__} virtual-rig (seed {cfg.seed}); "
                                          "the truth is in truth.json"})
-        truth = _truth(cfg, renderer, rvec, tvec, origin, truth_static, truth_dyn)
+        truth = to_jsonable(_truth(cfg, renderer, rvec, tvec, origin, truth_static, truth_dyn))
         write_json(tmp / "truth.json", truth)
     return truth
 

@@ -1,0 +1,99 @@
+"""Campaign loading (CONTRACT §1): valid campaigns load, malformed ones are refused clearly."""
+
+import pytest
+
+from shoerig.campaign import load_campaign
+from shoerig.cli import main
+from shoerig.errors import CampaignError
+
+VALID = """
+[campaign]
+name = "t"
+
+[rig]
+pivot_to_plate_mm = 428.0
+pivot_to_spring_mm = 65.0
+moving_mass_kg = 8.914
+
+[camera]
+calibration_images = "calibration/cal_*.png"
+plane_image = "calibration/plane.png"
+board = { inner_corners = [9, 6], square_mm = 12.0 }
+
+[[static]]
+load_N = 130.0
+direction = "loading"
+video = "videos/s.avi"
+
+[[dynamic]]
+name = "release"
+video = "videos/d.avi"
+load_before_N = 140.0
+load_after_N = 130.0
+"""
+
+
+@pytest.fixture
+def folder(tmp_path):
+    (tmp_path / "calibration").mkdir()
+    (tmp_path / "videos").mkdir()
+    for f in ["calibration/cal_00.png", "calibration/cal_01.png", "calibration/plane.png",
+              "videos/s.avi", "videos/d.avi"]:
+        (tmp_path / f).write_bytes(b"x")
+    (tmp_path / "campaign.toml").write_text(VALID)
+    return tmp_path
+
+
+def test_valid_campaign_loads(folder):
+    c = load_campaign(folder)
+    assert c.name == "t"
+    assert c.rig.pivot_to_plate == pytest.approx(0.428)
+    assert len(c.camera.calibration_images) == 2  # the glob matched both
+    assert c.camera.board.square == pytest.approx(0.012)
+    assert c.static[0].load == 130.0 and c.static[0].direction == "loading"
+    assert c.dynamic[0].load_after == 130.0
+    assert load_campaign(folder / "campaign.toml").name == "t"  # the file works as well as the folder
+
+
+@pytest.mark.parametrize("old, new, names", [
+    ('name = "t"', 'name = "t"\ncolour = "red"', ["[campaign]", "colour"]),
+    ('load_N = 130.0', 'load_N = "abc"', ["[[static]][0].load_N", "expected a number"]),
+    ('load_N = 130.0', 'load_N = -5.0', ["[[static]][0].load_N", "negative"]),
+    ('direction = "loading"', 'direction = "sideways"', ["[[static]][0].direction", "sideways"]),
+    ('video = "videos/s.avi"', 'video = "videos/missing.avi"', ["[[static]][0].video", "missing.avi"]),
+    ('inner_corners = [9, 6]', 'inner_corners = [9]', ["inner_corners"]),
+    ('square_mm = 12.0', 'square_mm = 0', ["square_mm", "positive"]),
+    ('"calibration/cal_*.png"', '"calibration/none_*.png"', ["calibration_images", "matches no file"]),
+    ('load_after_N = 130.0', 'load_after_N = 140.0', ["load_after_N", "load change"]),
+    ('pivot_to_spring_mm = 65.0\n', '', ["[rig]", "pivot_to_spring_mm"]),
+    ('[campaign]', '[campaign', ["not valid TOML"]),
+])
+def test_malformed_campaign_is_refused_naming_file_and_key(folder, old, new, names):
+    text = VALID.replace(old, new, 1)
+    assert text != VALID
+    (folder / "campaign.toml").write_text(text)
+    with pytest.raises(CampaignError) as e:
+        load_campaign(folder)
+    msg = str(e.value)
+    assert "campaign.toml" in msg
+    for n in names:
+        assert n in msg
+
+
+def test_missing_campaign_file(tmp_path):
+    with pytest.raises(CampaignError, match="no campaign here"):
+        load_campaign(tmp_path)
+
+
+def test_cli_bad_input_exits_2_with_one_message(tmp_path, capsys):
+    (tmp_path / "keep.txt").write_text("mine")
+    assert main(["virtual-rig", str(tmp_path), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "not empty" in err and "Traceback" not in err
+    assert (tmp_path / "keep.txt").read_text() == "mine"  # nothing touched
+    assert main(["virtual-rig", str(tmp_path / "x"), "--effects", "magic", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown effect" in err and "magic" in err
+    assert not (tmp_path / "x").exists()
+    assert main(["virtual-rig", str(tmp_path / "y"), "--preset", "nope", "--quiet"]) == 2
+    assert "unknown preset" in capsys.readouterr().err
