@@ -97,3 +97,15 @@ def test_cli_bad_input_exits_2_with_one_message(tmp_path, capsys):
     assert not (tmp_path / "x").exists()
     assert main(["virtual-rig", str(tmp_path / "y"), "--preset", "nope", "--quiet"]) == 2
     assert "unknown preset" in capsys.readouterr().err
+
+
+def test_the_repository_example_campaign_loads():
+    from pathlib import Path
+    import json
+    root = Path(__file__).resolve().parents[1]
+    camp = load_campaign(root)
+    truth = json.loads((root / "truth.json").read_text())
+    assert camp.name == truth["generator"]["name"] == "shoegear-example"
+    assert len(camp.static) == len(truth["static"]) == 12
+    size = sum(p.stat().st_size for d in ("videos", "calibration") for p in (root / d).rglob("*"))
+    assert size < 20e6  # the budget for the committed example

@@ -26,6 +26,18 @@ __all__ = ["atomic_path", "atomic_dir", "write_json", "read_json", "dumps_toml",
            "MjpgAviWriter", "VideoSink", "write_image", "write_timestamps", "to_jsonable"]
 
 
+def _umask() -> int:
+    old = os.umask(0)
+    os.umask(old)
+    return old
+
+
+def _publish(tmp):
+    """Give a temporary file or folder the permissions a normal one would have."""
+    mode = 0o777 if Path(tmp).is_dir() else 0o666
+    os.chmod(tmp, mode & ~_umask())
+
+
 @contextlib.contextmanager
 def atomic_path(path):
     """Yield a temporary path beside ``path``; rename it into place on success."""
@@ -35,6 +47,7 @@ def atomic_path(path):
     os.close(fd)
     try:
         yield Path(tmp)
+        _publish(tmp)
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
@@ -65,6 +78,7 @@ def atomic_dir(path, *, overwrite: bool = False):
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent))
     try:
         yield tmp
+        _publish(tmp)
         if not path.exists():
             os.replace(tmp, path)
             return
@@ -312,6 +326,7 @@ class VideoSink:
         """Finish and move the video into place."""
         if self.is_video:
             self.w.close()
+        _publish(self.tmp)
         if self.path.exists():
             if self.path.is_dir():
                 shutil.rmtree(self.path)
