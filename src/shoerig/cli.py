@@ -11,13 +11,13 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from . import __version__
 from .errors import ShoerigInputError
 
 #: Verbs of CONTRACT §2 that later issues bring; ``demo`` says what is still to come.
 COMING = {
-    "calibrate": "camera calibration (issue #3)",
-    "track": "marker tracking (issue #3)",
     "identify": "static and dynamic identification, model discrepancy (issue #4)",
     "simulate": "shoegear on the conductor rail, speed sweep (issue #5)",
     "run": "the whole chain with the HTML report (issue #6)",
@@ -55,6 +55,52 @@ def cmd_virtual_rig(args) -> int:
     return 0
 
 
+def _roi(text):
+    if text is None:
+        return None
+    try:
+        v = [int(x) for x in text.split(",")]
+    except ValueError:
+        v = []
+    if len(v) != 4 or v[2] <= 0 or v[3] <= 0 or min(v) < 0:
+        raise ShoerigInputError(f"--roi: expected x,y,w,h in whole pixels, got {text!r}")
+    return tuple(v)
+
+
+def cmd_calibrate(args) -> int:
+    from .campaign import load_campaign
+    from .io import write_json
+    from .pipeline import calibrate_campaign
+    from .vision.calibration import calibration_to_json
+
+    camp = load_campaign(args.campaign)
+    cal = calibrate_campaign(camp)
+    write_json(args.out, calibration_to_json(cal))
+    used = sum(1 for p in cal.per_image if p["used"])
+    print(f"wrote {args.out}: {used}/{len(cal.per_image)} images used, RMS reprojection "
+          f"{cal.rms_reprojection_px:.3f} px, plane board {cal.plane_rms_px:.3f} px, "
+          f"{cal.mm_per_px:.4f} mm/px at the plate")
+    for p in cal.per_image:
+        if not p["used"]:
+            print(f"  rejected {p['file']}: {p['reason']}")
+    return 0
+
+
+def cmd_track(args) -> int:
+    from .io import read_json, write_track_csv
+    from .pipeline import track_video
+    from .vision.calibration import calibration_from_json
+
+    cal = calibration_from_json(read_json(args.camera), str(args.camera))
+    res = track_video(args.video, cal, timestamps=args.timestamps, roi=_roi(args.roi),
+                      progress=not args.quiet)
+    out = args.out or f"{Path(args.video).stem}_track.csv"
+    write_track_csv(out, res.to_pandas())
+    found = int(np.isfinite(res.x).sum())
+    print(f"wrote {out}: marker found in {found}/{len(res.frame)} frames")
+    return 0
+
+
 def cmd_demo(args) -> int:
     from .rig.virtual import make_campaign, preset
 
@@ -83,6 +129,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"shoerig {__version__}")
     sub = p.add_subparsers(dest="verb", metavar="VERB")
     sub.required = True
+
+    c = sub.add_parser("calibrate", help="camera intrinsics, distortion and the plate plane -> camera.json")
+    c.add_argument("campaign", help="campaign folder or its campaign.toml")
+    c.add_argument("--out", default="camera.json", help="output file (default: camera.json)")
+    c.set_defaults(func=cmd_calibrate)
+
+    t = sub.add_parser("track", help="marker track of one video -> track CSV")
+    t.add_argument("video", help="video file or folder of frames")
+    t.add_argument("--camera", required=True, help="camera.json from 'shoerig calibrate'")
+    t.add_argument("--timestamps", default=None, help="frame,time_s CSV (else the file's frame rate)")
+    t.add_argument("--roi", default=None, help="x,y,w,h: where to look for the marker first [px]")
+    t.add_argument("--out", default=None, help="output CSV (default: <video>_track.csv)")
+    t.add_argument("--quiet", action="store_true", help="no progress bar")
+    t.set_defaults(func=cmd_track)
 
     d = sub.add_parser("demo", help="make a virtual campaign and run the pipeline on it")
     d.add_argument("--out", default="reports/demo", help="output folder (default: reports/demo)")

@@ -23,7 +23,8 @@ import numpy as np
 from .errors import ShoerigInputError
 
 __all__ = ["atomic_path", "atomic_dir", "write_json", "read_json", "dumps_toml", "write_toml",
-           "MjpgAviWriter", "VideoSink", "write_image", "write_timestamps", "to_jsonable"]
+           "MjpgAviWriter", "VideoSink", "write_image", "write_timestamps", "to_jsonable",
+           "write_track_csv", "read_timestamps", "read_image_gray", "FrameSource"]
 
 
 def _umask() -> int:
@@ -354,6 +355,12 @@ class VideoSink:
         return False
 
 
+def write_track_csv(path, df):
+    """Write a track CSV (CONTRACT §3) atomically: empty cells where the marker was not found."""
+    with atomic_path(path) as tmp:
+        df.to_csv(tmp, index=False, na_rep="", float_format="%.6f")
+
+
 def write_timestamps(path, frames, times):
     """Write a ``frame,time_s`` CSV atomically (frame: index in the video; time [s])."""
     with atomic_path(path) as tmp:
@@ -361,3 +368,143 @@ def write_timestamps(path, frames, times):
             fh.write("frame,time_s\n")
             for f, t in zip(frames, times):
                 fh.write(f"{int(f)},{float(t):.9f}\n")
+
+
+# ------------------------------------------------------------------ reading
+_IMAGE_EXT = {".png", ".tif", ".tiff", ".jpg", ".jpeg", ".bmp", ".pgm"}
+
+
+def read_image_gray(path):
+    """Read an image as 8-bit grey; an unreadable file is an input error naming it."""
+    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    if img is None:
+        raise ShoerigInputError(f"{path}: not an image OpenCV can read")
+    return img
+
+
+def read_timestamps(path):
+    """Read a ``frame,time_s`` CSV. Returns (frames int array, times [s] array)."""
+    import pandas as pd
+
+    try:
+        df = pd.read_csv(path)
+    except FileNotFoundError:
+        raise ShoerigInputError(f"{path}: file not found") from None
+    except Exception as e:  # pandas raises many kinds on malformed text
+        raise ShoerigInputError(f"{path}: not a readable CSV ({e})") from None
+    missing = {"frame", "time_s"} - set(df.columns)
+    if missing:
+        raise ShoerigInputError(f"{path}: missing column(s) {', '.join(sorted(missing))} (need frame,time_s)")
+    try:
+        frames = df["frame"].to_numpy(dtype=np.int64)
+        times = df["time_s"].to_numpy(dtype=float)
+    except (ValueError, TypeError):
+        raise ShoerigInputError(f"{path}: frame and time_s must be numbers") from None
+    if np.any(np.diff(times) <= 0):
+        raise ShoerigInputError(f"{path}: time_s must increase from frame to frame")
+    return frames, times
+
+
+class FrameSource:
+    """Frames of a video file or of a folder of numbered images, as 8-bit grey.
+
+    Frames are decoded in a background thread into a small bounded queue, so
+    decoding overlaps the caller's work and memory does not grow with the
+    video's length.
+
+    Parameters
+    ----------
+    path : str or Path
+        A video OpenCV reads (AVI/MJPG, MP4, ...) or a folder of PNG/TIFF/JPEG
+        frames (sorted by name).
+    prefetch : int
+        Frames decoded ahead [-].
+
+    Attributes
+    ----------
+    fps : float or None
+        Frame rate from the file [1/s]; None for a folder of images.
+    count : int or None
+        Number of frames if the container says.
+    size : tuple of int
+        ``(width, height)`` [px].
+    """
+
+    def __init__(self, path, prefetch: int = 16):
+        self.path = Path(path)
+        self.prefetch = prefetch
+        if not self.path.exists():
+            raise ShoerigInputError(f"{self.path}: video not found")
+        if self.path.is_dir():
+            self.files = sorted(p for p in self.path.iterdir() if p.suffix.lower() in _IMAGE_EXT)
+            if not self.files:
+                raise ShoerigInputError(f"{self.path}: folder holds no image frames")
+            first = read_image_gray(self.files[0])
+            self.fps = None
+            self.count = len(self.files)
+            self.size = (first.shape[1], first.shape[0])
+        else:
+            self.files = None
+            cap = cv2.VideoCapture(str(self.path))
+            ok, frame = cap.read() if cap.isOpened() else (False, None)
+            if not ok:
+                cap.release()
+                raise ShoerigInputError(f"{self.path}: not a video OpenCV can read")
+            fps = cap.get(cv2.CAP_PROP_FPS)
+            self.fps = float(fps) if fps and fps > 0 else None
+            n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+            self.count = n if n > 0 else None
+            self.size = (frame.shape[1], frame.shape[0])
+            cap.release()
+
+    def _decode(self):
+        if self.files is not None:
+            for p in self.files:
+                yield read_image_gray(p)
+            return
+        cap = cv2.VideoCapture(str(self.path))
+        try:
+            while True:
+                ok, frame = cap.read()
+                if not ok:
+                    return
+                yield frame if frame.ndim == 2 else cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+        finally:
+            cap.release()
+
+    def __iter__(self):
+        import queue
+        import threading
+
+        q: queue.Queue = queue.Queue(maxsize=self.prefetch)
+        stop = threading.Event()
+        done = object()
+
+        def worker():
+            try:
+                for f in self._decode():
+                    while not stop.is_set():
+                        try:
+                            q.put(f, timeout=0.1)
+                            break
+                        except queue.Full:
+                            continue
+                    if stop.is_set():
+                        return
+                q.put(done)
+            except BaseException as e:  # hand the error to the consumer
+                q.put(e)
+
+        th = threading.Thread(target=worker, daemon=True)
+        th.start()
+        try:
+            while True:
+                item = q.get()
+                if item is done:
+                    return
+                if isinstance(item, BaseException):
+                    raise item
+                yield item
+        finally:
+            stop.set()
+            th.join(timeout=5)

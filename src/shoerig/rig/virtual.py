@@ -538,7 +538,7 @@ def make_campaign(cfg: RigConfig, out_dir, *, overwrite: bool = False, progress:
             x, y = to_plane_mm(d_frames)
             xm, ym = [], []
             for tk in t_kept:
-                ts = tk + cfg.imaging.exposure * (np.arange(9) / 8 - 0.5)
+                ts = tk + cfg.imaging.exposure * ((np.arange(64) + 0.5) / 64 - 0.5)
                 xe, ye = to_plane_mm(traj(ts)[0])
                 xm.append(xe.mean())
                 ym.append(ye.mean())
