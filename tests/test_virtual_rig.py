@@ -19,21 +19,13 @@ from shoerig.vision.camera import pose_look_at, project_plane_points
 
 
 def _small(cfg):
-    return cfg.with_(
-        static_tests=(StaticTest(110.0, "loading"), StaticTest(130.0, "loading"), StaticTest(130.0, "unloading")),
-        static_frames=4,
-        dynamic_tests=(DynamicTest("release", 140.0, 130.0, t_change=0.3, duration=1.5, drop_probability=0.1,
-                                   occlusions=((1.0, 1.1, -0.02, -0.03, 0.03, 0.03),)),),
-        n_calibration=3,
-    )
+    from conftest import small_config
+    return small_config().with_(shoe=cfg.shoe)
 
 
 @pytest.fixture(scope="module")
-def campaign(tmp_path_factory):
-    out = tmp_path_factory.mktemp("rig") / "camp"
-    cfg = _small(preset("paper", seed=4))
-    truth = make_campaign(cfg, out, progress=False)
-    return cfg, out, truth
+def campaign(small_campaign):
+    return small_campaign
 
 
 def _count_frames(path):
@@ -49,7 +41,7 @@ def test_written_campaign_loads_and_matches_truth(campaign):
     camp = load_campaign(out)
     assert [s.load for s in camp.static] == [110.0, 130.0, 130.0]
     assert camp.rig.moving_mass == pytest.approx(8.914)
-    assert len(camp.camera.calibration_images) == 3
+    assert len(camp.camera.calibration_images) == cfg.n_calibration
     for rec, t in zip(camp.static, truth["static"]):
         assert _count_frames(rec.video) == cfg.static_frames
     dyn = camp.dynamic[0]

@@ -514,12 +514,15 @@ def make_campaign(cfg: RigConfig, out_dir, *, overwrite: bool = False, progress:
             rel = f"videos/{test.name}{ext}"
             flick = float(rng.uniform(0, 2 * math.pi))
             occluded = np.zeros(len(t_kept), bool)
+            hidden = np.zeros(len(t_kept))
             with VideoSink(tmp / rel, cfg.fps, cfg.camera.image_size, cfg.jpeg_quality) as sink:
                 for k, tk in enumerate(t_kept):
                     ts = _n_sub(traj, tk, cfg.imaging.exposure, mmpp, S)
                     dd, _ = traj(ts)
                     occ = tuple(o[2:] for o in test.occlusions if o[0] <= tk < o[1])
                     occluded[k] = bool(occ)
+                    if occ:
+                        hidden[k] = _hidden_fraction(renderer, float(traj(np.array([tk]))[0][0]), occ)
                     sink.write(renderer.frame(dd, tk, rng, occluders=occ, flicker_phase=flick))
                     bar.update()
             bar.update(int((~keep).sum()))  # dropped frames count as done
@@ -554,7 +557,8 @@ def make_campaign(cfg: RigConfig, out_dir, *, overwrite: bool = False, progress:
                 "dropped_frames": int((~keep).sum()),
                 "frames": {"frame": np.arange(len(t_kept)), "time_s": t_kept, "deflection_mm": d_frames * 1e3,
                            "x_mm": x, "y_mm": y, "x_mm_exposure_mean": np.array(xm),
-                           "y_mm_exposure_mean": np.array(ym), "occluded": occluded},
+                           "y_mm_exposure_mean": np.array(ym), "occluded": occluded,
+                           "marker_hidden_fraction": hidden},
             })
         bar.close()
 
@@ -623,6 +627,23 @@ def _truth(cfg, renderer, rvec, tvec, origin, truth_static, truth_dyn):
         "static": truth_static,
         "dynamic": truth_dyn,
     }
+
+
+def _hidden_fraction(renderer, d, occluders, n=60):
+    """Fraction of the marker's paint behind occluders at deflection d [m]."""
+    g = renderer.geom
+    hl, hw = g.marker_half_length, g.marker_half_width
+    u = (np.arange(n) + 0.5) / n * 2 * hl - hl
+    U, V = np.meshgrid(u, u)
+    inside = ((np.abs(U) <= hl) & (np.abs(V) <= hw)) | ((np.abs(U) <= hw) & (np.abs(V) <= hl))
+    cx, cy, phi = renderer.plate_pose(np.array([d]))
+    c, s = math.cos(phi[0]), math.sin(phi[0])
+    X = cx[0] + c * U[inside] - s * V[inside]
+    Y = cy[0] + s * U[inside] + c * V[inside]
+    hid = np.zeros(X.shape, bool)
+    for x0, y0, x1, y1 in occluders:
+        hid |= (X >= min(x0, x1)) & (X <= max(x0, x1)) & (Y >= min(y0, y1)) & (Y <= max(y0, y1))
+    return float(hid.mean())
 
 
 def _stop_mm(renderer):

@@ -280,7 +280,8 @@ def calibrate(images, inner_corners, square, plane_image, *, image_names=None, p
     W, H = size
     centre_px = np.array([[W / 2, H / 2], [W / 2 + 1, H / 2], [W / 2, H / 2 + 1]])
     q = pixels_to_plane(centre_px, cam, rvec, tvec)
-    mmpp = 1e3 * np.sqrt(abs(np.cross(q[1] - q[0], q[2] - q[0])))
+    a, b = q[1] - q[0], q[2] - q[0]
+    mmpp = 1e3 * np.sqrt(abs(a[0] * b[1] - a[1] * b[0]))
     return Calibration(cam, float(rms), per_image, plate, plane_rms, float(mmpp),
                        {"inner_corners": list(inner_corners), "square_mm": square * 1e3})
 

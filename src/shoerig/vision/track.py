@@ -321,16 +321,19 @@ class MarkerTracker:
             dx, dy = X - cx, Y - cy
             a = c * dx + s * dy
             b = -s * dx + c * dy
-            hbar = np.abs(a) > np.abs(b)
-            oh, ov = om[hbar], om[~hbar]
+            # a smooth partition of unity between the bars (no hard boundary
+            # to fall asymmetrically on the pixel grid), even in both axes
+            r2 = a * a + b * b + 1e-30
+            oh = om * (a * a / r2)
+            ov = om - oh
             wh, wv = oh.sum(), ov.sum()
             if wh <= 0 or wv <= 0:
                 return None
             # each bar's centre line, fitted by weighted least squares and
             # evaluated at the current centre: unbiased even when one end of
             # the bar is hidden, and it gives the bars' residual tilt
-            db, th = _line_at_zero(a[hbar], b[hbar], oh)
-            da, tv = _line_at_zero(b[~hbar], a[~hbar], ov)
+            db, th = _line_at_zero(a, b, oh)
+            da, tv = _line_at_zero(b, a, ov)
             cx += c * da - s * db
             cy += s * da + c * db
             self.phi += 0.5 * (math.atan(th) - math.atan(tv))

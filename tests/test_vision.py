@@ -1,0 +1,171 @@
+"""Calibration and tracking against the virtual rig's truth and known shifts."""
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from shoerig.campaign import load_campaign
+from shoerig.cli import main
+from shoerig.errors import ShoerigInputError
+from shoerig.io import VideoSink
+from shoerig.pipeline import calibrate_campaign, track_video
+from shoerig.rig.render import Imaging, PlateRenderer, SceneGeometry
+from shoerig.rig.virtual import DEFAULT_CAMERA
+from shoerig.shoegear import Lever
+from shoerig.vision.calibration import calibrate, calibration_from_json, calibration_to_json
+from shoerig.vision.camera import CameraModel, pose_look_at, project_plane_points
+from shoerig.vision.track import MarkerTracker, find_marker
+
+
+@pytest.fixture(scope="module")
+def calibrated(small_campaign):
+    cfg, out, truth = small_campaign
+    camp = load_campaign(out)
+    return camp, calibrate_campaign(camp), truth
+
+
+def _truth_camera(truth):
+    c = truth["camera"]
+    cam = CameraModel(np.array(c["camera_matrix"]), np.array(c["dist_coeffs"]), tuple(c["image_size"]))
+    return cam, np.array(c["plate_plane_rvec"]), np.array(c["plate_plane_tvec_m"])
+
+
+def test_calibration_recovers_the_virtual_camera(calibrated):
+    camp, cal, truth = calibrated
+    cam_t, rvec, tvec = _truth_camera(truth)
+    assert cal.rms_reprojection_px < 0.1  # sub-pixel corners on anti-aliased renders
+    assert all(p["used"] for p in cal.per_image)
+    K, Kt = cal.camera.camera_matrix, cam_t.camera_matrix
+    assert K[0, 0] == pytest.approx(Kt[0, 0], rel=0.005)  # 6 views: the issue's 0.5 %
+    # the plate frame: truth positions seen through the true camera map back to themselves
+    fr = truth["dynamic"][0]["frames"]
+    P = np.column_stack([fr["x_mm"], fr["y_mm"]]) * 1e-3
+    px = project_plane_points(P, cam_t, rvec, tvec)
+    back = cal.pixels_to_plate(px)
+    err = (back - P) * 1e3
+    assert np.max(np.abs(err - err.mean(0))) < 0.01        # mm: well under the 0.02 mm tracking budget
+    slope = np.polyfit(P[:, 1], back[:, 1], 1)[0]
+    assert abs(slope - 1) < 5e-4                           # scale: half the issue's 0.1 %
+    assert np.max(np.abs(err.mean(0))) < 0.05              # the origin is the grid centre, as in truth
+
+
+def test_camera_json_round_trip(calibrated, tmp_path):
+    camp, cal, truth = calibrated
+    d = calibration_to_json(cal)
+    for key in ("camera_matrix", "dist_coeffs", "rms_reprojection_px", "image_size", "plane", "mm_per_px"):
+        assert key in d  # CONTRACT §3
+    back = calibration_from_json(d)
+    pts = np.array([[100.0, 200.0], [400.0, 300.0]])
+    np.testing.assert_allclose(back.pixels_to_plate(pts), cal.pixels_to_plate(pts), atol=1e-12)
+    assert d["mm_per_px"] == pytest.approx(truth["camera"]["mm_per_px"], rel=0.01)
+
+
+def test_tracking_accuracy_on_a_virtual_record(calibrated):
+    camp, cal, truth = calibrated
+    rec = camp.dynamic[0]
+    res = track_video(rec.video, cal, timestamps=rec.timestamps)
+    fr = truth["dynamic"][0]["frames"]
+    np.testing.assert_allclose(res.time, fr["time_s"], atol=1e-9)  # the timestamps file, not the fps
+    hidden = np.array(fr["marker_hidden_fraction"])
+    assert np.sum(hidden == 1.0) >= 5             # the occluder really hides it in some frames
+    found = np.isfinite(res.y)
+    assert not np.any(found & (hidden > 0.6))     # hidden frames are flagged, never filled in
+    assert np.all(res.quality[~found] == 0)
+    assert np.all(found[hidden == 0])             # everything visible is found
+    ty = np.array(fr["y_mm_exposure_mean"])
+    e = res.y[found] * 1e3 - ty[found]
+    assert np.std(e) < 0.02                       # the issue's RMS target [mm]
+    slope = np.polyfit(ty[found], res.y[found] * 1e3, 1)[0]
+    assert abs(slope - 1) < 1e-3                  # the issue's 0.1 % scale target
+
+
+def _flat_plus(shape=(160, 200), centre=(97.3, 81.6), L=30.0, w=6.0, angle=0.06):
+    """A bright '+' on a dark ground, anti-aliased by 8x8 supersampling."""
+    S = 8
+    h, wd = shape
+    vv, uu = np.mgrid[0:h * S, 0:wd * S]
+    u = (uu + 0.5) / S - 0.5 - centre[0]
+    v = (vv + 0.5) / S - 0.5 - centre[1]
+    c, s = math.cos(angle), math.sin(angle)
+    a, b = c * u + s * v, -s * u + c * v
+    m = ((np.abs(a) <= L) & (np.abs(b) <= w)) | ((np.abs(a) <= w) & (np.abs(b) <= L))
+    img = 40 + 170 * m.reshape(h, S, wd, S).mean(axis=(1, 3))
+    return img
+
+
+@pytest.mark.parametrize("shift", [(0.3, -0.45), (-0.77, 0.12), (0.5, 0.5)])
+def test_subpixel_shift_is_recovered(shift):
+    # the shift is imposed by rendering (8x8 supersampled) rather than by
+    # fourier_shift: a hard-edged '+' is not band-limited, so a Fourier shift
+    # adds Gibbs ringing that is not in any real image
+    c0 = (97.3, 81.6)
+    img = _flat_plus(centre=c0)
+    shifted = _flat_plus(centre=(c0[0] + shift[0], c0[1] + shift[1]))
+    h, w = img.shape
+    vv, uu = np.mgrid[0:h, 0:w].astype(float)
+    tr = MarkerTracker(uu, vv, np.ones_like(uu))  # "plane" = the image itself, in pixels
+    rng = np.random.RandomState(7)
+    meas = []
+    for im in (img, shifted):
+        noisy = np.clip(np.rint(im + rng.normal(0, 1.0, im.shape)), 0, 255).astype(np.uint8)
+        tr.cand = None
+        tr.pos = None
+        meas.append(tr.update(noisy))
+    d = np.array([meas[1].x - meas[0].x, meas[1].y - meas[0].y])
+    # 1 DN noise on a 170 DN marker of ~2000 px: precision ~0.003 px
+    np.testing.assert_allclose(d, shift, atol=0.01)
+
+
+def test_marker_found_among_distractors_and_rejects_them():
+    geom = SceneGeometry()
+    pose = pose_look_at((0.01, 0.02, 0.40), (0.0, -0.004, 0.0), roll=0.01)
+    r = PlateRenderer(DEFAULT_CAMERA, *pose, geom, Lever(), Imaging(), seed=5)
+    rng = np.random.default_rng(0)
+    for d in (0.0, 0.04, 0.08):
+        img = r.frame([d], 0.0, rng)
+        c = find_marker(img)
+        p = r.marker_pixel(d)[0]
+        assert c is not None and math.hypot(c.u - p[0], c.v - p[1]) < 1.0
+    # without the marker (an occluder over the plate), nothing '+'-like is reported
+    img = r.frame([0.04], 0.0, rng, occluders=((-0.2, -0.2, 0.035, 0.2),))
+    assert find_marker(img) is None
+
+
+def test_bad_inputs_give_clear_errors(calibrated, tmp_path, capsys):
+    camp, cal, truth = calibrated
+    cam_file = tmp_path / "camera.json"
+    from shoerig.io import write_json
+    write_json(cam_file, calibration_to_json(cal))
+    junk = tmp_path / "junk.avi"
+    junk.write_bytes(b"RIFF not really a video")
+    assert main(["track", str(junk), "--camera", str(cam_file), "--quiet"]) == 2
+    assert "not a video OpenCV can read" in capsys.readouterr().err
+    blank = tmp_path / "blank.avi"
+    with VideoSink(blank, 100, cal.camera.image_size) as s:
+        for _ in range(12):
+            s.write(np.full((cal.camera.image_size[1], cal.camera.image_size[0]), 90, np.uint8))
+    assert main(["track", str(blank), "--camera", str(cam_file), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "blank.avi" in err and "no '+' marker" in err
+    # a board that does not match inner_corners
+    imgs = [cv2.imread(str(p), 0) for p in camp.camera.calibration_images]
+    with pytest.raises(ShoerigInputError, match="only 0 of"):
+        calibrate(imgs, (7, 5), 0.012, imgs[0], image_names=[p.name for p in camp.camera.calibration_images])
+    with pytest.raises(ShoerigInputError, match="plane.png: no 9x6 board"):
+        calibrate(imgs, (9, 6), 0.012, np.full_like(imgs[0], 128), plane_name="plane.png")
+
+
+def test_cli_calibrate_and_track(small_campaign, tmp_path, capsys):
+    cfg, out, truth = small_campaign
+    cam = tmp_path / "camera.json"
+    assert main(["calibrate", str(out), "--out", str(cam)]) == 0
+    csv_path = tmp_path / "t.csv"
+    rec = truth["static"][1]
+    assert main(["track", str(out / rec["video"]), "--camera", str(cam), "--out", str(csv_path), "--quiet"]) == 0
+    import pandas as pd
+    df = pd.read_csv(csv_path)
+    assert list(df.columns[:5]) == ["frame", "time_s", "x_mm", "y_mm", "quality"]
+    assert df["y_mm"].mean() == pytest.approx(rec["y_mm"], abs=0.02)  # static record at its true height
+    np.testing.assert_allclose(df["time_s"], np.arange(len(df)) / cfg.fps, atol=1e-6)
