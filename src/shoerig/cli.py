@@ -91,11 +91,20 @@ def cmd_track(args) -> int:
     from .pipeline import track_video
     from .vision.calibration import calibration_from_json
 
-    cal = calibration_from_json(read_json(args.camera), str(args.camera))
+    cal = calibration_from_json(read_json(args.camera), str(args.camera)) if args.camera else None
+    if cal is None and args.roi is None and args.target == "any":
+        raise ShoerigInputError("--target any needs --roi: which target?")
     res = track_video(args.video, cal, timestamps=args.timestamps, roi=_roi(args.roi),
-                      progress=not args.quiet)
+                      progress=not args.quiet, shape=args.target, polarity=args.polarity)
     out = args.out or f"{Path(args.video).stem}_track.csv"
-    write_track_csv(out, res.to_pandas())
+    df = res.to_pandas()
+    if cal is None:  # no calibration: image positions only
+        print("shoerig: no --camera: positions are in pixels (u_px, v_px); x_mm, y_mm left empty",
+              file=sys.stderr)
+        df["x_mm"] = np.nan
+        df["y_mm"] = np.nan
+        df["u_px"], df["v_px"] = res.x, res.y
+    write_track_csv(out, df)
     found = int(np.isfinite(res.x).sum())
     print(f"wrote {out}: marker found in {found}/{len(res.frame)} frames")
     return 0
@@ -137,10 +146,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     t = sub.add_parser("track", help="marker track of one video -> track CSV")
     t.add_argument("video", help="video file or folder of frames")
-    t.add_argument("--camera", required=True, help="camera.json from 'shoerig calibrate'")
+    t.add_argument("--camera", default=None,
+                   help="camera.json from 'shoerig calibrate' (without it: image positions in pixels only)")
     t.add_argument("--timestamps", default=None, help="frame,time_s CSV (else the file's frame rate)")
     t.add_argument("--roi", default=None, help="x,y,w,h: where to look for the marker first [px]")
     t.add_argument("--out", default=None, help="output CSV (default: <video>_track.csv)")
+    t.add_argument("--target", choices=("plus", "any"), default="plus",
+                   help="the painted '+' (default) or any point-symmetric target inside --roi")
+    t.add_argument("--polarity", choices=("bright", "dark"), default="bright",
+                   help="target lighter (default) or darker than its surroundings")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=cmd_track)
 

@@ -374,11 +374,21 @@ def write_timestamps(path, frames, times):
 _IMAGE_EXT = {".png", ".tif", ".tiff", ".jpg", ".jpeg", ".bmp", ".pgm"}
 
 
-def read_image_gray(path):
-    """Read an image as 8-bit grey; an unreadable file is an input error naming it."""
-    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+def read_image_gray(path, bits: int | None = None):
+    """Read an image as 8-bit grey; an unreadable file is an input error naming it.
+
+    A 16-bit image is scaled from ``bits`` significant bits (default: the
+    smallest number that holds its maximum, so a 12-bit camera's 0–4095 maps
+    to 0–255).
+    """
+    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE | cv2.IMREAD_ANYDEPTH)
     if img is None:
         raise ShoerigInputError(f"{path}: not an image OpenCV can read")
+    if img.dtype == np.uint16:
+        bits = bits or max(8, int(img.max()).bit_length())
+        img = np.clip(np.rint(img.astype(np.float32) * (255.0 / (2**bits - 1))), 0, 255).astype(np.uint8)
+    elif img.dtype != np.uint8:
+        raise ShoerigInputError(f"{path}: {img.dtype} images are not supported (8- or 16-bit grey)")
     return img
 
 
@@ -419,6 +429,9 @@ class FrameSource:
         frames (sorted by name).
     prefetch : int
         Frames decoded ahead [-].
+    keep_depth : bool
+        Yield 16-bit frames as they are (uint16) instead of scaling them to
+        8 bits, so that sub-LSB motion is not lost.
 
     Attributes
     ----------
@@ -430,16 +443,20 @@ class FrameSource:
         ``(width, height)`` [px].
     """
 
-    def __init__(self, path, prefetch: int = 16):
+    def __init__(self, path, prefetch: int = 16, keep_depth: bool = False):
         self.path = Path(path)
         self.prefetch = prefetch
+        self.keep_depth = keep_depth
         if not self.path.exists():
             raise ShoerigInputError(f"{self.path}: video not found")
         if self.path.is_dir():
             self.files = sorted(p for p in self.path.iterdir() if p.suffix.lower() in _IMAGE_EXT)
             if not self.files:
                 raise ShoerigInputError(f"{self.path}: folder holds no image frames")
-            first = read_image_gray(self.files[0])
+            raw = cv2.imread(str(self.files[0]), cv2.IMREAD_GRAYSCALE | cv2.IMREAD_ANYDEPTH)
+            # one scale for the whole video: the bit depth the first frame needs
+            self.bits = max(8, int(raw.max()).bit_length()) if raw is not None and raw.dtype == np.uint16 else None
+            first = read_image_gray(self.files[0], self.bits)
             self.fps = None
             self.count = len(self.files)
             self.size = (first.shape[1], first.shape[0])
@@ -460,7 +477,13 @@ class FrameSource:
     def _decode(self):
         if self.files is not None:
             for p in self.files:
-                yield read_image_gray(p)
+                if self.keep_depth and self.bits is not None:
+                    img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE | cv2.IMREAD_ANYDEPTH)
+                    if img is None:
+                        raise ShoerigInputError(f"{p}: not an image OpenCV can read")
+                    yield img
+                else:
+                    yield read_image_gray(p, self.bits)
             return
         cap = cv2.VideoCapture(str(self.path))
         try:

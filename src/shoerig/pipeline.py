@@ -16,7 +16,7 @@ from .io import FrameSource, read_image_gray, read_timestamps
 from .vision.calibration import Calibration, calibrate
 from .vision.track import TrackResult, track_frames
 
-__all__ = ["calibrate_campaign", "track_video", "frame_times"]
+__all__ = ["calibrate_campaign", "track_video", "frame_times", "pixel_maps"]
 
 
 def calibrate_campaign(camp: Campaign) -> Calibration:
@@ -46,8 +46,19 @@ def frame_times(source: FrameSource, timestamps=None, n=None):
     return np.arange(count if count is not None else 0) / source.fps
 
 
-def track_video(video, cal: Calibration, *, timestamps=None, roi=None, progress: bool = False,
-                maps=None) -> TrackResult:
+def pixel_maps(size):
+    """Identity "plate maps" for footage without a calibration: positions in pixels.
+
+    Returns x = column, y = row (so the result's x, y are in px, y down) and
+    unit areas.
+    """
+    W, H = size
+    vv, uu = np.mgrid[0:H, 0:W].astype(float)
+    return uu, vv, np.ones_like(uu)
+
+
+def track_video(video, cal: Calibration | None, *, timestamps=None, roi=None, progress: bool = False,
+                maps=None, shape: str = "plus", polarity: str = "bright") -> TrackResult:
     """Track the marker in one video (file or folder of frames).
 
     Parameters
@@ -62,19 +73,24 @@ def track_video(video, cal: Calibration, *, timestamps=None, roi=None, progress:
         Progress bar on a terminal.
     maps : tuple of ndarray, optional
         Precomputed :meth:`Calibration.plate_maps` (reuse across videos).
+    shape, polarity : str
+        Target kind (:class:`shoerig.vision.track.MarkerTracker`).
+
+    With ``cal=None`` the track's x, y are image pixels (x right, y down).
     """
     from tqdm.auto import tqdm
 
-    src = FrameSource(video)
-    if (src.size[0], src.size[1]) != tuple(cal.camera.image_size):
+    src = FrameSource(video, keep_depth=True)
+    if cal is not None and (src.size[0], src.size[1]) != tuple(cal.camera.image_size):
         raise ShoerigInputError(f"{video}: frames are {src.size[0]}x{src.size[1]} px but the camera was "
                                 f"calibrated at {cal.camera.image_size[0]}x{cal.camera.image_size[1]}")
     times = frame_times(src, timestamps)
-    maps = maps if maps is not None else cal.plate_maps()
+    if maps is None:
+        maps = cal.plate_maps() if cal is not None else pixel_maps(src.size)
     bar = tqdm(total=src.count, desc=f"track {Path(video).name}", unit="frame", leave=False,
                disable=None if progress else True)
     try:
-        res = track_frames(src, maps, times=times, roi=roi, progress=bar.update)
+        res = track_frames(src, maps, times=times, roi=roi, progress=bar.update, shape=shape, polarity=polarity)
     except LookupError as e:
         raise ShoerigInputError(f"{video}: {e}") from None
     finally:

@@ -116,7 +116,7 @@ def _cross_fit(mask):
     return best[0], best[1], L, w
 
 
-def find_marker(gray, roi=None, *, expected_half_length=None) -> MarkerCandidate | None:
+def find_marker(gray, roi=None, *, expected_half_length=None, shape: str = "plus") -> MarkerCandidate | None:
     """Find the painted ``+`` in an 8-bit grey image.
 
     Parameters
@@ -127,6 +127,10 @@ def find_marker(gray, roi=None, *, expected_half_length=None) -> MarkerCandidate
     expected_half_length : float, optional
         Arm half length [px] the marker is known to have; candidates more
         than 35 % off are ignored (used when re-acquiring a lost marker).
+    shape : str
+        ``"plus"`` (the painted marker) or ``"any"``: the bright component
+        nearest the search window's centre, whatever its shape (for footage
+        of other point-symmetric targets; needs a ROI to mean anything).
 
     Returns
     -------
@@ -140,6 +144,8 @@ def find_marker(gray, roi=None, *, expected_half_length=None) -> MarkerCandidate
     if img.size == 0:
         return None
     blur = cv2.GaussianBlur(img, (3, 3), 0)
+    if shape == "any":
+        return _nearest_component(blur, x0, y0)
     otsu, _ = cv2.threshold(blur, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
     hi = float(np.percentile(blur, 99.5))
     levels = sorted({int(otsu), int(0.5 * (otsu + hi)), int(0.25 * otsu + 0.75 * hi)})
@@ -194,6 +200,25 @@ def _line_at_zero(t, n, w):
     return (t0 - slope * s1) / s0, slope
 
 
+def _nearest_component(blur, x0, y0):
+    """The bright (Otsu) component nearest the window centre, as a candidate."""
+    _, bw = cv2.threshold(blur, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    n, lab, stats, cents = cv2.connectedComponentsWithStats(bw, connectivity=8)
+    h, w = blur.shape
+    best, bd = None, None
+    for k in range(1, n):
+        if stats[k, cv2.CC_STAT_AREA] < 9:
+            continue
+        d = math.hypot(cents[k, 0] - w / 2, cents[k, 1] - h / 2)
+        if bd is None or d < bd:
+            best, bd = k, d
+    if best is None:
+        return None
+    bw_k, bh_k = stats[best, cv2.CC_STAT_WIDTH], stats[best, cv2.CC_STAT_HEIGHT]
+    return MarkerCandidate(float(cents[best, 0] + x0), float(cents[best, 1] + y0), 0.5 * max(bw_k, bh_k),
+                           0.5 * min(bw_k, bh_k), 0.0, int(stats[best, cv2.CC_STAT_AREA]), 1.0)
+
+
 @dataclass
 class Measurement:
     """One frame's marker measurement (plate plane [m], image [px])."""
@@ -215,9 +240,18 @@ class MarkerTracker:
         pixel (:meth:`shoerig.vision.calibration.Calibration.plate_maps`).
     roi : tuple of int, optional
         ``(x, y, w, h)`` where to look for the marker first [px].
+    shape : str
+        ``"plus"`` or ``"any"`` (see :func:`find_marker`).
+    polarity : str
+        ``"bright"`` (a light target on a darker ground, the painted marker)
+        or ``"dark"``.
     """
 
-    def __init__(self, plate_x, plate_y, plate_area, roi=None):
+    def __init__(self, plate_x, plate_y, plate_area, roi=None, shape: str = "plus", polarity: str = "bright"):
+        if shape not in ("plus", "any") or polarity not in ("bright", "dark"):
+            raise ValueError("shape must be 'plus' or 'any', polarity 'bright' or 'dark'")
+        self.shape = shape
+        self.invert = polarity == "dark"
         self.X = plate_x
         self.Y = plate_y
         self.A = plate_area
@@ -231,6 +265,9 @@ class MarkerTracker:
         self.ref_area = None
         self.misses = 0
         self.phi = 0.0       # orientation of the arms in the plate frame [rad]
+        self._scale = 1.0    # full-depth units per 8-bit level
+        self.along = None    # "x" or "y": the long axis of an elongated target
+        self.fixed = None    # its held position along that axis [plate units]
         self._k3 = np.ones((3, 3), np.uint8)
         self._k5 = np.ones((5, 5), np.uint8)
         self._k11 = np.ones((11, 11), np.uint8)
@@ -239,13 +276,16 @@ class MarkerTracker:
     def acquire(self, gray, roi=None) -> bool:
         """Find the marker afresh (whole image or ROI); True if found."""
         exp = self.cand.half_length if self.cand is not None else None
-        c = find_marker(gray, roi if roi is not None else self.roi, expected_half_length=exp)
-        if c is None and roi is None and self.roi is not None and self.cand is not None:
+        c = find_marker(gray, roi if roi is not None else self.roi, expected_half_length=exp, shape=self.shape)
+        if c is None and roi is None and self.roi is not None and self.cand is not None and self.shape == "plus":
             c = find_marker(gray, None, expected_half_length=exp)
         if c is None:
             return False
         if self.cand is None:
             self.cand = c
+            if self.shape == "any":
+                if c.half_length > 3 * c.half_width:  # a bar or an edge, not a blob
+                    self.along = "x" if self._long_axis_is_x(gray, roi if roi is not None else self.roi) else "y"
             # orientation in the plate frame: image arms at c.angle; the plate
             # frame's y is up, so angles flip sign
             self.phi = -c.angle
@@ -253,8 +293,16 @@ class MarkerTracker:
         self.vel = np.zeros(2)
         return True
 
+    @staticmethod
+    def _long_axis_is_x(gray, roi):
+        x0, y0, w, h = roi if roi is not None else (0, 0, gray.shape[1], gray.shape[0])
+        sub = gray[y0:y0 + h, x0:x0 + w]
+        _, bw = cv2.threshold(sub, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+        vv, uu = np.nonzero(bw)
+        return np.ptp(uu) >= np.ptp(vv)
+
     # ----------------------------------------------------------- measuring
-    def _segment(self, gray, centre, radius):
+    def _segment(self, gray, centre, radius, full=None):
         """Component of the marker in a window; returns (mask, u0, v0, crop) or None."""
         u0 = int(max(0, math.floor(centre[0] - radius)))
         v0 = int(max(0, math.floor(centre[1] - radius)))
@@ -264,6 +312,8 @@ class MarkerTracker:
             return None
         crop = gray[v0:v1, u0:u1]
         _, bw = cv2.threshold(crop, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+        if full is not None:  # measure on the full-depth values, segment on 8 bits
+            crop = full[v0:v1, u0:u1]
         n, lab, stats, cents = cv2.connectedComponentsWithStats(bw, connectivity=8)
         if n <= 1:
             return None
@@ -282,9 +332,13 @@ class MarkerTracker:
             return None
         return lab == best, u0, v0, crop
 
-    def measure(self, gray, centre, radius) -> Measurement | None:
-        """Sub-pixel measurement near ``centre`` [px] within ``radius`` [px]."""
-        seg = self._segment(gray, centre, radius)
+    def measure(self, gray, centre, radius, full=None) -> Measurement | None:
+        """Sub-pixel measurement near ``centre`` [px] within ``radius`` [px].
+
+        ``full``: the same frame at full depth (16-bit), used for the levels
+        and coverages; ``gray`` (8-bit) is used to segment.
+        """
+        seg = self._segment(gray, centre, radius, full)
         if seg is None:
             return None
         mask, u0, v0, crop = seg
@@ -302,7 +356,7 @@ class MarkerTracker:
         # part of the ring does not drag it down (texture and noise shift it
         # by the same small amount everywhere, which does not bias the centre)
         lo = float(np.percentile(g[ring], 70))
-        if hi - lo < 8:  # no contrast left: not a marker we can measure
+        if hi - lo < 8 * self._scale:  # no contrast left: not a marker we can measure
             return None
         vs, us = np.nonzero(support)
         w = np.clip((g[vs, us] - lo) / (hi - lo), 0.0, 1.0)
@@ -315,6 +369,13 @@ class MarkerTracker:
         if wsum <= 0:
             return None
         cx, cy = (om * X).sum() / wsum, (om * Y).sum() / wsum
+        if self.along is not None:
+            if self.fixed is None:
+                self.fixed = (cx, cy)
+            elif self.along == "x":
+                cx = self.fixed[0]
+            else:
+                cy = self.fixed[1]
         wh = wv = 0.0
         for _ in range(5):
             c, s = math.cos(self.phi), math.sin(self.phi)
@@ -334,6 +395,12 @@ class MarkerTracker:
             # the bar is hidden, and it gives the bars' residual tilt
             db, th = _line_at_zero(a, b, oh)
             da, tv = _line_at_zero(b, a, ov)
+            # an elongated target (a bar, an edge) has no second bar: the
+            # position along it is unobservable and is held where it was
+            if self.along == "x":
+                da, tv = 0.0, -th
+            elif self.along == "y":
+                db, th = 0.0, -tv
             cx += c * da - s * db
             cy += s * da + c * db
             self.phi += 0.5 * (math.atan(th) - math.atan(tv))
@@ -360,6 +427,15 @@ class MarkerTracker:
 
     def update(self, gray) -> Measurement | None:
         """Measure the marker in the next frame; None when it is lost."""
+        full = None
+        self._scale = 1.0
+        if gray.dtype == np.uint16:
+            bits = max(8, int(gray.max()).bit_length())
+            self._scale = (2**bits - 1) / 255.0
+            full = (2**bits - 1) - gray if self.invert else gray
+            gray = np.clip(np.rint(full / self._scale), 0, 255).astype(np.uint8)
+        elif self.invert:
+            gray = 255 - gray
         if self.cand is None or self.pos is None:
             if not self.acquire(gray):
                 self.misses += 1
@@ -368,19 +444,23 @@ class MarkerTracker:
         pred = self.pos + self.vel
         base = 1.5 * L + 6
         for radius in (base + np.abs(self.vel).max(), 3.0 * L + 2 * np.abs(self.vel).max() + 20):
-            meas = self.measure(gray, pred, radius)
+            meas = self.measure(gray, pred, radius, full)
             if meas is not None:
                 break
         else:
             meas = None
             if self.acquire(gray):
-                meas = self.measure(gray, self.pos, base)
+                meas = self.measure(gray, self.pos, base, full)
         if meas is None:
             self.misses += 1
             if self.misses > 2:
                 self.vel = np.zeros(2)
             return None
         new = np.array([meas.u, meas.v])
+        if self.along == "x":
+            new[0] = self.pos[0]
+        elif self.along == "y":
+            new[1] = self.pos[1]
         self.vel = new - self.pos if self.misses == 0 else np.zeros(2)
         self.pos = new
         self.misses = 0
@@ -420,7 +500,8 @@ class TrackResult:
                              "y_mm": self.y * 1e3, "quality": self.quality, "u_px": self.u, "v_px": self.v})
 
 
-def track_frames(frames, plate_maps, *, times=None, roi=None, first_search=10, progress=None) -> TrackResult:
+def track_frames(frames, plate_maps, *, times=None, roi=None, first_search=10, progress=None,
+                 shape: str = "plus", polarity: str = "bright") -> TrackResult:
     """Track the marker through an iterable of 8-bit grey frames.
 
     Parameters
@@ -437,6 +518,8 @@ def track_frames(frames, plate_maps, *, times=None, roi=None, first_search=10, p
         Frames in which the marker must first be found [-].
     progress : callable, optional
         Called with no argument after each frame.
+    shape, polarity : str
+        Target kind (see :class:`MarkerTracker`).
 
     Returns
     -------
@@ -447,11 +530,12 @@ def track_frames(frames, plate_maps, *, times=None, roi=None, first_search=10, p
     LookupError
         If the marker is not found in the first ``first_search`` frames.
     """
-    tr = MarkerTracker(*plate_maps, roi=roi)
+    tr = MarkerTracker(*plate_maps, roi=roi, shape=shape, polarity=polarity)
     rows = []
     for i, g in enumerate(frames):
         if tr.cand is None and i >= first_search:
-            raise LookupError(f"no '+' marker found in frames 0-{first_search - 1}")
+            what = "'+' marker" if shape == "plus" else f"{polarity} target"
+            raise LookupError(f"no {what} found in frames 0-{first_search - 1}")
         m = tr.update(g)
         if m is None:
             rows.append((i, np.nan, np.nan, 0.0, np.nan, np.nan))

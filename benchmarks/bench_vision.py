@@ -1,0 +1,236 @@
+"""Benchmark: tracking accuracy and speed against peers (issue #3).
+
+For each imaging condition a virtual dynamic record (the paper's rig, a
+140 N -> 130 N release) is rendered, the camera calibrated from its own
+chessboard images, and the marker tracked by
+
+- shoerig (``shoerig.pipeline.track_video``),
+- OpenCV template matching (TM_CCOEFF_NORMED on a template cut from the first
+  frame, parabolic sub-pixel peak), and
+- pyidi's Lucas–Kanade (on an ROI around the marker), run in its own venv
+  (``--pyidi-python``) because it needs opencv-contrib-python,
+
+all mapped to the plate plane through the same calibration. Reported per
+condition: RMS of y_mm against truth after removing a constant offset, the
+scale error (slope of tracked vs true y minus one), and frames per second.
+Also: the decode-only time of each video in the same run (tracking cost
+ratio), and smoke tests on footage no one here rendered
+(``../shared/external/pyidi_data``).
+
+Run by hand:
+
+    python benchmarks/bench_vision.py --pyidi-python /path/to/venv/bin/python
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from shoerig.campaign import load_campaign
+from shoerig.io import FrameSource
+from shoerig.pipeline import calibrate_campaign, pixel_maps, track_video
+from shoerig.rig.render import Imaging
+from shoerig.rig.virtual import DEFAULT_CAMERA, DynamicTest, make_campaign, preset
+from shoerig.vision.camera import CameraModel
+from shoerig.vision.track import find_marker
+
+HERE = Path(__file__).resolve().parent
+PYIDI_DATA = HERE.parent.parent / "shared" / "external" / "pyidi_data"
+
+
+def _camera(dist):
+    return CameraModel(DEFAULT_CAMERA.camera_matrix, np.array(dist, float), DEFAULT_CAMERA.image_size)
+
+
+CONDITIONS = [
+    ("paper campaign (5 s, 100 fps)", {}, 5.0),
+    ("noise: low (read 0.5 DN, 80 e-/DN)", {"imaging": Imaging(read_noise=0.5, gain=80.0)}, 2.0),
+    ("noise: high (read 3 DN, 5 e-/DN)", {"imaging": Imaging(read_noise=3.0, gain=5.0)}, 2.0),
+    ("blur: 8 ms exposure", {"imaging": Imaging(exposure=0.008)}, 2.0),
+    ("distortion: none", {"camera": _camera([0, 0, 0, 0, 0])}, 2.0),
+    ("distortion: strong (k1 -0.35, k2 0.4)", {"camera": _camera([-0.35, 0.4, 5e-4, -4e-4, 0])}, 2.0),
+    ("flicker: 10 %", {"imaging": Imaging(flicker_amplitude=0.10)}, 2.0),
+    ("frame rate: 50 fps", {"fps": 50.0}, 2.0),
+    ("frame rate: 200 fps", {"fps": 200.0}, 2.0),
+    # within a Lucas–Kanade ROI's reach: a 131 -> 130 N release, 3.8 mm ≈ 17 px
+    ("small vibration (131 -> 130 N)", {"loads": (131.0, 130.0)}, 2.0),
+]
+
+
+def _errors(y_mm, truth_mm):
+    ok = np.isfinite(y_mm)
+    e = y_mm[ok] - truth_mm[ok]
+    slope = np.polyfit(truth_mm[ok], y_mm[ok], 1)[0]
+    return float(np.std(e)), float(slope - 1), float(np.max(np.abs(e - e.mean()))), int(ok.sum())
+
+
+def _template_track(video, u0, v0, half):
+    """OpenCV template matching with a parabolic sub-pixel peak; returns (u, v) arrays [px]."""
+    half = int(round(half))
+    us, vs = [], []
+    tpl = None
+    pos = np.array([u0, v0])
+    for g in FrameSource(video):
+        if tpl is None:
+            ui, vi = int(round(u0)), int(round(v0))
+            tpl = g[vi - half:vi + half + 1, ui - half:ui + half + 1].copy()
+            off = np.array([u0 - ui, v0 - vi])  # template centre's sub-pixel offset
+        R = half + 60
+        ui, vi = int(round(pos[0])), int(round(pos[1]))
+        x0, y0 = max(0, ui - R), max(0, vi - R)
+        win = g[y0:min(g.shape[0], vi + R + 1), x0:min(g.shape[1], ui + R + 1)]
+        res = cv2.matchTemplate(win, tpl, cv2.TM_CCOEFF_NORMED)
+        _, _, _, (mx, my) = cv2.minMaxLoc(res)
+
+        def para(a, b, c):
+            den = a - 2 * b + c
+            return 0.0 if den == 0 else 0.5 * (a - c) / den
+
+        dx = para(res[my, mx - 1], res[my, mx], res[my, mx + 1]) if 0 < mx < res.shape[1] - 1 else 0.0
+        dy = para(res[my - 1, mx], res[my, mx], res[my + 1, mx]) if 0 < my < res.shape[0] - 1 else 0.0
+        pos = np.array([x0 + mx + dx + half, y0 + my + dy + half]) + off
+        us.append(pos[0])
+        vs.append(pos[1])
+    return np.array(us), np.array(vs)
+
+
+def _pyidi(python, frames, points, roi, tmp, int_order=3):
+    np.save(tmp / "frames.npy", frames)
+    (tmp / "points.json").write_text(json.dumps({"points": points, "roi": roi, "int_order": int_order}))
+    subprocess.run([python, str(HERE / "peer_pyidi.py"), str(tmp / "frames.npy"), str(tmp / "points.json"),
+                    str(tmp / "out.json")], check=True, capture_output=True)
+    out = json.loads((tmp / "out.json").read_text())
+    return np.array(out["displacements"]), out["seconds"], out["pyidi"]
+
+
+def run_conditions(python, only=None):
+    rows = []
+    for name, changes, duration in CONDITIONS:
+        if only and only not in name:
+            continue
+        changes = dict(changes)
+        before, after = changes.pop("loads", (140.0, 130.0))
+        cfg = preset("paper").with_(
+            static_tests=(), n_calibration=10,
+            dynamic_tests=(DynamicTest("release", before, after, t_change=0.3, duration=duration),), **changes)
+        with tempfile.TemporaryDirectory() as tmpd:
+            tmp = Path(tmpd)
+            truth = make_campaign(cfg, tmp / "c", progress=False)
+            camp = load_campaign(tmp / "c")
+            cal = calibrate_campaign(camp)
+            video = camp.dynamic[0].video
+            ty = np.array(truth["dynamic"][0]["frames"]["y_mm_exposure_mean"])
+            n = len(ty)
+            # decoding alone, in the same run
+            t0 = time.perf_counter()
+            cap = cv2.VideoCapture(str(video))
+            while cap.read()[0]:
+                pass
+            t_dec = time.perf_counter() - t0
+            maps = cal.plate_maps()
+            t0 = time.perf_counter()
+            res = track_video(video, cal, maps=maps)
+            t_sr = time.perf_counter() - t0
+            sr = _errors(res.y * 1e3, ty)
+            # the same, on frames already in memory (as pyidi is timed)
+            frames_mem = list(FrameSource(video))
+            from shoerig.vision.track import track_frames
+            t0 = time.perf_counter()
+            track_frames(frames_mem, maps)
+            t_mem = time.perf_counter() - t0
+            # peers start from shoerig's detection of the marker in frame 0
+            first = next(iter(FrameSource(video)))
+            c = find_marker(first)
+            half = c.half_length + 4
+            t0 = time.perf_counter()
+            tu, tv = _template_track(video, c.u, c.v, half)
+            t_tm = time.perf_counter() - t0
+            tm_y = cal.pixels_to_plate(np.column_stack([tu, tv]))[:, 1] * 1e3
+            tm = _errors(tm_y, ty)
+            py = None
+            if python:
+                frames = np.stack(list(FrameSource(video)))
+                roi = int(2 * round(half) + 1)
+                ui, vi = int(round(c.u)), int(round(c.v))
+                d, t_py, ver = _pyidi(python, frames, [[vi, ui]], [roi, roi], tmp)
+                pu = ui + d[0, :, 1]
+                pv = vi + d[0, :, 0]
+                py_y = cal.pixels_to_plate(np.column_stack([pu, pv]))[:, 1] * 1e3
+                py = _errors(py_y, ty) + (n / t_py,)
+        rows.append({"condition": name, "frames": n, "shoerig": sr + (n / t_sr,), "shoerig_in_memory_fps": n / t_mem,
+                     "template": tm + (n / t_tm,),
+                     "pyidi": py, "decode_fps": n / t_dec, "track_over_decode": t_sr / t_dec,
+                     "calib_rms_px": cal.rms_reprojection_px})
+        print(json.dumps(rows[-1]), flush=True)
+    return rows
+
+
+def smoke(python):
+    """Footage no one here rendered."""
+    out = {}
+    if not PYIDI_DATA.exists():
+        return out
+    truth = np.load(PYIDI_DATA / "data_synthetic_generated.npy")[:, :10]
+    with tempfile.TemporaryDirectory() as tmpd:
+        tmp = Path(tmpd)
+        (tmp / "syn").mkdir()
+        for k in range(10):
+            (tmp / "syn" / f"im_{k}.png").write_bytes((PYIDI_DATA / f"data_synthetic_img_{k}.png").read_bytes())
+        res = track_video(tmp / "syn", None, roi=(20, 20, 30, 30), shape="any", polarity="dark")
+        du, dv = res.x - res.x[0], res.y - res.y[0]
+        out["synthetic_shoerig"] = {"rms_x_px": float(np.sqrt(np.mean((du - truth[1]) ** 2))),
+                                    "rms_y_px": float(np.sqrt(np.mean((dv - truth[2]) ** 2))),
+                                    "ratio_x": float(np.polyfit(truth[1], du, 1)[0])}
+        if python:
+            frames = np.stack([cv2.imread(str(PYIDI_DATA / f"data_synthetic_img_{k}.png"), -1) for k in range(10)])
+            for order in (1, 3):
+                d, _, _ = _pyidi(python, frames.astype(np.float64), [[35, 35]], [17, 17], tmp, int_order=order)
+                out[f"synthetic_pyidi_int{order}"] = {
+                    "rms_x_px": float(np.sqrt(np.mean((d[0, :, 1] - truth[1]) ** 2))),
+                    "rms_y_px": float(np.sqrt(np.mean((d[0, :, 0] - truth[2]) ** 2)))}
+        # the real Photron clip: 75 frames, 640x40, 8-bit (header in data_showcase.cih)
+        raw = np.fromfile(PYIDI_DATA / "data_showcase.mraw", np.uint8).reshape(75, 40, 640)
+        (tmp / "show").mkdir()
+        for k, f in enumerate(raw):
+            cv2.imwrite(str(tmp / "show" / f"f_{k:03d}.png"), f)
+        roi = (300, 8, 40, 14)  # a stretch of the upper bright bar (rows 11-17)
+        res = track_video(tmp / "show", None, roi=roi, shape="any", polarity="bright")
+        ok = np.isfinite(res.y)
+        out["showcase_shoerig"] = {"found": int(ok.sum()), "frames": len(res.y),
+                                   "y_range_px": float(np.nanmax(res.y) - np.nanmin(res.y))}
+        if python:
+            d, _, _ = _pyidi(python, raw.astype(np.float64), [[int(round(res.y[0])), 320]], [11, 31], tmp)
+            ys = res.y - res.y[0]
+            yp = d[0, :, 0]
+            out["showcase_vs_pyidi"] = {"rms_difference_px": float(np.sqrt(np.nanmean((ys - yp) ** 2))),
+                                        "correlation": float(np.corrcoef(ys[ok], yp[ok])[0, 1]),
+                                        "pyidi_y_range_px": float(np.ptp(yp))}
+    print(json.dumps(out, indent=1))
+    return out
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser()
+    p.add_argument("--pyidi-python", default=None, help="python of a venv with pyidi installed")
+    p.add_argument("--only", default=None, help="run the conditions whose name contains this")
+    p.add_argument("--out", default=None, help="write the results as JSON here")
+    a = p.parse_args(argv)
+    rows = run_conditions(a.pyidi_python, a.only)
+    sm = smoke(a.pyidi_python)
+    if a.out:
+        Path(a.out).write_text(json.dumps({"conditions": rows, "smoke": sm}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
