@@ -184,3 +184,21 @@ def test_load_protocol_step_is_right_continuous():
     assert p.value_before(0.5) == 140.0
     assert p.value_after(0.5) == 130.0
     assert list(p([0.0, 0.49, 0.5, 2.0])) == [140.0, 140.0, 130.0, 130.0]
+
+
+@pytest.mark.parametrize("kw", [
+    dict(viscous_damping=0.6),
+    dict(coulomb_friction=0.5),
+    dict(viscous_damping=0.3, coulomb_friction=0.4, stiction_force=0.9),
+    dict(viscous_damping=0.2, restitution=0.5),
+])
+def test_closed_form_path_equals_the_numerical_one(kw):
+    # the fast exact path (closed-form arcs) against DOP853 at rtol 1e-10
+    shoe = Shoegear(M, K, F0, **kw)
+    load = LoadProtocol.step(0.2, 140.0, 123.0 if "restitution" in kw else 130.0)
+    d0 = rest_deflection(140.0, shoe, +1)
+    a = simulate(shoe, load, 4.0, d0=d0, method="analytic")
+    n = simulate(shoe, load, 4.0, d0=d0, method="numeric")
+    t = np.linspace(0, 4.0, 8001)
+    assert np.max(np.abs(a(t)[0] - n(t)[0])) < 1e-8  # [m]: both exact to far below a camera's reach
+    assert [e[1] for e in a.events] == [e[1] for e in n.events]

@@ -307,6 +307,10 @@ class LoadProtocol:
         for ta, tb in zip(knots[:-1], knots[1:]):
             yield ta, tb, self.value_after(ta), self.value_before(tb)
 
+    def is_piecewise_constant(self, t0: float, t1: float) -> bool:
+        """True if the load has no ramp within ``[t0, t1]`` (steps only)."""
+        return all(abs(pb - pa) <= 1e-12 * max(1.0, abs(pa)) for _, _, pa, pb in self.segments(t0, t1))
+
     def value_after(self, t: float) -> float:
         """Load just after ``t`` (right limit) [N]."""
         ts = np.asarray(self.times, float)
@@ -398,7 +402,7 @@ _MAX_PHASES = 200_000
 
 def simulate(shoe: Shoegear, load: LoadProtocol, t_end: float, *, d0: float | None = None,
              v0: float = 0.0, t0: float = 0.0, rtol: float = 1e-10,
-             atol: float = 1e-13) -> Trajectory:
+             atol: float = 1e-13, method: str = "auto") -> Trajectory:
     """Integrate the shoegear exactly through stick, slip and stop impacts.
 
     Parameters
@@ -417,6 +421,11 @@ def simulate(shoe: Shoegear, load: LoadProtocol, t_end: float, *, d0: float | No
         Start time [s].
     rtol, atol : float
         Tolerances of the smooth phases (DOP853) [-], [m].
+    method : str
+        ``"auto"``: closed-form sliding phases when the model is piecewise
+        linear (no cubic spring, no quadratic damping, under-damped) and
+        the load piecewise constant, DOP853 otherwise; ``"numeric"`` or
+        ``"analytic"`` to force one (the tests compare them).
 
     Returns
     -------
@@ -447,6 +456,15 @@ def simulate(shoe: Shoegear, load: LoadProtocol, t_end: float, *, d0: float | No
     def net_static(tt, dd):
         return load.value_after(tt) - float(spring_force(dd, shoe))
 
+    # piecewise-linear model under piecewise-constant load: every sliding
+    # phase has a closed form (see _slide_analytic); otherwise DOP853
+    zeta = shoe.viscous_damping / (2 * math.sqrt(shoe.stiffness * m))
+    analytic = (method != "numeric" and shoe.cubic_stiffness == 0.0 and shoe.quadratic_damping == 0.0
+                and zeta < 0.95 and load.is_piecewise_constant(t, t_end))
+    if method == "analytic" and not analytic:
+        raise ParameterError("the closed-form path needs a linear spring, no quadratic damping, "
+                             "under-damping and piecewise-constant loads")
+
     n_phase = 0
     while t < t_end - 1e-15:
         n_phase += 1
@@ -467,51 +485,10 @@ def simulate(shoe: Shoegear, load: LoadProtocol, t_end: float, *, d0: float | No
             s = 1.0 if v > 0 else -1.0
 
         # ---- sliding in direction s, across load segments, until an event
-        event_kind = None
-        for ta, tb, pa, pb in load.segments(t, t_end):
-            if tb <= t:
-                continue
-            slope = (pb - pa) / (tb - ta)
-
-            def rhs(tt, y, pa=pa, ta=ta, slope=slope, s=s):
-                dd, vv = y
-                p = pa + slope * (tt - ta)
-                f = (p - shoe.threshold_force - shoe.stiffness * dd - shoe.cubic_stiffness * dd**3
-                     - shoe.viscous_damping * vv - shoe.quadratic_damping * vv * abs(vv) - s * fc)
-                return (vv, f / m)
-
-            def ev_zero_v(tt, y, s=s):
-                return y[1]
-            ev_zero_v.terminal = True
-            ev_zero_v.direction = -s
-
-            def ev_stop(tt, y):
-                return y[0] - d_stop
-            ev_stop.terminal = True
-            ev_stop.direction = -1
-
-            sol = solve_ivp(rhs, (t, tb), (d, v), method="DOP853", rtol=rtol, atol=atol,
-                            dense_output=True, events=(ev_zero_v, ev_stop))
-            if sol.status == -1:
-                raise RuntimeError(f"shoegear simulation failed: {sol.message}")
-            if sol.status == 1:
-                hit_v = sol.t_events[0].size > 0
-                hit_s = sol.t_events[1].size > 0
-                te_v = sol.t_events[0][0] if hit_v else np.inf
-                te_s = sol.t_events[1][0] if hit_s else np.inf
-                te = min(te_v, te_s)
-                traj.pieces.append((t, te, "ode", sol.sol))
-                if te_s <= te_v:
-                    event_kind = "stop"
-                    d, v = d_stop, float(sol.y_events[1][0][1])
-                else:
-                    event_kind = "zero_v"
-                    d, v = float(sol.y_events[0][0][0]), 0.0
-                t = float(te)
-                break
-            traj.pieces.append((t, tb, "ode", sol.sol))
-            t = float(tb)
-            d, v = float(sol.y[0, -1]), float(sol.y[1, -1])
+        if analytic:
+            event_kind, t, d, v = _slide_analytic(shoe, load, traj, t, d, v, s, t_end)
+        else:
+            event_kind, t, d, v = _slide_numeric(shoe, load, traj, t, d, v, s, t_end, rtol, atol)
         if event_kind is None:
             break  # reached t_end while sliding
 
@@ -531,6 +508,108 @@ def simulate(shoe: Shoegear, load: LoadProtocol, t_end: float, *, d0: float | No
             else:
                 v = v_out
     return traj
+
+
+def _slide_numeric(shoe, load, traj, t, d, v, s, t_end, rtol, atol):
+    """One sliding phase in direction s, integrated by DOP853 with events."""
+    m = shoe.equivalent_mass
+    fc = shoe.coulomb_friction
+    d_stop = shoe.stop_deflection
+    for ta, tb, pa, pb in load.segments(t, t_end):
+        if tb <= t:
+            continue
+        slope = (pb - pa) / (tb - ta)
+
+        def rhs(tt, y, pa=pa, ta=ta, slope=slope, s=s):
+            dd, vv = y
+            p = pa + slope * (tt - ta)
+            f = (p - shoe.threshold_force - shoe.stiffness * dd - shoe.cubic_stiffness * dd**3
+                 - shoe.viscous_damping * vv - shoe.quadratic_damping * vv * abs(vv) - s * fc)
+            return (vv, f / m)
+
+        def ev_zero_v(tt, y, s=s):
+            return y[1]
+        ev_zero_v.terminal = True
+        ev_zero_v.direction = -s
+
+        def ev_stop(tt, y):
+            return y[0] - d_stop
+        ev_stop.terminal = True
+        ev_stop.direction = -1
+
+        sol = solve_ivp(rhs, (t, tb), (d, v), method="DOP853", rtol=rtol, atol=atol,
+                        dense_output=True, events=(ev_zero_v, ev_stop))
+        if sol.status == -1:
+            raise RuntimeError(f"shoegear simulation failed: {sol.message}")
+        if sol.status == 1:
+            te_v = sol.t_events[0][0] if sol.t_events[0].size else np.inf
+            te_s = sol.t_events[1][0] if sol.t_events[1].size else np.inf
+            te = min(te_v, te_s)
+            traj.pieces.append((t, te, "ode", sol.sol))
+            if te_s <= te_v:
+                return "stop", float(te), d_stop, float(sol.y_events[1][0][1])
+            return "zero_v", float(te), float(sol.y_events[0][0][0]), 0.0
+        traj.pieces.append((t, tb, "ode", sol.sol))
+        t = float(tb)
+        d, v = float(sol.y[0, -1]), float(sol.y[1, -1])
+    return None, t, d, v
+
+
+class _LinearArc:
+    """Closed-form motion of m x'' + c x' + k x = F from (x0, v0) at t0 (under-damped).
+
+    With y = x - F/k:  y = e^{-ζωτ}(y0 cos ω_d τ + (v0 + ζω y0)/ω_d sin ω_d τ).
+    """
+
+    def __init__(self, shoe, force, t0, x0, v0):
+        m, c, k = shoe.equivalent_mass, shoe.viscous_damping, shoe.stiffness
+        self.w = math.sqrt(k / m)
+        self.z = c / (2 * math.sqrt(k * m))
+        self.wd = self.w * math.sqrt(1 - self.z**2)
+        self.xe = force / k
+        self.t0, self.y0, self.v0 = t0, x0 - self.xe, v0
+        self.B = (v0 + self.z * self.w * self.y0) / self.wd
+        self.K = (self.z * self.w * v0 + self.w**2 * self.y0) / self.wd
+
+    def __call__(self, t):
+        tau = np.asarray(t, float) - self.t0
+        e = np.exp(-self.z * self.w * tau)
+        cs, sn = np.cos(self.wd * tau), np.sin(self.wd * tau)
+        return np.array([self.xe + e * (self.y0 * cs + self.B * sn), e * (self.v0 * cs - self.K * sn)])
+
+    def first_zero_velocity(self):
+        """Time after t0 of the next velocity zero [s] (v0 cos θ − K sin θ = 0)."""
+        phi = math.atan2(self.K, self.v0)
+        th = math.pi / 2 - phi
+        while th <= 1e-12:
+            th += math.pi
+        while th - math.pi > 1e-12:
+            th -= math.pi
+        return th / self.wd
+
+
+def _slide_analytic(shoe, load, traj, t, d, v, s, t_end):
+    """One sliding phase in direction s under piecewise-constant load, in closed form."""
+    d_stop = shoe.stop_deflection
+    for ta, tb, pa, pb in load.segments(t, t_end):
+        if tb <= t:
+            continue
+        force = pa - shoe.threshold_force - s * shoe.coulomb_friction
+        arc = _LinearArc(shoe, force, t, d, v)
+        te = t + arc.first_zero_velocity()
+        t_hi = min(te, tb)
+        # between velocity zeros the motion is monotonic: one stop crossing at most
+        if s < 0 and float(arc(t_hi)[0]) < d_stop:
+            ts = brentq(lambda tt: float(arc(tt)[0]) - d_stop, t, t_hi, xtol=1e-15, rtol=1e-15)
+            traj.pieces.append((t, ts, "ode", arc))
+            return "stop", ts, d_stop, float(arc(ts)[1])
+        if te <= tb:
+            traj.pieces.append((t, te, "ode", arc))
+            return "zero_v", te, float(arc(te)[0]), 0.0
+        traj.pieces.append((t, tb, "ode", arc))
+        d, v = (float(x) for x in arc(tb))
+        t = tb
+    return None, t, d, v
 
 
 def _breakaway_time(load: LoadProtocol, shoe: Shoegear, d: float, t: float, t_end: float,

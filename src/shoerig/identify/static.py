@@ -1,0 +1,196 @@
+"""Static identification: stiffness, threshold and friction from static records.
+
+Each static record gives the plate's height under a load approached from
+below (loading) or above (unloading). The stop height is the highest
+position, shared by the records whose load cannot lift the plate. A plate
+that arrived moving down rests where the spring plus friction balance the
+load, one that arrived moving up where the spring balances the load plus
+friction (see :func:`shoerig.shoegear.rest_deflection`), so above the
+threshold
+
+.. math::  P = F_0 + k\\,d + s\\,F_c \\;(+\\,k_3 d^3), \\qquad s = +1 \\text{ loading}, -1 \\text{ unloading},
+
+a linear least-squares problem with one shared slope. The threshold
+``F0`` is the load at which the plate leaves the stop with friction taken out,
+``Fc`` half the loading/unloading gap as a force (CONTRACT §3), and the
+spring's own stiffness follows through the lever ratio (paper §5).
+Curvature is kept only when an F-test says the cubic term is needed.
+
+Units: N, m (mm only in the returned tables' ``_mm`` fields).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import stats
+
+from ..errors import ShoerigInputError
+
+__all__ = ["StaticPoint", "StaticResult", "stop_height", "identify_static"]
+
+#: deflection below which a record counts as resting on the stop [m]
+ON_STOP = 0.3e-3
+#: significance level of the F-test that admits a cubic term
+CUBIC_ALPHA = 0.01
+
+
+@dataclass(frozen=True)
+class StaticPoint:
+    """One static record: load [N], direction, height [m] and its scatter [m]."""
+
+    load: float
+    direction: str
+    height: float
+    scatter: float
+    n_frames: int
+
+
+@dataclass
+class StaticResult:
+    """Result of :func:`identify_static` (plate-equivalent, SI).
+
+    Attributes
+    ----------
+    plate_stiffness, plate_stiffness_stderr : float
+        Linear term ``k`` [N/m].
+    threshold_force, threshold_force_stderr : float
+        ``F0`` [N].
+    friction_force, friction_force_stderr : float
+        ``Fc``: half the loading/unloading gap as a force [N].
+    cubic_stiffness, cubic_stiffness_stderr : float
+        ``k3`` [N/m^3]; 0 when the data do not support curvature.
+    cubic_supported : bool
+        Whether the F-test admitted the cubic term.
+    cubic_p_value : float
+        p-value of that test [-].
+    spring_stiffness : float
+        Through the lever ratio [N/m].
+    stop_height : float
+        Plate height at the stop [m].
+    points : list of dict
+        Per record: load, direction, deflection [mm].
+    table : list of dict
+        Per load: measured mean deflection, model deflection, difference [mm]
+        (the paper's Table 2).
+    rms_residual : float
+        RMS of the force residuals of the fit [N].
+    """
+
+    plate_stiffness: float
+    plate_stiffness_stderr: float
+    threshold_force: float
+    threshold_force_stderr: float
+    friction_force: float
+    friction_force_stderr: float
+    cubic_stiffness: float
+    cubic_stiffness_stderr: float
+    cubic_supported: bool
+    cubic_p_value: float
+    spring_stiffness: float
+    stop_height: float
+    points: list = field(default_factory=list)
+    table: list = field(default_factory=list)
+    rms_residual: float = 0.0
+
+    def model_deflection(self, load):
+        """Friction-free model deflection [m] under a load [N] (0 on the stop)."""
+        from ..shoegear import Shoegear, rest_deflection
+
+        shoe = Shoegear(1.0, self.plate_stiffness, self.threshold_force, cubic_stiffness=self.cubic_stiffness)
+        return rest_deflection(load, shoe, 0.0)
+
+
+def stop_height(points) -> float:
+    """The stop's height [m]: the mean of the records at the top.
+
+    The highest record is on the stop (the plate is never above it); every
+    record within ``ON_STOP`` of it, and within three times its scatter, is
+    on it too.
+    """
+    h = np.array([p.height for p in points])
+    top = h.max()
+    sc = max(max(p.scatter for p in points), 2e-6)
+    near = h >= top - min(ON_STOP, max(3 * sc, 0.02e-3))
+    return float(np.mean(h[near]))
+
+
+def _fit(P, d, s, cubic):
+    cols = [np.ones_like(d), d, s] + ([d**3] if cubic else [])
+    A = np.column_stack(cols)
+    coef, res, rank, _ = np.linalg.lstsq(A, P, rcond=None)
+    r = P - A @ coef
+    dof = max(len(P) - A.shape[1], 1)
+    s2 = float(r @ r) / dof
+    cov = s2 * np.linalg.pinv(A.T @ A)
+    return coef, np.sqrt(np.diag(cov)), r
+
+
+def identify_static(points, lever) -> StaticResult:
+    """Identify the static shoegear from static records.
+
+    Parameters
+    ----------
+    points : sequence of StaticPoint
+    lever : shoerig.shoegear.Lever
+        For the spring stiffness through the lever ratio.
+
+    Returns
+    -------
+    StaticResult
+
+    Raises
+    ------
+    ShoerigInputError
+        Too few records off the stop, or no unloading/loading pair to see
+        friction.
+    """
+    points = list(points)
+    if len(points) < 3:
+        raise ShoerigInputError(f"static identification needs at least 3 static records, got {len(points)}")
+    h0 = stop_height(points)
+    d = np.array([h0 - p.height for p in points])
+    P = np.array([p.load for p in points])
+    s = np.array([1.0 if p.direction == "loading" else -1.0 for p in points])
+    off = d > ON_STOP
+    if off.sum() < 3:
+        raise ShoerigInputError(f"only {int(off.sum())} static records leave the stop; need 3 to fit a slope")
+    if not (np.any(s[off] > 0) and np.any(s[off] < 0)):
+        raise ShoerigInputError("static records off the stop need both directions (loading and unloading) "
+                                "to separate friction from the threshold")
+    coef, se, r = _fit(P[off], d[off], s[off], cubic=False)
+    cubic_ok, p_val = False, 1.0
+    if off.sum() >= 6 and len(np.unique(np.round(P[off], 6))) >= 4:
+        coef3, se3, r3 = _fit(P[off], d[off], s[off], cubic=True)
+        rss1, rss3 = float(r @ r), float(r3 @ r3)
+        dof3 = off.sum() - 4
+        if rss3 > 0 and dof3 > 0:
+            F = (rss1 - rss3) / (rss3 / dof3)
+            p_val = float(stats.f.sf(F, 1, dof3))
+        elif rss1 > 0:
+            p_val = 0.0
+        if p_val < CUBIC_ALPHA:
+            cubic_ok, coef, se, r = True, coef3, se3, r3
+    F0, k, Fc = coef[:3]
+    k3 = coef[3] if cubic_ok else 0.0
+    k3se = se[3] if cubic_ok else 0.0
+    res = StaticResult(
+        plate_stiffness=float(k), plate_stiffness_stderr=float(se[1]),
+        threshold_force=float(F0), threshold_force_stderr=float(se[0]),
+        friction_force=float(Fc), friction_force_stderr=float(se[2]),
+        cubic_stiffness=float(k3), cubic_stiffness_stderr=float(k3se),
+        cubic_supported=cubic_ok, cubic_p_value=p_val,
+        spring_stiffness=float(lever.spring_stiffness(k)), stop_height=h0,
+        rms_residual=float(np.sqrt(np.mean(r**2))),
+    )
+    res.points = [{"load_N": p.load, "direction": p.direction, "deflection_mm": float(dd * 1e3),
+                   "scatter_mm": p.scatter * 1e3, "frames": p.n_frames} for p, dd in zip(points, d)]
+    for load in sorted(set(P)):
+        sel = P == load
+        meas = float(np.mean(d[sel]))
+        model = res.model_deflection(load)
+        res.table.append({"load_N": float(load), "measured_mm": meas * 1e3, "model_mm": model * 1e3,
+                          "difference_mm": (model - meas) * 1e3,
+                          "directions": sorted({points[i].direction for i in np.nonzero(sel)[0]})})
+    return res
