@@ -98,7 +98,7 @@ def test_stiction_holds_until_breakaway_then_slides_with_coulomb():
     rate = 2.0
     traj = simulate(shoe, LoadProtocol((0.0, 1.0), (P_eq, P_eq + rate)), 1.0, d0=d0)
     slip = [e for e in traj.events if e[1] == "slip"]
-    assert slip[0][0] == pytest.approx(fs / rate, abs=1e-12)
+    assert slip[0][0] == pytest.approx(fs / rate, abs=1e-8)  # placed 2e-9 N past the edge: 1e-9 s
     # after a slip it overshoots and sticks again: stick-slip
     assert any(e[1] == "stick" for e in traj.events)
 

@@ -496,7 +496,7 @@ def simulate(shoe: Shoegear, load: LoadProtocol, t_end: float, *, d0: float | No
             # at rest for an instant: it sticks if friction can hold the net
             # force, otherwise the next pass of the loop slides it off at once
             v = 0.0
-            if abs(net_static(t, d)) <= fb:
+            if abs(net_static(t, d)) <= fb + _band_tol(shoe):
                 traj.events.append((t, "stick", d, 0.0))
         else:  # stop impact
             v_in = v
@@ -531,6 +531,9 @@ def _slide_numeric(shoe, load, traj, t, d, v, s, t_end, rtol, atol):
             return y[1]
         ev_zero_v.terminal = True
         ev_zero_v.direction = -s
+        # without dry friction nothing can stick and the equation stays smooth
+        # (c2 v|v| is C1) through a velocity reversal: no need to stop there
+        events = (ev_zero_v,) if fc > 0 or shoe.breakaway_force > 0 else ()
 
         def ev_stop(tt, y):
             return y[0] - d_stop
@@ -538,16 +541,16 @@ def _slide_numeric(shoe, load, traj, t, d, v, s, t_end, rtol, atol):
         ev_stop.direction = -1
 
         sol = solve_ivp(rhs, (t, tb), (d, v), method="DOP853", rtol=rtol, atol=atol,
-                        dense_output=True, events=(ev_zero_v, ev_stop))
+                        dense_output=True, events=events + (ev_stop,))
         if sol.status == -1:
             raise RuntimeError(f"shoegear simulation failed: {sol.message}")
         if sol.status == 1:
-            te_v = sol.t_events[0][0] if sol.t_events[0].size else np.inf
-            te_s = sol.t_events[1][0] if sol.t_events[1].size else np.inf
+            te_v = sol.t_events[0][0] if events and sol.t_events[0].size else np.inf
+            te_s = sol.t_events[-1][0] if sol.t_events[-1].size else np.inf
             te = min(te_v, te_s)
             traj.pieces.append((t, te, "ode", sol.sol))
             if te_s <= te_v:
-                return "stop", float(te), d_stop, float(sol.y_events[1][0][1])
+                return "stop", float(te), d_stop, float(sol.y_events[-1][0][1])
             return "zero_v", float(te), float(sol.y_events[0][0][0]), 0.0
         traj.pieces.append((t, tb, "ode", sol.sol))
         t = float(tb)
@@ -612,6 +615,11 @@ def _slide_analytic(shoe, load, traj, t, d, v, s, t_end):
     return None, t, d, v
 
 
+def _band_tol(shoe):
+    """Net forces this close to the friction band's edge count as held [N] (rounding)."""
+    return 1e-9 * max(shoe.breakaway_force, 1.0)
+
+
 def _breakaway_time(load: LoadProtocol, shoe: Shoegear, d: float, t: float, t_end: float,
                     on_stop: bool):
     """First time >= t at which a stuck plate starts to slide, and its direction.
@@ -621,12 +629,13 @@ def _breakaway_time(load: LoadProtocol, shoe: Shoegear, d: float, t: float, t_en
     stop only a downward break-away is possible.
     """
     fb = shoe.breakaway_force
+    tol = _band_tol(shoe)
     fs = float(spring_force(d, shoe))
     for ta, tb, pa, pb in load.segments(t, t_end):
         fa, fbb = pa - fs, pb - fs
-        if fa > fb:
+        if fa > fb + tol:
             return ta, 1.0
-        if not on_stop and fa < -fb:
+        if not on_stop and fa < -fb - tol:
             return ta, -1.0
         cand = []
         if fbb > fb and fbb != fa:
@@ -635,7 +644,11 @@ def _breakaway_time(load: LoadProtocol, shoe: Shoegear, d: float, t: float, t_en
             cand.append((ta + (-fb - fa) / (fbb - fa) * (tb - ta), -1.0))
         if cand:
             tc, s = min(cand)
-            # step just past the crossing so that the net force is outside the band
+            # step just past the crossing, so that the net force is clearly
+            # outside the band (by twice the tolerance): at the exact edge,
+            # rounding could make the plate stick again at the same instant
+            rate = abs(fbb - fa) / (tb - ta)
+            tc += 2 * tol / rate
             return min(max(tc, ta), tb), s
     return t_end, 0.0
 

@@ -238,8 +238,8 @@ _RANDOM_SETS = (
     ("coulomb_friction", "stiction"),
     ("viscous_damping", "end_stop"),
     ("viscous_damping", "cubic_stiffness"),
-    ("quadratic_damping",),
-    ("coulomb_friction", "cubic_stiffness"),
+    ("viscous_damping", "quadratic_damping"),   # quadratic alone never settles: no real shoe lacks
+    ("coulomb_friction", "cubic_stiffness"),     # some material damping
 )
 
 
@@ -340,14 +340,41 @@ def static_protocol(cfg: RigConfig, test: StaticTest):
     return protocol, d0, t2 + cfg.hold
 
 
+#: the operator waits until the plate moves less than this over half a second [m]
+STILL = 0.5e-6
+#: ... but not longer than this after the load has arrived [s]
+MAX_WAIT = 20.0
+
+
+def _wait_until_still(shoe, protocol, d0, t_ready):
+    """Simulate a protocol and the operator's wait until the plate is still.
+
+    Returns the trajectory (to at least ``t_ready``) and the time from which
+    the plate has been still: the motion left over from the load ramp dies
+    slowly when damping vanishes at low speed (quadratic damping), and an
+    engineer films only once the plate has stopped moving.
+    """
+    t_end = t_ready
+    while True:
+        traj = simulate(shoe, protocol, t_end + 0.5, d0=d0)
+        if traj.at_rest:
+            return traj, t_end
+        d, _ = traj(np.linspace(t_end, t_end + 0.5, 101))
+        if np.ptp(d) < STILL or t_end - t_ready >= MAX_WAIT:
+            return traj, t_end + 0.5
+        t_end += 5.0
+
+
 def simulate_static(cfg: RigConfig, test: StaticTest, t_frames):
     """Simulate a static test; ``t_frames`` are times after filming starts [s].
 
-    Returns the trajectory, the filming start [s] and the deflections [m] at
+    Filming starts after the hold, once the plate is still (see
+    :func:`_wait_until_still`). Returns the trajectory, the filming start [s] and the deflections [m] at
     ``t_frames``.
     """
     protocol, d0, t_film = static_protocol(cfg, test)
     t_frames = np.asarray(t_frames, float)
+    _, t_film = _wait_until_still(cfg.shoe, protocol, d0, t_film)
     traj = simulate(cfg.shoe, protocol, t_film + t_frames.max() + 0.05, d0=d0)
     d, _ = traj(t_film + t_frames)
     return traj, t_film, d
@@ -360,8 +387,8 @@ def simulate_dynamic(cfg: RigConfig, test: DynamicTest):
     initial deflection [m].
     """
     prep, d0, t_film = static_protocol(cfg, StaticTest(test.load_before, "loading"))
-    pre = simulate(cfg.shoe, prep, t_film)
-    d_start, v_start = pre.final_state
+    pre, t_still = _wait_until_still(cfg.shoe, prep, d0, t_film)
+    d_start, v_start = (float(x[0]) for x in pre(np.array([t_still])))
     protocol = LoadProtocol.step(test.t_change, test.load_before, test.load_after)
     traj = simulate(cfg.shoe, protocol, test.duration + 0.05, d0=d_start, v0=v_start)
     return traj, d_start

@@ -1,0 +1,662 @@
+"""Dynamic identification: what the linear-viscous model gets wrong, and the model the data ask for.
+
+From a free-vibration record (deflection against time after a sudden load
+change) this module
+
+1. locates the load change and measures the oscillation frequency from the
+   first three complete cycles (interpolated mid-level crossings, as the
+   paper's §5 does);
+2. runs a decrement analysis (Feeny & Liang): the half-cycle amplitude drop
+   ``ΔH`` against the amplitude ``H`` is ``ΔH = a0 + a1 H + a2 H²`` — a
+   constant drop is dry (Coulomb) friction (``a0 = 2 Fc/k``), a proportional
+   one viscous damping, a quadratic one quadratic damping; these are the
+   starting values;
+3. fits each candidate effect set by output-error least squares on the exact
+   event-driven simulator of :mod:`shoerig.shoegear` (no smoothed sign
+   function), the plate stiffness held at its static value;
+4. selects by the Bayesian information criterion, drops effects whose
+   parameters are not significant, and checks the residual's whiteness
+   (Ljung–Box): structure left that no candidate removes is reported as
+   ``unexplained``.
+
+The baseline is the published shoegear model: linear with viscous damping
+only, fitted to the same record.
+
+References: B. Feeny and J. W. Liang, "A decrement method for the
+simultaneous estimation of Coulomb and viscous friction", J. Sound Vib.
+197(4), 1996, doi:10.1006/jsvi.1996.0548.
+
+Units: SI (m, s, N, kg); ``_mm`` only in returned dictionaries.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import stats
+from scipy.optimize import least_squares
+
+from ..shoegear import LoadProtocol, Shoegear, decay_time, natural_frequency, simulate
+
+__all__ = ["FitResult", "DynamicResult", "locate_change", "oscillation_frequency", "extrema",
+           "decrement_analysis", "fit_candidate", "identify_dynamic", "CANDIDATES"]
+
+#: ΔBIC by which a richer model must win to be preferred
+BIC_MARGIN = 10.0
+
+# effect -> (contract parameter name, SI->output scale, lower, upper)
+_PARAMS = {
+    "viscous_damping": ("viscous_damping_N_s_per_m", 1.0, 0.0, 200.0),
+    "coulomb_friction": ("coulomb_friction_N", 1.0, 0.0, 50.0),
+    "stiction": ("stiction_force_N", 1.0, 0.0, 50.0),          # fitted as Fs - Fc >= 0
+    "quadratic_damping": ("quadratic_damping_N_s2_per_m2", 1.0, 0.0, 1e4),
+    "cubic_stiffness": ("cubic_stiffness_N_per_m3", 1.0, -1e7, 1e7),
+    "end_stop": ("restitution", 1.0, 0.0, 0.95),
+}
+
+
+@dataclass
+class FitResult:
+    """One candidate fitted to the record.
+
+    Attributes
+    ----------
+    effects : tuple of str
+    shoe : Shoegear
+        The fitted plate-equivalent model.
+    t_change : float
+        Fitted time of the load change [s].
+    params : dict
+        CONTRACT §3 parameter names -> values (SI, restitution [-]).
+    stderr : dict
+        Same names + ``_stderr`` [same units].
+    rms : float
+        RMS residual [m].
+    bic : float
+        Bayesian information criterion [-].
+    n_params : int
+    residual : ndarray
+        Data minus model at the frames [m].
+    ljung_box_p : float
+        p-value of the Ljung–Box test on the residual (20 lags) [-].
+    """
+
+    effects: tuple
+    shoe: Shoegear
+    t_change: float
+    d_start: float
+    params: dict
+    stderr: dict
+    rms: float
+    bic: float
+    n_params: int
+    residual: np.ndarray = field(repr=False, default=None)
+    ljung_box_p: float = 1.0
+
+
+@dataclass
+class DynamicResult:
+    """Everything :func:`identify_dynamic` found (see CONTRACT §3 ``dynamic``)."""
+
+    oscillation_frequency: float
+    periods: list
+    t_change: float
+    baseline: FitResult
+    selected: FitResult
+    candidates: list
+    decrement: dict
+    decay_time_measured: float
+    decay_time_baseline: float
+    decay_time_selected: float
+    natural_frequency: float
+    rest_deflection: float
+    unexplained: bool
+    noise: float
+    diagnosis: str = ""
+    published: dict | None = None
+
+
+# --------------------------------------------------------------- signal bits
+def noise_level(d):
+    """Frame-to-frame noise [m] from second differences (robust: MAD)."""
+    dd = np.diff(np.asarray(d, float), 2)
+    return float(1.4826 * np.median(np.abs(dd - np.median(dd))) / math.sqrt(6))
+
+
+def locate_change(t, d, noise):
+    """First estimate of the load-change time [s] and the rest deflection before it [m].
+
+    The plate is at rest before the change: the change is where the record
+    first leaves the initial level by more than ``max(10 noise, 0.05 mm)``,
+    stepped back to where the departure extrapolates to zero (the motion
+    starts quadratically: ``Δd ∝ (t - tc)²``).
+    """
+    n0 = max(5, min(20, len(d) // 20))
+    d0 = float(np.median(d[:n0]))
+    thr = max(10 * noise, 5e-5)
+    out = np.nonzero(np.abs(d - d0) > thr)[0]
+    if out.size == 0:
+        raise ValueError("the record never leaves its initial position: no load change found")
+    i = int(out[0])
+    j = min(i + 3, len(d) - 1)
+    # fit Δd = a (t - tc)^2 through two samples past the departure
+    y1, y2 = abs(d[i] - d0), abs(d[j] - d0)
+    if y2 > y1 > 0 and j > i:
+        r = math.sqrt(y1 / y2)
+        tc = (t[i] - r * t[j]) / (1 - r)
+        tc = float(np.clip(tc, t[max(i - 5, 0)], t[i]))
+    else:
+        tc = float(t[max(i - 1, 0)])
+    pre = t < tc - 0.02
+    if pre.sum() >= 3:
+        d0 = float(np.median(d[pre]))
+    return tc, d0
+
+
+def extrema(t, d, t_from):
+    """Times [s] and values [m] of successive extrema after ``t_from`` (parabolic refinement)."""
+    sel = np.nonzero(t >= t_from)[0]
+    tt, dd = t[sel], d[sel]
+    out_t, out_d = [], []
+    noise = noise_level(d)
+    for k in range(1, len(dd) - 1):
+        a, b, c = dd[k - 1], dd[k], dd[k + 1]
+        if (b > a and b >= c) or (b < a and b <= c):
+            den = a - 2 * b + c
+            off = 0.5 * (a - c) / den if den != 0 else 0.0
+            off = float(np.clip(off, -1, 1))
+            h = (tt[k + 1] - tt[k - 1]) / 2
+            out_t.append(tt[k] + off * h)
+            out_d.append(b - 0.25 * (a - c) * off)
+    # keep only alternating extrema that differ by more than the noise
+    et, ed = [], []
+    for x, y in zip(out_t, out_d):
+        if ed and abs(y - ed[-1]) < 6 * noise + 2e-6:
+            continue
+        if len(ed) >= 2 and (ed[-1] - ed[-2]) * (y - ed[-1]) > 0:  # same direction: replace
+            et[-1], ed[-1] = x, y
+            continue
+        et.append(x)
+        ed.append(y)
+    return np.array(et), np.array(ed)
+
+
+def oscillation_frequency(t, d, t_change):
+    """Frequency [Hz] from the first three complete cycles, and the periods [s].
+
+    Crossings of the mid-level between successive extrema, linearly
+    interpolated between frames (paper §5: 0.474, 0.470, 0.472 s).
+    """
+    et, ed = extrema(t, d, t_change)
+    cross = []
+    for k in range(len(et) - 1):
+        level = 0.5 * (ed[k] + ed[k + 1])
+        sel = np.nonzero((t > et[k]) & (t <= et[k + 1]))[0]
+        if sel.size < 1:
+            continue
+        i0 = max(sel[0] - 1, 0)
+        seg_t, seg_d = t[i0:sel[-1] + 1], d[i0:sel[-1] + 1] - level
+        s = np.nonzero(np.sign(seg_d[:-1]) != np.sign(seg_d[1:]))[0]
+        if s.size:
+            j = s[0]
+            f = seg_d[j] / (seg_d[j] - seg_d[j + 1])
+            cross.append(seg_t[j] + f * (seg_t[j + 1] - seg_t[j]))
+    cross = np.array(cross)
+    if cross.size < 7:
+        periods = np.diff(cross[::2]) if cross.size >= 3 else np.array([])
+    else:
+        periods = cross[2:7:2] - cross[0:5:2]
+    if periods.size == 0:
+        return float("nan"), []
+    return float(1.0 / periods.mean()), [float(p) for p in periods]
+
+
+def decrement_analysis(t, d, t_change, stiffness, mass):
+    """Feeny–Liang decrement: half-cycle amplitude drop against amplitude.
+
+    Returns
+    -------
+    dict
+        ``a0, a1, a2`` of ``ΔH = a0 + a1 H + a2 H²`` [m, -, 1/m], the
+        implied ``coulomb_N = a0 k / 2``, ``zeta`` from ``a1``, ``quadratic``
+        from ``a2``, and the R² of purely linear (constant-drop) and purely
+        geometric (proportional) decay.
+    """
+    et, ed = extrema(t, d, t_change)
+    H = 0.5 * np.abs(np.diff(ed))
+    out = {"n_half_cycles": int(H.size)}
+    if H.size < 4:
+        return out
+    dH = H[:-1] - H[1:]
+    Hm = 0.5 * (H[:-1] + H[1:])
+    keep = Hm > 1e-4
+    dH, Hm = dH[keep], Hm[keep]
+    if dH.size < 3:
+        return out
+    A = np.column_stack([np.ones_like(Hm), Hm, Hm**2])
+    coef, *_ = np.linalg.lstsq(A, dH, rcond=None)
+    out.update(a0=float(coef[0]), a1=float(coef[1]), a2=float(coef[2]))
+    res = dH - A @ coef
+    if dH.size > 3:
+        cov = float(res @ res) / (dH.size - 3) * np.linalg.pinv(A.T @ A)
+        se = np.sqrt(np.abs(np.diag(cov)))
+        out["t_values"] = [float(c / s_) if s_ > 0 else float("inf") for c, s_ in zip(coef, se)]
+    # does the half period change with amplitude (a non-linear spring)?
+    half = np.diff(et)
+    if half.size >= 4:
+        Hh = H[: half.size]
+        B = np.column_stack([np.ones_like(Hh), Hh**2])
+        cf, *_ = np.linalg.lstsq(B, half, rcond=None)
+        rr = half - B @ cf
+        se_b = math.sqrt(max(float(rr @ rr), 1e-30) / max(half.size - 2, 1) * np.linalg.pinv(B.T @ B)[1, 1])
+        out["half_period_amplitude_t"] = float(cf[1] / se_b) if se_b > 0 else 0.0
+        out["half_period_change"] = float(cf[1] * Hh.max() ** 2 / cf[0])
+    out["coulomb_N"] = max(0.0, float(coef[0])) * stiffness / 2
+    r = float(np.clip(1 - coef[1], 1e-6, 1))
+    lam = -math.log(r)  # per half cycle: π ζ / sqrt(1-ζ²)
+    out["zeta"] = lam / math.sqrt(math.pi**2 + lam**2)
+    out["quadratic"] = max(0.0, 0.75 * float(coef[2]) * mass)
+    # which of the two pure laws describes the decay better
+    n = np.arange(H.size)
+    lin = np.polyfit(n, H, 1)
+    geo = np.polyfit(n, np.log(H), 1)
+    ss = np.sum((H - H.mean()) ** 2)
+    out["r2_linear_decay"] = float(1 - np.sum((H - np.polyval(lin, n)) ** 2) / ss)
+    out["r2_geometric_decay"] = float(1 - np.sum((H - np.exp(np.polyval(geo, n))) ** 2) / ss)
+    out["drop_per_cycle_mm"] = float(-2 * lin[0] * 1e3)
+    out["ratio_per_cycle"] = float(math.exp(2 * geo[0]))
+    return out
+
+
+# ------------------------------------------------------------------ fitting
+def _ljung_box(r, lags=20):
+    r = np.asarray(r, float) - np.mean(r)
+    n = r.size
+    if n < 3 * lags:
+        return 1.0
+    den = float(r @ r)
+    if den == 0:
+        return 1.0
+    ac = np.array([float(r[:-k] @ r[k:]) / den for k in range(1, lags + 1)])
+    q = n * (n + 2) * np.sum(ac**2 / (n - np.arange(1, lags + 1)))
+    return float(stats.chi2.sf(q, lags))
+
+
+def _unpack(x, effects, base):
+    """Parameter vector -> (Shoegear, t_change)."""
+    w, tc, dF = x[0], x[1], x[2]
+    kw = dict(equivalent_mass=base["k"] / w**2, stiffness=base["k"], threshold_force=base["F0"] + dF,
+              cubic_stiffness=base.get("k3", 0.0))
+    i = 3
+    fc = 0.0
+    for e in effects:
+        v = x[i]
+        i += 1
+        if e == "viscous_damping":
+            kw["viscous_damping"] = v
+        elif e == "coulomb_friction":
+            kw["coulomb_friction"] = fc = v
+        elif e == "stiction":
+            kw["stiction_force"] = fc + v
+        elif e == "quadratic_damping":
+            kw["quadratic_damping"] = v
+        elif e == "cubic_stiffness":
+            kw["cubic_stiffness"] = v
+        elif e == "end_stop":
+            kw["restitution"] = v
+    if "stiction" in effects and "coulomb_friction" not in effects:
+        raise ValueError("stiction needs coulomb_friction")
+    return Shoegear(**kw), tc
+
+
+def _simulate_record(shoe, tc, d_start, load_after, t):
+    """Model deflection [m] at times t: at rest until tc, then free after the change."""
+    out = np.full(t.shape, d_start)
+    after = t >= tc
+    if after.any():
+        traj = simulate(shoe, LoadProtocol.constant(load_after), float(t[-1]) + 1e-6, d0=d_start, t0=tc,
+                        rtol=1e-7, atol=1e-11)
+        out[after] = traj(t[after])[0]
+    return out
+
+
+def fit_candidate(effects, t, d, base, init, load_after, d_start, noise) -> FitResult:
+    """Output-error least-squares fit of one effect set.
+
+    Parameters
+    ----------
+    effects : tuple of str
+    t, d : ndarray
+        Frame times [s] and deflections [m] (finite).
+    base : dict
+        ``k`` [N/m], ``F0`` [N] (static), optional ``k3`` [N/m^3].
+    init : dict
+        Starting values: ``w`` [rad/s], ``tc`` [s], and per effect.
+    load_after : float
+        Load after the change [N].
+    d_start : float
+        Rest deflection before the change [m].
+    noise : float
+        Frame noise [m] (floor of the residual scale).
+    """
+    effects = tuple(effects)
+    x0 = [init["w"], init["tc"], init.get("dF", 0.0)]
+    lo = [0.3 * init["w"], init["tc"] - 0.05, -20.0]
+    hi = [3.0 * init["w"], init["tc"] + 0.05, 20.0]
+    for e in effects:
+        _, _, a, b = _PARAMS[e]
+        x0.append(float(np.clip(init.get(e, 0.1), a, b)))
+        lo.append(a)
+        hi.append(b)
+    x0 = np.clip(np.array(x0, float), np.array(lo) + 1e-12, np.array(hi) - 1e-12)
+
+    def resid(x):
+        try:
+            shoe, tc = _unpack(x, effects, base)
+            return _simulate_record(shoe, tc, d_start, load_after, t) - d
+        except (ValueError, RuntimeError):
+            return np.full(d.shape, 1.0)
+
+    scale = np.maximum(np.abs(x0), 1e-3)
+    sol = least_squares(resid, x0, bounds=(lo, hi), x_scale=scale, diff_step=1e-5, max_nfev=400,
+                        xtol=1e-10, ftol=1e-12)
+    r = sol.fun
+    n = r.size
+    rss = float(r @ r)
+    p = len(x0)
+    bic = n * math.log(max(rss / n, 1e-30)) + p * math.log(n)
+    shoe, tc = _unpack(sol.x, effects, base)
+    # standard errors from the Jacobian at the solution
+    try:
+        J = sol.jac
+        s2 = rss / max(n - p, 1)
+        cov = s2 * np.linalg.pinv(J.T @ J)
+        se = np.sqrt(np.abs(np.diag(cov)))
+    except (np.linalg.LinAlgError, ValueError):
+        se = np.full(p, np.nan)
+    params, stderr = {}, {}
+    for i, e in enumerate(effects):
+        name = _PARAMS[e][0]
+        v = sol.x[3 + i]
+        if e == "stiction":
+            v = shoe.breakaway_force
+        params[name] = float(v)
+        stderr[name + "_stderr"] = float(se[3 + i])
+    if "end_stop" in effects:
+        params["stop_deflection_mm"] = shoe.stop_deflection * 1e3
+    return FitResult(effects, shoe, float(tc), d_start, params, stderr, math.sqrt(rss / n), bic, p, -r,
+                     _ljung_box(-r))
+
+
+#: candidate damping laws; each is fitted when the record can show it, and
+#: when the record shows a non-linear spring the two best get a cubic term too
+CANDIDATES = (
+    ("viscous_damping",),
+    ("coulomb_friction",),
+    ("viscous_damping", "coulomb_friction"),
+    ("coulomb_friction", "stiction"),
+    ("viscous_damping", "coulomb_friction", "stiction"),
+    ("quadratic_damping",),
+    ("viscous_damping", "quadratic_damping"),
+    ("viscous_damping", "end_stop"),
+    ("viscous_damping", "coulomb_friction", "end_stop"),
+)
+
+
+def _ordered(effects):
+    from ..shoegear import EFFECTS
+    return tuple(e for e in EFFECTS if e in effects)
+
+
+def _starts(effects, init, dec, k):
+    """Starting points: the decrement estimates, and for viscous + dry friction
+    the two ends of their trade-off (all dry, mostly viscous)."""
+    yield init
+    if "viscous_damping" in effects and "coulomb_friction" in effects:
+        w = init["w"]
+        m = k / w**2
+        # the whole decrement as dry friction, or as viscous damping
+        yield dict(init, viscous_damping=0.02 * 2 * math.sqrt(k * m),
+                   coulomb_friction=max(dec.get("coulomb_N", 0.2), 0.05) * 1.5)
+        yield dict(init, viscous_damping=max(init["viscous_damping"], 0.05) * 3 + 0.5,
+                   coulomb_friction=0.3 * max(dec.get("coulomb_N", 0.2), 0.05))
+
+
+def _param_significant(fit: FitResult, e) -> bool:
+    """The effect's parameter is at least three standard errors from zero."""
+    if e == "end_stop":
+        return True  # a restitution of 0 is a real stop
+    name = _PARAMS[e][0]
+    v = fit.params[name]
+    se = fit.stderr.get(name + "_stderr", np.nan)
+    if e == "stiction":
+        v = v - fit.params.get("coulomb_friction_N", 0.0)
+    return bool(np.isfinite(se) and abs(v) >= 3 * se and abs(v) > 1e-9)
+
+
+def _significant(fit: FitResult) -> bool:
+    """Every effect's parameter is at least three standard errors from zero."""
+    return all(_param_significant(fit, e) for e in fit.effects)
+
+
+def _refit(prev: FitResult, effects, t, d, base, init, load_after, d_start, noise):
+    """Fit ``effects`` starting from a previous fit's solution."""
+    start = dict(init, w=math.sqrt(prev.shoe.stiffness / prev.shoe.equivalent_mass), tc=prev.t_change,
+                 dF=prev.shoe.threshold_force - base["F0"])
+    for e in prev.effects:
+        v = prev.params[_PARAMS[e][0]]
+        start[e] = v - prev.params.get("coulomb_friction_N", 0.0) if e == "stiction" else v
+    try:
+        return fit_candidate(effects, t, d, base, start, load_after, d_start, noise)
+    except (ValueError, RuntimeError):
+        return None
+
+
+def _dense_decay(shoe, tc, d_start, load_after, t_end):
+    """Decay time [s] and final rest [m] of a model, on a dense trajectory."""
+    horizon = max(t_end, tc + 30.0)
+    traj = simulate(shoe, LoadProtocol.constant(load_after), horizon, d0=d_start, t0=tc, rtol=1e-8,
+                    atol=1e-12)
+    tt = np.arange(tc, horizon, 1e-3)
+    dd = traj(tt)[0]
+    d_final = traj.final_state[0]
+    return decay_time(tt, dd, tc, d_final), d_final
+
+
+def identify_dynamic(t, d, *, stiffness, threshold_force, load_before, load_after, cubic_stiffness=0.0,
+                     weighed_mass=None, static_friction=None, candidates=CANDIDATES) -> DynamicResult:
+    """Identify a free-vibration record (module docstring).
+
+    Parameters
+    ----------
+    t, d : array_like
+        Frame times [s] and plate deflections [m]; NaN frames are dropped.
+    stiffness, threshold_force : float
+        Static plate stiffness [N/m] and threshold [N].
+    load_before, load_after : float
+        Loads before and after the change [N].
+    cubic_stiffness : float
+        Static cubic term [N/m^3] if the static data support one.
+    weighed_mass : float, optional
+        ``[rig] moving_mass_kg`` [kg], for the diagnosis.
+    static_friction : float, optional
+        Friction from the static records [N], for the diagnosis.
+    candidates : sequence of tuple
+        Effect sets to try.
+    """
+    t = np.asarray(t, float)
+    d = np.asarray(d, float)
+    ok = np.isfinite(t) & np.isfinite(d)
+    t, d = t[ok], d[ok]
+    if t.size < 30:
+        raise ValueError(f"only {t.size} usable frames: too few for a free-vibration record")
+    noise = max(noise_level(d), 1e-7)
+    tc0, d_start = locate_change(t, d, noise)
+    f_osc, periods = oscillation_frequency(t, d, tc0)
+    if not np.isfinite(f_osc):
+        raise ValueError("fewer than two oscillation cycles after the load change")
+    w0 = 2 * math.pi * f_osc
+    m0 = stiffness / w0**2
+    dec = decrement_analysis(t, d, tc0, stiffness, m0)
+    init = {"w": w0, "tc": tc0,
+            "viscous_damping": max(2 * dec.get("zeta", 0.02) * math.sqrt(stiffness * m0), 0.05),
+            "coulomb_friction": max(dec.get("coulomb_N", 0.2), 0.05),
+            "stiction": 0.2,
+            "quadratic_damping": max(dec.get("quadratic", 1.0), 0.5),
+            "cubic_stiffness": cubic_stiffness,
+            "end_stop": 0.5}
+    base = {"k": stiffness, "F0": threshold_force, "k3": 0.0}  # cubic: only as a fitted effect
+    reaches_stop = bool(np.min(d[t >= tc0]) < 1.5e-3)
+    # the costly (numerically integrated) candidates only where the record can show them
+    tv = dec.get("t_values", [0, 0, 0])
+    # significant, and not negligible: at the largest amplitude the quadratic
+    # term carries at least a tenth of the decrement
+    h_max = 0.5 * (float(np.max(d[t >= tc0])) - float(np.min(d[t >= tc0])))
+    total = abs(dec.get("a0", 0)) + abs(dec.get("a1", 0)) * h_max + abs(dec.get("a2", 0)) * h_max**2
+    may_quadratic = tv[2] > 3 and dec.get("a2", 0) * h_max**2 > 0.1 * total
+    may_cubic = (cubic_stiffness != 0.0 or (abs(dec.get("half_period_amplitude_t", 0)) > 4
+                                             and abs(dec.get("half_period_change", 0)) > 2e-3))
+    sets = []
+    for eff in candidates:
+        if "end_stop" in eff and not reaches_stop:
+            continue
+        if "quadratic_damping" in eff and not may_quadratic:
+            continue
+        if "cubic_stiffness" in eff and not may_cubic:
+            continue
+        sets.append(tuple(eff))
+    sets = list(dict.fromkeys(sets))
+
+    def fit_best(eff):
+        best_fit = None
+        for start in _starts(eff, init, dec, stiffness):
+            try:
+                f = fit_candidate(eff, t, d, base, start, load_after, d_start, noise)
+            except (ValueError, RuntimeError):
+                continue
+            if best_fit is None or f.bic < best_fit.bic:
+                best_fit = f
+        return best_fit
+
+    # stage 1: the damping laws, most on the fast exact (closed-form) path
+    fits = [f for f in map(fit_best, [e for e in sets if "cubic_stiffness" not in e]) if f is not None]
+    # stage 2: a cubic spring added to the best law (numerically integrated),
+    # started from that law's solution; then each effect that the cubic term
+    # makes insignificant is tried without (a dry-friction term can mimic an
+    # amplitude-dependent frequency)
+    if may_cubic:
+        fits.sort(key=lambda f: f.bic)
+        f = _refit(fits[0], _ordered(fits[0].effects + ("cubic_stiffness",)), t, d, base, init,
+                   load_after, d_start, noise)
+        if f is not None:
+            fits.append(f)
+            for e in f.effects:
+                if e == "cubic_stiffness" or _param_significant(f, e):
+                    continue
+                g = _refit(f, tuple(x for x in f.effects if x != e and not (e == "coulomb_friction"
+                                                                         and x == "stiction")),
+                           t, d, base, init, load_after, d_start, noise)
+                if g is not None:
+                    fits.append(g)
+    baseline = next(f for f in fits if f.effects == ("viscous_damping",))
+    by_effects = {f.effects: f for f in fits}
+    admissible = [f for f in fits if f.effects == ("viscous_damping",) or _significant(f)]
+    admissible.sort(key=lambda f: f.bic)
+    best = admissible[0]
+    # nested pruning: drop an effect while the model without it is within the margin
+    changed = True
+    while changed and len(best.effects) > 1:
+        changed = False
+        for e in best.effects:
+            sub = by_effects.get(tuple(x for x in best.effects if x != e))
+            if e == "coulomb_friction" and "stiction" in best.effects:
+                continue
+            if sub is not None and sub.bic < best.bic + BIC_MARGIN:
+                best, changed = sub, True
+                break
+    unexplained = bool(best.ljung_box_p < 1e-6 and best.rms > 5 * noise)
+
+    t_end = float(t[-1])
+    td_base, _ = _dense_decay(baseline.shoe, baseline.t_change, d_start, load_after, t_end)
+    td_sel, d_rest = _dense_decay(best.shoe, best.t_change, d_start, load_after, t_end)
+    # measured: on the record itself, lightly smoothed (5 frames)
+    k5 = np.ones(5) / 5
+    ds = np.convolve(d, k5, mode="same")
+    ds[:2], ds[-2:] = d[:2], d[-2:]
+    d_final_meas = float(np.median(d[t >= t_end - 0.3]))
+    td_meas = decay_time(t, ds, best.t_change, d_final_meas)
+    res = DynamicResult(
+        oscillation_frequency=f_osc, periods=periods, t_change=best.t_change, baseline=baseline,
+        selected=best, candidates=fits, decrement=dec, decay_time_measured=td_meas,
+        decay_time_baseline=td_base, decay_time_selected=td_sel,
+        natural_frequency=natural_frequency(best.shoe, d_rest), rest_deflection=d_rest,
+        unexplained=unexplained, noise=noise)
+    res.diagnosis = _diagnosis(res, weighed_mass, static_friction, stiffness)
+    return res
+
+
+def published_model(stiffness, mass, lever, t, d, t_change, d_start, load_after, threshold_force):
+    """The paper's FEM shoegear (0.5 N·m·s/rad viscous, §5) run on this record.
+
+    The rotational damping becomes ``c = 0.5 / a²`` at the plate.
+    """
+    c = 0.5 / lever.pivot_to_plate**2
+    shoe = Shoegear(mass, stiffness, threshold_force, viscous_damping=c)
+    model = _simulate_record(shoe, t_change, d_start, load_after, t)
+    td, _ = _dense_decay(shoe, t_change, d_start, load_after, float(t[-1]))
+    return {"viscous_damping_N_s_per_m": c, "equivalent_mass_kg": mass,
+            "rms_residual_mm": float(np.sqrt(np.mean((model - d) ** 2)) * 1e3), "decay_time_s": td}
+
+
+def _diagnosis(res: DynamicResult, weighed_mass, static_friction, k):
+    b, s = res.baseline, res.selected
+    dec = res.decrement
+    parts = []
+    parts.append(
+        f"The published linear model with viscous damping only fits this record with an RMS residual of "
+        f"{b.rms * 1e3:.3f} mm and predicts that the plate settles within 1 mm in {res.decay_time_baseline:.2f} s; "
+        f"the record settles in {res.decay_time_measured:.2f} s.")
+    if "r2_linear_decay" in dec:
+        law = "linearly (a constant drop per cycle)" if dec["r2_linear_decay"] > dec["r2_geometric_decay"] \
+            else "geometrically (a constant ratio per cycle)"
+        parts.append(
+            f"The successive amplitudes fall {law}: R² {dec['r2_linear_decay']:.4f} for a constant drop of "
+            f"{dec['drop_per_cycle_mm']:.2f} mm per cycle against {dec['r2_geometric_decay']:.4f} for a constant "
+            f"ratio of {dec['ratio_per_cycle']:.3f}.")
+    if s.effects == b.effects:
+        parts.append("No candidate explains the record better than viscous damping: the published model stands.")
+    else:
+        names = ", ".join(e.replace("_", " ") for e in s.effects)
+        cause = []
+        if "coulomb_friction" in s.effects:
+            cause.append(f"dry (Coulomb) friction of {s.params['coulomb_friction_N']:.3f} N at the plate"
+                         + (f" (the static records' loading/unloading gap gives {static_friction:.3f} N)"
+                            if static_friction is not None else ""))
+        if "stiction" in s.effects:
+            cause.append(f"a break-away force of {s.params['stiction_force_N']:.3f} N above it (stiction)")
+        if "quadratic_damping" in s.effects:
+            cause.append(f"quadratic (velocity-squared) damping of {s.params['quadratic_damping_N_s2_per_m2']:.2f} "
+                         "N·s²/m²")
+        if "cubic_stiffness" in s.effects:
+            kind = "hardening" if s.params["cubic_stiffness_N_per_m3"] > 0 else "softening"
+            cause.append(f"a {kind} spring (k3 = {s.params['cubic_stiffness_N_per_m3']:.0f} N/m³)")
+        if "end_stop" in s.effects:
+            cause.append(f"impacts on the cable stop (restitution {s.params['restitution']:.2f})")
+        parts.append(
+            f"The cause is {'; '.join(cause) or names}. The model with {names} reduces the residual "
+            f"{b.rms / s.rms:.1f}-fold to {s.rms * 1e3:.4f} mm and predicts settling in {res.decay_time_selected:.2f} s.")
+    if res.unexplained:
+        parts.append("Structure remains in the residual that no candidate removes (Ljung–Box p < 1e-6): "
+                     "reported as 'unexplained'.")
+    m = s.shoe.equivalent_mass
+    if weighed_mass:
+        f_rigid = math.sqrt(k / weighed_mass) / (2 * math.pi)
+        parts.append(
+            f"Stiffness and frequency imply an equivalent mass of {m:.3f} kg at the plate, {weighed_mass / m:.1f} times "
+            f"less than the {weighed_mass:g} kg weighed; with the weighed mass at the plate the lever would swing at "
+            f"{f_rigid:.2f} Hz, not {res.oscillation_frequency:.2f} Hz. The weighed parts do not all move with the "
+            "plate's full travel, or the stiffness the vibration feels is higher than the static one: the "
+            "published numbers do not close under a rigid-lever model.")
+    return " ".join(parts)
