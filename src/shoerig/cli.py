@@ -18,7 +18,6 @@ from .errors import ShoerigInputError
 
 #: Verbs of CONTRACT §2 that later issues bring; ``demo`` says what is still to come.
 COMING = {
-    "identify": "static and dynamic identification, model discrepancy (issue #4)",
     "simulate": "shoegear on the conductor rail, speed sweep (issue #5)",
     "run": "the whole chain with the HTML report (issue #6)",
 }
@@ -110,6 +109,34 @@ def cmd_track(args) -> int:
     return 0
 
 
+def cmd_identify(args) -> int:
+    from .campaign import load_campaign
+    from .io import atomic_dir, write_json, write_track_csv
+    from .pipeline import identify_campaign
+    from .vision.calibration import calibration_to_json
+
+    camp = load_campaign(args.campaign)
+    t0 = time.perf_counter()
+    ident, tracks, cal = identify_campaign(camp, progress=not args.quiet)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    with atomic_dir(out / "tracks", overwrite=True) as tmp:
+        for stem, tr in tracks.items():
+            write_track_csv(tmp / f"{stem}.csv", tr.to_pandas())
+    write_json(out / "camera.json", calibration_to_json(cal))
+    write_json(out / "identification.json", ident)
+    st = ident["static"]
+    print(f"wrote {out / 'identification.json'} in {time.perf_counter() - t0:.1f} s")
+    print(f"  static: plate stiffness {st['plate_stiffness_N_per_m']:.1f} N/m (spring "
+          f"{st['spring_stiffness_N_per_m']:.0f} N/m), threshold {st['threshold_force_N']:.2f} N, "
+          f"friction {st['friction_force_N']:.3f} N")
+    for d in ident["dynamic"]:
+        print(f"  {d['name']}: {d['oscillation_frequency_Hz']:.3f} Hz, settles in {d['decay_time_measured_s']:.2f} s; "
+              f"baseline predicts {d['baseline']['decay_time_s']:.2f} s; selected: {', '.join(d['selected']['effects'])} "
+              f"({d['gain']['rms_residual_ratio']:.1f}x smaller residual)")
+    return 0
+
+
 def cmd_demo(args) -> int:
     from .rig.virtual import make_campaign, preset
 
@@ -157,6 +184,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="target lighter (default) or darker than its surroundings")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=cmd_track)
+
+    i = sub.add_parser("identify", help="calibrate, track every record, identify -> identification.json")
+    i.add_argument("campaign", help="campaign folder or its campaign.toml")
+    i.add_argument("--out", required=True, help="output folder")
+    i.add_argument("--quiet", action="store_true", help="no progress bars")
+    i.set_defaults(func=cmd_identify)
 
     d = sub.add_parser("demo", help="make a virtual campaign and run the pipeline on it")
     d.add_argument("--out", default="reports/demo", help="output folder (default: reports/demo)")

@@ -342,11 +342,17 @@ def fit_candidate(effects, t, d, base, init, load_after, d_start, noise) -> FitR
         Frame noise [m] (floor of the residual scale).
     """
     effects = tuple(effects)
+    w_meas = init.get("w_measured", init["w"])
     x0 = [init["w"], init["tc"], init.get("dF", 0.0)]
-    lo = [0.3 * init["w"], init["tc"] - 0.05, -20.0]
-    hi = [3.0 * init["w"], init["tc"] + 0.05, 20.0]
+    # the oscillation frequency is measured to ~0.1 %: ω stays within -20/+25 %,
+    # and damping below 0.6 of critical (a record that oscillates is far below)
+    lo = [0.8 * w_meas, init["tc"] - 0.05, -20.0]
+    hi = [1.25 * w_meas, init["tc"] + 0.05, 20.0]
+    c_max = 0.6 * 2 * math.sqrt(base["k"] * base["k"] / w_meas**2)
     for e in effects:
         _, _, a, b = _PARAMS[e]
+        if e == "viscous_damping":
+            b = c_max
         x0.append(float(np.clip(init.get(e, 0.1), a, b)))
         lo.append(a)
         hi.append(b)
@@ -420,7 +426,8 @@ def _starts(effects, init, dec, k):
         # the whole decrement as dry friction, or as viscous damping
         yield dict(init, viscous_damping=0.02 * 2 * math.sqrt(k * m),
                    coulomb_friction=max(dec.get("coulomb_N", 0.2), 0.05) * 1.5)
-        yield dict(init, viscous_damping=max(init["viscous_damping"], 0.05) * 3 + 0.5,
+        yield dict(init, viscous_damping=min(max(init["viscous_damping"], 0.05) * 3 + 0.5,
+                                             0.3 * 2 * math.sqrt(k * m)),
                    coulomb_friction=0.3 * max(dec.get("coulomb_N", 0.2), 0.05))
 
 
@@ -494,13 +501,16 @@ def identify_dynamic(t, d, *, stiffness, threshold_force, load_before, load_afte
         raise ValueError(f"only {t.size} usable frames: too few for a free-vibration record")
     noise = max(noise_level(d), 1e-7)
     tc0, d_start = locate_change(t, d, noise)
+    pre = t < tc0 - 0.02
+    if pre.sum() >= 10:  # at rest before the change: the frames' own scatter is the noise
+        noise = max(float(np.std(d[pre])), 1e-7)
     f_osc, periods = oscillation_frequency(t, d, tc0)
     if not np.isfinite(f_osc):
         raise ValueError("fewer than two oscillation cycles after the load change")
     w0 = 2 * math.pi * f_osc
     m0 = stiffness / w0**2
     dec = decrement_analysis(t, d, tc0, stiffness, m0)
-    init = {"w": w0, "tc": tc0,
+    init = {"w": w0, "w_measured": w0, "tc": tc0,
             "viscous_damping": max(2 * dec.get("zeta", 0.02) * math.sqrt(stiffness * m0), 0.05),
             "coulomb_friction": max(dec.get("coulomb_N", 0.2), 0.05),
             "stiction": 0.2,

@@ -13,7 +13,7 @@ static, ``loading`` to P
     ``fast_rate`` to ``P - approach`` and then at ``slow_rate`` to ``P``, is
     held for ``hold`` seconds, and the camera films ``static_frames``.
 static, ``unloading`` to P
-    The plate rests at its loading position under ``max(loads) + 10 N``; the
+    The plate rests at its loading position under ``max(loads) + 5 N``; the
     load falls the same way to ``P``.
 dynamic
     The plate rests at its loading position under ``load_before``; the camera
@@ -288,8 +288,9 @@ def draw_config(seed: int, effects=None, *, base: RigConfig | None = None) -> Ri
     if "quadratic_damping" in effects:
         p["quadratic_damping"] = float(rng.uniform(3.0, 9.0))
     if "cubic_stiffness" in effects:
-        # 8–20 % of the linear force at 80 mm, hardening or softening
-        frac = float(rng.uniform(0.08, 0.2)) * (1 if rng.random() < 0.5 else -1)
+        # 8–20 % of the linear force at 80 mm hardening, or 5–10 % softening (a
+        # softer spring would peak below the unloading protocol's start load)
+        frac = float(rng.uniform(0.08, 0.2)) if rng.random() < 0.5 else -float(rng.uniform(0.05, 0.1))
         p["cubic_stiffness"] = frac * k / 0.08**2
     if "end_stop" in effects:
         p["restitution"] = float(rng.uniform(0.3, 0.7))
@@ -327,7 +328,7 @@ def static_protocol(cfg: RigConfig, test: StaticTest):
         d0 = shoe.stop_deflection
         sgn = 1.0
     elif test.direction == "unloading":
-        p0 = max(t.load for t in cfg.static_tests) + 10.0 if cfg.static_tests else P + 10.0
+        p0 = max(t.load for t in cfg.static_tests) + 5.0 if cfg.static_tests else P + 5.0
         p0 = max(p0, P + cfg.approach)
         d0 = rest_deflection(p0, shoe, +1.0)
         sgn = -1.0
@@ -380,17 +381,18 @@ def simulate_static(cfg: RigConfig, test: StaticTest, t_frames):
     return traj, t_film, d
 
 
-def simulate_dynamic(cfg: RigConfig, test: DynamicTest):
+def simulate_dynamic(cfg: RigConfig, test: DynamicTest, extra: float = 0.0):
     """Simulate a free-vibration test from rest at the loading position.
 
-    Returns the trajectory (time 0 = the first frame's nominal time) and the
-    initial deflection [m].
+    ``extra`` [s] simulates on past the end of the record (to find where the
+    plate finally rests). Returns the trajectory (time 0 = the first frame's
+    nominal time) and the initial deflection [m].
     """
     prep, d0, t_film = static_protocol(cfg, StaticTest(test.load_before, "loading"))
     pre, t_still = _wait_until_still(cfg.shoe, prep, d0, t_film)
     d_start, v_start = (float(x[0]) for x in pre(np.array([t_still])))
     protocol = LoadProtocol.step(test.t_change, test.load_before, test.load_after)
-    traj = simulate(cfg.shoe, protocol, test.duration + 0.05, d0=d_start, v0=v_start)
+    traj = simulate(cfg.shoe, protocol, test.duration + 0.05 + extra, d0=d_start, v0=v_start)
     return traj, d_start
 
 
@@ -560,10 +562,12 @@ def make_campaign(cfg: RigConfig, out_dir, *, overwrite: bool = False, progress:
                 write_timestamps(tmp / ts_rel, np.arange(len(t_kept)), t_kept)
                 row["timestamps"] = ts_rel
             dyn_rows.append(row)
-            # dense truth for derived quantities
-            tt = np.arange(0.0, test.duration, 2e-4)
-            dd, _ = traj(tt)
-            d_final = traj.final_state[0]
+            # dense truth for derived quantities, on until the plate has settled
+            # (a record may end before it does: CONTRACT §3 measures to the final rest)
+            long, _ = simulate_dynamic(cfg, test, extra=60.0)
+            tt = np.arange(0.0, test.duration + 60.0, 2e-4)
+            dd, _ = long(tt)
+            d_final = long.final_state[0]
             d_frames, _ = traj(t_kept)
             x, y = to_plane_mm(d_frames)
             xm, ym = [], []
@@ -577,7 +581,9 @@ def make_campaign(cfg: RigConfig, out_dir, *, overwrite: bool = False, progress:
                 "load_after_N": test.load_after, "load_change_time_s": test.t_change,
                 "initial_deflection_mm": d_start * 1e3,
                 "rest_deflection_mm": d_final * 1e3,
-                "settled": traj.at_rest,
+                "settled": long.at_rest,
+                "settled_within_record": bool(decay_time(tt, dd, test.t_change, d_final)
+                                              < test.duration - test.t_change),
                 "decay_time_s": decay_time(tt, dd, test.t_change, d_final),
                 "natural_frequency_Hz": natural_frequency(cfg.shoe, d_final),
                 "impacts": sum(1 for e in traj.events if e[1] == "impact" and e[0] >= test.t_change),

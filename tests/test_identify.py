@@ -1,0 +1,139 @@
+"""Identification against the virtual rig's truth: the pipeline must name the hidden effect.
+
+The records here are the virtual rig's true plate positions plus 1 µm of
+white noise (the tracker's error on the paper campaign is 0.9 µm RMS), so
+these check the identification itself; the video pipeline is checked in
+test_vision.py.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from shoerig.identify.dynamic import identify_dynamic, oscillation_frequency
+from shoerig.identify.static import StaticPoint, identify_static
+from shoerig.rig.virtual import draw_config, preset, simulate_dynamic, simulate_static
+
+NOISE = 1e-6  # [m]
+
+
+def _records(cfg, seed):
+    rng = np.random.RandomState(seed)
+    pts = []
+    for st in cfg.static_tests:
+        _, _, d = simulate_static(cfg, st, np.arange(20) / cfg.fps)
+        y = -(d + rng.normal(0, NOISE, d.shape))  # height: up is positive, the stop at 0
+        pts.append(StaticPoint(st.load, st.direction, float(np.mean(y)), float(np.std(y)), len(y)))
+    test = cfg.dynamic_tests[0]
+    traj, _ = simulate_dynamic(cfg, test)
+    t = np.arange(int(round(test.duration * cfg.fps))) / cfg.fps
+    d = traj(t)[0] + rng.normal(0, NOISE, t.shape)
+    return pts, t, d, test
+
+
+def _identify(cfg, seed):
+    pts, t, d, test = _records(cfg, seed)
+    S = identify_static(pts, cfg.lever)
+    R = identify_dynamic(t, d, stiffness=S.plate_stiffness, threshold_force=S.threshold_force,
+                         load_before=test.load_before, load_after=test.load_after,
+                         cubic_stiffness=S.cubic_stiffness, weighed_mass=cfg.weighed_mass,
+                         static_friction=S.friction_force)
+    return S, R
+
+
+def _true_fn(shoe, d_rest):
+    return math.sqrt((shoe.stiffness + 3 * shoe.cubic_stiffness * d_rest**2) / shoe.equivalent_mass) / (2 * math.pi)
+
+
+@pytest.mark.parametrize("effects", [
+    ("viscous_damping",),                      # naming friction here is a failure
+    ("coulomb_friction",),
+    ("viscous_damping", "coulomb_friction"),
+    ("viscous_damping", "end_stop"),
+    ("viscous_damping", "cubic_stiffness"),    # the seed draws a stiffening spring
+    ("coulomb_friction", "cubic_stiffness"),
+])
+def test_hidden_effect_is_named_and_estimated(effects):
+    seed = 1  # the analysis never sees it: it only sees the records
+    cfg = draw_config(seed, effects)
+    S, R = _identify(cfg, seed)
+    shoe = cfg.shoe
+    assert R.selected.effects == cfg.effects
+    # the issue's tolerances on noise-free-tracked data
+    assert S.plate_stiffness == pytest.approx(shoe.stiffness, rel=0.005)
+    assert R.natural_frequency == pytest.approx(_true_fn(shoe, R.rest_deflection), rel=0.002)
+    p = R.selected.params
+    if "coulomb_friction" in effects:
+        assert p["coulomb_friction_N"] == pytest.approx(shoe.coulomb_friction, rel=0.03)
+    if "viscous_damping" in effects:
+        assert p["viscous_damping_N_s_per_m"] == pytest.approx(shoe.viscous_damping, rel=0.15)
+    if "cubic_stiffness" in effects:
+        assert p["cubic_stiffness_N_per_m3"] == pytest.approx(shoe.cubic_stiffness, rel=0.05)
+    if "end_stop" in effects:
+        assert p["restitution"] == pytest.approx(shoe.restitution, abs=0.05)
+    # decay time of the selected model against the truth's (same definition), 0.05 s
+    traj, _ = simulate_dynamic(cfg, cfg.dynamic_tests[0])
+    from shoerig.shoegear import decay_time
+    tt = np.arange(0, 40, 1e-3)
+    dd = traj(tt)[0]
+    if traj.at_rest or not np.isfinite(R.decay_time_selected):
+        true_td = decay_time(tt, dd, cfg.dynamic_tests[0].t_change, traj.final_state[0])
+        assert R.decay_time_selected == pytest.approx(true_td, abs=0.05)
+
+
+def test_stiction_is_named():
+    cfg = draw_config(1, ["stiction"])
+    S, R = _identify(cfg, 1)
+    assert R.selected.effects == ("coulomb_friction", "stiction")
+    p = R.selected.params
+    assert p["stiction_force_N"] > p["coulomb_friction_N"] + 3 * R.selected.stderr["stiction_force_N_stderr"]
+    # with stiction the static records rest inside the band, not at its edges: the static
+    # slope and the half gap are biased (1.3 % and 2 % here); the issue's tolerances do not apply
+    assert S.plate_stiffness == pytest.approx(cfg.shoe.stiffness, rel=0.03)
+
+
+def test_paper_preset_discrepancy_and_gain():
+    cfg = preset("paper")
+    S, R = _identify(cfg, 0)
+    # what the paper measured: 2.1 Hz from 0.474/0.470/0.472 s, settling in 2.7 s
+    assert R.oscillation_frequency == pytest.approx(1 / 0.472, rel=0.002)
+    assert R.decay_time_measured == pytest.approx(2.7, abs=0.1)
+    # the published (viscous) model fitted to the record settles far later than measured ...
+    assert R.decay_time_baseline > 1.5 * R.decay_time_measured
+    # ... and dry friction is named as the cause, with the gain measured
+    assert "coulomb_friction" in R.selected.effects
+    assert R.baseline.rms / R.selected.rms > 100
+    assert abs(R.decay_time_selected - R.decay_time_measured) < 0.05
+    assert R.decrement["r2_linear_decay"] > R.decrement["r2_geometric_decay"]
+    assert "dry (Coulomb) friction" in R.diagnosis and "8.914 kg" in R.diagnosis
+    assert R.selected.shoe.equivalent_mass == pytest.approx(1.471, rel=0.002)  # not the weighed 8.914 kg
+
+
+def test_static_identification_closed_form():
+    # loading and unloading at exactly the band edges: F0, k and Fc come back exactly
+    from shoerig.shoegear import Lever
+    k, F0, Fc = 260.0, 120.0, 0.4
+    pts = []
+    for P in (110.0, 125.0, 130.0, 135.0, 140.0):
+        for s, name in ((1, "loading"), (-1, "unloading")):
+            dd = max(0.0, (P - s * Fc - F0) / k)
+            pts.append(StaticPoint(P, name, -dd, 1e-6, 20))
+    S = identify_static(pts, Lever())
+    assert S.plate_stiffness == pytest.approx(k, rel=1e-9)
+    assert S.threshold_force == pytest.approx(F0, rel=1e-9)
+    assert S.friction_force == pytest.approx(Fc, rel=1e-9)
+    assert not S.cubic_supported
+    assert S.spring_stiffness == pytest.approx(k * (428 / 65) ** 2, rel=1e-9)
+    row = next(r for r in S.table if r["load_N"] == 130.0)
+    assert row["measured_mm"] == pytest.approx(10 / k * 1e3, rel=1e-9)  # mean of the two edges
+
+
+def test_oscillation_frequency_from_crossings():
+    t = np.arange(0, 4, 0.01)
+    f = 2.1
+    d = 0.03 * np.exp(-0.3 * t) * np.cos(2 * np.pi * f * t)
+    fo, periods = oscillation_frequency(t, d, 0.0)
+    assert len(periods) == 3
+    # damped frequency, crossings interpolated linearly between 10 ms frames
+    assert fo == pytest.approx(math.sqrt((2 * np.pi * f) ** 2 - 0.3**2) / (2 * np.pi), rel=1e-3)
