@@ -138,23 +138,52 @@ def cmd_identify(args) -> int:
 
 
 def cmd_demo(args) -> int:
+    import textwrap
+
+    from .campaign import load_campaign
+    from .io import atomic_dir, write_json, write_track_csv
+    from .pipeline import identify_campaign
     from .rig.virtual import make_campaign, preset
+    from .vision.calibration import calibration_to_json
 
     out = Path(args.out)
-    camp = out / "campaign"
+    camp_dir = out / "campaign"
     t0 = time.perf_counter()
-    print(f"shoerig {__version__} demo: the 'paper' virtual campaign -> {camp}")
-    truth = make_campaign(preset("paper", args.seed), camp, overwrite=True, progress=not args.quiet)
-    dt = time.perf_counter() - t0
+    print(f"shoerig {__version__} demo: the 'paper' virtual campaign -> {camp_dir}")
+    truth = make_campaign(preset("paper", args.seed), camp_dir, overwrite=True, progress=not args.quiet)
     sg = truth["shoegear"]
-    dyn = truth["dynamic"][0]
-    print(f"  made in {dt:.1f} s: {len(truth['static'])} static records, dynamic '{dyn['name']}'")
-    print(f"  truth: plate stiffness {sg['plate_stiffness_N_per_m']:.1f} N/m "
-          f"(spring {sg['spring_stiffness_N_per_m']:.0f} N/m), threshold {sg['threshold_force_N']:.1f} N, "
-          f"dry friction {sg['friction_force_N']:.2f} N")
-    print(f"         natural frequency {dyn['natural_frequency_Hz']:.3f} Hz, decay below 1 mm "
-          f"{dyn['decay_time_s']:.2f} s (paper: 2.1 Hz, 2.7 s)")
-    print("still to come in the demo:")
+    tdyn = truth["dynamic"][0]
+    print(f"  made in {time.perf_counter() - t0:.1f} s: {len(truth['static'])} static records, dynamic "
+          f"'{tdyn['name']}' (truth in {camp_dir / 'truth.json'})")
+
+    t1 = time.perf_counter()
+    camp = load_campaign(camp_dir)
+    ident, tracks, cal = identify_campaign(camp, progress=not args.quiet)
+    with atomic_dir(out / "tracks", overwrite=True) as tmp:
+        for stem, tr in tracks.items():
+            write_track_csv(tmp / f"{stem}.csv", tr.to_pandas())
+    write_json(out / "camera.json", calibration_to_json(cal))
+    write_json(out / "identification.json", ident)
+    print(f"  calibrated, tracked {len(tracks)} videos and identified in {time.perf_counter() - t1:.1f} s "
+          f"-> {out / 'identification.json'}")
+    print(f"  camera: RMS reprojection {cal.rms_reprojection_px:.3f} px, {cal.mm_per_px:.4f} mm/px at the plate")
+    st = ident["static"]
+    print(f"  static:  plate stiffness {st['plate_stiffness_N_per_m']:.1f} N/m (truth {sg['plate_stiffness_N_per_m']:.1f}; "
+          f"spring {st['spring_stiffness_N_per_m']:.0f} N/m, paper 11300), threshold {st['threshold_force_N']:.2f} N "
+          f"(paper 120), friction {st['friction_force_N']:.3f} N (truth {sg['friction_force_N']:.3f})")
+    for row in st["table2"]:
+        print(f"           {row['load_N']:5.0f} N: measured {row['measured_mm']:6.2f} mm, linear model "
+              f"{row['model_mm']:6.2f} mm, difference {row['difference_mm']:+.2f} mm")
+    d = ident["dynamic"][0]
+    print(f"  dynamic: {d['oscillation_frequency_Hz']:.3f} Hz from periods "
+          f"{', '.join(f'{p:.4f}' for p in d['periods_s'])} s (paper 0.474, 0.470, 0.472 s); "
+          f"settles within 1 mm in {d['decay_time_measured_s']:.2f} s (paper 2.7 s, truth {tdyn['decay_time_s']:.2f} s)")
+    print(f"           baseline (linear viscous) predicts {d['baseline']['decay_time_s']:.2f} s; selected "
+          f"{', '.join(d['selected']['effects'])}: {d['decay_time_s']:.2f} s, residual "
+          f"{d['gain']['rms_residual_ratio']:.0f}x smaller")
+    for line in textwrap.wrap(d["diagnosis"], 100):
+        print(f"    {line}")
+    print(f"demo done in {time.perf_counter() - t0:.1f} s. Still to come:")
     for verb, what in COMING.items():
         print(f"  - shoerig {verb}: {what}")
     return 0

@@ -1,0 +1,127 @@
+"""Benchmark: identification accuracy and time (issue #4).
+
+Part 1, noise-free tracks: for each effect set and seed, the virtual rig's
+true plate positions plus 1 µm white noise (the tracker's error on the paper
+campaign is 0.9 µm RMS) are identified; the errors against truth and the
+identification time (tracking excluded) are tabulated.
+
+Part 2, the paper preset through the whole video pipeline (render, calibrate,
+track, identify): the published-model discrepancy and the gain.
+
+Run by hand:
+
+    python benchmarks/bench_identify.py [--seeds 1 2 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from shoerig.campaign import load_campaign
+from shoerig.identify.dynamic import identify_dynamic
+from shoerig.identify.static import StaticPoint, identify_static
+from shoerig.pipeline import calibrate_campaign, identify_tracks, track_video
+from shoerig.rig.virtual import draw_config, make_campaign, preset, simulate_dynamic, simulate_static
+from shoerig.shoegear import decay_time
+
+SETS = [("viscous_damping",), ("coulomb_friction",), ("viscous_damping", "coulomb_friction"),
+        ("coulomb_friction", "stiction"), ("viscous_damping", "quadratic_damping"),
+        ("viscous_damping", "cubic_stiffness"), ("coulomb_friction", "cubic_stiffness"),
+        ("viscous_damping", "end_stop")]
+
+
+def noise_free(seeds):
+    rows = []
+    for seed in seeds:
+        for eff in SETS:
+            cfg = draw_config(seed, eff)
+            rng = np.random.RandomState(seed)
+            pts = []
+            for st in cfg.static_tests:
+                _, _, d = simulate_static(cfg, st, np.arange(20) / cfg.fps)
+                y = -(d + rng.normal(0, 1e-6, d.shape))
+                pts.append(StaticPoint(st.load, st.direction, float(np.mean(y)), float(np.std(y)), 20))
+            test = cfg.dynamic_tests[0]
+            traj, _ = simulate_dynamic(cfg, test)
+            long, _ = simulate_dynamic(cfg, test, extra=60.0)
+            t = np.arange(int(test.duration * cfg.fps)) / cfg.fps
+            d = traj(t)[0] + rng.normal(0, 1e-6, t.shape)
+            t0 = time.perf_counter()
+            S = identify_static(pts, cfg.lever)
+            R = identify_dynamic(t, d, stiffness=S.plate_stiffness, threshold_force=S.threshold_force,
+                                 load_before=test.load_before, load_after=test.load_after,
+                                 cubic_stiffness=S.cubic_stiffness)
+            dt = time.perf_counter() - t0
+            s = cfg.shoe
+            fn = math.sqrt((s.stiffness + 3 * s.cubic_stiffness * R.rest_deflection**2) / s.equivalent_mass) / (2 * math.pi)
+            tt = np.arange(0, test.duration + 60, 1e-3)
+            td = decay_time(tt, long(tt)[0], test.t_change, long.final_state[0])
+            p = R.selected.params
+            row = {"seed": seed, "effects": "+".join(cfg.effects), "named": "+".join(R.selected.effects),
+                   "ok": tuple(R.selected.effects) == cfg.effects,
+                   "k_err_%": 100 * (S.plate_stiffness / s.stiffness - 1),
+                   "fn_err_%": 100 * (R.natural_frequency / fn - 1),
+                   "Fc_err_%": 100 * (p["coulomb_friction_N"] / s.coulomb_friction - 1) if "coulomb_friction_N" in p else None,
+                   "c_err_%": 100 * (p["viscous_damping_N_s_per_m"] / s.viscous_damping - 1)
+                   if "viscous_damping_N_s_per_m" in p else None,
+                   "decay_err_s": R.decay_time_selected - td if np.isfinite(td) else None,
+                   "seconds": dt}
+            rows.append(row)
+            print(json.dumps(row), flush=True)
+    return rows
+
+
+def paper_video():
+    cfg = preset("paper")
+    with tempfile.TemporaryDirectory() as tmp:
+        truth = make_campaign(cfg, Path(tmp) / "c", progress=False)
+        camp = load_campaign(Path(tmp) / "c")
+        cal = calibrate_campaign(camp)
+        maps = cal.plate_maps()
+        st = {r.index: track_video(r.video, cal, maps=maps) for r in camp.static}
+        dy = {r.name: track_video(r.video, cal, maps=maps) for r in camp.dynamic}
+        t0 = time.perf_counter()
+        ident = identify_tracks(camp, st, dy)
+        dt = time.perf_counter() - t0
+    d = ident["dynamic"][0]
+    out = {"identification_seconds_tracking_excluded": dt,
+           "truth": {"k": truth["shoegear"]["plate_stiffness_N_per_m"], "Fc": truth["shoegear"]["friction_force_N"],
+                     "c": truth["parameters"]["viscous_damping_N_s_per_m"],
+                     "fn": truth["dynamic"][0]["natural_frequency_Hz"], "decay": truth["dynamic"][0]["decay_time_s"],
+                     "m": truth["shoegear"]["equivalent_mass_kg"]},
+           "static": {k: ident["static"][k] for k in ("plate_stiffness_N_per_m", "spring_stiffness_N_per_m",
+                                                      "threshold_force_N", "friction_force_N")},
+           "table2": ident["static"]["table2"],
+           "dynamic": {k: d[k] for k in ("oscillation_frequency_Hz", "periods_s", "natural_frequency_Hz",
+                                         "decay_time_s", "decay_time_measured_s", "equivalent_mass_kg", "gain")},
+           "baseline": {k: d["baseline"][k] for k in ("rms_residual_mm", "decay_time_s")} |
+                       {"c": d["baseline"]["parameters"]["viscous_damping_N_s_per_m"]},
+           "selected": {"effects": d["selected"]["effects"], "rms_residual_mm": d["selected"]["rms_residual_mm"],
+                        "parameters": d["selected"]["parameters"]},
+           "published": d.get("published"), "diagnosis": d["diagnosis"]}
+    print(json.dumps(out, indent=1))
+    return out
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser()
+    p.add_argument("--seeds", type=int, nargs="*", default=[1, 2, 3])
+    p.add_argument("--out", default=None)
+    a = p.parse_args(argv)
+    rows = noise_free(a.seeds)
+    paper = paper_video()
+    if a.out:
+        Path(a.out).write_text(json.dumps({"noise_free": rows, "paper_video": paper}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
