@@ -94,6 +94,7 @@ class FitResult:
     n_params: int
     residual: np.ndarray = field(repr=False, default=None)
     ljung_box_p: float = 1.0
+    impacts: int = 0
 
 
 @dataclass
@@ -366,8 +367,10 @@ def fit_candidate(effects, t, d, base, init, load_after, d_start, noise) -> FitR
             return np.full(d.shape, 1.0)
 
     scale = np.maximum(np.abs(x0), 1e-3)
-    sol = least_squares(resid, x0, bounds=(lo, hi), x_scale=scale, diff_step=1e-5, max_nfev=400,
-                        xtol=1e-10, ftol=1e-12)
+    # a flat direction (a friction term a record does not show) would otherwise
+    # keep the optimiser crawling: converged fits need 10–20 iterations
+    sol = least_squares(resid, x0, bounds=(lo, hi), x_scale=scale, diff_step=1e-5, max_nfev=80,
+                        xtol=1e-9, ftol=1e-9)
     r = sol.fun
     n = r.size
     rss = float(r @ r)
@@ -390,10 +393,14 @@ def fit_candidate(effects, t, d, base, init, load_after, d_start, noise) -> FitR
             v = shoe.breakaway_force
         params[name] = float(v)
         stderr[name + "_stderr"] = float(se[3 + i])
+    impacts = 0
     if "end_stop" in effects:
         params["stop_deflection_mm"] = shoe.stop_deflection * 1e3
+        traj = simulate(shoe, LoadProtocol.constant(load_after), float(t[-1]), d0=d_start, t0=tc, rtol=1e-7,
+                        atol=1e-11)
+        impacts = sum(1 for ev in traj.events if ev[1] == "impact")
     return FitResult(effects, shoe, float(tc), d_start, params, stderr, math.sqrt(rss / n), bic, p, -r,
-                     _ljung_box(-r))
+                     _ljung_box(-r), impacts)
 
 
 #: candidate damping laws; each is fitted when the record can show it, and
@@ -434,7 +441,7 @@ def _starts(effects, init, dec, k):
 def _param_significant(fit: FitResult, e) -> bool:
     """The effect's parameter is at least three standard errors from zero."""
     if e == "end_stop":
-        return True  # a restitution of 0 is a real stop
+        return fit.impacts > 0  # any restitution, even 0, is a real stop, if the model meets it
     name = _PARAMS[e][0]
     v = fit.params[name]
     se = fit.stderr.get(name + "_stderr", np.nan)
@@ -558,8 +565,22 @@ def identify_dynamic(t, d, *, stiffness, threshold_force, load_before, load_afte
     # amplitude-dependent frequency)
     if may_cubic:
         fits.sort(key=lambda f: f.bic)
-        f = _refit(fits[0], _ordered(fits[0].effects + ("cubic_stiffness",)), t, d, base, init,
-                   load_after, d_start, noise)
+        eff3 = _ordered(fits[0].effects + ("cubic_stiffness",))
+        f = _refit(fits[0], eff3, t, d, base, init, load_after, d_start, noise)
+        # second start: the measured frequency is the tangent stiffness's, k + 3 k3 d², at the rest
+        d_rest0 = float(np.median(d[t >= t[-1] - 0.5]))
+        kt = stiffness + 3 * cubic_stiffness * d_rest0**2
+        if kt > 0:
+            start = dict(init, w=w0 * math.sqrt(stiffness / kt))
+            for e in fits[0].effects:
+                v = fits[0].params[_PARAMS[e][0]]
+                start[e] = v - fits[0].params.get("coulomb_friction_N", 0.0) if e == "stiction" else v
+            try:
+                g = fit_candidate(eff3, t, d, base, start, load_after, d_start, noise)
+                if f is None or g.bic < f.bic:
+                    f = g
+            except (ValueError, RuntimeError):
+                pass
         if f is not None:
             fits.append(f)
             for e in f.effects:
