@@ -30,7 +30,6 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -38,7 +37,7 @@ import numpy as np
 
 from shoerig.campaign import load_campaign
 from shoerig.io import FrameSource
-from shoerig.pipeline import calibrate_campaign, pixel_maps, track_video
+from shoerig.pipeline import calibrate_campaign, track_video
 from shoerig.rig.render import Imaging
 from shoerig.rig.virtual import DEFAULT_CAMERA, DynamicTest, make_campaign, preset
 from shoerig.vision.camera import CameraModel

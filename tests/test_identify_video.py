@@ -8,10 +8,8 @@ calibration a scale error below 0.01 %.
 
 import math
 
-import numpy as np
 import pytest
 
-from shoerig.campaign import load_campaign
 from shoerig.cli import main
 from shoerig.rig.virtual import DynamicTest, draw_config, make_campaign
 

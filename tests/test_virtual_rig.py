@@ -11,8 +11,7 @@ import pytest
 from shoerig.campaign import load_campaign
 from shoerig.cli import main
 from shoerig.errors import ShoerigInputError
-from shoerig.rig.render import MARKER_VALUE, PLATE_VALUE
-from shoerig.rig.virtual import (DynamicTest, StaticTest, draw_config, make_campaign, preset,
+from shoerig.rig.virtual import (DynamicTest, StaticTest, draw_config, preset,
                                  simulate_dynamic, simulate_static)
 from shoerig.shoegear import decay_time, rest_deflection
 from shoerig.vision.camera import pose_look_at, project_plane_points

@@ -18,7 +18,7 @@ from pathlib import Path
 from .errors import CampaignError
 
 __all__ = ["Board", "CameraSpec", "RigSpec", "StaticRecord", "DynamicRecord", "Campaign",
-           "load_campaign", "campaign_to_dict", "DIRECTIONS"]
+           "load_campaign", "DIRECTIONS"]
 
 DIRECTIONS = ("loading", "unloading")
 
@@ -276,30 +276,3 @@ def _records(c: _Ctx, data, key):
     if not isinstance(v, list):
         c.fail(key, f"expected an array of tables [[{key}]], got {type(v).__name__}")
     return v
-
-
-def campaign_to_dict(camp: Campaign) -> dict:
-    """The campaign as CONTRACT §1 TOML data, paths relative to its folder."""
-    rel = lambda p: os.path.relpath(p, camp.folder).replace(os.sep, "/")  # noqa: E731
-    cam = {
-        "calibration_images": [rel(p) for p in camp.camera.calibration_images],
-        "plane_image": rel(camp.camera.plane_image),
-        "board": {"inner_corners": list(camp.camera.board.inner_corners),
-                  "square_mm": camp.camera.board.square * 1e3},
-    }
-    if camp.camera.marker_roi_px:
-        cam["marker_roi_px"] = list(camp.camera.marker_roi_px)
-    rig = {"pivot_to_plate_mm": camp.rig.pivot_to_plate * 1e3,
-           "pivot_to_spring_mm": camp.rig.pivot_to_spring * 1e3}
-    if camp.rig.moving_mass is not None:
-        rig["moving_mass_kg"] = camp.rig.moving_mass
-    out = {"campaign": {"name": camp.name}, "rig": rig, "camera": cam, "static": [], "dynamic": []}
-    for s in camp.static:
-        out["static"].append({"load_N": s.load, "direction": s.direction, "video": rel(s.video)})
-    for d in camp.dynamic:
-        rec = {"name": d.name, "video": rel(d.video), "load_before_N": d.load_before,
-               "load_after_N": d.load_after}
-        if d.timestamps:
-            rec["timestamps"] = rel(d.timestamps)
-        out["dynamic"].append(rec)
-    return out

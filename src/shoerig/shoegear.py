@@ -301,7 +301,6 @@ class LoadProtocol:
     def segments(self, t0: float, t1: float):
         """Yield ``(ta, tb, pa, pb)``: linear pieces covering ``[t0, t1]``."""
         t = list(map(float, self.times))
-        p = list(map(float, self.loads))
         knots = [t0] + [x for x in t if t0 < x < t1] + [t1]
         knots = sorted(set(knots))
         for ta, tb in zip(knots[:-1], knots[1:]):
@@ -311,11 +310,10 @@ class LoadProtocol:
         """True if the load has no ramp within ``[t0, t1]`` (steps only)."""
         return all(abs(pb - pa) <= 1e-12 * max(1.0, abs(pa)) for _, _, pa, pb in self.segments(t0, t1))
 
-    def value_after(self, t: float) -> float:
-        """Load just after ``t`` (right limit) [N]."""
+    def _value(self, t: float, side: str) -> float:
         ts = np.asarray(self.times, float)
         ps = np.asarray(self.loads, float)
-        i = int(np.searchsorted(ts, t, side="right"))  # first knot > t
+        i = int(np.searchsorted(ts, t, side=side))  # right: first knot > t; left: first knot >= t
         if i == 0:
             return float(ps[0])
         if i == len(ts):
@@ -323,17 +321,13 @@ class LoadProtocol:
         ta, tb, pa, pb = ts[i - 1], ts[i], ps[i - 1], ps[i]
         return float(pa + (pb - pa) * (t - ta) / (tb - ta))
 
+    def value_after(self, t: float) -> float:
+        """Load just after ``t`` (right limit) [N]."""
+        return self._value(t, "right")
+
     def value_before(self, t: float) -> float:
         """Load just before ``t`` (left limit) [N]."""
-        ts = np.asarray(self.times, float)
-        ps = np.asarray(self.loads, float)
-        i = int(np.searchsorted(ts, t, side="left"))  # first knot >= t
-        if i == 0:
-            return float(ps[0])
-        if i == len(ts):
-            return float(ps[-1])
-        ta, tb, pa, pb = ts[i - 1], ts[i], ps[i - 1], ps[i]
-        return float(pa + (pb - pa) * (t - ta) / (tb - ta))
+        return self._value(t, "left")
 
     def __call__(self, t):
         """Load at times ``t`` [s] (right-continuous) [N]."""
@@ -449,7 +443,6 @@ def simulate(shoe: Shoegear, load: LoadProtocol, t_end: float, *, d0: float | No
     v = float(v0)
     t = float(t0)
     m = shoe.equivalent_mass
-    fc = shoe.coulomb_friction
     fb = shoe.breakaway_force
     traj = Trajectory(t_end=float(t_end))
 

@@ -30,9 +30,10 @@ up (CONTRACT §1's vertical).
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from .. import __version__
@@ -40,7 +41,7 @@ from ..errors import ParameterError, ShoerigInputError
 from ..io import VideoSink, atomic_dir, to_jsonable, write_image, write_json, write_timestamps, write_toml
 from ..shoegear import (EFFECTS, Lever, LoadProtocol, Shoegear, decay_time, natural_frequency,
                         rest_deflection, simulate)
-from ..vision.camera import CameraModel, pose_look_at, project_plane_points
+from ..vision.camera import CameraModel, plane_pixel_grid, pose_look_at, project_plane_points
 from .render import Imaging, PlateRenderer, SceneGeometry, board_reflectance, render_board_image, sensor
 
 __all__ = ["StaticTest", "DynamicTest", "RigConfig", "PRESETS", "preset", "draw_config",
@@ -497,10 +498,8 @@ def make_campaign(cfg: RigConfig, out_dir, *, overwrite: bool = False, progress:
             cal_rel.append(rel)
             bar.update()
         # board lying in the plate plane, grid centred on the plane origin
-        import cv2
         R, _ = cv2.Rodrigues(rvec)
         tvec_board = R @ np.array([origin[0], origin[1], 0.0]) + tvec
-        from ..vision.camera import plane_pixel_grid
         S = renderer.S
         Xb, Yb = plane_pixel_grid(cfg.camera, rvec, tvec_board, supersample=S)
         val = board_reflectance(Xb, Yb, cfg.inner_corners, cfg.square, renderer.fp, renderer.bg_samples)
