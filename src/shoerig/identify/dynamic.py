@@ -45,6 +45,9 @@ __all__ = ["FitResult", "DynamicResult", "locate_change", "oscillation_frequency
 
 #: ΔBIC by which a richer model must win to be preferred
 BIC_MARGIN = 10.0
+#: a damping mechanism that dissipates less than this share of the record's
+#: energy is not reported as present, however small its standard error
+MIN_ENERGY_SHARE = 0.01
 
 # effect -> (contract parameter name, SI->output scale, lower, upper)
 _PARAMS = {
@@ -95,6 +98,7 @@ class FitResult:
     residual: np.ndarray = field(repr=False, default=None)
     ljung_box_p: float = 1.0
     impacts: int = 0
+    energy_share: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -393,14 +397,22 @@ def fit_candidate(effects, t, d, base, init, load_after, d_start, noise) -> FitR
             v = shoe.breakaway_force
         params[name] = float(v)
         stderr[name + "_stderr"] = float(se[3 + i])
-    impacts = 0
+    # what the fitted model does over the record: stop impacts, and the share of
+    # the dissipated energy that each damping mechanism takes
+    traj = simulate(shoe, LoadProtocol.constant(load_after), float(t[-1]), d0=d_start, t0=tc, rtol=1e-7,
+                    atol=1e-11)
+    impacts = sum(1 for ev in traj.events if ev[1] == "impact")
     if "end_stop" in effects:
         params["stop_deflection_mm"] = shoe.stop_deflection * 1e3
-        traj = simulate(shoe, LoadProtocol.constant(load_after), float(t[-1]), d0=d_start, t0=tc, rtol=1e-7,
-                        atol=1e-11)
-        impacts = sum(1 for ev in traj.events if ev[1] == "impact")
+    tt = np.linspace(tc, float(t[-1]), 20001)
+    vv = np.abs(traj(tt)[1])
+    power = {"viscous_damping": shoe.viscous_damping * vv**2, "coulomb_friction": shoe.coulomb_friction * vv,
+             "quadratic_damping": shoe.quadratic_damping * vv**3}
+    work = {e: float(np.trapezoid(pw, tt)) for e, pw in power.items() if e in effects}
+    total = sum(work.values())
+    share = {e: (w / total if total > 0 else 0.0) for e, w in work.items()}
     return FitResult(effects, shoe, float(tc), d_start, params, stderr, math.sqrt(rss / n), bic, p, -r,
-                     _ljung_box(-r), impacts)
+                     _ljung_box(-r), impacts, share)
 
 
 #: candidate damping laws; each is fitted when the record can show it, and
@@ -442,6 +454,8 @@ def _param_significant(fit: FitResult, e) -> bool:
     """The effect's parameter is at least three standard errors from zero."""
     if e == "end_stop":
         return fit.impacts > 0  # any restitution, even 0, is a real stop, if the model meets it
+    if fit.energy_share.get(e, 1.0) < MIN_ENERGY_SHARE:
+        return False  # statistically there, physically nothing
     name = _PARAMS[e][0]
     v = fit.params[name]
     se = fit.stderr.get(name + "_stderr", np.nan)
@@ -453,6 +467,21 @@ def _param_significant(fit: FitResult, e) -> bool:
 def _significant(fit: FitResult) -> bool:
     """Every effect's parameter is at least three standard errors from zero."""
     return all(_param_significant(fit, e) for e in fit.effects)
+
+
+def _refit_job(args):
+    return _refit(*args)
+
+
+def _map(func, jobs, workers):
+    """Map over independent fits, on ``workers`` local processes when more than one."""
+    if workers <= 1 or len(jobs) <= 1:
+        return [func(j) for j in jobs]
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=mp.get_context("fork")) as ex:
+        return list(ex.map(func, jobs))
 
 
 def _refit(prev: FitResult, effects, t, d, base, init, load_after, d_start, noise):
@@ -480,7 +509,8 @@ def _dense_decay(shoe, tc, d_start, load_after, t_end):
 
 
 def identify_dynamic(t, d, *, stiffness, threshold_force, load_before, load_after, cubic_stiffness=0.0,
-                     weighed_mass=None, static_friction=None, candidates=CANDIDATES) -> DynamicResult:
+                     weighed_mass=None, static_friction=None, candidates=CANDIDATES,
+                     workers: int | None = None) -> DynamicResult:
     """Identify a free-vibration record (module docstring).
 
     Parameters
@@ -499,7 +529,12 @@ def identify_dynamic(t, d, *, stiffness, threshold_force, load_before, load_afte
         Friction from the static records [N], for the diagnosis.
     candidates : sequence of tuple
         Effect sets to try.
+    workers : int, optional
+        Local processes for independent fits (default: up to 2 of the CPUs).
     """
+    if workers is None:
+        import os
+        workers = min(2, os.cpu_count() or 1)
     t = np.asarray(t, float)
     d = np.asarray(d, float)
     ok = np.isfinite(t) & np.isfinite(d)
@@ -560,9 +595,9 @@ def identify_dynamic(t, d, *, stiffness, threshold_force, load_before, load_afte
     # stage 1: the damping laws, most on the fast exact (closed-form) path
     fits = [f for f in map(fit_best, [e for e in sets if "cubic_stiffness" not in e]) if f is not None]
     # stage 2: a cubic spring added to the best law (numerically integrated),
-    # started from that law's solution; then each effect that the cubic term
-    # makes insignificant is tried without (a dry-friction term can mimic an
-    # amplitude-dependent frequency)
+    # started from that law's solution; then each of the law's effects is
+    # tried without (a dry-friction term can mimic an amplitude-dependent
+    # frequency, and a tiny viscous term pass as significant on clean data)
     if may_cubic:
         fits.sort(key=lambda f: f.bic)
         eff3 = _ordered(fits[0].effects + ("cubic_stiffness",))
@@ -581,16 +616,27 @@ def identify_dynamic(t, d, *, stiffness, threshold_force, load_before, load_afte
                     f = g
             except (ValueError, RuntimeError):
                 pass
-        if f is not None:
-            fits.append(f)
-            for e in f.effects:
-                if e == "cubic_stiffness" or _param_significant(f, e):
-                    continue
-                g = _refit(f, tuple(x for x in f.effects if x != e and not (e == "coulomb_friction"
-                                                                         and x == "stiction")),
-                           t, d, base, init, load_after, d_start, noise)
-                if g is not None:
-                    fits.append(g)
+        # greedy backward elimination from the cubic model: drop each other
+        # effect in turn, keep the best reduced fit, repeat (at most 3 levels)
+        current = f
+        for _ in range(3):
+            if current is None:
+                break
+            fits.append(current)
+            subsets = [tuple(x for x in current.effects if x != e and not (e == "coulomb_friction"
+                                                                          and x == "stiction"))
+                       for e in current.effects if e != "cubic_stiffness"]
+            jobs = [(current, eff, t, d, base, init, load_after, d_start, noise) for eff in subsets]
+            reduced = [g for g in _map(_refit_job, jobs, workers) if g is not None]
+            fits.extend(reduced)
+            if not reduced:
+                break
+            best_red = min(reduced, key=lambda g: g.bic)
+            if best_red.bic > current.bic + BIC_MARGIN:
+                break
+            current = best_red if len(best_red.effects) > 1 else None
+            if current is not None:
+                fits.pop()  # it is appended again at the top of the loop
     baseline = next(f for f in fits if f.effects == ("viscous_damping",))
     by_effects = {f.effects: f for f in fits}
     admissible = [f for f in fits if f.effects == ("viscous_damping",) or _significant(f)]
