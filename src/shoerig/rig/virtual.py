@@ -531,7 +531,9 @@ def make_campaign(cfg: RigConfig, out_dir, *, overwrite: bool = False, progress:
         truth_dyn = []
         dyn_rows = []
         for test in cfg.dynamic_tests:
-            traj, d_start = simulate_dynamic(cfg, test)
+            # one simulation, on past the record's end: the frames use its start,
+            # the truth its final rest (a record may end before the plate settles)
+            traj, d_start = simulate_dynamic(cfg, test, extra=60.0)
             n_nom = int(round(test.duration * cfg.fps))
             t_nom = np.arange(n_nom) / cfg.fps
             keep = np.ones(n_nom, bool)
@@ -562,11 +564,9 @@ def make_campaign(cfg: RigConfig, out_dir, *, overwrite: bool = False, progress:
                 row["timestamps"] = ts_rel
             dyn_rows.append(row)
             # dense truth for derived quantities, on until the plate has settled
-            # (a record may end before it does: CONTRACT §3 measures to the final rest)
-            long, _ = simulate_dynamic(cfg, test, extra=60.0)
             tt = np.arange(0.0, test.duration + 60.0, 2e-4)
-            dd, _ = long(tt)
-            d_final = long.final_state[0]
+            dd, _ = traj(tt)
+            d_final = traj.final_state[0]
             d_frames, _ = traj(t_kept)
             x, y = to_plane_mm(d_frames)
             xm, ym = [], []
@@ -580,12 +580,12 @@ def make_campaign(cfg: RigConfig, out_dir, *, overwrite: bool = False, progress:
                 "load_after_N": test.load_after, "load_change_time_s": test.t_change,
                 "initial_deflection_mm": d_start * 1e3,
                 "rest_deflection_mm": d_final * 1e3,
-                "settled": long.at_rest,
+                "settled": traj.at_rest,
                 "settled_within_record": bool(decay_time(tt, dd, test.t_change, d_final)
                                               < test.duration - test.t_change),
                 "decay_time_s": decay_time(tt, dd, test.t_change, d_final),
                 "natural_frequency_Hz": natural_frequency(cfg.shoe, d_final),
-                "impacts": sum(1 for e in traj.events if e[1] == "impact" and e[0] >= test.t_change),
+                "impacts": sum(1 for e in traj.events if e[1] == "impact" and test.t_change <= e[0] < test.duration),
                 "dropped_frames": int((~keep).sum()),
                 "frames": {"frame": np.arange(len(t_kept)), "time_s": t_kept, "deflection_mm": d_frames * 1e3,
                            "x_mm": x, "y_mm": y, "x_mm_exposure_mean": np.array(xm),
