@@ -160,4 +160,6 @@ def test_cli_writes_png_campaign(tmp_path, capsys, monkeypatch):
     assert "wrote" in capsys.readouterr().out
     frames = sorted((tmp_path / "c" / "videos" / "release").iterdir())
     assert len(frames) == 20
-    assert load_campaign(tmp_path / "c").dynamic[0].video.is_dir()
+    camp = load_campaign(tmp_path / "c")
+    assert camp.dynamic[0].video.is_dir()
+    assert camp.dynamic[0].timestamps is not None  # a folder of frames carries no frame rate

@@ -558,7 +558,7 @@ def make_campaign(cfg: RigConfig, out_dir, *, overwrite: bool = False, progress:
             bar.update(int((~keep).sum()))  # dropped frames count as done
             row = {"name": test.name, "video": rel, "load_before_N": test.load_before,
                    "load_after_N": test.load_after}
-            if not keep.all():
+            if not keep.all() or cfg.video_format == "png":  # a frame folder has no frame rate
                 ts_rel = f"videos/{test.name}_timestamps.csv"
                 write_timestamps(tmp / ts_rel, np.arange(len(t_kept)), t_kept)
                 row["timestamps"] = ts_rel
