@@ -28,22 +28,21 @@ def calibrate_campaign(camp: Campaign) -> Calibration:
                      image_names=names, plane_name=str(camp.camera.plane_image))
 
 
-def frame_times(source: FrameSource, timestamps=None, n=None):
-    """Time of each frame [s]: from a timestamps CSV, else from the file's frame rate.
+def frame_times(source: FrameSource, timestamps=None):
+    """Time of each frame [s] from a timestamps CSV; None when there is none.
 
-    Returns NaN times for a folder of frames without timestamps.
+    Without timestamps the times follow from the file's frame rate and the
+    frames actually decoded (:func:`track_video`); container frame counts
+    are only estimates for some formats.
     """
-    if timestamps is not None:
-        frames, times = read_timestamps(timestamps)
-        if np.any(frames != np.arange(len(frames))):
-            raise ShoerigInputError(f"{timestamps}: frame column must count 0, 1, 2, ... (one row per frame)")
-        if source.count is not None and len(frames) != source.count:
-            raise ShoerigInputError(f"{timestamps}: {len(frames)} rows but {source.path} has {source.count} frames")
-        return times
-    count = source.count if source.count is not None else n
-    if source.fps is None:
+    if timestamps is None:
         return None
-    return np.arange(count if count is not None else 0) / source.fps
+    frames, times = read_timestamps(timestamps)
+    if np.any(frames != np.arange(len(frames))):
+        raise ShoerigInputError(f"{timestamps}: frame column must count 0, 1, 2, ... (one row per frame)")
+    if source.count is not None and len(frames) != source.count:
+        raise ShoerigInputError(f"{timestamps}: {len(frames)} rows but {source.path} has {source.count} frames")
+    return times
 
 
 def pixel_maps(size):
@@ -95,10 +94,13 @@ def track_video(video, cal: Calibration | None, *, timestamps=None, roi=None, pr
         raise ShoerigInputError(f"{video}: {e}") from None
     finally:
         bar.close()
-    if times is None:
-        res.time = np.full(len(res.frame), np.nan)
-    elif len(times) != len(res.frame):
-        raise ShoerigInputError(f"{video}: decoded {len(res.frame)} frames but expected {len(times)}")
+    if times is not None:
+        if len(times) != len(res.frame):
+            raise ShoerigInputError(f"{video}: decoded {len(res.frame)} frames but {timestamps} has {len(times)}")
+    elif src.fps is not None:
+        res.time = res.frame / src.fps
+    else:
+        res.time = np.full(len(res.frame), np.nan)  # a folder of frames without timestamps
     return res
 
 

@@ -549,7 +549,7 @@ def track_frames(frames, plate_maps, *, times=None, roi=None, first_search=10, p
         raise LookupError(f"no '+' marker found in frames 0-{len(rows) - 1}")
     a = np.array(rows, dtype=float)
     n = len(a)
-    t = np.full(n, np.nan) if times is None else np.asarray(times, float)[:n]
-    if t.size < n:
-        raise LookupError(f"{n} frames but only {t.size} timestamps")
+    t = np.full(n, np.nan) if times is None else np.asarray(times, float)
+    if t.size != n:
+        raise LookupError(f"{n} frames decoded but {t.size} timestamps")
     return TrackResult(a[:, 0].astype(int), t, a[:, 1], a[:, 2], a[:, 3], a[:, 4], a[:, 5])
