@@ -484,13 +484,19 @@ def _map(func, jobs, workers):
         return list(ex.map(func, jobs))
 
 
-def _refit(prev: FitResult, effects, t, d, base, init, load_after, d_start, noise):
-    """Fit ``effects`` starting from a previous fit's solution."""
-    start = dict(init, w=math.sqrt(prev.shoe.stiffness / prev.shoe.equivalent_mass), tc=prev.t_change,
-                 dF=prev.shoe.threshold_force - base["F0"])
+def _start_from(prev: FitResult, init, **overrides):
+    """Starting values: ``init`` with a previous fit's effect parameters (stiction as Fs − Fc)."""
+    start = dict(init, **overrides)
     for e in prev.effects:
         v = prev.params[_PARAMS[e][0]]
         start[e] = v - prev.params.get("coulomb_friction_N", 0.0) if e == "stiction" else v
+    return start
+
+
+def _refit(prev: FitResult, effects, t, d, base, init, load_after, d_start, noise):
+    """Fit ``effects`` starting from a previous fit's solution."""
+    start = _start_from(prev, init, w=math.sqrt(prev.shoe.stiffness / prev.shoe.equivalent_mass),
+                        tc=prev.t_change, dF=prev.shoe.threshold_force - base["F0"])
     try:
         return fit_candidate(effects, t, d, base, start, load_after, d_start, noise)
     except (ValueError, RuntimeError):
@@ -606,10 +612,7 @@ def identify_dynamic(t, d, *, stiffness, threshold_force, load_before, load_afte
         d_rest0 = float(np.median(d[t >= t[-1] - 0.5]))
         kt = stiffness + 3 * cubic_stiffness * d_rest0**2
         if kt > 0:
-            start = dict(init, w=w0 * math.sqrt(stiffness / kt))
-            for e in fits[0].effects:
-                v = fits[0].params[_PARAMS[e][0]]
-                start[e] = v - fits[0].params.get("coulomb_friction_N", 0.0) if e == "stiction" else v
+            start = _start_from(fits[0], init, w=w0 * math.sqrt(stiffness / kt))
             try:
                 g = fit_candidate(eff3, t, d, base, start, load_after, d_start, noise)
                 if f is None or g.bic < f.bic:

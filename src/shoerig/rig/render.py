@@ -27,7 +27,8 @@ import numpy as np
 from ..shoegear import Lever
 from ..vision.camera import CameraModel, plane_pixel_grid, project_plane_points
 
-__all__ = ["SceneGeometry", "Imaging", "PlateRenderer", "render_board_image", "board_object_points"]
+__all__ = ["SceneGeometry", "Imaging", "PlateRenderer", "render_board_image", "board_object_points",
+           "downsample", "vignette", "sensor"]
 
 
 @dataclass(frozen=True)
@@ -203,6 +204,20 @@ def _moving_layer(X, Y, cx, cy, phi, geom: SceneGeometry, fp):
     return alpha, val
 
 
+def downsample(a, S):
+    """Average ``S × S`` sub-pixel samples into pixels: (H·S, W·S) -> (H, W)."""
+    h, w = a.shape[0] // S, a.shape[1] // S
+    return a.reshape(h, S, w, S).mean(axis=(1, 3))
+
+
+def vignette(size, amount):
+    """Relative brightness (H, W) falling by ``amount`` [-] toward the corners (quadratic in radius)."""
+    W, H = size
+    uu, vv = np.meshgrid(np.arange(W), np.arange(H))
+    r2 = ((uu - W / 2) ** 2 + (vv - H / 2) ** 2) / ((W / 2) ** 2 + (H / 2) ** 2)
+    return (1.0 - amount * r2).astype(np.float32)
+
+
 class PlateRenderer:
     """Renders the plate plane as the rig camera sees it.
 
@@ -235,16 +250,9 @@ class PlateRenderer:
         self.fp = float(np.median(dxc))
         rng = np.random.default_rng(seed)
         self.bg_samples = _background(self.X, self.Y, self.fp, rng).astype(np.float32)
-        self.bg = self._down(self.bg_samples)
-        uu, vv = np.meshgrid(np.arange(W), np.arange(H))
-        r2 = ((uu - W / 2) ** 2 + (vv - H / 2) ** 2) / ((W / 2) ** 2 + (H / 2) ** 2)
-        self.vignette = (1.0 - imaging.vignetting * r2).astype(np.float32)
+        self.bg = downsample(self.bg_samples, S)
+        self.vignette = vignette(cam.image_size, imaging.vignetting)
         self.mm_per_px = self.fp * S * 1e3
-
-    def _down(self, a):
-        S = self.S
-        h, w = a.shape[0] // S, a.shape[1] // S
-        return a.reshape(h, S, w, S).mean(axis=(1, 3))
 
     def plate_pose(self, deflection):
         """Plate centre [m] in the plane and arm rotation [rad] at deflection(s) [m]."""
@@ -319,7 +327,7 @@ class PlateRenderer:
             ao = _coverage(_sdf_box(Xs - 0.5 * (x0 + x1), Ys - 0.5 * (y0 + y1),
                                     0.5 * abs(x1 - x0), 0.5 * abs(y1 - y0)), self.fp)
             acc = ao * 0.08 + (1 - ao) * acc
-        img[v0:v1, u0:u1] = self._down(acc)
+        img[v0:v1, u0:u1] = downsample(acc, S)
         return img
 
     def frame(self, deflections, t_mid: float, rng, occluders=(), flicker_phase: float = 0.0):
@@ -440,9 +448,5 @@ def render_board_image(cam: CameraModel, rvec, tvec, inner_corners, square, imag
     if background is None:
         background = 0.35 + 0.08 * _value_noise(X.shape, rng, scales=(8, 32), weights=(0.5, 0.5))
     val = board_reflectance(X, Y, inner_corners, square, fp, background)
-    H, W = cam.image_size[1], cam.image_size[0]
-    L = val.reshape(H, S, W, S).mean(axis=(1, 3))
-    uu, vv = np.meshgrid(np.arange(W), np.arange(H))
-    r2 = ((uu - W / 2) ** 2 + (vv - H / 2) ** 2) / ((W / 2) ** 2 + (H / 2) ** 2)
-    L = L * (1.0 - imaging.vignetting * r2)
+    L = downsample(val, S) * vignette(cam.image_size, imaging.vignetting)
     return sensor(L.astype(np.float32), imaging, 0.0, rng)

@@ -42,7 +42,8 @@ from ..io import VideoSink, atomic_dir, to_jsonable, write_image, write_json, wr
 from ..shoegear import (EFFECTS, Lever, LoadProtocol, Shoegear, decay_time, natural_frequency,
                         rest_deflection, simulate)
 from ..vision.camera import CameraModel, plane_pixel_grid, pose_look_at, project_plane_points
-from .render import Imaging, PlateRenderer, SceneGeometry, board_reflectance, render_board_image, sensor
+from .render import (Imaging, PlateRenderer, SceneGeometry, board_reflectance, downsample, render_board_image,
+                     sensor)
 
 __all__ = ["StaticTest", "DynamicTest", "RigConfig", "PRESETS", "preset", "draw_config",
            "make_campaign", "static_protocol", "simulate_static", "simulate_dynamic"]
@@ -503,8 +504,7 @@ def make_campaign(cfg: RigConfig, out_dir, *, overwrite: bool = False, progress:
         S = renderer.S
         Xb, Yb = plane_pixel_grid(cfg.camera, rvec, tvec_board, supersample=S)
         val = board_reflectance(Xb, Yb, cfg.inner_corners, cfg.square, renderer.fp, renderer.bg_samples)
-        W, H = cfg.camera.image_size
-        L = val.reshape(H, S, W, S).mean(axis=(1, 3)) * renderer.vignette
+        L = downsample(val, S) * renderer.vignette
         write_image(tmp / "calibration/plane.png", sensor(L.astype(np.float32), cfg.imaging, 0.0, rng))
         bar.update()
 
