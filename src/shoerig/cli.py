@@ -18,7 +18,6 @@ from .errors import ShoerigInputError
 
 #: Verbs of CONTRACT §2 that later issues bring; ``demo`` says what is still to come.
 COMING = {
-    "simulate": "shoegear on the conductor rail, speed sweep (issue #5)",
     "run": "the whole chain with the HTML report (issue #6)",
 }
 
@@ -137,6 +136,47 @@ def cmd_identify(args) -> int:
     return 0
 
 
+def _scenario_with_shoe(path, identified, which):
+    from .io import read_json
+    from .sim.scenario import load_scenario, shoegear_from_identification
+
+    scn = load_scenario(path)
+    if identified:
+        ident = read_json(identified)
+        spec = shoegear_from_identification(ident, scn.shoe, which=which, source=str(identified))
+        scn = scn.with_shoe(spec, f"{identified} ({which} model)")
+    return scn
+
+
+def cmd_simulate(args) -> int:
+    from .pipeline import simulate_scenario
+
+    scn = _scenario_with_shoe(args.scenario, args.identified, args.model)
+    if args.workers is not None and args.workers < 1:
+        raise ShoerigInputError("--workers: at least 1")
+    res = simulate_scenario(scn, args.out, workers=args.workers, progress=not args.quiet)
+    out = Path(args.out)
+    print(f"wrote {out / 'sweep.csv'}, {out / 'simulation.json'} and {len(scn.run.speeds_kmh)} runs in "
+          f"{res['wall_time_s']:.1f} s ({res['simulated_time_s'] / res['wall_time_s']:.2f} s simulated per s)")
+    print(f"  shoe: {scn.shoe_source}; working deflection {res['working_deflection_mm']:.1f} mm")
+    import pandas as pd
+
+    df = pd.read_csv(out / "sweep.csv")
+    for _, r in df.iterrows():
+        print(f"  {r.speed_kmh:5.0f} km/h: contact force {r.contact_force_mean_N:6.1f} ± {r.contact_force_std_N:5.1f} N "
+              f"(min {r.contact_force_min_N:5.1f}, max {r.contact_force_max_N:5.1f}), {int(r.loss_of_contact_count)} "
+              f"loss(es) of contact, plate {r.plate_acceleration_max_m_s2:5.1f} m/s²  "
+              f"{'pass' if r.passes_criterion else 'FAIL'}")
+    rec = res["recommended_speed_kmh"]
+    if rec is None:
+        print(f"  no speed of the sweep passes: at {res['first_failing_speed_kmh']:g} km/h {res['failure']}")
+    else:
+        tail = (f"; at {res['first_failing_speed_kmh']:g} km/h {res['failure']}" if res["first_failing_speed_kmh"]
+                else " (every speed passes)")
+        print(f"  recommended speed: {rec:g} km/h{tail}")
+    return 0
+
+
 def cmd_demo(args) -> int:
     import textwrap
 
@@ -219,6 +259,16 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("--out", required=True, help="output folder")
     i.add_argument("--quiet", action="store_true", help="no progress bars")
     i.set_defaults(func=cmd_identify)
+
+    s = sub.add_parser("simulate", help="shoegear passing along the conductor rail, per speed -> sweep.csv")
+    s.add_argument("scenario", help="scenario TOML (CONTRACT §3), or a preset name: paper")
+    s.add_argument("--identified", default=None, help="identification.json whose shoegear replaces [shoegear]")
+    s.add_argument("--model", choices=("selected", "baseline"), default="selected",
+                   help="with --identified: the model the data asks for (default) or the published linear one")
+    s.add_argument("--out", required=True, help="output folder")
+    s.add_argument("--workers", type=int, default=None, help="parallel processes (default: one per core)")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.set_defaults(func=cmd_simulate)
 
     d = sub.add_parser("demo", help="make a virtual campaign and run the pipeline on it")
     d.add_argument("--out", default="reports/demo", help="output folder (default: reports/demo)")

@@ -16,7 +16,7 @@ from .io import FrameSource, read_image_gray, read_timestamps
 from .vision.calibration import Calibration, calibrate
 from .vision.track import TrackResult, track_frames
 
-__all__ = ["calibrate_campaign", "track_video", "frame_times", "pixel_maps"]
+__all__ = ["calibrate_campaign", "track_video", "frame_times", "pixel_maps", "simulate_scenario"]
 
 
 def calibrate_campaign(camp: Campaign) -> Calibration:
@@ -238,3 +238,51 @@ def identify_campaign(camp: Campaign, *, progress: bool = False):
         tracks[Path(rec.video).stem] = tr
     ident = identify_tracks(camp, static_tracks, dynamic_tracks)
     return ident, tracks, cal
+
+
+def simulate_scenario(scn, out, *, workers=None, progress: bool = False) -> dict:
+    """Run a scenario's speed sweep and write CONTRACT §3's outputs into ``out``.
+
+    ``runs/<speed>.csv`` and ``sweep.csv`` are written first, each atomically,
+    ``simulation.json`` (which names the verdict) last: a folder with a
+    ``simulation.json`` is complete.
+
+    Returns the ``simulation.json`` content.
+    """
+    import time
+
+    import pandas as pd
+
+    from .io import atomic_dir, atomic_path, write_json
+    from .sim.sweep import CRITERION, PAPER_SWEEP, SWEEP_COLUMNS, recommend_speed, run_sweep, run_table
+
+    out = Path(out)
+    t0 = time.perf_counter()
+    rows, runs = run_sweep(scn, workers=workers, progress=progress)
+    wall = time.perf_counter() - t0
+    out.mkdir(parents=True, exist_ok=True)
+    stale = out / "simulation.json"
+    if stale.exists():
+        stale.unlink()  # the old verdict must not sit beside new runs
+    with atomic_dir(out / "runs", overwrite=True) as tmp:
+        for speed, res in runs.items():
+            pd.DataFrame(run_table(res)).to_csv(tmp / f"{speed:g}.csv", index=False, float_format="%.9g")
+    df = pd.DataFrame(rows)
+    df = df[SWEEP_COLUMNS + [c for c in df.columns if c not in SWEEP_COLUMNS]]
+    with atomic_path(out / "sweep.csv") as tmp:
+        df.to_csv(tmp, index=False, float_format="%.9g")
+    verdict = recommend_speed(rows)
+    some = next(iter(runs.values()))
+    sim_time = sum(float(r.t[-1]) for r in runs.values())
+    result = {
+        "scenario": scn.to_dict(),
+        "criterion": CRITERION,
+        **verdict,
+        "working_deflection_mm": some.working_deflection * 1e3,
+        "flat_section_m": list(scn.rail.profile_model().flat_section()),
+        "wall_time_s": wall,
+        "simulated_time_s": sim_time,
+        "paper": PAPER_SWEEP,
+    }
+    write_json(out / "simulation.json", result)
+    return result

@@ -64,6 +64,8 @@ __all__ = [
     "tangent_stiffness",
     "rest_deflection",
     "natural_frequency",
+    "damping_force",
+    "stop_penalty",
     "simulate",
     "decay_time",
 ]
@@ -209,6 +211,8 @@ def spring_force(deflection, shoe: Shoegear):
     The paper's Eq. (3) restoring term ``(k/l^2)·μ`` plus the preload ``N``,
     with an optional cubic term.
     """
+    if type(deflection) is float:  # scalar fast path for time-stepping loops
+        return shoe.threshold_force + deflection * (shoe.stiffness + shoe.cubic_stiffness * deflection * deflection)
     d = np.asarray(deflection, float)
     return shoe.threshold_force + shoe.stiffness * d + shoe.cubic_stiffness * d**3
 
@@ -251,6 +255,39 @@ def rest_deflection(load: float, shoe: Shoegear, friction_side: float = 0.0) -> 
         if g(hi) < 0:
             raise ParameterError(f"no equilibrium: the softening spring never reaches {target:.1f} N")
     return float(brentq(g, d0, hi, xtol=1e-15, rtol=1e-14))
+
+
+def damping_force(velocity, shoe: Shoegear):
+    """Rate-dependent force ``c v + c2 v |v|`` [N] at a plate velocity [m/s].
+
+    Dry friction is not included: it is set-valued at rest, and each
+    integrator treats it exactly in its own way (events here, a
+    complementarity step in the rail simulator).
+    """
+    if type(velocity) is float:  # scalar fast path for time-stepping loops
+        return velocity * (shoe.viscous_damping + shoe.quadratic_damping * abs(velocity))
+    v = np.asarray(velocity, float)
+    return shoe.viscous_damping * v + shoe.quadratic_damping * v * np.abs(v)
+
+
+#: Stiffness of the cable stop [N/m] where a time-stepping integrator needs it
+#: as a penalty spring: stiff enough that the plate overshoots the stop by
+#: only F0 / k = 0.12 mm resting on it, soft enough to be resolved at 0.1 ms.
+STOP_STIFFNESS = 1.0e6
+
+
+def stop_penalty(shoe: Shoegear, stiffness: float = STOP_STIFFNESS):
+    """Spring and dashpot [N/m, N s/m] that make the cable stop a penalty contact.
+
+    The dashpot gives the impact the shoe's coefficient of restitution ``e``:
+    a linear spring–dashpot contact rebounds with
+    ``e = exp(-ζπ / sqrt(1 - ζ²))``, so
+    ``ζ = -ln e / sqrt(π² + ln² e)`` and ``c = 2 ζ sqrt(k m)``. ``e = 0`` is
+    taken as critically damped (ζ = 1).
+    """
+    e = shoe.restitution
+    zeta = 1.0 if e <= 0 else -math.log(e) / math.sqrt(math.pi**2 + math.log(e) ** 2)
+    return stiffness, 2.0 * zeta * math.sqrt(stiffness * shoe.equivalent_mass)
 
 
 def natural_frequency(shoe: Shoegear, deflection: float) -> float:

@@ -98,6 +98,12 @@ class ModalResult:
     shoe_displacement: np.ndarray
     system: ModalSystem
     speed: float
+    xi_acc: np.ndarray | None = None
+
+    def acceleration(self, x):
+        """Beam acceleration ∂²u/∂t² [m/s²] at a position x [m], for every step."""
+        i = np.arange(1, self.xi.shape[1] + 1)
+        return self.xi_acc @ np.sin(i * np.pi * x / self.system.span)
 
     def deflection(self, x):
         """Beam deflection u(x, t) [m] at a position x [m], for every step."""
@@ -163,4 +169,4 @@ def simulate_modal(system: ModalSystem, speed: float, *, modes: int = 3, steps: 
     mud = np.sum(a * vel + b * xi, axis=1)
     mudd = np.sum(a * acc + 2 * b * vel + bd * xi, axis=1)
     fc = N - ks * mu - c * mud - m * mudd
-    return ModalResult(t, xi, fc, mu, system, v)
+    return ModalResult(t, xi, fc, mu, system, v, acc)

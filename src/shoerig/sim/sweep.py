@@ -1,0 +1,278 @@
+"""Speed sweep: one pass per speed, contact statistics, and the speed-limit criterion (paper §8).
+
+:func:`run_pass` runs one speed of a :class:`~shoerig.sim.scenario.Scenario`
+(FEM, or the §2–4 modal model); :func:`pass_statistics` reduces a pass to a
+``sweep.csv`` row; :func:`recommend_speed` applies the criterion. The
+default criterion (EN 50367 style) judges the flat section between the end
+ramps: the shoe never loses contact there and ``F_mean - 3σ > 0``; the entry
+and exit ramps are reported separately and do not decide.
+
+Units: SI except where a name says ``_kmh``, ``_mm``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from concurrent.futures import ProcessPoolExecutor, as_completed
+
+import numpy as np
+
+from ..errors import ParameterError
+from ..shoegear import Shoegear
+from .fem import build_rail
+from .modal import ModalSystem, simulate_modal
+from .passage import PassResult, Profile, simulate_pass, working_deflection
+from .scenario import Scenario, ScenarioError
+
+__all__ = ["run_pass", "pass_statistics", "recommend_speed", "run_sweep", "CRITERION", "SWEEP_COLUMNS",
+           "run_table", "contact_region", "PAPER_SWEEP"]
+
+#: The columns of ``sweep.csv`` fixed by CONTRACT §3 (more follow them).
+SWEEP_COLUMNS = ["speed_kmh", "contact_force_mean_N", "contact_force_std_N", "contact_force_max_N",
+                 "contact_force_min_N", "loss_of_contact_count", "loss_of_contact_time_s",
+                 "plate_acceleration_max_m_s2", "rail_acceleration_max_m_s2"]
+
+CRITERION = {
+    "name": "flat_section_contact",
+    "text": ("on the flat section between the end ramps: no loss of contact, and mean contact force minus "
+             "three standard deviations above zero (EN 50367 style); the ramps are reported separately"),
+    "region": "flat section (profile rise zero)",
+    "sigma_factor": 3.0,
+}
+
+#: What the paper reports of its speed study (§8, Figs. 25–29; REFERENCE_VALUES.md).
+PAPER_SWEEP = {
+    "contact_force_mean_N": "about 134 N, rising with speed",
+    "contact_force_std_N": "grows sharply from 120 km/h, 117 N at 140 km/h",
+    "loss_of_contact_count": {"120": 1, "140": 9},
+    "plate_acceleration_max_m_s2": "approaches 200 m/s² at 140 km/h, about twice the 120 km/h value",
+    "rail_acceleration_max_m_s2": "at 140 km/h about twice that at 120 km/h",
+    "recommended_speed_kmh": 120,
+}
+
+#: Where the shoe at rest on a rigid rail would still press the surface: the
+#: rise leaves it at least this much deflection [m]; elsewhere (beyond the
+#: ramps' far ends) leaving the rail is not a loss of contact.
+_CONTACT_MARGIN = 2e-3
+
+
+def _mesh(scn: Scenario):
+    r = scn.rail
+    return build_rail(r.length, r.bending_stiffness, r.mass_per_length, r.supports, r.support_stiffness,
+                      element_length=scn.run.element_length)
+
+
+def run_pass(scn: Scenario, speed_kmh: float, *, solver: str = "sparse", shoe: Shoegear | None = None) -> PassResult:
+    """One pass at a speed [km/h]: FEM with penalty contact, or the modal model (``[run] method``)."""
+    v = float(speed_kmh) / 3.6
+    s = scn.shoe
+    shoe = shoe or (s.shoegear() if s.model == "lever" else None)
+    prof = scn.rail.profile_model()
+    if scn.run.method == "modal":
+        return _modal_pass(scn, v, shoe)
+    return simulate_pass(_mesh(scn), v, shoe=shoe, nominal_force=s.nominal_contact_force,
+                         constant_force=(s.model == "constant_force"), profile=prof,
+                         contact_stiffness=scn.run.contact_stiffness, time_step=scn.run.time_step,
+                         output_points=scn.run.output_points, rail_damping=scn.rail.rayleigh_damping,
+                         solver=solver)
+
+
+def _modal_pass(scn: Scenario, v: float, shoe: Shoegear | None) -> PassResult:
+    s = scn.shoe
+    if s.model == "constant_force":
+        mass, ks, c = 1e-9, 0.0, 0.0
+        dw = float("nan")
+    else:
+        if shoe.coulomb_friction or shoe.cubic_stiffness or shoe.quadratic_damping or shoe.stiction_force:
+            raise ScenarioError(f"{scn.source}: [run].method = 'modal' is the paper's linear model (spring, "
+                                "viscous damping, permanent contact); the shoe has friction or a nonlinear "
+                                "law: use method = 'fem'")
+        if np.any(scn.rail.profile_model().rise != 0) or scn.rail.irregularity:
+            raise ScenarioError(f"{scn.source}: [run].method = 'modal' has no profile or irregularity: "
+                                "use method = 'fem'")
+        mass, ks, c = shoe.equivalent_mass, shoe.stiffness, shoe.viscous_damping
+        dw = working_deflection(shoe, s.nominal_contact_force)
+    L = scn.rail.length
+    sysm = ModalSystem(scn.rail.mass_per_length, scn.rail.bending_stiffness, L, mass, ks, c, s.nominal_contact_force)
+    steps = max(10, int(math.ceil(L / v / scn.run.time_step)))
+    r = simulate_modal(sysm, v, modes=scn.run.modes, steps=steps)
+    pts = np.asarray(scn.run.output_points, float)
+    U = np.stack([r.deflection(x) for x in pts], axis=1) if pts.size else np.empty((len(r.t), 0))
+    A = np.stack([r.acceleration(x) for x in pts], axis=1) if pts.size else np.empty((len(r.t), 0))
+    mu = r.shoe_displacement
+    d = dw - mu
+    vel = np.gradient(d, r.t)
+    acc = np.gradient(vel, r.t)
+    xs = np.linspace(0, L, 97)
+    amax = np.abs(np.stack([r.acceleration(x) for x in xs], axis=1)).max(axis=1)
+    return PassResult(r.t, v * r.t, r.contact_force, d, vel, acc, U, A, amax, pts, v, float(r.t[1] - r.t[0]), dw)
+
+
+def contact_region(res: PassResult, profile: Profile):
+    """Masks (flat, entry ramp, exit ramp) of the samples where the shoe should touch the rail."""
+    xa, xb = profile.flat_section()
+    x = res.x
+    reach = np.isfinite(res.working_deflection)
+    expected = (res.working_deflection - profile(x) > _CONTACT_MARGIN) if reach else np.ones_like(x, bool)
+    flat = (x >= xa) & (x <= xb)
+    return flat & expected, (x < xa) & expected, (x > xb) & expected
+
+
+def _losses(f, mask, h):
+    """Loss-of-contact count and time [s] within a mask, after the first contact there."""
+    idx = np.flatnonzero(mask)
+    if idx.size == 0:
+        return 0, 0.0
+    on = f[idx] > 0
+    if not on.any():
+        return 1, float(idx.size * h)
+    first = int(np.argmax(on))
+    on = on[first:]
+    count = int(np.sum(on[:-1] & ~on[1:]))
+    return count, float(np.sum(~on) * h)
+
+
+def pass_statistics(res: PassResult, profile: Profile, speed_kmh: float, sigma_factor: float = 3.0) -> dict:
+    """One ``sweep.csv`` row: statistics on the flat section, the ramps separately."""
+    flat, entry, exit_ = contact_region(res, profile)
+    f = res.contact_force
+    h = res.time_step
+    if not flat.any():
+        raise ParameterError("the pass never reaches the flat section: check the profile")
+    ff = f[flat]
+    n_loss, t_loss = _losses(f, flat, h)
+    e_loss, _ = _losses(f, entry, h)
+    x_loss, _ = _losses(f, exit_, h)
+    rail_acc = np.abs(res.rail_acc[flat]).max() if res.rail_acc.shape[1] else np.abs(res.rail_acc_max[flat]).max()
+    mean, std = float(ff.mean()), float(ff.std())
+    row = {
+        "speed_kmh": float(speed_kmh),
+        "contact_force_mean_N": mean,
+        "contact_force_std_N": std,
+        "contact_force_max_N": float(ff.max()),
+        "contact_force_min_N": float(ff.min()),
+        "loss_of_contact_count": n_loss,
+        "loss_of_contact_time_s": t_loss,
+        "plate_acceleration_max_m_s2": float(np.abs(res.acceleration[flat]).max()),
+        "rail_acceleration_max_m_s2": float(rail_acc),
+        "contact_force_margin_N": mean - sigma_factor * std,
+        "entry_ramp_loss_of_contact_count": e_loss,
+        "entry_ramp_contact_force_max_N": float(f[entry].max()) if entry.any() else float("nan"),
+        "exit_ramp_loss_of_contact_count": x_loss,
+        "exit_ramp_contact_force_max_N": float(f[exit_].max()) if exit_.any() else float("nan"),
+        "pass_contact_force_max_N": float(f.max()),
+        "pass_plate_acceleration_max_m_s2": float(np.abs(res.acceleration).max()),
+        "rail_acceleration_max_all_nodes_m_s2": float(res.rail_acc_max[flat].max()),
+        "rail_displacement_max_mm": float(np.abs(res.rail_u).max() * 1e3) if res.rail_u.size else float("nan"),
+        "time_step_s": h,
+    }
+    row["passes_criterion"] = bool(n_loss == 0 and row["contact_force_margin_N"] > 0)
+    return row
+
+
+def recommend_speed(rows) -> dict:
+    """The criterion's verdict over a sweep.
+
+    Returns ``recommended_speed_kmh``: the highest speed of the sweep such
+    that it and every lower speed pass (None if the lowest fails);
+    ``first_failing_speed_kmh``; and ``limit_interpolated_kmh``, where the
+    margin ``F_mean - 3σ`` crosses zero by linear interpolation between the
+    last passing and the first failing speed (that speed itself when the
+    failure is a loss of contact, which cannot be interpolated).
+    """
+    rows = sorted(rows, key=lambda r: r["speed_kmh"])
+    rec, fail = None, None
+    for r in rows:
+        if r["passes_criterion"]:
+            rec = r["speed_kmh"]
+        else:
+            fail = r
+            break
+    interp = rec
+    if fail is not None and rec is not None:
+        prev = next(r for r in rows if r["speed_kmh"] == rec)
+        m0, m1 = prev["contact_force_margin_N"], fail["contact_force_margin_N"]
+        if fail["loss_of_contact_count"] == 0 and m1 <= 0 < m0:
+            interp = rec + (fail["speed_kmh"] - rec) * m0 / (m0 - m1)
+        else:
+            interp = rec if fail["loss_of_contact_count"] else fail["speed_kmh"]
+    elif fail is None and rows:
+        interp = rows[-1]["speed_kmh"]
+    reason = None
+    if fail is not None:
+        reason = (f"{fail['loss_of_contact_count']} loss(es) of contact on the flat section"
+                  if fail["loss_of_contact_count"] else
+                  f"mean - 3σ = {fail['contact_force_margin_N']:.1f} N <= 0")
+    return {"recommended_speed_kmh": rec,
+            "first_failing_speed_kmh": None if fail is None else fail["speed_kmh"],
+            "failure": reason,
+            "limit_interpolated_kmh": interp,
+            "all_pass": fail is None}
+
+
+def _job(args):
+    scn, speed, solver, shoe = args
+    res = run_pass(scn, speed, solver=solver, shoe=shoe)
+    return speed, res
+
+
+def run_sweep(scn: Scenario, *, workers: int | None = None, progress: bool = False, solver: str = "sparse",
+              shoe: Shoegear | None = None, keep_runs: bool = True):
+    """Run every speed of the scenario; speeds in parallel processes.
+
+    Parameters
+    ----------
+    workers : int
+        Processes (default: one per core, at most one per speed); 1 runs here.
+    keep_runs : bool
+        Return the passes' time histories (else only the rows).
+
+    Returns
+    -------
+    rows : list of dict
+        ``sweep.csv`` rows, by speed.
+    runs : dict
+        speed [km/h] -> :class:`PassResult` (empty unless ``keep_runs``).
+    """
+    speeds = list(scn.run.speeds_kmh)
+    workers = workers or min(len(speeds), os.cpu_count() or 1)
+    prof = scn.rail.profile_model()
+    jobs = [(scn, s, solver, shoe) for s in sorted(speeds, key=lambda s: -1.0 / s)]  # longest first
+    rows, runs = {}, {}
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=len(jobs), desc="speed sweep", unit="speed", leave=False)
+
+    def take(speed, res):
+        rows[speed] = pass_statistics(res, prof, speed)
+        if keep_runs:
+            runs[speed] = res
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix_str(f"{speed:g} km/h")
+
+    try:
+        if workers <= 1 or len(jobs) == 1:
+            for j in jobs:
+                take(*_job(j))
+        else:
+            with ProcessPoolExecutor(max_workers=workers) as ex:
+                futs = [ex.submit(_job, j) for j in jobs]
+                for fu in as_completed(futs):
+                    take(*fu.result())
+    finally:
+        if bar is not None:
+            bar.close()
+    return [rows[s] for s in sorted(rows)], {s: runs[s] for s in sorted(runs)}
+
+
+def run_table(res: PassResult) -> dict:
+    """Columns of ``runs/<speed>.csv`` (CONTRACT §3)."""
+    cols = {"time_s": res.t, "x_contact_m": res.x, "contact_force_N": res.contact_force,
+            "plate_deflection_mm": res.deflection * 1e3}
+    for j, x in enumerate(res.output_points):
+        cols[f"rail_u_{x:g}_mm"] = res.rail_u[:, j] * 1e3
+    cols["plate_acceleration_m_s2"] = res.acceleration
+    return cols

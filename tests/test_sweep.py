@@ -1,0 +1,162 @@
+"""Scenarios, the speed sweep, the criterion and `shoerig simulate` (CONTRACT §3)."""
+
+import json
+import math
+from dataclasses import replace
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from shoerig.cli import main
+from shoerig.sim.modal import TABLE1, simulate_modal
+from shoerig.sim.scenario import ScenarioError, load_scenario, scenario_from_dict, shoegear_from_identification
+from shoerig.sim.sweep import SWEEP_COLUMNS, pass_statistics, recommend_speed, run_pass, run_sweep
+
+
+def small_scenario(**run):
+    """A 9 m rail with 1:50 ramps, three speeds: seconds to sweep."""
+    d = {
+        "rail": {"length_m": 9.0, "mass_per_length_kg_per_m": 14.5, "bending_stiffness_N_m2": 7.67e5,
+                 "supports_m": [0.5, 3.0, 6.0, 8.5], "support_stiffness_N_per_m": 1.0e6,
+                 "profile": [[0.0, 60.0], [3.0, 0.0], [6.0, 0.0], [9.0, 60.0]]},
+        "shoegear": {"equivalent_mass_kg": 1.47, "plate_stiffness_N_per_m": 260.6, "threshold_force_N": 120.0,
+                     "viscous_damping_N_s_per_m": 2.73, "nominal_contact_force_N": 130.0},
+        "run": {"speeds_kmh": [20, 60, 160], "output_points_m": [1.75, 4.5], "time_step_s": 2e-4,
+                "element_length_m": 0.25, **run},
+    }
+    return d
+
+
+def write_scenario(path, d):
+    lines = []
+    for sec, tab in d.items():
+        lines.append(f"[{sec}]")
+        for k, v in tab.items():
+            lines.append(f"{k} = {json.dumps(v)}")
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_paper_preset_loads_and_states_its_assumptions():
+    scn = load_scenario("paper")
+    assert scn.rail.supports == (0.8, 4.4, 9.2, 14.0, 18.8, 22.4)
+    assert scn.rail.support_stiffness == 1.0e4 and scn.run.contact_stiffness == 5.0e4
+    assert scn.run.speeds_kmh == (40, 60, 80, 100, 120, 140, 160)
+    assert any("ASSUMPTION" in n and "ramp" in n for n in scn.notes)
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda d: d["rail"].update(colour="red"), "[rail].colour: unknown key"),
+    (lambda d: d["rail"].update(supports_m=[0.5, 3.0, 12.0]), "[rail].supports_m[2]: 12.0 m lies outside the rail"),
+    (lambda d: d["rail"].update(support_stiffness_N_per_m=-1.0), "[rail].support_stiffness_N_per_m: must be positive"),
+    (lambda d: d["shoegear"].update(plate_stiffness_N_per_m=-260.6), "[shoegear].plate_stiffness_N_per_m: must not be negative"),
+    (lambda d: d["rail"].update(bending_stiffness_N_m2="stiff"), "[rail].bending_stiffness_N_m2: expected a number"),
+    (lambda d: d["rail"].update(profile=[[0.0, 60.0], [5.0, 0.0]]), "[rail].profile: must cover the whole rail"),
+    (lambda d: d["run"].update(speeds_kmh=[40, -60]), "[run].speeds_kmh: expected one or more positive speeds"),
+    (lambda d: d["run"].update(method="magic"), "[run].method: expected 'fem' or 'modal'"),
+    (lambda d: d["run"].update(method="modal"), "[run].method: 'modal' is the §2–4 model of one simply supported span"),
+    (lambda d: d["shoegear"].update(nominal_contact_force_N=110.0), "does not exceed the threshold"),
+    (lambda d: d["run"].update(output_points_m=[20.0]), "[run].output_points_m[0]: 20.0 m lies outside"),
+])
+def test_bad_scenarios_are_refused_with_a_clear_message(change, message, tmp_path, capsys):
+    d = small_scenario()
+    change(d)
+    with pytest.raises(ScenarioError) as e:
+        scenario_from_dict(d, "s.toml")
+    assert message in str(e.value)
+    # and the command line says it in one line, exit status 2
+    path = write_scenario(tmp_path / "s.toml", d)
+    assert main(["simulate", str(path), "--out", str(tmp_path / "out"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_modal_method_runs_the_papers_model():
+    d = {"rail": {"length_m": 4.8, "mass_per_length_kg_per_m": 14.5, "bending_stiffness_N_m2": 7.67e5,
+                  "supports_m": [0.0, 4.8], "support_stiffness_N_per_m": math.inf},
+         "shoegear": {"equivalent_mass_kg": 4.0, "plate_stiffness_N_per_m": 164 / 0.454**2,
+                      "threshold_force_N": 100.0, "nominal_contact_force_N": 130.0},
+         "run": {"speeds_kmh": [172.8], "method": "modal", "modes": 3, "time_step_s": 1e-4,
+                 "output_points_m": [2.4]}}
+    scn = scenario_from_dict(d)
+    r = run_pass(scn, 172.8)
+    direct = simulate_modal(TABLE1, 48.0, modes=3, steps=1000)
+    # 172.8 km/h = 48 m/s: 0.1 s in 1000 steps of 1e-4 s, the same computation as the paper's §4
+    assert np.allclose(r.contact_force, direct.contact_force, atol=1e-9)
+    assert np.allclose(r.rail_u[:, 0], direct.deflection(2.4), atol=1e-15)
+
+
+def test_recommend_speed_applies_the_criterion():
+    def row(v, mean, std, loss):
+        return {"speed_kmh": v, "contact_force_margin_N": mean - 3 * std, "loss_of_contact_count": loss,
+                "passes_criterion": loss == 0 and mean - 3 * std > 0}
+
+    rows = [row(40, 130, 10, 0), row(80, 130, 30, 0), row(120, 130, 50, 0), row(160, 130, 60, 3)]
+    r = recommend_speed(rows)
+    assert r["recommended_speed_kmh"] == 80 and r["first_failing_speed_kmh"] == 120
+    # margin 40 N at 80 km/h, -20 N at 120 km/h: zero at 80 + 40·40/60
+    assert r["limit_interpolated_kmh"] == pytest.approx(80 + 40 * 40 / 60)
+    # a higher speed that passes again does not lift the limit
+    assert recommend_speed([row(40, 130, 50, 0), row(80, 130, 10, 0)])["recommended_speed_kmh"] is None
+    assert recommend_speed([row(40, 130, 10, 0), row(80, 130, 10, 1)])["limit_interpolated_kmh"] == 40
+    assert recommend_speed(rows[:2])["all_pass"]
+
+
+def test_identified_shoe_replaces_the_scenarios_and_friction_changes_the_prediction():
+    scn = scenario_from_dict(small_scenario(speeds_kmh=[60]))
+    ident = {"static": {"plate_stiffness_N_per_m": 250.0, "threshold_force_N": 119.0},
+             "dynamic": [{"equivalent_mass_kg": 1.5,
+                          "baseline": {"parameters": {"viscous_damping_N_s_per_m": 2.0}},
+                          "selected": {"parameters": {"viscous_damping_N_s_per_m": 0.1, "coulomb_friction_N": 3.0,
+                                                      "equivalent_mass_kg": 1.45}}}]}
+    sel = shoegear_from_identification(ident, scn.shoe, "selected")
+    base = shoegear_from_identification(ident, scn.shoe, "baseline")
+    assert (sel.plate_stiffness, sel.threshold_force, sel.equivalent_mass, sel.coulomb_friction) == (250.0, 119.0, 1.45, 3.0)
+    assert (base.equivalent_mass, base.viscous_damping, base.coulomb_friction) == (1.5, 2.0, 0.0)
+    assert sel.nominal_contact_force == 130.0
+    prof = scn.rail.profile_model()
+    a = pass_statistics(run_pass(scn.with_shoe(sel, "sel"), 60), prof, 60)
+    b = pass_statistics(run_pass(scn.with_shoe(replace(sel, coulomb_friction=0.0), "nofric"), 60), prof, 60)
+    # 3 N of friction at the plate: the flat-section contact force history is not the same
+    assert abs(a["contact_force_std_N"] - b["contact_force_std_N"]) > 0.05
+    with pytest.raises(ScenarioError, match="not an identification.json"):
+        shoegear_from_identification({"static": {}}, scn.shoe)
+
+
+def test_parallel_sweep_equals_the_serial_one():
+    scn = scenario_from_dict(small_scenario())
+    serial, _ = run_sweep(scn, workers=1, keep_runs=False)
+    parallel, _ = run_sweep(scn, workers=2, keep_runs=False)
+    assert serial == parallel  # the same computation in other processes: bit for bit
+
+
+def test_simulate_cli_writes_the_contract_outputs(tmp_path, capsys):
+    path = write_scenario(tmp_path / "s.toml", small_scenario())
+    out = tmp_path / "out"
+    assert main(["simulate", str(path), "--out", str(out), "--quiet"]) == 0
+    assert "recommended speed" in capsys.readouterr().out
+    sweep = pd.read_csv(out / "sweep.csv")
+    assert list(sweep.columns[:len(SWEEP_COLUMNS)]) == SWEEP_COLUMNS
+    assert list(sweep.speed_kmh) == [20, 60, 160]
+    sim = json.loads((out / "simulation.json").read_text())
+    assert sim["criterion"]["name"] == "flat_section_contact"
+    assert sim["scenario"]["rail"]["supports_m"] == [0.5, 3.0, 6.0, 8.5]
+    # the verdict is the one the rows give
+    ok = (sweep.loss_of_contact_count == 0) & (sweep.contact_force_mean_N - 3 * sweep.contact_force_std_N > 0)
+    expected = None
+    for v, good in zip(sweep.speed_kmh, ok):
+        if not good:
+            break
+        expected = v
+    assert sim["recommended_speed_kmh"] == expected
+    for v in (20, 60, 160):
+        run = pd.read_csv(out / "runs" / f"{v}.csv")
+        assert list(run.columns[:6]) == ["time_s", "x_contact_m", "contact_force_N", "plate_deflection_mm",
+                                         "rail_u_1.75_mm", "rail_u_4.5_mm"]
+        flat = (run.x_contact_m >= 3.0) & (run.x_contact_m <= 6.0)
+        row = sweep[sweep.speed_kmh == v].iloc[0]
+        # sweep.csv is computed from the same samples the run file holds (9 significant digits)
+        assert run.contact_force_N[flat].mean() == pytest.approx(row.contact_force_mean_N, rel=1e-7)
+        assert run.contact_force_N[flat].max() == pytest.approx(row.contact_force_max_N, rel=1e-7)
