@@ -284,5 +284,13 @@ def simulate_scenario(scn, out, *, workers=None, progress: bool = False) -> dict
         "simulated_time_s": sim_time,
         "paper": PAPER_SWEEP,
     }
+    if scn.run.method == "modal":
+        peak = max(r["rail_displacement_max_mm"] for r in rows)
+        static = scn.shoe.nominal_contact_force * scn.rail.length**3 / (48 * scn.rail.bending_stiffness) * 1e3
+        result["paper_section4"] = (
+            f"The paper reports a midspan displacement of up to 5.6 mm at 48 m/s for Table 1; this sweep's "
+            f"largest rail displacement at the output points is {peak:.3f} mm, and the static midspan deflection "
+            f"under {scn.shoe.nominal_contact_force:g} N is P L^3 / 48 EI = {static:.3f} mm. Table 1 as printed "
+            f"cannot give 5.6 mm; an axis in units of 1e-4 m (5.75e-4 m at 48 m/s) read as mm is the likeliest slip.")
     write_json(out / "simulation.json", result)
     return result
