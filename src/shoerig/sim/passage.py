@@ -55,7 +55,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
-from scipy.linalg import cholesky_banded, get_lapack_funcs
+from scipy.linalg import cholesky_banded, get_blas_funcs, get_lapack_funcs
 from scipy.optimize import brentq
 
 from ..errors import ParameterError
@@ -328,26 +328,46 @@ def simulate_pass(mesh: RailMesh, speed: float, *, shoe: Shoegear | None = None,
             Aout[i, j] = op(ar)
 
     record(0, 0.0)
+    # everything that depends only on the step's position, for all steps at once
+    xs = x0 + v * h * np.arange(n + 1)
+    rises = profile(xs)
+    nodes_a = mesh.nodes
+    el = np.clip(np.searchsorted(nodes_a, xs, side="right") - 1, 0, len(nodes_a) - 2)
+    le = nodes_a[el + 1] - nodes_a[el]
+    sl = (xs - nodes_a[el]) / le
+    W = np.stack([1 - 3 * sl**2 + 2 * sl**3, le * (sl - 2 * sl**2 + sl**3), 3 * sl**2 - 2 * sl**3,
+                  le * (sl**3 - sl**2)], axis=1)  # Hermite shape functions (fem.hermite_shape)
+    IDX = gmap[2 * el[:, None] + np.arange(4)]
+    W[IDX < 0] = 0.0                              # pinned DOFs carry nothing
+    IDX[IDX < 0] = 0
+    Wl, IDXl = W.tolist(), IDX.tolist()
+    Mb = _banded_upper(M, nf)
+    sbmv = get_blas_funcs("sbmv", (Mb,))
+    kb = Mb.shape[0] - 1
     rhs = np.empty((nf, 2))
+    col = rhs[:, 1]
     for i in range(1, n + 1):
         tt = i * h
-        xc = x0 + v * tt
-        pt = _Point(nodes, gmap, xc)
-        pred = M @ (c0 * u + c2 * ur + ar)
+        w0, w1, w2, w3 = Wl[i]
+        i0, i1, i2, i3 = IDXl[i]
+        pred = sbmv(kb, 1.0, Mb, c0 * u + c2 * ur + ar)
         if alpha or beta_r:
             pred += C @ (c1 * u + ur)
         rhs[:, 0] = pred
-        rhs[:, 1] = 0.0
-        rhs[pt.idx, 1] = pt.w
+        col[:] = 0.0
+        col[i0] += w0
+        col[i1] += w1
+        col[i2] += w2
+        col[i3] += w3
         sol = solve(rhs)
         upred, y = sol[:, 0], sol[:, 1]
         if constant_force:
             f = P
         else:
-            g = float(pt.w @ y[pt.idx])
-            A = dw + p0 - float(profile(xc)) - float(pt.w @ upred[pt.idx])
+            g = w0 * y[i0] + w1 * y[i1] + w2 * y[i2] + w3 * y[i3]
+            A = dw + p0 - rises[i] - (w0 * upred[i0] + w1 * upred[i1] + w2 * upred[i2] + w3 * upred[i3])
             keff = kc / (1.0 + kc * g)
-            d, dv, da, f = _shoe_step(shoe, m, h, d, dv, da, A, keff, kst, cst, d_stop, fh, fc)
+            d, dv, da, f = _shoe_step(shoe, m, h, d, dv, da, float(A), float(keff), kst, cst, d_stop, fh, fc)
         u_new = upred + f * y
         a_new = c0 * (u_new - u) - c2 * ur - ar
         ur = ur + 0.5 * h * (ar + a_new)
@@ -364,36 +384,66 @@ def _shoe_step(shoe, m, h, d0, v0, a0, A, keff, kst, cst, d_stop, fh, fc):
     ``a = 4(d - d0 - h v0)/h² - a0`` and ``f_c = k_eff max(A - d, 0)``.
     Friction is set-valued at ``v = 0``: the plate sticks (at ``d*``) when the
     net force there is within the break-away force, else it slides with
-    ``Fc`` against the motion. Returns (d, v, a, f_c).
+    ``Fc`` against the motion. The residual is strictly increasing in ``d``
+    (inertia 4m/h² dominates), so a safeguarded Newton iteration on the
+    bracketing interval finds its root to round-off. Returns (d, v, a, f_c).
     """
     mc = 4.0 * m / h**2
+    k_lin, k3 = shoe.stiffness, shoe.cubic_stiffness
+    cv, cq = shoe.viscous_damping, shoe.quadratic_damping
 
     def r0(dd):
         vd = 2.0 * (dd - d0) / h - v0
         ad = 4.0 * (dd - d0 - h * v0) / h**2 - a0
-        stop = max(kst * (d_stop - dd) - cst * vd, 0.0) if dd < d_stop else 0.0
-        return (m * ad + float(spring_force(dd, shoe)) + float(damping_force(vd, shoe)) - stop
-                - keff * max(A - dd, 0.0))
+        val = m * ad + spring_force(dd, shoe) + damping_force(vd, shoe)
+        der = mc + k_lin + 3.0 * k3 * dd * dd + (cv + 2.0 * cq * abs(vd)) * 2.0 / h
+        if dd < d_stop:
+            st = kst * (d_stop - dd) - cst * vd
+            if st > 0:
+                val -= st
+                der += kst + 2.0 * cst / h
+        if A > dd:
+            val -= keff * (A - dd)
+            der += keff
+        return val, der
 
     ds = d0 + 0.5 * h * v0            # the deflection at which the new velocity is zero
-    rs = r0(ds)
+    rs, der = r0(ds)
     if fh > 0 and abs(rs) <= fh:
         d = ds                         # stuck: friction holds the net force
-    elif rs == (fc if rs > 0 else -fc):
-        d = ds
     else:
         target = fc if rs > 0 else -fc  # sliding: r0(d) = +Fc (moving back) or -Fc (forward)
-        step = -np.sign(rs) * (abs(rs - target) / mc * 1.5 + 1e-15)
-        lo = ds
-        hi = ds + step
-        k = 0
-        while np.sign(r0(hi) - target) == np.sign(rs - target):
-            hi = ds + step * 2.0 ** (k + 1)
-            k += 1
-            if k > 60:
-                raise RuntimeError("shoe step: no bracket (time step far too long?)")
-        a, b = (lo, hi) if lo < hi else (hi, lo)
-        d = brentq(lambda dd: r0(dd) - target, a, b, xtol=1e-16, rtol=1e-15, maxiter=200)
+        if rs == target:
+            d = ds
+        else:
+            # bracket: r0 - target changes sign between ds and ds + step (slope >= 4m/h² - |softening|)
+            lo_v = rs - target
+            step = -(lo_v / mc) * 1.5 - np.sign(lo_v) * 1e-15
+            far = ds + step
+            k = 0
+            while np.sign(r0(far)[0] - target) == np.sign(lo_v):
+                far = ds + step * 2.0 ** (k + 1)
+                k += 1
+                if k > 60:
+                    raise RuntimeError("shoe step: no bracket (time step far too long?)")
+            a, b = (ds, far) if ds < far else (far, ds)
+            d = ds - lo_v / der
+            for _ in range(100):
+                if not a < d < b:
+                    d = 0.5 * (a + b)
+                val, der = r0(d)
+                val -= target
+                if val == 0.0:
+                    break
+                if val > 0:
+                    b = d
+                else:
+                    a = d
+                dn = d - val / der
+                if abs(dn - d) <= 4e-16 * max(1.0, abs(d)) or b - a <= 4e-16 * max(1.0, abs(d)):
+                    d = dn if a <= dn <= b else d
+                    break
+                d = dn
     vd = 2.0 * (d - d0) / h - v0
     ad = 4.0 * (d - d0 - h * v0) / h**2 - a0
     return d, vd, ad, keff * max(A - d, 0.0)
