@@ -16,10 +16,6 @@ import numpy as np
 from . import __version__
 from .errors import ShoerigInputError
 
-#: Verbs of CONTRACT §2 that later issues bring; ``demo`` says what is still to come.
-COMING = {
-    "run": "the whole chain with the HTML report (issue #6)",
-}
 
 
 def _parse_effects(text):
@@ -177,55 +173,64 @@ def cmd_simulate(args) -> int:
     return 0
 
 
-def cmd_demo(args) -> int:
-    import textwrap
+def _print_summary(res, path):
+    ident = res["identification"]
+    st = ident["static"]
+    print(f"  static:  plate stiffness {st['plate_stiffness_N_per_m']:.1f} N/m (spring {st['spring_stiffness_N_per_m']:.0f} N/m, "
+          f"paper 11300), threshold {st['threshold_force_N']:.2f} N (paper 120), friction {st['friction_force_N']:.3f} N")
+    for d in ident["dynamic"]:
+        print(f"  dynamic: {d['name']}: {d['oscillation_frequency_Hz']:.3f} Hz, settles in {d['decay_time_measured_s']:.2f} s "
+              f"(paper 2.7 s); linear viscous model predicts {d['baseline']['decay_time_s']:.2f} s, selected "
+              f"{', '.join(d['selected']['effects'])} {d['selected']['decay_time_s']:.2f} s "
+              f"({d['gain']['rms_residual_ratio']:.0f}x smaller residual)")
+    for label, sim, _ in res["sims"]:
+        rec = sim["recommended_speed_kmh"]
+        print(f"  rail:    {label}: recommended {'none' if rec is None else f'{rec:g} km/h'}"
+              + (f" (at {sim['first_failing_speed_kmh']:g} km/h {sim['failure']})" if sim["first_failing_speed_kmh"] else ""))
+    mc = res["montecarlo"]
+    if mc:
+        print(f"  speed limit: {mc['recommended_speed_kmh']:g} km/h, {mc['level'] * 100:.0f} % interval "
+              f"{mc['interval_kmh'][0]:g}-{mc['interval_kmh'][1]:g} km/h over {mc['draws']} draws")
+    print(f"  report: {path}")
 
-    from .campaign import load_campaign
-    from .io import atomic_dir, write_json, write_track_csv
-    from .pipeline import identify_campaign
+
+def cmd_run(args) -> int:
+    from .workflow import run_campaign
+
+    if args.workers is not None and args.workers < 1:
+        raise ShoerigInputError("--workers: at least 1")
+    t0 = time.perf_counter()
+    path, res = run_campaign(args.campaign, args.scenario, args.out, mc_draws=args.mc, seed=args.seed,
+                             workers=args.workers, scheduler=args.scheduler, progress=not args.quiet,
+                             quiet=args.quiet)
+    print(f"shoerig run done in {time.perf_counter() - t0:.1f} s")
+    _print_summary(res, path)
+    return 0
+
+
+def cmd_demo(args) -> int:
+    from .io import read_json, write_json
     from .rig.virtual import make_campaign, preset
-    from .vision.calibration import calibration_to_json
+    from .workflow import run_campaign
 
     out = Path(args.out)
     camp_dir = out / "campaign"
     t0 = time.perf_counter()
-    print(f"shoerig {__version__} demo: the 'paper' virtual campaign -> {camp_dir}")
-    truth = make_campaign(preset("paper", args.seed), camp_dir, overwrite=True, progress=not args.quiet)
-    sg = truth["shoegear"]
-    tdyn = truth["dynamic"][0]
-    print(f"  made in {time.perf_counter() - t0:.1f} s: {len(truth['static'])} static records, dynamic "
-          f"'{tdyn['name']}' (truth in {camp_dir / 'truth.json'})")
-
-    t1 = time.perf_counter()
-    camp = load_campaign(camp_dir)
-    ident, tracks, cal = identify_campaign(camp, progress=not args.quiet)
-    with atomic_dir(out / "tracks", overwrite=True) as tmp:
-        for stem, tr in tracks.items():
-            write_track_csv(tmp / f"{stem}.csv", tr.to_pandas())
-    write_json(out / "camera.json", calibration_to_json(cal))
-    write_json(out / "identification.json", ident)
-    print(f"  calibrated, tracked {len(tracks)} videos and identified in {time.perf_counter() - t1:.1f} s "
-          f"-> {out / 'identification.json'}")
-    print(f"  camera: RMS reprojection {cal.rms_reprojection_px:.3f} px, {cal.mm_per_px:.4f} mm/px at the plate")
-    st = ident["static"]
-    print(f"  static:  plate stiffness {st['plate_stiffness_N_per_m']:.1f} N/m (truth {sg['plate_stiffness_N_per_m']:.1f}; "
-          f"spring {st['spring_stiffness_N_per_m']:.0f} N/m, paper 11300), threshold {st['threshold_force_N']:.2f} N "
-          f"(paper 120), friction {st['friction_force_N']:.3f} N (truth {sg['friction_force_N']:.3f})")
-    for row in st["table2"]:
-        print(f"           {row['load_N']:5.0f} N: measured {row['measured_mm']:6.2f} mm, linear model "
-              f"{row['model_mm']:6.2f} mm, difference {row['difference_mm']:+.2f} mm")
-    d = ident["dynamic"][0]
-    print(f"  dynamic: {d['oscillation_frequency_Hz']:.3f} Hz from periods "
-          f"{', '.join(f'{p:.4f}' for p in d['periods_s'])} s (paper 0.474, 0.470, 0.472 s); "
-          f"settles within 1 mm in {d['decay_time_measured_s']:.2f} s (paper 2.7 s, truth {tdyn['decay_time_s']:.2f} s)")
-    print(f"           baseline (linear viscous) predicts {d['baseline']['decay_time_s']:.2f} s; selected "
-          f"{', '.join(d['selected']['effects'])}: {d['decay_time_s']:.2f} s, residual "
-          f"{d['gain']['rms_residual_ratio']:.0f}x smaller")
-    for line in textwrap.wrap(d["diagnosis"], 100):
-        print(f"    {line}")
-    print(f"demo done in {time.perf_counter() - t0:.1f} s. Still to come:")
-    for verb, what in COMING.items():
-        print(f"  - shoerig {verb}: {what}")
+    mark = out / ".shoerig" / "demo_campaign.json"
+    want = {"preset": "paper", "seed": args.seed, "version": __version__}
+    if mark.is_file() and (camp_dir / "campaign.toml").is_file() and read_json(mark) == want:
+        print(f"shoerig {__version__} demo: reusing the 'paper' virtual campaign in {camp_dir}")
+    else:
+        print(f"shoerig {__version__} demo: making the 'paper' virtual campaign -> {camp_dir}")
+        mark.unlink(missing_ok=True)
+        truth = make_campaign(preset("paper", args.seed), camp_dir, overwrite=True, progress=not args.quiet)
+        write_json(mark, want)
+        print(f"  made in {time.perf_counter() - t0:.1f} s: {len(truth['static'])} static records, dynamic "
+              f"'{truth['dynamic'][0]['name']}' (truth in {camp_dir / 'truth.json'})")
+    path, res = run_campaign(camp_dir, "paper", out, mc_draws=args.mc, seed=args.seed, workers=args.workers,
+                             scheduler=args.scheduler, progress=not args.quiet, quiet=args.quiet)
+    print(f"demo done in {time.perf_counter() - t0:.1f} s")
+    _print_summary(res, path)
     return 0
 
 
@@ -270,10 +275,23 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=cmd_simulate)
 
-    d = sub.add_parser("demo", help="make a virtual campaign and run the pipeline on it")
+    def add_run_options(q):
+        q.add_argument("--mc", type=int, default=16, help="Monte Carlo draws for the speed interval (default 16; 0: none)")
+        q.add_argument("--seed", type=int, default=0, help="seed of the Monte Carlo (and of the demo's rig) (default 0)")
+        q.add_argument("--workers", type=int, default=None, help="local processes (default: one per core)")
+        q.add_argument("--scheduler", default=None, help="Dask scheduler address, tcp://host:port, for the Monte Carlo")
+        q.add_argument("--quiet", action="store_true", help="no progress bars or step messages")
+
+    r = sub.add_parser("run", help="identify, simulate with the identified shoegear, report -> report.html")
+    r.add_argument("campaign", help="campaign folder or its campaign.toml")
+    r.add_argument("--scenario", required=True, help="scenario TOML, or a preset name: paper")
+    r.add_argument("--out", required=True, help="output folder (finished steps in it are reused)")
+    add_run_options(r)
+    r.set_defaults(func=cmd_run)
+
+    d = sub.add_parser("demo", help="make the 'paper' virtual campaign and run everything on it -> report.html")
     d.add_argument("--out", default="reports/demo", help="output folder (default: reports/demo)")
-    d.add_argument("--seed", type=int, default=0, help="seed of the virtual rig (default 0)")
-    d.add_argument("--quiet", action="store_true", help="no progress bars")
+    add_run_options(d)
     d.set_defaults(func=cmd_demo)
 
     v = sub.add_parser("virtual-rig", help="write a campaign folder from the rig simulator")

@@ -114,7 +114,8 @@ def _fit_json(f, decay):
                                                       "equivalent_mass_kg": f.shoe.equivalent_mass,
                                                       "threshold_force_N": f.shoe.threshold_force},
            "rms_residual_mm": f.rms * 1e3, "decay_time_s": decay, "bic": f.bic,
-           "ljung_box_p": f.ljung_box_p, "load_change_time_s": f.t_change}
+           "ljung_box_p": f.ljung_box_p, "load_change_time_s": f.t_change,
+           "start_deflection_mm": f.d_start * 1e3}
     return out
 
 

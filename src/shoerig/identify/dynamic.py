@@ -740,3 +740,25 @@ def _diagnosis(res: DynamicResult, weighed_mass, static_friction, k):
             "plate's full travel, or the stiffness the vibration feels is higher than the static one: the "
             "published numbers do not close under a rigid-lever model.")
     return " ".join(parts)
+
+
+def fit_trajectory(fit: dict, static: dict, load_after: float, t):
+    """A fitted model's deflection [m] at times t [s], from its ``identification.json`` entry.
+
+    ``fit`` is a ``baseline`` or ``selected`` entry (parameters, load-change
+    time, start deflection), ``static`` the ``static`` section (stiffness,
+    cubic term). Before the load change the plate rests at the start deflection.
+    """
+    p = fit["parameters"]
+    fc = float(p.get("coulomb_friction_N", 0.0))
+    fs = p.get("stiction_force_N")
+    shoe = Shoegear(equivalent_mass=float(p["equivalent_mass_kg"]), stiffness=float(static["plate_stiffness_N_per_m"]),
+                    threshold_force=float(p.get("threshold_force_N", static["threshold_force_N"])),
+                    cubic_stiffness=float(p.get("cubic_stiffness_N_per_m3", static.get("cubic_stiffness_N_per_m3", 0.0))),
+                    viscous_damping=float(p.get("viscous_damping_N_s_per_m", 0.0)),
+                    quadratic_damping=float(p.get("quadratic_damping_N_s2_per_m2", 0.0)),
+                    coulomb_friction=fc, stiction_force=None if fs is None else max(float(fs), fc),
+                    restitution=float(p.get("restitution", 0.0)),
+                    stop_deflection=float(p.get("stop_deflection_mm", 0.0)) * 1e-3)
+    return _simulate_record(shoe, float(fit["load_change_time_s"]), float(fit["start_deflection_mm"]) * 1e-3,
+                            float(load_after), np.asarray(t, float))

@@ -1,0 +1,252 @@
+"""The HTML report: one self-contained file (images embedded) a test engineer hands on.
+
+:func:`render_report` takes the run's results (plain dicts, DataFrames and
+PNG bytes) and returns the HTML text; it reads and writes nothing.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import math
+
+__all__ = ["render_report", "SECTIONS"]
+
+#: Section ids, in order; the tests check that each is present.
+SECTIONS = ["summary", "calibration", "tracking", "static", "dynamic", "diagnosis", "simulation",
+            "speed-limit", "paper", "log"]
+
+CSS = """
+body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;max-width:1180px;margin:2em auto;padding:0 1em;
+color:#222;line-height:1.45}
+h1{margin-bottom:.1em} h2{border-bottom:2px solid #ddd;padding-bottom:.2em;margin-top:2em}
+table{border-collapse:collapse;margin:.6em 0;font-size:.92em} td,th{border:1px solid #ccc;padding:.25em .6em;text-align:right}
+th{background:#f3f3f3} td.l,th.l{text-align:left}
+img{max-width:100%;border:1px solid #eee;margin:.4em 0}
+.verdict{font-size:1.35em;padding:.7em 1em;background:#eef6ee;border-left:6px solid #2ca02c;margin:1em 0}
+.verdict.bad{background:#fbeeee;border-left-color:#d62728}
+.note{color:#555;font-size:.92em} .warn{background:#fff7e0;border-left:4px solid #f0ad00;padding:.5em .8em}
+pre{background:#f7f7f7;padding:.6em;overflow-x:auto;font-size:.85em}
+nav a{margin-right:1em}
+"""
+
+
+def _img(png: bytes | None, alt: str) -> str:
+    if not png:
+        return f'<p class="note">({html.escape(alt)}: not available)</p>'
+    return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{base64.b64encode(png).decode()}">'
+
+
+def _f(x, fmt=".3g", none="—"):
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return none
+    if isinstance(x, str):
+        return html.escape(x)
+    return format(x, fmt)
+
+
+def _table(head, rows, left=1):
+    h = "".join(f'<th class="{"l" if i < left else ""}">{html.escape(c)}</th>' for i, c in enumerate(head))
+    body = "".join("<tr>" + "".join(f'<td class="{"l" if i < left else ""}">{c}</td>' for i, c in enumerate(r))
+                   + "</tr>" for r in rows)
+    return f"<table><tr>{h}</tr>{body}</table>"
+
+
+def render_report(r: dict) -> str:
+    """The report's HTML.
+
+    ``r`` holds: ``title``, ``campaign``, ``camera`` (camera.json),
+    ``identification`` (identification.json), ``sims`` (list of (label,
+    simulation.json, sweep DataFrame)), ``montecarlo`` (or None),
+    ``figures`` (name -> PNG bytes), ``paper_rows`` (list of (quantity,
+    paper, shoerig, note)), ``log`` (lines), ``versions``.
+    """
+    ident, cam, figs = r["identification"], r["camera"], r["figures"]
+    st = ident["static"]
+    dyn = ident["dynamic"]
+    sims = r["sims"]
+    mc = r.get("montecarlo")
+    sel_label, sel_sim, sel_df = sims[0]
+    rec = sel_sim["recommended_speed_kmh"]
+    out = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>{html.escape(r['title'])}</title>"
+           f"<style>{CSS}</style></head><body>"]
+    out.append(f"<h1>{html.escape(r['title'])}</h1><p class='note'>{html.escape(r.get('subtitle', ''))}</p>")
+    out.append("<nav>" + "".join(f"<a href='#{s}'>{s.replace('-', ' ')}</a>" for s in SECTIONS) + "</nav>")
+
+    # --- summary
+    out.append("<section id='summary'><h2>Summary</h2>")
+    if rec is None:
+        verdict = (f"No speed of the sweep meets the criterion: at {_f(sel_sim['first_failing_speed_kmh'], 'g')} "
+                   f"km/h {_f(sel_sim['failure'])}.")
+        cls = "verdict bad"
+    else:
+        verdict = f"Recommended maximum speed: <b>{rec:g} km/h</b>"
+        if mc:
+            lo, hi = mc["interval_kmh"]
+            verdict += (f" — {mc['level'] * 100:.0f} % interval over the identification's uncertainty "
+                        f"<b>{lo:g}–{hi:g} km/h</b> ({mc['draws']} Monte Carlo draws)")
+        if sel_sim["first_failing_speed_kmh"] is not None:
+            verdict += f". At {sel_sim['first_failing_speed_kmh']:g} km/h: {html.escape(sel_sim['failure'])}."
+        cls = "verdict"
+    out.append(f"<div class='{cls}'>{verdict}</div>")
+    d0 = dyn[0] if dyn else None
+    items = [f"Plate stiffness <b>{st['plate_stiffness_N_per_m']:.1f} N/m</b> (spring {st['spring_stiffness_N_per_m']:.0f} N/m "
+             f"through the lever), threshold <b>{st['threshold_force_N']:.2f} N</b>, friction "
+             f"<b>{st['friction_force_N']:.3f} N</b> at the plate."]
+    if d0:
+        items.append(f"Free vibration: {d0['oscillation_frequency_Hz']:.3f} Hz, settles within 1 mm in "
+                     f"{d0['decay_time_measured_s']:.2f} s. The published linear viscous model predicts "
+                     f"{d0['baseline']['decay_time_s']:.2f} s; the model the data ask for "
+                     f"({', '.join(d0['selected']['effects'])}) predicts {d0['selected']['decay_time_s']:.2f} s with a "
+                     f"{d0['gain']['rms_residual_ratio']:.0f}× smaller residual.")
+    for label, sim, _ in sims[1:]:
+        items.append(f"With the {html.escape(label)} the recommended speed would be "
+                     f"{_f(sim['recommended_speed_kmh'], 'g')} km/h.")
+    items.append(f"Criterion: {html.escape(sel_sim['criterion']['text'])}.")
+    out.append("<ul>" + "".join(f"<li>{i}</li>" for i in items) + "</ul>")
+    notes = sel_sim["scenario"].get("notes") or []
+    if notes:
+        out.append("<div class='warn'><b>Scenario assumptions</b> (" + html.escape(sel_sim['scenario'].get('source', ''))
+                   + "):<ul>" + "".join(f"<li>{html.escape(n)}</li>" for n in notes) + "</ul></div>")
+    out.append("</section>")
+
+    # --- calibration
+    used = [p for p in cam.get("per_image", []) if p.get("used")]
+    rej = [p for p in cam.get("per_image", []) if not p.get("used")]
+    out.append("<section id='calibration'><h2>Camera calibration</h2>")
+    out.append(_table(["quantity", "value"], [
+        ["RMS reprojection error", f"{cam['rms_reprojection_px']:.3f} px"],
+        ["images used", f"{len(used)} of {len(used) + len(rej)}"],
+        ["scale at the plate", f"{cam['mm_per_px']:.4f} mm/px"],
+        ["image size", f"{cam['image_size'][0]} × {cam['image_size'][1]} px"],
+        ["focal length fx, fy", f"{cam['camera_matrix'][0][0]:.1f}, {cam['camera_matrix'][1][1]:.1f} px"],
+        ["plane board RMS", _f(cam.get('plane', {}).get('rms_reprojection_px'), '.3f') + " px"],
+    ]))
+    for p in rej:
+        out.append(f"<p class='note'>rejected {html.escape(str(p['file']))}: {html.escape(p['reason'])}</p>")
+    out.append("</section>")
+
+    # --- tracking
+    out.append("<section id='tracking'><h2>Marker tracking</h2>")
+    out.append(_img(figs.get("marker"), "frame with the detected marker"))
+    out.append(_img(figs.get("displacement"), "displacement against time"))
+    if d0:
+        out.append(f"<p class='note'>{d0['frames_used']} frames used, {d0['frames_lost']} lost or below quality; "
+                   f"noise {d0['noise_mm'] * 1e3:.2f} µm RMS.</p>")
+    out.append("</section>")
+
+    # --- static
+    out.append("<section id='static'><h2>Static records</h2>")
+    out.append(_img(figs.get("static"), "static points and fit"))
+    rows = []
+    for t in st.get("table2", []):
+        rows.append([f"{t['load_N']:.0f} N", _f(t["measured_mm"], ".2f"), _f(t["model_mm"], ".2f"),
+                     _f(t["difference_mm"], "+.2f"), _f(t.get("paper_simulated_mm"), ".1f"),
+                     _f(t.get("paper_difference_mm"), ".1f")])
+    out.append("<p>Table 2 comparison: measured (mean of loading and unloading), the linear model fitted here, "
+               "and the paper's simulated values.</p>")
+    out.append(_table(["load", "measured [mm]", "model [mm]", "difference [mm]", "paper simulated [mm]",
+                       "paper difference [mm]"], rows))
+    out.append(_table(["parameter", "estimate", "std. error"], [
+        ["plate stiffness [N/m]", f"{st['plate_stiffness_N_per_m']:.2f}", _f(st.get('plate_stiffness_N_per_m_stderr'), '.2g')],
+        ["spring stiffness [N/m]", f"{st['spring_stiffness_N_per_m']:.0f}", "—"],
+        ["threshold [N]", f"{st['threshold_force_N']:.3f}", _f(st.get('threshold_force_N_stderr'), '.2g')],
+        ["friction (half gap) [N]", f"{st['friction_force_N']:.4f}", _f(st.get('friction_force_N_stderr'), '.2g')],
+        ["curvature (F-test p)", _f(st.get('curvature', {}).get('f_test_p_value'), '.3g'),
+         "cubic term used" if st.get("cubic_stiffness_N_per_m3") else "linear"],
+    ]))
+    out.append("</section>")
+
+    # --- dynamic
+    out.append("<section id='dynamic'><h2>Free vibration</h2>")
+    for i, dd in enumerate(dyn):
+        out.append(f"<h3>{html.escape(dd['name'])}</h3>")
+        out.append(_img(figs.get(f"decay_{i}"), "free decay with models"))
+        rows = [["baseline: linear viscous (published form)", _f(dd["baseline"]["rms_residual_mm"], ".4f"),
+                 _f(dd["baseline"]["decay_time_s"], ".2f"), _f(dd["baseline"]["bic"], ".0f")]]
+        if "published" in dd:
+            rows.append(["the paper's own model (§5)", _f(dd["published"]["rms_residual_mm"], ".4f"),
+                         _f(dd["published"]["decay_time_s"], ".2f"), "—"])
+        rows.append([f"selected: {', '.join(dd['selected']['effects'])}", _f(dd["selected"]["rms_residual_mm"], ".4f"),
+                     _f(dd["selected"]["decay_time_s"], ".2f"), _f(dd["selected"]["bic"], ".0f")])
+        out.append(_table(["model", "RMS residual [mm]", "predicted decay [s]", "BIC"], rows))
+        p = dd["selected"]["parameters"]
+        prow = [[html.escape(k), _f(v, ".5g"), _f(p.get(f"{k}_stderr"), ".2g")]
+                for k, v in p.items() if not k.endswith("_stderr") and not isinstance(v, list)]
+        out.append(_table(["selected model parameter", "estimate", "std. error"], prow))
+        out.append(f"<p>Periods of the first three cycles: {', '.join(f'{x:.4f}' for x in dd['periods_s'])} s "
+                   f"({dd['oscillation_frequency_Hz']:.3f} Hz); natural frequency of the selected model "
+                   f"{dd['natural_frequency_Hz']:.3f} Hz; equivalent mass {dd['equivalent_mass_kg']:.3f} kg "
+                   f"(weighed {_f(dd.get('weighed_mass_kg'), '.3f')} kg); decay below 1 mm measured "
+                   f"{dd['decay_time_measured_s']:.2f} s.</p>")
+    out.append("</section>")
+
+    # --- diagnosis
+    out.append("<section id='diagnosis'><h2>What the published linear model gets wrong</h2>")
+    for dd in dyn:
+        out.append(f"<p><b>{html.escape(dd['name'])}.</b> {html.escape(dd['diagnosis'])}</p>")
+        out.append(f"<p>Gain of the selected model: residual ratio <b>{dd['gain']['rms_residual_ratio']:.1f}</b>, "
+                   f"decay-time error ratio <b>{dd['gain']['decay_time_error_ratio']:.1f}</b>.</p>")
+        cands = dd.get("candidates", [])[:8]
+        out.append(_table(["candidate effects", "RMS residual [mm]", "BIC"],
+                          [[", ".join(c["effects"]), _f(c["rms_residual_mm"], ".4f"), _f(c["bic"], ".0f")] for c in cands]))
+    out.append("</section>")
+
+    # --- simulation
+    out.append("<section id='simulation'><h2>Conductor-rail simulation</h2>")
+    sc = sel_sim["scenario"]
+    out.append(f"<p>Rail {sc['rail']['length_m']} m, supports at {', '.join(map(str, sc['rail']['supports_m']))} m "
+               f"({sc['rail']['support_stiffness_N_per_m']} N/m), contact stiffness {sc['contact']['stiffness_N_per_m']:.3g} N/m, "
+               f"time step {sc['run']['time_step_s']:g} s, elements {sc['run']['element_length_m']:g} m; flat section "
+               f"{sel_sim['flat_section_m'][0]:g}–{sel_sim['flat_section_m'][1]:g} m; working deflection "
+               f"{sel_sim['working_deflection_mm']:.1f} mm.</p>")
+    out.append(_img(figs.get("sweep"), "speed sweep"))
+    out.append(_img(figs.get("history"), "contact force history"))
+    for label, sim, df in sims:
+        out.append(f"<h3>{html.escape(label)}</h3><p class='note'>shoe: {html.escape(str(sim['scenario']['shoegear'].get('source')))}</p>")
+        rows = [[f"{x.speed_kmh:g}", f"{x.contact_force_mean_N:.1f}", f"{x.contact_force_std_N:.1f}",
+                 f"{x.contact_force_min_N:.1f}", f"{x.contact_force_max_N:.1f}", f"{int(x.loss_of_contact_count)}",
+                 f"{x.loss_of_contact_time_s * 1e3:.1f}", f"{x.plate_acceleration_max_m_s2:.1f}",
+                 f"{x.rail_acceleration_max_m_s2:.2f}", f"{int(x.entry_ramp_loss_of_contact_count)}/{int(x.exit_ramp_loss_of_contact_count)}",
+                 "pass" if x.passes_criterion else "<b>fail</b>"] for x in df.itertuples()]
+        out.append(_table(["km/h", "mean [N]", "std [N]", "min [N]", "max [N]", "losses", "loss time [ms]",
+                           "plate acc [m/s²]", "rail acc [m/s²]", "ramp losses in/out", "criterion"], rows, left=0))
+        out.append(f"<p>Recommended: <b>{_f(sim['recommended_speed_kmh'], 'g')} km/h</b>"
+                   + (f"; first failure at {sim['first_failing_speed_kmh']:g} km/h ({html.escape(sim['failure'])})"
+                      if sim["first_failing_speed_kmh"] is not None else "") + ".</p>")
+    out.append("</section>")
+
+    # --- speed limit
+    out.append("<section id='speed-limit'><h2>Speed limit with confidence</h2>")
+    if mc:
+        out.append(f"<p>{mc['draws']} draws of the shoe from the identification's standard errors (seed {mc['seed']}), "
+                   f"each through the sweep: recommended speed median <b>{mc['recommended_speed_kmh']:g} km/h</b>, "
+                   f"{mc['level'] * 100:.0f} % interval <b>{mc['interval_kmh'][0]:g}–{mc['interval_kmh'][1]:g} km/h</b>; "
+                   f"interpolated limit {mc['limit_interpolated_kmh']:.1f} km/h "
+                   f"({mc['limit_interval_kmh'][0]:.1f}–{mc['limit_interval_kmh'][1]:.1f}); "
+                   f"{mc['draws_with_no_passing_speed']} draws with no passing speed. Executor: "
+                   f"{html.escape(mc.get('executor', 'local processes'))}.</p>")
+        out.append(_img(figs.get("montecarlo"), "Monte Carlo histogram"))
+        rows = [[html.escape(s["parameter"]), _f(s["value"], ".5g"), _f(s["stderr"], ".2g"),
+                 f"{_f(s['recommended_at_minus_2sigma_kmh'], 'g')} / {_f(s['recommended_at_plus_2sigma_kmh'], 'g')}",
+                 _f(s["margin_change_per_sigma_N"], "+.3f")] for s in mc["sensitivity"]]
+        out.append(_table(["parameter", "estimate", "std. error", "recommended at −2σ / +2σ [km/h]",
+                           "margin F−3σ change per σ [N]"], rows))
+        out.append("<p class='note'>The interval covers the measurement noise of the identification only. The "
+                   "scenario's assumptions (ramp geometry, support stiffness, contact damping) move the limit far "
+                   "more: see the assumptions above and benchmarks/RESULTS.md.</p>")
+    else:
+        out.append("<p class='note'>No Monte Carlo was run (the identification gave no standard errors).</p>")
+    out.append("</section>")
+
+    # --- paper
+    out.append("<section id='paper'><h2>The paper beside shoerig</h2>")
+    out.append(_table(["quantity", "paper", "shoerig", "note"],
+                      [[html.escape(a), html.escape(b), html.escape(c), html.escape(d)] for a, b, c, d in r["paper_rows"]], left=4))
+    out.append("</section>")
+
+    # --- log
+    out.append("<section id='log'><h2>What was done</h2><pre>" + html.escape("\n".join(r["log"])) + "</pre>")
+    out.append(f"<p class='note'>{html.escape(r.get('versions', ''))}</p></section>")
+    out.append("</body></html>")
+    return "\n".join(out)
