@@ -31,6 +31,9 @@ from .sweep import pass_statistics, recommend_speed, run_pass
 
 __all__ = ["uncertain_parameters", "draw_samples", "evaluate_shoe", "run_many", "monte_carlo"]
 
+#: How long to try to reach a Dask scheduler before giving up.
+CONNECT_TIMEOUT = "10s"
+
 #: (ShoeSpec attribute, identification section, parameter name) of the parameters the MC varies.
 _SOURCES = [
     ("plate_stiffness", "static", "plate_stiffness_N_per_m"),
@@ -128,7 +131,7 @@ def run_many(func, items, *, workers: int | None = None, scheduler: str | None =
             except ImportError:
                 raise ShoerigInputError("--scheduler needs Dask: pip install 'shoerig[dask]'") from None
             try:
-                client = Client(scheduler, timeout="10s")
+                client = Client(scheduler, timeout=CONNECT_TIMEOUT)
             except (OSError, TimeoutError) as e:
                 raise ShoerigInputError(f"--scheduler {scheduler}: cannot reach the Dask scheduler ({e})") from None
             with client:
