@@ -60,7 +60,7 @@ def test_evaluate_stops_at_the_first_failure_but_runs_through_the_requested_spee
 
 
 def test_local_processes_and_a_local_dask_cluster_give_the_same_result():
-    distributed = pytest.importorskip("distributed")
+    import distributed  # a test dependency ('.[test]'): this test must run, not skip
     scn, spec, params = _setup()
     local = monte_carlo(scn, spec, params, n=4, seed=11, workers=2)
     serial = monte_carlo(scn, spec, params, n=4, seed=11, workers=1)
@@ -76,7 +76,6 @@ def test_local_processes_and_a_local_dask_cluster_give_the_same_result():
 
 
 def test_an_unreachable_scheduler_is_a_clear_error(monkeypatch):
-    pytest.importorskip("distributed")
     import shoerig.sim.montecarlo as mcmod
 
     monkeypatch.setattr(mcmod, "CONNECT_TIMEOUT", "1s")
