@@ -145,3 +145,15 @@ def test_contact_results_converge_with_the_time_step():
     diffs = np.abs(np.diff(stds))
     assert diffs[-1] < diffs[0]                      # the changes shrink as the step halves
     assert diffs[-1] < 0.005 * stds[-1]              # the default 1e-4 s is within 0.5 % of 5e-5 s
+
+
+def test_slow_pass_over_a_sine_irregularity_follows_the_quasi_static_closed_form():
+    # rigid rail, no friction: f = F0 + k d and f = k_c (d_w + p0 - r - d) give
+    # f - N = -r · k k_c / (k + k_c); a 2 m wave at 0.5 m/s (0.25 Hz) is far below the 29 Hz contact mode
+    shoe = Shoegear(1.47, 260.6, 120.0, viscous_damping=2.73)
+    amp, lam = 5e-3, 2.0
+    prof = Profile(np.array([0.0, 6.0]), np.zeros(2), irregularity=((lam, amp, 0.0),))
+    r = simulate_pass(_rigid_rail(), 0.5, shoe=shoe, nominal_force=130.0, time_step=2e-3, profile=prof)
+    expected = 130.0 - prof(r.x) * 260.6 * 5e4 / (260.6 + 5e4)
+    # residual: inertia m·ẍ of a 5 mm, 0.25 Hz motion (0.018 N) and the viscous force (0.04 N)
+    assert np.max(np.abs(r.contact_force - expected)) < 0.08

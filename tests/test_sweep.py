@@ -115,6 +115,11 @@ def test_identified_shoe_replaces_the_scenarios_and_friction_changes_the_predict
     base = shoegear_from_identification(ident, scn.shoe, "baseline")
     assert (sel.plate_stiffness, sel.threshold_force, sel.equivalent_mass, sel.coulomb_friction) == (250.0, 119.0, 1.45, 3.0)
     assert (base.equivalent_mass, base.viscous_damping, base.coulomb_friction) == (1.5, 2.0, 0.0)
+    ident["dynamic"][0]["selected"]["parameters"].update(stop_deflection_mm=-0.5, restitution=0.4,
+                                                         cubic_stiffness_N_per_m3=1e4)
+    stop = shoegear_from_identification(ident, scn.shoe, "selected").shoegear()
+    # everything identification.json can hold reaches the simulator's shoe
+    assert (stop.stop_deflection, stop.restitution, stop.cubic_stiffness) == (-0.5e-3, 0.4, 1e4)
     assert sel.nominal_contact_force == 130.0
     prof = scn.rail.profile_model()
     a = pass_statistics(run_pass(scn.with_shoe(sel, "sel"), 60), prof, 60)

@@ -63,13 +63,14 @@ class ShoeSpec:
     quadratic_damping: float = 0.0
     cubic_stiffness: float = 0.0
     restitution: float = 0.0
+    stop_deflection: float = 0.0
 
     def shoegear(self) -> Shoegear:
         return Shoegear(equivalent_mass=self.equivalent_mass, stiffness=self.plate_stiffness,
                         threshold_force=self.threshold_force, cubic_stiffness=self.cubic_stiffness,
                         viscous_damping=self.viscous_damping, quadratic_damping=self.quadratic_damping,
                         coulomb_friction=self.coulomb_friction, stiction_force=self.stiction_force,
-                        restitution=self.restitution)
+                        restitution=self.restitution, stop_deflection=self.stop_deflection)
 
 
 @dataclass(frozen=True)
@@ -115,6 +116,7 @@ class Scenario:
                          "stiction_force_N": s.stiction_force,
                          "quadratic_damping_N_s2_per_m2": s.quadratic_damping,
                          "cubic_stiffness_N_per_m3": s.cubic_stiffness, "restitution": s.restitution,
+                         "stop_deflection_mm": s.stop_deflection * 1e3,
                          "nominal_contact_force_N": s.nominal_contact_force, "source": self.shoe_source},
             "contact": {"stiffness_N_per_m": u.contact_stiffness},
             "run": {"speeds_kmh": list(u.speeds_kmh), "output_points_m": list(u.output_points),
@@ -133,6 +135,8 @@ _SHOE = {"equivalent_mass_kg": "equivalent_mass", "plate_stiffness_N_per_m": "pl
          "coulomb_friction_N": "coulomb_friction", "nominal_contact_force_N": "nominal_contact_force",
          "stiction_force_N": "stiction_force", "quadratic_damping_N_s2_per_m2": "quadratic_damping",
          "cubic_stiffness_N_per_m3": "cubic_stiffness", "restitution": "restitution"}
+#: accepted in [shoegear] in mm (converted)
+_SHOE_MM = {"stop_deflection_mm": "stop_deflection"}
 _CONTACT = {"stiffness_N_per_m"}
 _RUN = {"speeds_kmh", "output_points_m", "method", "modes", "time_step_s", "element_length_m"}
 
@@ -234,8 +238,11 @@ def scenario_from_dict(data: dict, source: str = "scenario") -> Scenario:
     rail = replace(rail, profile=prof, irregularity=irr, rayleigh_damping=ray)
 
     s = data.get("shoegear", {})
-    rd.keys(s, set(_SHOE) | {"model"}, "[shoegear]")
+    rd.keys(s, set(_SHOE) | set(_SHOE_MM) | {"model"}, "[shoegear]")
     kw = {}
+    for key, attr in _SHOE_MM.items():
+        if key in s:
+            kw[attr] = rd.number(s, key, "[shoegear]") * 1e-3
     for key, attr in _SHOE.items():
         if key in s:
             kw[attr] = rd.number(s, key, "[shoegear]", nonneg=True)
@@ -344,7 +351,8 @@ def shoegear_from_identification(ident: dict, base: ShoeSpec, which: str = "sele
     spec = replace(base, equivalent_mass=mass, plate_stiffness=k, threshold_force=f0,
                    viscous_damping=float(p.get("viscous_damping_N_s_per_m", 0.0)), coulomb_friction=fc,
                    stiction_force=fs, quadratic_damping=float(p.get("quadratic_damping_N_s2_per_m2", 0.0)),
-                   cubic_stiffness=k3, restitution=float(p.get("restitution", 0.0)), model="lever")
+                   cubic_stiffness=k3, restitution=float(p.get("restitution", 0.0)),
+                   stop_deflection=float(p.get("stop_deflection_mm", 0.0)) * 1e-3, model="lever")
     try:
         spec.shoegear()
     except ShoerigInputError as e:
