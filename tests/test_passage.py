@@ -152,7 +152,8 @@ def test_slow_pass_over_a_sine_irregularity_follows_the_quasi_static_closed_form
     # f - N = -r · k k_c / (k + k_c); a 2 m wave at 0.5 m/s (0.25 Hz) is far below the 29 Hz contact mode
     shoe = Shoegear(1.47, 260.6, 120.0, viscous_damping=2.73)
     amp, lam = 5e-3, 2.0
-    prof = Profile(np.array([0.0, 6.0]), np.zeros(2), irregularity=((lam, amp, 0.0),))
+    # a cosine: the surface starts level, or the plate at rest would meet a moving surface and ring
+    prof = Profile(np.array([0.0, 6.0]), np.zeros(2), irregularity=((lam, amp, np.pi / 2),))
     r = simulate_pass(_rigid_rail(), 0.5, shoe=shoe, nominal_force=130.0, time_step=2e-3, profile=prof)
     expected = 130.0 - prof(r.x) * 260.6 * 5e4 / (260.6 + 5e4)
     # residual: inertia m·ẍ of a 5 mm, 0.25 Hz motion (0.018 N) and the viscous force (0.04 N)
