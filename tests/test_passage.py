@@ -156,5 +156,22 @@ def test_slow_pass_over_a_sine_irregularity_follows_the_quasi_static_closed_form
     prof = Profile(np.array([0.0, 6.0]), np.zeros(2), irregularity=((lam, amp, np.pi / 2),))
     r = simulate_pass(_rigid_rail(), 0.5, shoe=shoe, nominal_force=130.0, time_step=2e-3, profile=prof)
     expected = 130.0 - prof(r.x) * 260.6 * 5e4 / (260.6 + 5e4)
-    # residual: inertia m·ẍ of a 5 mm, 0.25 Hz motion (0.018 N) and the viscous force (0.04 N)
+    # residual: inertia m·ẍ of a 5 mm, 0.25 Hz motion (0.018 N) and the viscous force (0.02 N); measured 0.039 N
     assert np.max(np.abs(r.contact_force - expected)) < 0.08
+
+
+@pytest.mark.parametrize("e, low", [(0.9, 0.99), (0.6, 0.95)])
+def test_stop_impact_rebounds_with_the_shoes_restitution(e, low):
+    # the surface drops away at x = 1 m: the plate flies to its stop, arrives at the speed the spring's
+    # energy gives, and must rebound to the height the restitution gives (event-driven: v_out = e·v_in)
+    shoe = Shoegear(1.47, 260.6, 120.0, restitution=e)
+    prof = Profile(np.array([0.0, 1.0, 1.0005, 6.0]), np.array([0, 0, 0.1, 0.1]))
+    r = simulate_pass(_rigid_rail(), 0.5, shoe=shoe, nominal_force=130.0, time_step=1e-4, profile=prof, x_end=1.2)
+    i0 = np.argmax(r.deflection < 0)
+    dw = r.working_deflection
+    v_in = math.sqrt(2 * (120.0 * dw + 260.6 * dw**2 / 2) / 1.47)
+    assert abs(r.velocity[i0 - 1]) == pytest.approx(v_in, rel=1e-3)  # energy: measured within 0.02 %
+    E = 0.5 * 1.47 * (e * v_in) ** 2
+    apex = (-120.0 + math.sqrt(120.0**2 + 2 * 260.6 * E)) / 260.6
+    # the preload acting during the 4 ms penalty contact costs some rebound (measured 0.996, 0.955)
+    assert low * apex < r.deflection[i0:].max() < 1.005 * apex

@@ -45,6 +45,7 @@ Units are SI throughout: m, s, N, kg.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field, replace
 
@@ -276,17 +277,40 @@ def damping_force(velocity, shoe: Shoegear):
 STOP_STIFFNESS = 1.0e6
 
 
+@functools.lru_cache(maxsize=64)
+def _clamped_restitution(zeta: float) -> float:
+    """Rebound ratio of a unit spring–dashpot contact that cannot pull (force ``max(x + 2ζẋ, 0)``).
+
+    Dimensionless (ω = 1, arrival speed 1): the contact ends where the
+    force would turn tensile, before the spring is back at its free length.
+    """
+    def rhs(t, y):
+        return (y[1], -(y[0] + 2.0 * zeta * y[1]))
+
+    def sep(t, y):
+        return y[0] + 2.0 * zeta * y[1]
+    sep.terminal, sep.direction = True, -1
+    sol = solve_ivp(rhs, (1e-12, 200.0), (1e-12, 1.0), events=sep, rtol=1e-10, atol=1e-13, method="DOP853")
+    return float(-sol.y_events[0][0][1]) if sol.y_events[0].size else 0.0
+
+
 def stop_penalty(shoe: Shoegear, stiffness: float = STOP_STIFFNESS):
     """Spring and dashpot [N/m, N s/m] that make the cable stop a penalty contact.
 
-    The dashpot gives the impact the shoe's coefficient of restitution ``e``:
-    a linear spring–dashpot contact rebounds with
-    ``e = exp(-ζπ / sqrt(1 - ζ²))``, so
-    ``ζ = -ln e / sqrt(π² + ln² e)`` and ``c = 2 ζ sqrt(k m)``. ``e = 0`` is
-    taken as critically damped (ζ = 1).
+    The dashpot gives the impact the shoe's coefficient of restitution ``e``.
+    The contact force ``max(k x + c ẋ, 0)`` never pulls, so the rebound is not
+    the textbook ``exp(-ζπ/sqrt(1-ζ²))`` of a bonded spring–dashpot: ``ζ`` is
+    found so that the clamped contact rebounds with exactly ``e``
+    (``c = 2ζ sqrt(k m)``). A clamped dashpot always returns a little: below
+    ``e = 0.02`` the stop is given the damping of ``e = 0.02``.
+
+    Limitation: the spring's preload keeps pushing during the penalty
+    contact, which the calibration leaves out; at the rail simulator's 1e-4 s
+    step and a 2.55 m/s impact the rebound height comes out 0.4 % low at
+    e = 0.9, 4.5 % at 0.6 and 26 % at 0.3 (tests/test_passage.py).
     """
-    e = shoe.restitution
-    zeta = 1.0 if e <= 0 else -math.log(e) / math.sqrt(math.pi**2 + math.log(e) ** 2)
+    e = max(shoe.restitution, 0.02)
+    zeta = brentq(lambda z: _clamped_restitution(z) - e, 1e-6, 60.0, xtol=1e-10)
     return stiffness, 2.0 * zeta * math.sqrt(stiffness * shoe.equivalent_mass)
 
 
