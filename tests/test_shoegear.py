@@ -202,3 +202,25 @@ def test_closed_form_path_equals_the_numerical_one(kw):
     t = np.linspace(0, 4.0, 8001)
     assert np.max(np.abs(a(t)[0] - n(t)[0])) < 1e-8  # [m]: both exact to far below a camera's reach
     assert [e[1] for e in a.events] == [e[1] for e in n.events]
+
+
+@pytest.mark.parametrize("kw, after", [
+    (dict(cubic_stiffness=2e4, viscous_damping=0.5), 130.0),
+    (dict(cubic_stiffness=-3e3, coulomb_friction=0.3, stiction_force=0.5), 130.0),
+    (dict(quadratic_damping=2.0, viscous_damping=0.1), 130.0),
+    (dict(cubic_stiffness=3e4, coulomb_friction=0.2, restitution=0.4), 121.0),
+])
+def test_lsoda_path_equals_dop853_for_the_nonlinear_laws(kw, after):
+    # the identification's fast path for cubic springs and quadratic damping, against DOP853 at rtol 1e-10
+    shoe = Shoegear(M, K, F0, **kw)
+    d0 = rest_deflection(140.0, shoe)
+    load = LoadProtocol.constant(after)
+    a = simulate(shoe, load, 6.0, d0=d0, t0=0.5, rtol=1e-10, atol=1e-13, method="lsoda")
+    n = simulate(shoe, load, 6.0, d0=d0, t0=0.5, method="numeric")
+    t = np.linspace(0.5, 6.0, 5001)
+    # LSODA at the identification's rtol 1e-10 plus cubic Hermite between its grid points (h = T/80):
+    # below 5e-8 m, a twentieth of the tracker's 1 µm noise
+    assert np.max(np.abs(a(t)[0] - n(t)[0])) < 5e-8
+    assert [e[1] for e in a.events] == [e[1] for e in n.events]
+    for ea, en in zip(a.events, n.events):
+        assert ea[0] == pytest.approx(en[0], abs=1e-7)  # event times [s]

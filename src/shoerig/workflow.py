@@ -13,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
 import platform
 import time
 from dataclasses import asdict
@@ -84,10 +85,10 @@ def campaign_fingerprint(camp: Campaign) -> str:
     for f in files:
         p = Path(f)
         if p.is_dir():
-            stats.extend((str(q.relative_to(camp.folder)), q.stat().st_size, q.stat().st_mtime_ns)
+            stats.extend((os.path.relpath(q, camp.folder), q.stat().st_size, q.stat().st_mtime_ns)
                          for q in sorted(p.iterdir()))
         else:
-            stats.append((str(p.relative_to(camp.folder)), p.stat().st_size, p.stat().st_mtime_ns))
+            stats.append((os.path.relpath(p, camp.folder), p.stat().st_size, p.stat().st_mtime_ns))
     toml = (Path(camp.folder) / "campaign.toml").read_bytes()
     return _hash({"toml": hashlib.sha256(toml).hexdigest(), "files": stats, "version": __version__})
 

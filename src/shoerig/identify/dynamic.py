@@ -317,12 +317,22 @@ def _unpack(x, effects, base):
 
 
 def _simulate_record(shoe, tc, d_start, load_after, t):
-    """Model deflection [m] at times t: at rest until tc, then free after the change."""
+    """Model deflection [m] at times t: at rest until tc, then free after the change.
+
+    Piecewise-linear models take the closed-form path; nonlinear laws (cubic
+    spring, quadratic damping) LSODA at rtol 1e-10: about twice as fast as
+    DOP853 at 1e-7 on these fits. The output-error fit differentiates this
+    by finite differences, so the integration error must stay far below the
+    parameter steps: at rtol 1e-8 or 1e-9 the fit of a Coulomb + cubic record
+    stopped in a false minimum (residual 2× the noise, benchmarks/RESULTS.md).
+    """
     out = np.full(t.shape, d_start)
     after = t >= tc
     if after.any():
+        nonlinear = shoe.cubic_stiffness != 0.0 or shoe.quadratic_damping != 0.0
         traj = simulate(shoe, LoadProtocol.constant(load_after), float(t[-1]) + 1e-6, d0=d_start, t0=tc,
-                        rtol=1e-7, atol=1e-11)
+                        rtol=1e-10 if nonlinear else 1e-7, atol=1e-13 if nonlinear else 1e-11,
+                        method="lsoda" if nonlinear else "auto")
         out[after] = traj(t[after])[0]
     return out
 
