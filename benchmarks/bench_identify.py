@@ -58,7 +58,8 @@ def noise_free(seeds):
             S = identify_static(pts, cfg.lever)
             R = identify_dynamic(t, d, stiffness=S.plate_stiffness, threshold_force=S.threshold_force,
                                  load_before=test.load_before, load_after=test.load_after,
-                                 cubic_stiffness=S.cubic_stiffness)
+                                 cubic_stiffness=S.cubic_stiffness,
+                                 static_rest_force=S.max_rest_force, static_stick_slip=S.stick_slip)
             dt = time.perf_counter() - t0
             s = cfg.shoe
             fn = math.sqrt((s.stiffness + 3 * s.cubic_stiffness * R.rest_deflection**2) / s.equivalent_mass) / (2 * math.pi)

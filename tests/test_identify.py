@@ -38,7 +38,8 @@ def _identify(cfg, seed):
     R = identify_dynamic(t, d, stiffness=S.plate_stiffness, threshold_force=S.threshold_force,
                          load_before=test.load_before, load_after=test.load_after,
                          cubic_stiffness=S.cubic_stiffness, weighed_mass=cfg.weighed_mass,
-                         static_friction=S.friction_force)
+                         static_friction=S.friction_force,
+                         static_rest_force=S.max_rest_force, static_stick_slip=S.stick_slip)
     return S, R
 
 
@@ -82,15 +83,42 @@ def test_hidden_effect_is_named_and_estimated(effects):
         assert R.decay_time_selected == pytest.approx(true_td, abs=0.05)
 
 
-def test_stiction_is_named():
-    cfg = draw_config(1, ["stiction"])
-    S, R = _identify(cfg, 1)
+@pytest.mark.parametrize("seed", [
+    1,    # the free decay stops a reversal early: the decay shows the break-away force
+    2,    # weak: the decay stops at the same reversal without it, only the static records show it
+    15,   # the record ends before the plate stops; the static records rest beyond the sliding band
+])
+def test_stiction_is_named_and_bounded(seed):
+    cfg = draw_config(seed, ["stiction"])
+    S, R = _identify(cfg, seed)
+    shoe = cfg.shoe
     assert R.selected.effects == ("coulomb_friction", "stiction")
     p = R.selected.params
-    assert p["stiction_force_N"] > p["coulomb_friction_N"] + 3 * R.selected.stderr["stiction_force_N_stderr"]
-    # with stiction the static records rest inside the band, not at its edges: the static
-    # slope and the half gap are biased (1.3 % and 2 % here); the tolerances do not apply
-    assert S.plate_stiffness == pytest.approx(cfg.shoe.stiffness, rel=0.03)
+    lo, hi = p["stiction_force_N_interval"]
+    # the record bounds the break-away force to an interval, which must hold the truth ...
+    assert lo <= shoe.breakaway_force <= hi
+    # ... and prove it above the sliding friction
+    assert lo > p["coulomb_friction_N"]
+    # with stiction the static records rest anywhere inside the band, not at its edges: the
+    # slope is as good as that scatter allows, which its standard error measures (3 sigma)
+    assert abs(S.plate_stiffness - shoe.stiffness) < 3 * S.plate_stiffness_stderr
+    assert S.stick_slip or S.max_rest_force > p["coulomb_friction_N"]
+    # the decay's amplitude drop per half cycle is 2 Fc / k: Fc carries k's static error, no more
+    # (0.2 %: the noise-free-track frequency tolerance, the fit's own error is far below)
+    assert p["coulomb_friction_N"] / shoe.coulomb_friction == pytest.approx(S.plate_stiffness / shoe.stiffness,
+                                                                         rel=0.002)
+    assert R.natural_frequency == pytest.approx(_true_fn(shoe, R.rest_deflection), rel=0.002)
+
+
+def test_static_records_without_stiction_do_not_scatter():
+    # dry friction alone: a slowly approached plate rests at the band's edge, so the points
+    # sit on the two lines (naming stiction here would be a failure)
+    cfg = draw_config(1, ["coulomb_friction"])
+    S, R = _identify(cfg, 1)
+    assert not S.stick_slip
+    assert S.rms_residual < 0.2 * 0.02  # [N]: a fifth of the stick-slip threshold STICK_SLIP_MIN
+    assert S.max_rest_force < cfg.shoe.coulomb_friction
+    assert "stiction" not in R.selected.effects
 
 
 def test_paper_preset_discrepancy_and_gain():

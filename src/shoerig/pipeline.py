@@ -153,7 +153,8 @@ def identify_tracks(camp: Campaign, static_tracks: dict, dynamic_tracks: dict) -
           "threshold_force_N_stderr": S.threshold_force_stderr, "friction_force_N": S.friction_force,
           "friction_force_N_stderr": S.friction_force_stderr, "points": S.points,
           "curvature": {"supported": S.cubic_supported, "f_test_p_value": S.cubic_p_value},
-          "table2": S.table, "stop_height_mm": S.stop_height * 1e3, "rms_residual_N": S.rms_residual}
+          "table2": S.table, "stop_height_mm": S.stop_height * 1e3, "rms_residual_N": S.rms_residual,
+          "noise_force_N": S.noise_force, "stick_slip": S.stick_slip, "max_rest_force_N": S.max_rest_force}
     if S.cubic_supported:
         st["cubic_stiffness_N_per_m3"] = S.cubic_stiffness
         st["cubic_stiffness_N_per_m3_stderr"] = S.cubic_stiffness_stderr
@@ -169,7 +170,8 @@ def identify_tracks(camp: Campaign, static_tracks: dict, dynamic_tracks: dict) -
             R = identify_dynamic(tr.time[ok], d, stiffness=S.plate_stiffness, threshold_force=S.threshold_force,
                                  load_before=rec.load_before, load_after=rec.load_after,
                                  cubic_stiffness=S.cubic_stiffness, weighed_mass=camp.rig.moving_mass,
-                                 static_friction=S.friction_force)
+                                 static_friction=S.friction_force,
+                                 static_rest_force=S.max_rest_force, static_stick_slip=S.stick_slip)
         except ValueError as e:
             raise ShoerigInputError(f"{rec.video}: {e}") from None
         sel = _fit_json(R.selected, R.decay_time_selected)

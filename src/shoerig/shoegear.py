@@ -409,7 +409,12 @@ class Trajectory:
         (payload: the constant deflection [m]).
     events : list of tuple
         ``(t [s], kind, d [m], v [m/s])`` with kind in ``stick``, ``slip``,
-        ``impact``, ``rest_on_stop``, ``leave_stop``.
+        ``impact``, ``rest_on_stop``, ``leave_stop``, and ``reversal``: the
+        velocity passed through zero with the net static force beyond the
+        break-away force, so the plate went on the other way (for these the
+        fourth value is that net force ``P - F_s(d)`` [N], the velocity
+        being 0). A break-away force lies between the ``|net|`` of the
+        last reversal and that of the stick that follows it.
     t_end : float
         End of the simulated interval [s].
     """
@@ -558,8 +563,11 @@ def simulate(shoe: Shoegear, load: LoadProtocol, t_end: float, *, d0: float | No
             # at rest for an instant: it sticks if friction can hold the net
             # force, otherwise the next pass of the loop slides it off at once
             v = 0.0
-            if abs(net_static(t, d)) <= fb + _band_tol(shoe):
+            net = float(net_static(t, d))
+            if abs(net) <= fb + _band_tol(shoe):
                 traj.events.append((t, "stick", d, 0.0))
+            elif fb > 0:  # without dry friction a reversal decides nothing
+                traj.events.append((t, "reversal", d, net))
         else:  # stop impact
             v_in = v
             traj.events.append((t, "impact", d, v_in))

@@ -38,7 +38,7 @@ import numpy as np
 from scipy import stats
 from scipy.optimize import least_squares
 
-from ..shoegear import LoadProtocol, Shoegear, decay_time, natural_frequency, simulate
+from ..shoegear import LoadProtocol, Shoegear, decay_time, natural_frequency, simulate, spring_force
 
 __all__ = ["FitResult", "DynamicResult", "locate_change", "oscillation_frequency", "extrema",
            "decrement_analysis", "fit_candidate", "identify_dynamic", "CANDIDATES"]
@@ -84,6 +84,12 @@ class FitResult:
         Data minus model at the frames [m].
     ljung_box_p : float
         p-value of the Ljung–Box test on the residual (20 lags) [-].
+    impacts : int
+        Stop impacts of the fitted model over the record.
+    energy_share : dict
+        Share of the dissipated energy per damping mechanism [-].
+    note : str
+        How an effect was established when not by this fit alone.
     """
 
     effects: tuple
@@ -99,6 +105,7 @@ class FitResult:
     ljung_box_p: float = 1.0
     impacts: int = 0
     energy_share: dict = field(default_factory=dict)
+    note: str = ""
 
 
 @dataclass
@@ -289,14 +296,21 @@ def _ljung_box(r, lags=20):
     return float(stats.chi2.sf(q, lags))
 
 
-def _unpack(x, effects, base):
-    """Parameter vector -> (Shoegear, t_change)."""
+def _unpack(x, effects, base, fixed=None):
+    """Parameter vector -> (Shoegear, t_change).
+
+    ``fixed`` may hold ``stiction_force`` [N]: the break-away force is then not
+    in ``x`` (see :func:`_stiction_fits`).
+    """
+    fixed = fixed or {}
     w, tc, dF = x[0], x[1], x[2]
     kw = dict(equivalent_mass=base["k"] / w**2, stiffness=base["k"], threshold_force=base["F0"] + dF,
               cubic_stiffness=base.get("k3", 0.0))
     i = 3
     fc = 0.0
     for e in effects:
+        if e == "stiction" and "stiction_force" in fixed:
+            continue
         v = x[i]
         i += 1
         if e == "viscous_damping":
@@ -313,6 +327,8 @@ def _unpack(x, effects, base):
             kw["restitution"] = v
     if "stiction" in effects and "coulomb_friction" not in effects:
         raise ValueError("stiction needs coulomb_friction")
+    if "stiction" in effects and "stiction_force" in fixed:
+        kw["stiction_force"] = max(float(fixed["stiction_force"]), fc)
     return Shoegear(**kw), tc
 
 
@@ -337,7 +353,70 @@ def _simulate_record(shoe, tc, d_start, load_after, t):
     return out
 
 
-def fit_candidate(effects, t, d, base, init, load_after, d_start, noise) -> FitResult:
+def stiction_interval(traj, shoe, load_after, d_start):
+    """The break-away forces [N] that stop a free decay where ``traj`` stops.
+
+    After a sudden change to a constant load the plate sticks at the first
+    velocity reversal whose net static force ``|P - F_s(d)|`` is within the
+    break-away force, so the model's stick happens for every break-away
+    force from ``max(|net| at the stick, Fc)`` up to (not including) the
+    ``|net|`` of the reversal before it (or of the release, if it stuck at
+    its first reversal). Between those, a free decay cannot tell break-away
+    forces apart. Returns ``(low, high)``; when the plate is still moving at
+    the end of ``traj``, ``low`` is ``Fc`` and ``high`` the ``|net|`` of its
+    last reversal (it went on there).
+    """
+    net0 = abs(load_after - float(spring_force(d_start, shoe)))
+    last = net0
+    for ev in traj.events:
+        if ev[1] == "reversal":
+            last = abs(ev[3])
+        elif ev[1] == "stick":
+            net = abs(load_after - float(spring_force(ev[2], shoe)))
+            return float(max(net, shoe.coulomb_friction)), float(last)
+    return float(shoe.coulomb_friction), float(last)
+
+
+def _stiction_fits(prev: FitResult, t, d, base, init, load_after, d_start, noise, n_try=3):
+    """Stiction added to a dry-friction fit, one fit per candidate stopping reversal.
+
+    The residual is a step function of the break-away force (it only decides
+    at which reversal the plate stops), so it is not fitted by gradients: for
+    each of the last ``n_try`` reversals before the dry-friction model's own
+    stop (those the record can show: a quarter period before its end), the
+    break-away force is held at the middle of the interval that stops the
+    plate there and the rest is fitted; the information criterion then
+    chooses among them and against no stiction at all.
+    """
+    shoe, tc = prev.shoe, prev.t_change
+    t_end = float(t[-1])
+    traj = simulate(shoe, LoadProtocol.constant(load_after), t_end, d0=d_start, t0=tc, rtol=1e-7, atol=1e-11)
+    quarter = 0.5 * math.pi * math.sqrt(shoe.equivalent_mass / shoe.stiffness)
+    nets = [abs(load_after - float(spring_force(d_start, shoe)))]
+    times = []
+    for ev in traj.events:
+        if ev[1] == "stick":
+            break
+        if ev[1] == "reversal" and ev[0] < t_end - quarter:
+            nets.append(abs(ev[3]))
+            times.append(ev[0])
+    effects = _ordered(prev.effects + ("stiction",))
+    out = []
+    for i in range(len(times), max(len(times) - n_try, 0), -1):
+        lo, hi = nets[i], nets[i - 1]
+        if not hi > lo > shoe.coulomb_friction:
+            continue
+        start = _start_from(prev, init, w=math.sqrt(shoe.stiffness / shoe.equivalent_mass), tc=tc,
+                            dF=shoe.threshold_force - base["F0"])
+        try:
+            out.append(fit_candidate(effects, t, d, base, start, load_after, d_start, noise,
+                                     fixed={"stiction_force": 0.5 * (lo + hi)}))
+        except (ValueError, RuntimeError):
+            continue
+    return out
+
+
+def fit_candidate(effects, t, d, base, init, load_after, d_start, noise, fixed=None) -> FitResult:
     """Output-error least-squares fit of one effect set.
 
     Parameters
@@ -355,8 +434,16 @@ def fit_candidate(effects, t, d, base, init, load_after, d_start, noise) -> FitR
         Rest deflection before the change [m].
     noise : float
         Frame noise [m] (floor of the residual scale).
+    fixed : dict, optional
+        ``stiction_force`` [N]: the break-away force held, not fitted. The
+        record constrains it only to an interval (between the net forces of
+        the last reversal and of the stick), where the residual is flat:
+        :func:`_stiction_fits` chooses the interval, and the result carries it
+        as ``stiction_force_N_interval``.
     """
     effects = tuple(effects)
+    fixed = fixed or {}
+    free = tuple(e for e in effects if not (e == "stiction" and "stiction_force" in fixed))
     w_meas = init.get("w_measured", init["w"])
     x0 = [init["w"], init["tc"], init.get("dF", 0.0)]
     # the oscillation frequency is measured to ~0.1 %: ω stays within -20/+25 %,
@@ -364,7 +451,7 @@ def fit_candidate(effects, t, d, base, init, load_after, d_start, noise) -> FitR
     lo = [0.8 * w_meas, init["tc"] - 0.05, -20.0]
     hi = [1.25 * w_meas, init["tc"] + 0.05, 20.0]
     c_max = 0.6 * 2 * math.sqrt(base["k"] * base["k"] / w_meas**2)
-    for e in effects:
+    for e in free:
         _, _, a, b = _PARAMS[e]
         if e == "viscous_damping":
             b = c_max
@@ -375,7 +462,7 @@ def fit_candidate(effects, t, d, base, init, load_after, d_start, noise) -> FitR
 
     def resid(x):
         try:
-            shoe, tc = _unpack(x, effects, base)
+            shoe, tc = _unpack(x, effects, base, fixed)
             return _simulate_record(shoe, tc, d_start, load_after, t) - d
         except (ValueError, RuntimeError):
             return np.full(d.shape, 1.0)
@@ -388,9 +475,9 @@ def fit_candidate(effects, t, d, base, init, load_after, d_start, noise) -> FitR
     r = sol.fun
     n = r.size
     rss = float(r @ r)
-    p = len(x0)
+    p = len(x0) + (len(effects) - len(free))  # a held break-away force was chosen: it counts
     bic = n * math.log(max(rss / n, 1e-30)) + p * math.log(n)
-    shoe, tc = _unpack(sol.x, effects, base)
+    shoe, tc = _unpack(sol.x, effects, base, fixed)
     # standard errors from the Jacobian at the solution
     try:
         J = sol.jac
@@ -400,7 +487,7 @@ def fit_candidate(effects, t, d, base, init, load_after, d_start, noise) -> FitR
     except (np.linalg.LinAlgError, ValueError):
         se = np.full(p, np.nan)
     params, stderr = {}, {}
-    for i, e in enumerate(effects):
+    for i, e in enumerate(free):
         name = _PARAMS[e][0]
         v = sol.x[3 + i]
         if e == "stiction":
@@ -411,6 +498,12 @@ def fit_candidate(effects, t, d, base, init, load_after, d_start, noise) -> FitR
     # the dissipated energy that each damping mechanism takes
     traj = simulate(shoe, LoadProtocol.constant(load_after), float(t[-1]), d0=d_start, t0=tc, rtol=1e-7,
                     atol=1e-11)
+    if "stiction" in effects and "stiction_force" in fixed:
+        lo, hi = stiction_interval(traj, shoe, load_after, d_start)
+        params["stiction_force_N"] = shoe.breakaway_force
+        params["stiction_force_N_interval"] = [lo, hi]
+        # the record says only "between lo and hi": a uniform distribution's deviation
+        stderr["stiction_force_N_stderr"] = (hi - lo) / math.sqrt(12)
     impacts = sum(1 for ev in traj.events if ev[1] == "impact")
     if "end_stop" in effects:
         params["stop_deflection_mm"] = shoe.stop_deflection * 1e3
@@ -470,7 +563,14 @@ def _param_significant(fit: FitResult, e) -> bool:
     v = fit.params[name]
     se = fit.stderr.get(name + "_stderr", np.nan)
     if e == "stiction":
-        v = v - fit.params.get("coulomb_friction_N", 0.0)
+        fc = fit.params.get("coulomb_friction_N", 0.0)
+        if "stiction_force_N_interval" in fit.params:
+            # proved by the record: the plate stopped where the net force exceeded
+            # the sliding friction by more than three of its standard errors (and 1 %)
+            excess = fit.params["stiction_force_N_interval"][0] - fc
+            se_fc = fit.stderr.get("coulomb_friction_N_stderr", np.nan)
+            return bool(np.isfinite(se_fc) and excess > 3 * se_fc and excess > 0.01 * fc)
+        v = v - fc
     return bool(np.isfinite(se) and abs(v) >= 3 * se and abs(v) > 1e-9)
 
 
@@ -507,8 +607,11 @@ def _refit(prev: FitResult, effects, t, d, base, init, load_after, d_start, nois
     """Fit ``effects`` starting from a previous fit's solution."""
     start = _start_from(prev, init, w=math.sqrt(prev.shoe.stiffness / prev.shoe.equivalent_mass),
                         tc=prev.t_change, dF=prev.shoe.threshold_force - base["F0"])
+    fixed = None
+    if "stiction" in effects and "stiction_force_N_interval" in prev.params:
+        fixed = {"stiction_force": prev.params["stiction_force_N"]}
     try:
-        return fit_candidate(effects, t, d, base, start, load_after, d_start, noise)
+        return fit_candidate(effects, t, d, base, start, load_after, d_start, noise, fixed)
     except (ValueError, RuntimeError):
         return None
 
@@ -524,8 +627,46 @@ def _dense_decay(shoe, tc, d_start, load_after, t_end):
     return decay_time(tt, dd, tc, d_final), d_final
 
 
+def _stiction_from_static(fit: FitResult, rest_force, load_after, t_end, scatter: bool):
+    """Stiction named from the static records' stick-slip, bounded by the decay.
+
+    Called when the static records scatter inside the friction band far
+    beyond their noise (``scatter``; stick-slip: with sliding friction alone
+    a slowly approached plate rests at the band's edge), or rest beyond the
+    sliding friction's band. The plate rested there with
+    net forces up to ``rest_force`` [N] (a lower bound, less two standard
+    errors of the line it is measured from): the break-away force is at least
+    that and at least the sliding friction. The free decay (fitted by ``fit``,
+    a dry-friction model) stopped at a reversal, so it is below the net force
+    of the reversal before. If the bounds agree, the model with stiction is
+    ``fit`` with the break-away force at the middle of the interval (the
+    decay, hence the residual, is the same). Else None.
+    """
+    fc = fit.params["coulomb_friction_N"]
+    traj = simulate(fit.shoe, LoadProtocol.constant(load_after), t_end, d0=fit.d_start, t0=fit.t_change,
+                    rtol=1e-7, atol=1e-11)
+    lo_dyn, hi = stiction_interval(traj, fit.shoe, load_after, fit.d_start)
+    lo = max(rest_force, lo_dyn)
+    if not (math.isfinite(hi) and hi > lo):
+        return None
+    from dataclasses import replace
+    fs = 0.5 * (lo + hi)
+    params = dict(fit.params, stiction_force_N=fs, stiction_force_N_interval=[lo, hi])
+    stderr = dict(fit.stderr, stiction_force_N_stderr=(hi - lo) / math.sqrt(12))
+    note = ("The free decay alone cannot show this break-away force (the plate stops at the same reversal "
+            "without it); the static records do"
+            + (": they scatter inside the friction band far beyond their noise, where with sliding friction "
+               "alone a slowly loaded plate rests at the band's edge (stick-slip). " if scatter else ". ")
+            + (f"The plate rested there with net forces of at least {rest_force:.3f} N, beyond the {fc:.3f} N of "
+               "sliding friction; " if rest_force > fc else "")
+            + f"the decay bounds the break-away force below {hi:.3f} N.")
+    return replace(fit, effects=_ordered(fit.effects + ("stiction",)), params=params, stderr=stderr,
+                   shoe=replace(fit.shoe, stiction_force=fs), note=note)
+
+
 def identify_dynamic(t, d, *, stiffness, threshold_force, load_before, load_after, cubic_stiffness=0.0,
-                     weighed_mass=None, static_friction=None, candidates=CANDIDATES,
+                     weighed_mass=None, static_friction=None, static_rest_force=None, static_stick_slip=False,
+                     candidates=CANDIDATES,
                      workers: int | None = None) -> DynamicResult:
     """Identify a free-vibration record (module docstring).
 
@@ -543,6 +684,18 @@ def identify_dynamic(t, d, *, stiffness, threshold_force, load_before, load_afte
         ``[rig] moving_mass_kg`` [kg], for the diagnosis.
     static_friction : float, optional
         Friction from the static records [N], for the diagnosis.
+    static_rest_force : float, optional
+        The largest net force at which the plate rested in the static records,
+        less two standard errors (:attr:`StaticResult.max_rest_force`) [N]: a
+        lower bound of the break-away force.
+    static_stick_slip : bool
+        The static records scatter inside the friction band beyond their noise
+        (:attr:`StaticResult.stick_slip`). A free decay often stops at the same
+        reversal with or without stiction, so that it cannot show a weak
+        break-away force; the static records can: when they scatter, or rest
+        with net forces beyond the decay's sliding friction (by more than
+        ``STICK_SLIP_MIN``, 1 % and three standard errors), stiction is named,
+        bounded below by them and above by the decay.
     candidates : sequence of tuple
         Effect sets to try.
     workers : int, optional
@@ -608,8 +761,25 @@ def identify_dynamic(t, d, *, stiffness, threshold_force, load_before, load_afte
                 best_fit = f
         return best_fit
 
-    # stage 1: the damping laws, most on the fast exact (closed-form) path
-    fits = [f for f in map(fit_best, [e for e in sets if "cubic_stiffness" not in e]) if f is not None]
+    # stage 1: the damping laws, most on the fast exact (closed-form) path;
+    # stiction on top of its dry-friction parent, by the discrete search
+    fits = [f for f in map(fit_best, [e for e in sets if "cubic_stiffness" not in e and "stiction" not in e])
+            if f is not None]
+    for eff in sets:
+        if "stiction" in eff and "cubic_stiffness" not in eff:
+            parent = next((f for f in fits if f.effects == tuple(x for x in eff if x != "stiction")), None)
+            # a parent that already fits to the noise leaves stiction nothing to explain
+            if parent is not None and parent.rms > 1.5 * noise:
+                tries = _stiction_fits(parent, t, d, base, init, load_after, d_start, noise)
+                if tries:
+                    best_try = min(tries, key=lambda f: f.bic)
+                    fits.append(best_try)
+                    # the try may have left the parent's local minimum (the stop moved,
+                    # the rest followed): the parent's effects again, from there
+                    if best_try.rms < parent.rms:
+                        again = _refit(best_try, parent.effects, t, d, base, init, load_after, d_start, noise)
+                        if again is not None and again.bic < parent.bic:
+                            fits[fits.index(parent)] = again
     # stage 2: a cubic spring added to the best law (numerically integrated),
     # started from that law's solution; then each of the law's effects is
     # tried without (a dry-friction term can mimic an amplitude-dependent
@@ -666,6 +836,16 @@ def identify_dynamic(t, d, *, stiffness, threshold_force, load_before, load_afte
             if sub is not None and sub.bic < best.bic + BIC_MARGIN:
                 best, changed = sub, True
                 break
+    if (static_rest_force is not None and "coulomb_friction" in best.effects and "stiction" not in best.effects
+            and "cubic_stiffness" not in best.effects):
+        from .static import STICK_SLIP_MIN
+        fc, se = best.params["coulomb_friction_N"], best.stderr.get("coulomb_friction_N_stderr", np.inf)
+        beyond = static_rest_force - fc > max(STICK_SLIP_MIN, 0.01 * fc, 3 * se)
+        s_fit = (_stiction_from_static(best, static_rest_force, load_after, float(t[-1]), static_stick_slip)
+                 if static_stick_slip or beyond else None)
+        if s_fit is not None:
+            fits.append(s_fit)
+            best = s_fit
     unexplained = bool(best.ljung_box_p < 1e-6 and best.rms > 5 * noise)
 
     t_end = float(t[-1])
@@ -725,7 +905,9 @@ def _diagnosis(res: DynamicResult, weighed_mass, static_friction, k):
                          + (f" (the static records' loading/unloading gap gives {static_friction:.3f} N)"
                             if static_friction is not None else ""))
         if "stiction" in s.effects:
-            cause.append(f"a break-away force of {s.params['stiction_force_N']:.3f} N above it (stiction)")
+            iv = s.params.get("stiction_force_N_interval")
+            cause.append(f"a break-away force of {s.params['stiction_force_N']:.3f} N above it (stiction"
+                         + (f"; the data bound it to {iv[0]:.3f}–{iv[1]:.3f} N" if iv else "") + ")")
         if "quadratic_damping" in s.effects:
             cause.append(f"quadratic (velocity-squared) damping of {s.params['quadratic_damping_N_s2_per_m2']:.2f} "
                          "N·s²/m²")
@@ -737,6 +919,8 @@ def _diagnosis(res: DynamicResult, weighed_mass, static_friction, k):
         parts.append(
             f"The cause is {'; '.join(cause) or names}. The model with {names} reduces the residual "
             f"{b.rms / s.rms:.1f}-fold to {s.rms * 1e3:.4f} mm and predicts settling in {res.decay_time_selected:.2f} s.")
+    if s.note:
+        parts.append(s.note)
     if res.unexplained:
         parts.append("Structure remains in the residual that no candidate removes (Ljung–Box p < 1e-6): "
                      "reported as 'unexplained'.")

@@ -34,6 +34,12 @@ __all__ = ["StaticPoint", "StaticResult", "stop_height", "identify_static"]
 ON_STOP = 0.3e-3
 #: significance level of the F-test that admits a cubic term
 CUBIC_ALPHA = 0.01
+#: static points scattering more than this about the fit [N RMS] (and ten
+#: times what their frames' scatter explains) are not at the edges of a
+#: Coulomb friction band: the plate stuck inside it (stick-slip, a
+#: break-away force above the sliding friction). 0.02 N is 0.013 % of a
+#: 150 N load, what a rig's load reading resolves
+STICK_SLIP_MIN = 0.02
 
 
 @dataclass(frozen=True)
@@ -76,6 +82,18 @@ class StaticResult:
         (the paper's Table 2).
     rms_residual : float
         RMS of the force residuals of the fit [N].
+    noise_force : float
+        RMS force error [N] that the records' frame scatter alone explains
+        (tangent stiffness × scatter / √frames).
+    rest_forces, rest_forces_stderr : ndarray
+        Net static force ``P - F_s(d)`` on the plate at rest in each record off
+        the stop [N] (friction-free spring law of the fit). With Coulomb
+        friction only these are ``±Fc`` (the band's edges); a plate at rest
+        proves only that its ``|net force|`` is within the break-away force.
+    stick_slip : bool
+        The points scatter inside the friction band beyond their noise
+        (``rms_residual > max(STICK_SLIP_MIN, 10 × noise_force)``): the
+        plate stuck where sliding friction alone could not hold it.
     """
 
     plate_stiffness: float
@@ -93,6 +111,19 @@ class StaticResult:
     points: list = field(default_factory=list)
     table: list = field(default_factory=list)
     rms_residual: float = 0.0
+    noise_force: float = 0.0
+    rest_forces: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    rest_forces_stderr: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    stick_slip: bool = False
+
+    @property
+    def max_rest_force(self) -> float:
+        """A lower bound of the break-away force [N]: the largest ``|net force|``
+        at rest among the records off the stop, less two of its standard errors
+        (the line it is measured from is itself fitted to these points)."""
+        if not self.rest_forces.size:
+            return 0.0
+        return float(np.max(np.abs(self.rest_forces) - 2 * self.rest_forces_stderr))
 
     def model_deflection(self, load):
         """Friction-free model deflection [m] under a load [N] (0 on the stop)."""
@@ -124,7 +155,7 @@ def _fit(P, d, s, cubic):
     dof = max(len(P) - A.shape[1], 1)
     s2 = float(r @ r) / dof
     cov = s2 * np.linalg.pinv(A.T @ A)
-    return coef, np.sqrt(np.diag(cov)), r
+    return coef, np.sqrt(np.diag(cov)), r, cov
 
 
 def identify_static(points, lever) -> StaticResult:
@@ -159,10 +190,10 @@ def identify_static(points, lever) -> StaticResult:
     if not (np.any(s[off] > 0) and np.any(s[off] < 0)):
         raise ShoerigInputError("static records off the stop need both directions (loading and unloading) "
                                 "to separate friction from the threshold")
-    coef, se, r = _fit(P[off], d[off], s[off], cubic=False)
+    coef, se, r, cov = _fit(P[off], d[off], s[off], cubic=False)
     cubic_ok, p_val = False, 1.0
     if off.sum() >= 6 and len(np.unique(np.round(P[off], 6))) >= 4:
-        coef3, se3, r3 = _fit(P[off], d[off], s[off], cubic=True)
+        coef3, se3, r3, cov3 = _fit(P[off], d[off], s[off], cubic=True)
         rss1, rss3 = float(r @ r), float(r3 @ r3)
         dof3 = off.sum() - 4
         if rss3 > 0 and dof3 > 0:
@@ -171,7 +202,7 @@ def identify_static(points, lever) -> StaticResult:
         elif rss1 > 0:
             p_val = 0.0
         if p_val < CUBIC_ALPHA:
-            cubic_ok, coef, se, r = True, coef3, se3, r3
+            cubic_ok, coef, se, r, cov = True, coef3, se3, r3, cov3
     F0, k, Fc = coef[:3]
     k3 = coef[3] if cubic_ok else 0.0
     k3se = se[3] if cubic_ok else 0.0
@@ -184,6 +215,15 @@ def identify_static(points, lever) -> StaticResult:
         spring_stiffness=float(lever.spring_stiffness(k)), stop_height=h0,
         rms_residual=float(np.sqrt(np.mean(r**2))),
     )
+    do = d[off]
+    kt = k + 3 * k3 * do**2
+    sc = np.array([max(p.scatter, 1e-7) / np.sqrt(max(p.n_frames, 1)) for p, o in zip(points, off) if o])
+    res.noise_force = float(np.sqrt(np.mean((kt * sc) ** 2)))
+    res.rest_forces = P[off] - (F0 + k * do + k3 * do**3)
+    # their standard errors from the fit's covariance (F0, k and k3 columns)
+    A = np.column_stack([np.ones_like(do), do, np.zeros_like(do)] + ([do**3] if cubic_ok else []))
+    res.rest_forces_stderr = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", A, cov, A), 0.0))
+    res.stick_slip = bool(res.rms_residual > max(STICK_SLIP_MIN, 10 * res.noise_force))
     res.points = [{"load_N": p.load, "direction": p.direction, "deflection_mm": float(dd * 1e3),
                    "scatter_mm": p.scatter * 1e3, "frames": p.n_frames} for p, dd in zip(points, d)]
     for load in sorted(set(P)):

@@ -171,7 +171,8 @@ def render_report(r: dict) -> str:
                      _f(dd["selected"]["decay_time_s"], ".2f"), _f(dd["selected"]["bic"], ".0f")])
         out.append(_table(["model", "RMS residual [mm]", "predicted decay [s]", "BIC"], rows))
         p = dd["selected"]["parameters"]
-        prow = [[html.escape(k), _f(v, ".5g"), _f(p.get(f"{k}_stderr"), ".2g")]
+        prow = [[html.escape(k), _f(v, ".5g") + (" (between {:.4g} and {:.4g})".format(*p[f"{k}_interval"])
+                                                  if f"{k}_interval" in p else ""), _f(p.get(f"{k}_stderr"), ".2g")]
                 for k, v in p.items() if not k.endswith("_stderr") and not isinstance(v, list)]
         out.append(_table(["selected model parameter", "estimate", "std. error"], prow))
         out.append(f"<p>Periods of the first three cycles: {', '.join(f'{x:.4f}' for x in dd['periods_s'])} s "
