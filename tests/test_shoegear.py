@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from shoerig.errors import ParameterError
-from shoerig.shoegear import (Lever, LoadProtocol, Shoegear, decay_time, natural_frequency,
+from shoerig.shoegear import (Lever, LoadProtocol, Shoegear, decay_time, free_response, natural_frequency,
                               rest_deflection, simulate, spring_force)
 
 K = 260.0
@@ -208,19 +208,20 @@ def test_closed_form_path_equals_the_numerical_one(kw):
     (dict(cubic_stiffness=2e4, viscous_damping=0.5), 130.0),
     (dict(cubic_stiffness=-3e3, coulomb_friction=0.3, stiction_force=0.5), 130.0),
     (dict(quadratic_damping=2.0, viscous_damping=0.1), 130.0),
-    (dict(cubic_stiffness=3e4, coulomb_friction=0.2, restitution=0.4), 121.0),
+    (dict(cubic_stiffness=3e4, coulomb_friction=0.2, restitution=0.4), 121.0),   # stop impacts
+    (dict(viscous_damping=0.3, restitution=0.6), 121.0),                         # many impacts
+    (dict(coulomb_friction=0.6, stiction_force=1.5), 131.0),                      # stops a reversal early
 ])
-def test_lsoda_path_equals_dop853_for_the_nonlinear_laws(kw, after):
-    # the identification's fast path for cubic springs and quadratic damping, against DOP853 at rtol 1e-10
+def test_compiled_free_response_equals_dop853(kw, after):
+    # the identification's model of a free-vibration record, against the event-driven DOP853 path
     shoe = Shoegear(M, K, F0, **kw)
     d0 = rest_deflection(140.0, shoe)
-    load = LoadProtocol.constant(after)
-    a = simulate(shoe, load, 6.0, d0=d0, t0=0.5, rtol=1e-10, atol=1e-13, method="lsoda")
-    n = simulate(shoe, load, 6.0, d0=d0, t0=0.5, method="numeric")
-    t = np.linspace(0.5, 6.0, 5001)
-    # LSODA at the identification's rtol 1e-10 plus cubic Hermite between its grid points (h = T/80):
-    # below 5e-8 m, a twentieth of the tracker's 1 µm noise
-    assert np.max(np.abs(a(t)[0] - n(t)[0])) < 5e-8
-    assert [e[1] for e in a.events] == [e[1] for e in n.events]
-    for ea, en in zip(a.events, n.events):
-        assert ea[0] == pytest.approx(en[0], abs=1e-7)  # event times [s]
+    t = np.linspace(0.0, 6.0, 601)  # 100 frames a second, the first 0.5 s before the release
+    n = simulate(shoe, LoadProtocol.constant(after), 6.0, d0=d0, t0=0.5, method="numeric")
+    ref = np.where(t >= 0.5, n(np.maximum(t, 0.5))[0], d0)
+    got = free_response(shoe, after, 0.5, d0, t)
+    # RK4 at 400 steps a period plus cubic Hermite between steps: ~1e-9 of the swing;
+    # 5e-9 m is a two-hundredth of the tracker's 1 µm noise
+    assert np.max(np.abs(got - ref)) < 5e-9
+    if "restitution" in kw:
+        assert any(e[1] == "impact" for e in n.events)  # the case does test the stop

@@ -50,7 +50,7 @@ import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from scipy.integrate import odeint, solve_ivp
+from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
 from .errors import ParameterError
@@ -485,11 +485,9 @@ def simulate(shoe: Shoegear, load: LoadProtocol, t_end: float, *, d0: float | No
         ``"auto"``: closed-form sliding phases when the model is piecewise
         linear (no cubic spring, no quadratic damping, under-damped) and
         the load piecewise constant, DOP853 otherwise; ``"numeric"`` or
-        ``"analytic"`` to force one (the tests compare them); ``"lsoda"``:
-        the smooth phases by ODEPACK's LSODA (compiled stepping, ~6× faster
-        than DOP853 for the nonlinear laws) on a fine grid, events located
-        by Newton iteration on the exact solution, values between grid points
-        by cubic Hermite interpolation (error ~1e-8 m for a 40 mm swing).
+        ``"analytic"`` to force one (the tests compare them). For many
+        evaluations of a free-vibration record (output-error fits) see
+        :func:`free_response`, the same physics compiled.
 
     Returns
     -------
@@ -522,9 +520,9 @@ def simulate(shoe: Shoegear, load: LoadProtocol, t_end: float, *, d0: float | No
     # piecewise-linear model under piecewise-constant load: every sliding
     # phase has a closed form (see _slide_analytic); otherwise DOP853
     zeta = shoe.viscous_damping / (2 * math.sqrt(shoe.stiffness * m))
-    if method not in ("auto", "numeric", "analytic", "lsoda"):
+    if method not in ("auto", "numeric", "analytic"):
         raise ParameterError(f"simulate: unknown method {method!r}")
-    analytic = (method not in ("numeric", "lsoda") and shoe.cubic_stiffness == 0.0 and shoe.quadratic_damping == 0.0
+    analytic = (method != "numeric" and shoe.cubic_stiffness == 0.0 and shoe.quadratic_damping == 0.0
                 and zeta < 0.95 and load.is_piecewise_constant(t, t_end))
     if method == "analytic" and not analytic:
         raise ParameterError("the closed-form path needs a linear spring, no quadratic damping, "
@@ -552,8 +550,6 @@ def simulate(shoe: Shoegear, load: LoadProtocol, t_end: float, *, d0: float | No
         # ---- sliding in direction s, across load segments, until an event
         if analytic:
             event_kind, t, d, v = _slide_analytic(shoe, load, traj, t, d, v, s, t_end)
-        elif method == "lsoda":
-            event_kind, t, d, v = _slide_lsoda(shoe, load, traj, t, d, v, s, t_end, rtol, atol)
         else:
             event_kind, t, d, v = _slide_numeric(shoe, load, traj, t, d, v, s, t_end, rtol, atol)
         if event_kind is None:
@@ -626,104 +622,6 @@ def _slide_numeric(shoe, load, traj, t, d, v, s, t_end, rtol, atol):
         t = float(tb)
         d, v = float(sol.y[0, -1]), float(sol.y[1, -1])
     return None, t, d, v
-
-
-def _slide_lsoda(shoe, load, traj, t, d, v, s, t_end, rtol, atol):
-    """One sliding phase in direction s by LSODA (odeint) on a grid, events by Newton."""
-    m = shoe.equivalent_mass
-    fc = shoe.coulomb_friction
-    d_stop = shoe.stop_deflection
-    friction_events = fc > 0 or shoe.breakaway_force > 0
-    # grid: 1/80 of the small-oscillation period, so that no two events share an interval
-    h = 2 * math.pi * math.sqrt(m / max(float(tangent_stiffness(max(d, d_stop), shoe)), shoe.stiffness)) / 80
-    for ta, tb, pa, pb in load.segments(t, t_end):
-        if tb <= t:
-            continue
-        slope = (pb - pa) / (tb - ta)
-
-        def acc(tt, dd, vv, pa=pa, ta=ta, slope=slope, s=s):
-            p = pa + slope * (tt - ta)
-            return (p - spring_force(dd, shoe) - damping_force(vv, shoe) - s * fc) / m
-
-        def rhs(y, tt):
-            return (y[1], acc(tt, y[0], y[1]))
-
-        # integrate in chunks of ~half a period: an event usually ends the phase within one
-        gs, Ds, Vs = [np.array([t])], [np.array([d])], [np.array([v])]
-        found = False
-        while True:
-            t_c = gs[-1][-1]
-            if t_c >= tb - 1e-15:
-                break
-            t_n = min(tb, t_c + 46 * h) if friction_events else tb  # a half period is 40 h
-            n = max(2, int(math.ceil((t_n - t_c) / h)) + 1)
-            g_c = np.linspace(t_c, t_n, n)
-            y = odeint(rhs, (Ds[-1][-1], Vs[-1][-1]), g_c, rtol=rtol, atol=atol, mxstep=100000, h0=h / 4)
-            gs.append(g_c[1:])
-            Ds.append(y[1:, 0])
-            Vs.append(y[1:, 1])
-            if (friction_events and np.any(s * y[1:, 1] <= 0)) or np.any(y[1:, 0] < d_stop):
-                found = True
-                break
-        grid, D, V = np.concatenate(gs), np.concatenate(Ds), np.concatenate(Vs)
-        n = len(grid)
-        hit_v = np.flatnonzero(s * V[1:] <= 0) + 1 if friction_events else np.array([], int)
-        hit_s = np.flatnonzero(D[1:] < d_stop) + 1
-        j = min(hit_v[0] if hit_v.size else n, hit_s[0] if hit_s.size else n)
-        if not found or j == n:
-            traj.pieces.append((t, tb, "ode", _hermite_piece(grid, D, V, acc)))
-            t, d, v = float(tb), float(D[-1]), float(V[-1])
-            continue
-        kind = "zero_v" if (hit_v.size and hit_v[0] == j) else "stop"
-        t_a, y_a = grid[j - 1], (D[j - 1], V[j - 1])
-
-        def state(tt):
-            if tt == t_a:
-                return y_a
-            yy = odeint(rhs, y_a, [t_a, tt], rtol=rtol, atol=atol, mxstep=100000, h0=min(h / 4, abs(tt - t_a)))[1]
-            return yy[0], yy[1]
-
-        # Newton on g = v (zero velocity) or g = d - d_stop (impact), from the linear guess
-        ga = V[j - 1] if kind == "zero_v" else D[j - 1] - d_stop
-        gb = V[j] if kind == "zero_v" else D[j] - d_stop
-        te = t_a + (grid[j] - t_a) * ga / (ga - gb)
-        lo, hi = t_a, grid[j]
-        for _ in range(50):
-            dd, vv = state(te)
-            g = vv if kind == "zero_v" else dd - d_stop
-            dg = acc(te, dd, vv) if kind == "zero_v" else vv
-            if (g > 0) == (ga > 0):
-                lo = te
-            else:
-                hi = te
-            step = g / dg if dg != 0 else 0.0
-            tn = te - step
-            if not lo <= tn <= hi:
-                tn = 0.5 * (lo + hi)
-            if abs(tn - te) < 1e-12 or hi - lo < 1e-12:  # 1e-12 s: below 1e-12 m at 1 m/s
-                te = tn
-                break
-            te = tn
-        de, ve = state(te)
-        gt = np.append(grid[:j], te)
-        traj.pieces.append((t, te, "ode", _hermite_piece(gt, np.append(D[:j], de), np.append(V[:j], ve), acc)))
-        if kind == "stop":
-            return "stop", float(te), d_stop, float(ve)
-        return "zero_v", float(te), float(de), 0.0
-    return None, t, d, v
-
-
-def _hermite_piece(grid, D, V, acc):
-    """Dense output [d, v](t) through grid states: cubic Hermite on d (slopes v) and on v (slopes a)."""
-    from scipy.interpolate import CubicHermiteSpline
-
-    if len(grid) < 2:
-        return lambda tt: np.vstack([np.full_like(np.asarray(tt, float), D[0]),
-                                     np.full_like(np.asarray(tt, float), V[0])])
-    A = np.array([acc(tt, dd, vv) for tt, dd, vv in zip(grid, D, V)])
-    sd = CubicHermiteSpline(grid, D, V)
-    sv = CubicHermiteSpline(grid, V, A)
-    return lambda tt: np.vstack([sd(tt), sv(tt)])
 
 
 class _LinearArc:
@@ -859,3 +757,149 @@ def decay_time(t, d, t_change: float, d_final: float, band: float = 1e-3) -> flo
     # linear interpolation of the crossing between samples i and i+1
     frac = e[i] / (e[i] - e[i + 1]) if e[i] != e[i + 1] else 0.0
     return float(t[i] + frac * (t[i + 1] - t[i]) - t_change)
+
+
+# ------------------------------------------------------- compiled free response
+def _rk4(d, v, x, s, m, k, k3, f0, c1, c2, fc, load):
+    """One classical RK4 step of length ``x`` [s] sliding in direction ``s``: (d, v)."""
+    a1 = (load - f0 - d * (k + k3 * d * d) - v * (c1 + c2 * abs(v)) - s * fc) / m
+    d2, v2 = d + 0.5 * x * v, v + 0.5 * x * a1
+    a2 = (load - f0 - d2 * (k + k3 * d2 * d2) - v2 * (c1 + c2 * abs(v2)) - s * fc) / m
+    d3, v3 = d + 0.5 * x * v2, v + 0.5 * x * a2
+    a3 = (load - f0 - d3 * (k + k3 * d3 * d3) - v3 * (c1 + c2 * abs(v3)) - s * fc) / m
+    d4, v4 = d + x * v3, v + x * a3
+    a4 = (load - f0 - d4 * (k + k3 * d4 * d4) - v4 * (c1 + c2 * abs(v4)) - s * fc) / m
+    return d + x / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4), v + x / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+
+
+def _rk4_root(d, v, h, kind, d_stop, s, m, k, k3, f0, c1, c2, fc, load):
+    """Where in (0, h] the RK4 step from (d, v) meets the event (bisection + secant).
+
+    ``kind`` 1: the velocity's zero; 2: the stop. Returns (x, d, v) there.
+    """
+    lo, hi = 0.0, h
+    glo = v if kind == 1 else d - d_stop
+    dn, vn = _rk4(d, v, h, s, m, k, k3, f0, c1, c2, fc, load)
+    ghi = vn if kind == 1 else dn - d_stop
+    x = h * glo / (glo - ghi) if glo != ghi else 0.5 * h
+    for _ in range(100):
+        dn, vn = _rk4(d, v, x, s, m, k, k3, f0, c1, c2, fc, load)
+        g = vn if kind == 1 else dn - d_stop
+        if g == 0.0 or hi - lo < 1e-14:  # 1e-14 s: far below a frame, and below 1e-14 m at 1 m/s
+            break
+        if (g > 0.0) == (glo > 0.0):
+            lo, glo = x, g
+        else:
+            hi, ghi = x, g
+        xn = lo + (hi - lo) * glo / (glo - ghi)
+        x = xn if lo < xn < hi else 0.5 * (lo + hi)
+    return x, dn, vn
+
+
+def _free_response_kernel(m, k, k3, f0, c1, c2, fc, fb, e, d_stop, load, t0, d0, v0, tf, steps_per_period,
+                          rest_speed):
+    """Event-driven RK4 of the plate under a constant load from (t0, d0, v0).
+
+    Plain Python, compiled by Numba (see :func:`free_response`). The physics of
+    :func:`simulate`: sliding with ``Fc`` against the motion, stick at a
+    velocity zero when the net static force is within ``fb``, rebound ``-e v``
+    on the stop and rest on it below ``rest_speed``. Returns the deflections
+    at the sorted times ``tf`` (``d0`` before ``t0``) and the number of impacts.
+    """
+    n = tf.shape[0]
+    out = np.empty(n)
+    i = 0
+    while i < n and tf[i] < t0:
+        out[i] = d0
+        i += 1
+    t, d, v = t0, d0, v0
+    impacts = 0
+    dry = fc > 0.0 or fb > 0.0
+    while i < n:
+        if v == 0.0:
+            # at rest for an instant: stuck for good (the load is constant), or off the way the net force pushes
+            net = load - (f0 + d * (k + k3 * d * d))
+            on_stop = d <= d_stop + 1e-15
+            if (on_stop and net <= fb) or (not on_stop and abs(net) <= fb * (1.0 + 1e-9)):
+                while i < n:
+                    out[i] = d
+                    i += 1
+                break
+            s = 1.0 if net > 0.0 else -1.0
+        else:
+            s = 1.0 if v > 0.0 else -1.0
+        # the step from the tangent stiffness here (hardening shortens the period)
+        h = 2.0 * math.pi * math.sqrt(m / max(k, k + 3.0 * k3 * d * d)) / steps_per_period
+        while True:
+            dn, vn = _rk4(d, v, h, s, m, k, k3, f0, c1, c2, fc, load)
+            hs, event = h, 0
+            if dry and s * vn <= 0.0:
+                hs, dn, vn = _rk4_root(d, v, h, 1, d_stop, s, m, k, k3, f0, c1, c2, fc, load)
+                event = 1
+            if dn < d_stop:  # the stop (first, if both fall in this step)
+                hs, dn, vn = _rk4_root(d, v, hs, 2, d_stop, s, m, k, k3, f0, c1, c2, fc, load)
+                event = 2
+            tn = t + hs
+            # frames inside (t, tn]: cubic Hermite on d (slopes v), error ~ (ωh)^4/384 of the swing
+            while i < n and tf[i] <= tn:
+                tau = (tf[i] - t) / hs if hs > 0.0 else 1.0
+                out[i] = ((1.0 + 2.0 * tau) * (1.0 - tau) ** 2 * d + tau * (1.0 - tau) ** 2 * hs * v
+                          + tau * tau * (3.0 - 2.0 * tau) * dn + tau * tau * (tau - 1.0) * hs * vn)
+                i += 1
+            t, d, v = tn, dn, vn
+            if event == 1:
+                v = 0.0
+                break
+            if event == 2:
+                impacts += 1
+                d = d_stop
+                v = -e * vn
+                if abs(v) < rest_speed:
+                    v = 0.0
+                break
+            if i >= n:
+                break
+    return out, impacts
+
+
+try:  # Numba compiles the kernel to machine code (~100× the Python loop); optional
+    import numba as _numba
+
+    _rk4 = _numba.njit(cache=True)(_rk4)
+    _rk4_root = _numba.njit(cache=True)(_rk4_root)
+    _free_response_compiled = _numba.njit(cache=True)(_free_response_kernel)
+except ImportError:  # pragma: no cover - numba is a declared dependency
+    _free_response_compiled = None
+
+
+def free_response(shoe: Shoegear, load: float, t0: float, d0: float, t, *, v0: float = 0.0,
+                  steps_per_period: int = 400):
+    """Deflection [m] at times ``t`` [s] of the plate released at ``t0`` under a constant load.
+
+    The free-vibration record's model: from ``(d0, v0)`` at ``t0`` under the
+    constant load [N], the same physics as :func:`simulate` (every effect:
+    cubic spring, viscous and quadratic damping, dry friction with stiction,
+    the stop with restitution), integrated by classical RK4 with
+    ``steps_per_period`` steps of the tangent small-oscillation period, events
+    (velocity zero, stop impact) located inside the step by bisection/secant
+    on the RK4 step itself, frames by cubic Hermite interpolation. At 400
+    steps a period the error is ~1e-9 of the swing (tests/test_shoegear.py
+    compares it with DOP853 at rtol 1e-10). Compiled by Numba: a 5 s record
+    in ~0.1 ms, which makes output-error fits of the nonlinear laws cheap.
+
+    Returns
+    -------
+    d : ndarray
+        Deflections [m] at ``t`` (``d0`` before ``t0``).
+    """
+    tf = np.asarray(t, float)
+    order = np.argsort(tf, kind="stable")
+    kern = _free_response_compiled or _free_response_kernel
+    out, _ = kern(float(shoe.equivalent_mass), float(shoe.stiffness), float(shoe.cubic_stiffness),
+                  float(shoe.threshold_force), float(shoe.viscous_damping), float(shoe.quadratic_damping),
+                  float(shoe.coulomb_friction), float(shoe.breakaway_force), float(shoe.restitution),
+                  float(shoe.stop_deflection), float(load), float(t0), float(d0), float(v0),
+                  np.ascontiguousarray(tf[order]), float(steps_per_period), _REST_SPEED)
+    res = np.empty_like(out)
+    res[order] = out
+    return res

@@ -38,7 +38,8 @@ import numpy as np
 from scipy import stats
 from scipy.optimize import least_squares
 
-from ..shoegear import LoadProtocol, Shoegear, decay_time, natural_frequency, simulate, spring_force
+from ..shoegear import (LoadProtocol, Shoegear, decay_time, free_response, natural_frequency, simulate,
+                        spring_force)
 
 __all__ = ["FitResult", "DynamicResult", "locate_change", "oscillation_frequency", "extrema",
            "decrement_analysis", "fit_candidate", "identify_dynamic", "CANDIDATES"]
@@ -335,22 +336,14 @@ def _unpack(x, effects, base, fixed=None):
 def _simulate_record(shoe, tc, d_start, load_after, t):
     """Model deflection [m] at times t: at rest until tc, then free after the change.
 
-    Piecewise-linear models take the closed-form path; nonlinear laws (cubic
-    spring, quadratic damping) LSODA at rtol 1e-10: about twice as fast as
-    DOP853 at 1e-7 on these fits. The output-error fit differentiates this
-    by finite differences, so the integration error must stay far below the
-    parameter steps: at rtol 1e-8 or 1e-9 the fit of a Coulomb + cubic record
-    stopped in a false minimum (residual 2× the noise, benchmarks/RESULTS.md).
+    :func:`shoerig.shoegear.free_response`: the event-driven simulation of
+    every effect, compiled (a 5 s record in well under a millisecond, error
+    ~1e-10 m). The output-error fit differentiates this by finite
+    differences, so the integration error must stay far below the parameter
+    steps' effect (~1e-5 of the swing): with LSODA at rtol 1e-8 or 1e-9 the fit
+    of a Coulomb + cubic record stopped in a false minimum (residual 2× the noise).
     """
-    out = np.full(t.shape, d_start)
-    after = t >= tc
-    if after.any():
-        nonlinear = shoe.cubic_stiffness != 0.0 or shoe.quadratic_damping != 0.0
-        traj = simulate(shoe, LoadProtocol.constant(load_after), float(t[-1]) + 1e-6, d0=d_start, t0=tc,
-                        rtol=1e-10 if nonlinear else 1e-7, atol=1e-13 if nonlinear else 1e-11,
-                        method="lsoda" if nonlinear else "auto")
-        out[after] = traj(t[after])[0]
-    return out
+    return free_response(shoe, load_after, tc, d_start, t)
 
 
 def stiction_interval(traj, shoe, load_after, d_start):
@@ -583,6 +576,46 @@ def _refit_job(args):
     return _refit(*args)
 
 
+def _cubic_starts(eff3, start, t, d, base, load_after, d_start, kt, par, n_best=2):
+    """Starting values for a cubic-spring fit: a scan of the residual over ω [rad/s].
+
+    With the cubic term the frequency the record shows is neither the linear
+    fit's nor the tangent one at rest (a hardening spring swings faster at
+    large amplitude), and the fit's basin is narrow (±2 % in ω on the drawn
+    rigs). A scan of 61 values from 0.85 of the lower to 1.15 of the higher,
+    the other parameters held at the parent's and the cubic term at the
+    static one, costs ~20 ms; the ``n_best`` deepest local minima are the starts.
+    """
+    w_lin = math.sqrt(par.shoe.stiffness / par.shoe.equivalent_mass)
+    w_tan = w_lin * math.sqrt(base["k"] / kt) if kt > 0 else w_lin
+    lo, hi = sorted((w_lin, w_tan))
+    grid = np.linspace(0.85 * lo, 1.15 * hi, 61)
+    cost = np.full(grid.size, np.inf)
+    for n, w in enumerate(grid):
+        x = [w, start["tc"], start.get("dF", 0.0)] + [float(start.get(e, 0.1)) for e in eff3]
+        try:
+            shoe, tc = _unpack(np.array(x), eff3, base)
+            r = _simulate_record(shoe, tc, d_start, load_after, t) - d
+        except (ValueError, RuntimeError):
+            continue
+        cost[n] = float(r @ r)
+    c = np.r_[np.inf, cost, np.inf]
+    minima = [n for n in range(grid.size) if c[n + 1] <= c[n] and c[n + 1] <= c[n + 2] and np.isfinite(c[n + 1])]
+    minima.sort(key=lambda n: cost[n])
+    return [dict(start, w=float(grid[n])) for n in minima[:n_best]] or [start]
+
+
+def _fit_job(args):
+    try:
+        return fit_candidate(*args)
+    except (ValueError, RuntimeError):
+        return None
+
+
+#: effects that dissipate energy: a decaying record needs at least one
+_DAMPING_LAWS = ("viscous_damping", "coulomb_friction", "quadratic_damping")
+
+
 def _map(func, jobs, workers):
     """Map over independent fits, on ``workers`` local processes when more than one."""
     if workers <= 1 or len(jobs) <= 1:
@@ -780,28 +813,29 @@ def identify_dynamic(t, d, *, stiffness, threshold_force, load_before, load_afte
                         again = _refit(best_try, parent.effects, t, d, base, init, load_after, d_start, noise)
                         if again is not None and again.bic < parent.bic:
                             fits[fits.index(parent)] = again
-    # stage 2: a cubic spring added to the best law (numerically integrated),
-    # started from that law's solution; then each of the law's effects is
-    # tried without (a dry-friction term can mimic an amplitude-dependent
-    # frequency, and a tiny viscous term pass as significant on clean data)
+    # stage 2: a cubic spring added to the two best laws (numerically
+    # integrated, in parallel), each started from its law's solution; then each
+    # of the best one's effects is tried without (a dry-friction term or a stop
+    # can mimic an amplitude-dependent frequency, so the best law without the
+    # cubic term may hold one effect too many)
     if may_cubic:
         fits.sort(key=lambda f: f.bic)
-        eff3 = _ordered(fits[0].effects + ("cubic_stiffness",))
-        f = _refit(fits[0], eff3, t, d, base, init, load_after, d_start, noise)
-        # second start: the measured frequency is the tangent stiffness's, k + 3 k3 d², at the rest
+        # the measured frequency is the tangent stiffness's, k + 3 k3 d², at the rest: start there
         d_rest0 = float(np.median(d[t >= t[-1] - 0.5]))
         kt = stiffness + 3 * cubic_stiffness * d_rest0**2
-        if kt > 0:
-            start = _start_from(fits[0], init, w=w0 * math.sqrt(stiffness / kt))
-            try:
-                g = fit_candidate(eff3, t, d, base, start, load_after, d_start, noise)
-                if f is None or g.bic < f.bic:
-                    f = g
-            except (ValueError, RuntimeError):
-                pass
-        # greedy backward elimination from the cubic model: drop each other
-        # effect in turn, keep the best reduced fit, repeat (at most 3 levels)
-        current = f
+        parents = [f for f in fits if "stiction" not in f.effects][:2]
+        jobs = []
+        for par in parents:
+            eff3 = _ordered(par.effects + ("cubic_stiffness",))
+            start = _start_from(par, init, tc=par.t_change, dF=par.shoe.threshold_force - base["F0"])
+            for st in _cubic_starts(eff3, start, t, d, base, load_after, d_start, kt, par):
+                jobs.append((eff3, t, d, base, st, load_after, d_start, noise))
+        cubic_fits = [g for g in _map(_fit_job, jobs, workers) if g is not None]
+        current = min(cubic_fits, key=lambda g: g.bic) if cubic_fits else None
+        fits.extend(g for g in cubic_fits if g is not current)
+        # greedy backward elimination from the best cubic model: drop each other
+        # effect in turn (keeping a damping law: the record decays), keep the best
+        # reduced fit, repeat (at most 3 levels)
         for _ in range(3):
             if current is None:
                 break
@@ -809,6 +843,7 @@ def identify_dynamic(t, d, *, stiffness, threshold_force, load_before, load_afte
             subsets = [tuple(x for x in current.effects if x != e and not (e == "coulomb_friction"
                                                                           and x == "stiction"))
                        for e in current.effects if e != "cubic_stiffness"]
+            subsets = [eff for eff in subsets if set(eff) & set(_DAMPING_LAWS)]
             jobs = [(current, eff, t, d, base, init, load_after, d_start, noise) for eff in subsets]
             reduced = [g for g in _map(_refit_job, jobs, workers) if g is not None]
             fits.extend(reduced)
