@@ -29,6 +29,8 @@ def _campaign(tmp_path_factory, seed, effects):
     (11, ("viscous_damping",)),              # naming friction here would be a failure
     (12, ("coulomb_friction",)),
     (13, ("viscous_damping", "end_stop")),
+    (14, ("coulomb_friction", "stiction")),
+    (15, ("viscous_damping", "cubic_stiffness")),   # a stiffening or softening spring, as the seed draws
 ])
 def test_video_pipeline_names_the_hidden_effect(tmp_path_factory, seed, effects, capsys):
     cfg, folder, truth = _campaign(tmp_path_factory, seed, effects)
@@ -40,13 +42,27 @@ def test_video_pipeline_names_the_hidden_effect(tmp_path_factory, seed, effects,
     shoe = cfg.shoe
     assert dyn["selected"]["effects"] == list(cfg.effects)
     st = ident["static"]
-    assert st["plate_stiffness_N_per_m"] == pytest.approx(shoe.stiffness, rel=0.01)       # 2 x 0.5 %
-    fn = math.sqrt(shoe.stiffness / shoe.equivalent_mass) / (2 * math.pi)
+    k_rel = st["plate_stiffness_N_per_m"] / shoe.stiffness
+    if "stiction" in effects:
+        # the static records rest anywhere inside the band: the slope is as good as that
+        # scatter allows, which its standard error measures (3 sigma)
+        assert abs(st["plate_stiffness_N_per_m"] - shoe.stiffness) < 3 * st["plate_stiffness_N_per_m_stderr"]
+    else:
+        assert k_rel == pytest.approx(1.0, rel=0.01)                                        # 2 x 0.5 %
+    d_rest = dyn["rest_deflection_mm"] * 1e-3
+    fn = math.sqrt((shoe.stiffness + 3 * shoe.cubic_stiffness * d_rest**2) / shoe.equivalent_mass) / (2 * math.pi)
     assert dyn["natural_frequency_Hz"] == pytest.approx(fn, rel=0.004)                      # 2 x 0.2 %
     p = dyn["selected"]["parameters"]
     if "coulomb_friction" in effects:
-        assert p["coulomb_friction_N"] == pytest.approx(shoe.coulomb_friction, rel=0.06)    # 2 x 3 %
+        # the decay's drop per half cycle is 2 Fc / k: Fc carries k's static error, then 2 x 3 %
+        assert p["coulomb_friction_N"] / k_rel == pytest.approx(shoe.coulomb_friction, rel=0.06)
+    if "coulomb_friction" in effects and "stiction" not in effects:
         assert st["friction_force_N"] == pytest.approx(shoe.coulomb_friction, rel=0.06)
+    if "stiction" in effects:
+        lo, hi = p["stiction_force_N_interval"]
+        assert lo <= shoe.breakaway_force <= hi and lo > p["coulomb_friction_N"]
+    if "cubic_stiffness" in effects:
+        assert p["cubic_stiffness_N_per_m3"] == pytest.approx(shoe.cubic_stiffness, rel=0.1)  # 2 x 5 %
     if "viscous_damping" in effects:
         assert p["viscous_damping_N_s_per_m"] == pytest.approx(shoe.viscous_damping, rel=0.3)  # 2 x 15 %
     if "end_stop" in effects:

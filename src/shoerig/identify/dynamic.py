@@ -11,9 +11,13 @@ change) this module
    constant drop is dry (Coulomb) friction (``a0 = 2 Fc/k``), a proportional
    one viscous damping, a quadratic one quadratic damping; these are the
    starting values;
-3. fits each candidate effect set by output-error least squares on the exact
-   event-driven simulator of :mod:`shoerig.shoegear` (no smoothed sign
-   function), the plate stiffness held at its static value;
+3. fits each candidate effect set by output-error least squares on the
+   event-driven simulation of :mod:`shoerig.shoegear` (no smoothed sign
+   function; :func:`~shoerig.shoegear.free_response`, compiled), the plate
+   stiffness held at its static value; stiction by a discrete search over
+   the reversal at which the plate stops (the residual is a step function of
+   the break-away force, which the record bounds to an interval), and from
+   the static records' stick-slip where the decay cannot show it;
 4. selects by the Bayesian information criterion, drops effects whose
    parameters are not significant, and checks the residual's whiteness
    (Ljung–Box): structure left that no candidate removes is reported as
@@ -32,7 +36,7 @@ Units: SI (m, s, N, kg); ``_mm`` only in returned dictionaries.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy import stats
@@ -453,14 +457,23 @@ def fit_candidate(effects, t, d, base, init, load_after, d_start, noise, fixed=N
         hi.append(b)
     x0 = np.clip(np.array(x0, float), np.array(lo) + 1e-12, np.array(hi) - 1e-12)
 
-    def resid(x):
+    def resid(x, tt=t, dd=d):
         try:
             shoe, tc = _unpack(x, effects, base, fixed)
-            return _simulate_record(shoe, tc, d_start, load_after, t) - d
+            return _simulate_record(shoe, tc, d_start, load_after, tt) - dd
         except (ValueError, RuntimeError):
-            return np.full(d.shape, 1.0)
+            return np.full(dd.shape, 1.0)
 
     scale = np.maximum(np.abs(x0), 1e-3)
+    t_still = init.get("t_still")
+    if ("coulomb_friction" in effects and t_still is not None and t_still < t[-1] - 0.05
+            and np.count_nonzero(t <= t_still) > 3 * len(x0)):
+        # with dry friction the model stops at a reversal: one reversal early or late
+        # costs a whole half swing, a step the optimiser cannot climb. Fitted first
+        # while the record still moves, the stop then falls at the right reversal
+        win = t <= t_still
+        x0 = least_squares(resid, x0, bounds=(lo, hi), x_scale=scale, diff_step=1e-5, max_nfev=60, xtol=1e-9,
+                           ftol=1e-9, kwargs={"tt": t[win], "dd": d[win]}).x
     # a flat direction (a friction term a record does not show) would otherwise
     # keep the optimiser crawling: converged fits need 10–20 iterations
     sol = least_squares(resid, x0, bounds=(lo, hi), x_scale=scale, diff_step=1e-5, max_nfev=80,
@@ -576,33 +589,38 @@ def _refit_job(args):
     return _refit(*args)
 
 
-def _cubic_starts(eff3, start, t, d, base, load_after, d_start, kt, par, n_best=2):
-    """Starting values for a cubic-spring fit: a scan of the residual over ω [rad/s].
+def _w_scan(eff, start, t, d, base, load_after, d_start, grid, n_best=2):
+    """The ``n_best`` deepest local minima of the residual over ω [rad/s] on ``grid``.
 
-    With the cubic term the frequency the record shows is neither the linear
-    fit's nor the tangent one at rest (a hardening spring swings faster at
-    large amplitude), and the fit's basin is narrow (±2 % in ω on the drawn
-    rigs). A scan of 61 values from 0.85 of the lower to 1.15 of the higher,
-    the other parameters held at the parent's and the cubic term at the
-    static one, costs ~20 ms; the ``n_best`` deepest local minima are the starts.
+    The other parameters are held at ``start``. With a cubic spring the fit's
+    basin in ω is narrow (±2 % on the drawn rigs) and the frequency the record
+    shows is not the small-oscillation one; each point costs one simulation
+    (well under a millisecond), a fit started in the wrong basin ~100.
     """
-    w_lin = math.sqrt(par.shoe.stiffness / par.shoe.equivalent_mass)
-    w_tan = w_lin * math.sqrt(base["k"] / kt) if kt > 0 else w_lin
-    lo, hi = sorted((w_lin, w_tan))
-    grid = np.linspace(0.85 * lo, 1.15 * hi, 61)
-    cost = np.full(grid.size, np.inf)
+    cost = np.full(len(grid), np.inf)
     for n, w in enumerate(grid):
-        x = [w, start["tc"], start.get("dF", 0.0)] + [float(start.get(e, 0.1)) for e in eff3]
+        x = [w, start["tc"], start.get("dF", 0.0)] + [float(start.get(e, 0.1)) for e in eff]
         try:
-            shoe, tc = _unpack(np.array(x), eff3, base)
+            shoe, tc = _unpack(np.array(x), eff, base)
             r = _simulate_record(shoe, tc, d_start, load_after, t) - d
         except (ValueError, RuntimeError):
             continue
         cost[n] = float(r @ r)
     c = np.r_[np.inf, cost, np.inf]
-    minima = [n for n in range(grid.size) if c[n + 1] <= c[n] and c[n + 1] <= c[n + 2] and np.isfinite(c[n + 1])]
+    minima = [n for n in range(len(grid)) if c[n + 1] <= c[n] and c[n + 1] <= c[n + 2] and np.isfinite(c[n + 1])]
     minima.sort(key=lambda n: cost[n])
-    return [dict(start, w=float(grid[n])) for n in minima[:n_best]] or [start]
+    return [float(grid[n]) for n in minima[:n_best]]
+
+
+def _cubic_starts(eff3, start, t, d, base, load_after, d_start, kt, par, n_best=2):
+    """Starting values for a cubic-spring fit: ω scanned from 0.85 of the parent's
+    linear or the tangent frequency at rest (the lower) to 1.15 of the higher, the
+    cubic term at its starting value."""
+    w_lin = math.sqrt(par.shoe.stiffness / par.shoe.equivalent_mass)
+    w_tan = w_lin * math.sqrt(base["k"] / kt) if kt > 0 else w_lin
+    lo, hi = sorted((w_lin, w_tan))
+    ws = _w_scan(eff3, start, t, d, base, load_after, d_start, np.linspace(0.85 * lo, 1.15 * hi, 61), n_best)
+    return [dict(start, w=w) for w in ws] or [start]
 
 
 def _fit_job(args):
@@ -680,9 +698,8 @@ def _stiction_from_static(fit: FitResult, rest_force, load_after, t_end, scatter
                     rtol=1e-7, atol=1e-11)
     lo_dyn, hi = stiction_interval(traj, fit.shoe, load_after, fit.d_start)
     lo = max(rest_force, lo_dyn)
-    if not (math.isfinite(hi) and hi > lo):
+    if not hi > lo:
         return None
-    from dataclasses import replace
     fs = 0.5 * (lo + hi)
     params = dict(fit.params, stiction_force_N=fs, stiction_force_N_interval=[lo, hi])
     stderr = dict(fit.stderr, stiction_force_N_stderr=(hi - lo) / math.sqrt(12))
@@ -754,7 +771,11 @@ def identify_dynamic(t, d, *, stiffness, threshold_force, load_before, load_afte
     w0 = 2 * math.pi * f_osc
     m0 = stiffness / w0**2
     dec = decrement_analysis(t, d, tc0, stiffness, m0)
-    init = {"w": w0, "w_measured": w0, "tc": tc0,
+    # when the record stops moving (5 noise levels, at least 20 µm, from where it ends)
+    tail = float(np.median(d[t >= t[-1] - 0.3]))
+    moving = np.flatnonzero(np.abs(d - tail) > max(5 * noise, 20e-6))
+    t_still = float(t[moving[-1]]) if moving.size else float(t[-1])
+    init = {"w": w0, "w_measured": w0, "tc": tc0, "t_still": t_still,
             "viscous_damping": max(2 * dec.get("zeta", 0.02) * math.sqrt(stiffness * m0), 0.05),
             "coulomb_friction": max(dec.get("coulomb_N", 0.2), 0.05),
             "stiction": 0.2,
@@ -762,6 +783,12 @@ def identify_dynamic(t, d, *, stiffness, threshold_force, load_before, load_afte
             "cubic_stiffness": cubic_stiffness,
             "end_stop": 0.5}
     base = {"k": stiffness, "F0": threshold_force, "k3": 0.0}  # cubic: only as a fitted effect
+    # where the static records show curvature, the damping laws are compared
+    # with the static cubic spring held (a law fitted with the wrong spring
+    # takes up its amplitude-dependent frequency with spurious effects); the
+    # cubic term is then freed in stage 2, and only those fits are candidates
+    static_cubic = cubic_stiffness != 0.0
+    base1 = dict(base, k3=cubic_stiffness) if static_cubic else base
     reaches_stop = bool(np.min(d[t >= tc0]) < 1.5e-3)
     # the costly (numerically integrated) candidates only where the record can show them
     tv = dec.get("t_values", [0, 0, 0])
@@ -783,7 +810,7 @@ def identify_dynamic(t, d, *, stiffness, threshold_force, load_before, load_afte
         sets.append(tuple(eff))
     sets = list(dict.fromkeys(sets))
 
-    def fit_best(eff):
+    def fit_best(eff, base=base1, init=init):
         best_fit = None
         for start in _starts(eff, init, dec, stiffness):
             try:
@@ -794,27 +821,44 @@ def identify_dynamic(t, d, *, stiffness, threshold_force, load_before, load_afte
                 best_fit = f
         return best_fit
 
-    # stage 1: the damping laws, most on the fast exact (closed-form) path;
-    # stiction on top of its dry-friction parent, by the discrete search
-    fits = [f for f in map(fit_best, [e for e in sets if "cubic_stiffness" not in e and "stiction" not in e])
-            if f is not None]
-    for eff in sets:
-        if "stiction" in eff and "cubic_stiffness" not in eff:
-            parent = next((f for f in fits if f.effects == tuple(x for x in eff if x != "stiction")), None)
-            # a parent that already fits to the noise leaves stiction nothing to explain
-            if parent is not None and parent.rms > 1.5 * noise:
-                tries = _stiction_fits(parent, t, d, base, init, load_after, d_start, noise)
-                if tries:
-                    best_try = min(tries, key=lambda f: f.bic)
-                    fits.append(best_try)
-                    # the try may have left the parent's local minimum (the stop moved,
-                    # the rest followed): the parent's effects again, from there
-                    if best_try.rms < parent.rms:
-                        again = _refit(best_try, parent.effects, t, d, base, init, load_after, d_start, noise)
-                        if again is not None and again.bic < parent.bic:
-                            fits[fits.index(parent)] = again
-    # stage 2: a cubic spring added to the two best laws (numerically
-    # integrated, in parallel), each started from its law's solution; then each
+    # stage 1: the damping laws; stiction on top of its dry-friction parent,
+    # by the discrete search
+    def stage1(bx, stiction=True, init=init):
+        out = [f for f in (fit_best(e, bx, init) for e in sets if "cubic_stiffness" not in e and "stiction" not in e)
+               if f is not None]
+        for eff in sets if stiction else ():
+            if "stiction" in eff and "cubic_stiffness" not in eff:
+                parent = next((f for f in out if f.effects == tuple(x for x in eff if x != "stiction")), None)
+                # a parent that already fits to the noise leaves stiction nothing to explain
+                if parent is not None and parent.rms > 1.5 * noise:
+                    tries = _stiction_fits(parent, t, d, bx, init, load_after, d_start, noise)
+                    if tries:
+                        best_try = min(tries, key=lambda f: f.bic)
+                        out.append(best_try)
+                        # the try may have left the parent's local minimum (the stop moved,
+                        # the rest followed): the parent's effects again, from there
+                        if best_try.rms < parent.rms:
+                            again = _refit(best_try, parent.effects, t, d, bx, init, load_after, d_start, noise)
+                            if again is not None and again.bic < parent.bic:
+                                out[out.index(parent)] = again
+        return out
+
+    fits = stage1(base)
+    # the laws with the static cubic spring held: parents of stage 2 only (their
+    # spring is not what their effects say, so they are not candidates)
+    held = []
+    if static_cubic:
+        # the measured frequency is the tangent stiffness's near the swing's centre, k + 3 k3 d²
+        d_mid = float(np.median(d[t >= t[-1] - 0.5]))
+        kt_mid = stiffness + 3 * cubic_stiffness * d_mid**2
+        w_h = w0 * math.sqrt(stiffness / kt_mid) if kt_mid > 0 else w0
+        lo_w, hi_w = sorted((w0, w_h))
+        ws = _w_scan(("coulomb_friction",), init, t, d, base1, load_after, d_start,
+                     np.linspace(0.9 * lo_w, 1.1 * hi_w, 61), n_best=1)
+        init_h = dict(init, w=ws[0] if ws else w_h)
+        held = sorted(stage1(base1, stiction=False, init=init_h), key=lambda f: f.bic)
+    # stage 2: a cubic spring added to the two best laws (in parallel), each
+    # started from its law's solution and an ω scan; then each
     # of the best one's effects is tried without (a dry-friction term or a stop
     # can mimic an amplitude-dependent frequency, so the best law without the
     # cubic term may hold one effect too many)
@@ -823,14 +867,20 @@ def identify_dynamic(t, d, *, stiffness, threshold_force, load_before, load_afte
         # the measured frequency is the tangent stiffness's, k + 3 k3 d², at the rest: start there
         d_rest0 = float(np.median(d[t >= t[-1] - 0.5]))
         kt = stiffness + 3 * cubic_stiffness * d_rest0**2
-        parents = [f for f in fits if "stiction" not in f.effects][:2]
-        jobs = []
-        for par in parents:
-            eff3 = _ordered(par.effects + ("cubic_stiffness",))
-            start = _start_from(par, init, tc=par.t_change, dF=par.shoe.threshold_force - base["F0"])
-            for st in _cubic_starts(eff3, start, t, d, base, load_after, d_start, kt, par):
-                jobs.append((eff3, t, d, base, st, load_after, d_start, noise))
-        cubic_fits = [g for g in _map(_fit_job, jobs, workers) if g is not None]
+        if static_cubic:
+            # free the held cubic term, from each of the two best held-cubic laws
+            jobs = [(par, _ordered(par.effects + ("cubic_stiffness",)), t, d, base, init, load_after, d_start,
+                     noise) for par in held[:2]]
+            cubic_fits = [g for g in _map(_refit_job, jobs, workers) if g is not None]
+        else:
+            parents = [f for f in fits if "stiction" not in f.effects][:2]
+            jobs = []
+            for par in parents:
+                eff3 = _ordered(par.effects + ("cubic_stiffness",))
+                start = _start_from(par, init, tc=par.t_change, dF=par.shoe.threshold_force - base["F0"])
+                for st in _cubic_starts(eff3, start, t, d, base, load_after, d_start, kt, par):
+                    jobs.append((eff3, t, d, base, st, load_after, d_start, noise))
+            cubic_fits = [g for g in _map(_fit_job, jobs, workers) if g is not None]
         current = min(cubic_fits, key=lambda g: g.bic) if cubic_fits else None
         fits.extend(g for g in cubic_fits if g is not current)
         # greedy backward elimination from the best cubic model: drop each other
