@@ -11,6 +11,7 @@ track, identify): the published-model discrepancy and the gain.
 Run by hand:
 
     python benchmarks/bench_identify.py [--seeds 1 2 3]
+    python benchmarks/bench_identify.py --stiction-seeds 1 25 --out benchmarks/results_stiction.json
 """
 
 from __future__ import annotations
@@ -80,6 +81,41 @@ def noise_free(seeds):
     return rows
 
 
+def stiction_sweep(seeds):
+    """Stiction over many seeds: naming, the break-away interval, the static slope's error in sigmas."""
+    rows = []
+    for seed in seeds:
+        cfg = draw_config(seed, ["stiction"])
+        rng = np.random.RandomState(seed)
+        pts = []
+        for st in cfg.static_tests:
+            _, _, d = simulate_static(cfg, st, np.arange(20) / cfg.fps)
+            y = -(d + rng.normal(0, 1e-6, d.shape))
+            pts.append(StaticPoint(st.load, st.direction, float(np.mean(y)), float(np.std(y)), 20))
+        test = cfg.dynamic_tests[0]
+        traj, _ = simulate_dynamic(cfg, test)
+        t = np.arange(int(round(test.duration * cfg.fps))) / cfg.fps
+        d = traj(t)[0] + rng.normal(0, 1e-6, t.shape)
+        S = identify_static(pts, cfg.lever)
+        R = identify_dynamic(t, d, stiffness=S.plate_stiffness, threshold_force=S.threshold_force,
+                             load_before=test.load_before, load_after=test.load_after,
+                             cubic_stiffness=S.cubic_stiffness, static_rest_force=S.max_rest_force,
+                             static_stick_slip=S.stick_slip)
+        s = cfg.shoe
+        iv = R.selected.params.get("stiction_force_N_interval")
+        row = {"seed": seed, "named": tuple(R.selected.effects) == cfg.effects,
+               "interval": iv, "breakaway_N": s.breakaway_force,
+               "interval_holds_truth": bool(iv is not None and iv[0] <= s.breakaway_force <= iv[1]),
+               "k_err_%": 100 * (S.plate_stiffness / s.stiffness - 1),
+               "k_err_sigmas": (S.plate_stiffness - s.stiffness) / S.plate_stiffness_stderr}
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    print(json.dumps({"named": sum(r["named"] for r in rows), "interval": sum(r["interval_holds_truth"] for r in rows),
+                      "within_2_sigma": sum(abs(r["k_err_sigmas"]) < 2 for r in rows),
+                      "within_3_sigma": sum(abs(r["k_err_sigmas"]) < 3 for r in rows), "of": len(rows)}))
+    return rows
+
+
 def paper_video():
     cfg = preset("paper")
     with tempfile.TemporaryDirectory() as tmp:
@@ -116,7 +152,14 @@ def main(argv=None):
     p = argparse.ArgumentParser()
     p.add_argument("--seeds", type=int, nargs="*", default=[1, 2, 3])
     p.add_argument("--out", default=None)
+    p.add_argument("--stiction-seeds", type=int, nargs=2, metavar=("FIRST", "LAST"), default=None,
+                   help="only the stiction sweep over seeds FIRST..LAST")
     a = p.parse_args(argv)
+    if a.stiction_seeds:
+        rows = stiction_sweep(range(a.stiction_seeds[0], a.stiction_seeds[1] + 1))
+        if a.out:
+            Path(a.out).write_text(json.dumps({"stiction": rows}, indent=1))
+        return 0
     rows = noise_free(a.seeds)
     paper = paper_video()
     if a.out:
