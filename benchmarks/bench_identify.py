@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from shoerig.campaign import load_campaign
-from shoerig.identify.dynamic import identify_dynamic
+from shoerig.identify.dynamic import identify_dynamic, stiffness_from_decays
 from shoerig.identify.static import StaticPoint, identify_static
 from shoerig.pipeline import calibrate_campaign, identify_tracks, track_video
 from shoerig.rig.virtual import draw_config, make_campaign, preset, simulate_dynamic, simulate_static
@@ -53,14 +53,27 @@ def noise_free(seeds):
             test = cfg.dynamic_tests[0]
             traj, _ = simulate_dynamic(cfg, test)
             long, _ = simulate_dynamic(cfg, test, extra=60.0)
-            t = np.arange(int(test.duration * cfg.fps)) / cfg.fps
-            d = traj(t)[0] + rng.normal(0, 1e-6, t.shape)
+            records = []
+            for tst in cfg.dynamic_tests:  # two releases where stiction is drawn
+                tr_, _ = simulate_dynamic(cfg, tst)
+                tt_ = np.arange(int(tst.duration * cfg.fps)) / cfg.fps
+                records.append((tst, tt_, tr_(tt_)[0] + rng.normal(0, 1e-6, tt_.shape)))
             t0 = time.perf_counter()
             S = identify_static(pts, cfg.lever)
-            R = identify_dynamic(t, d, stiffness=S.plate_stiffness, threshold_force=S.threshold_force,
-                                 load_before=test.load_before, load_after=test.load_after,
-                                 cubic_stiffness=S.cubic_stiffness,
-                                 static_rest_force=S.max_rest_force, static_stick_slip=S.stick_slip)
+            k_use, f0_use = S.plate_stiffness, S.threshold_force
+
+            def ident(k_, f0_):
+                return [identify_dynamic(tt_, dd_, stiffness=k_, threshold_force=f0_, load_before=tst.load_before,
+                                         load_after=tst.load_after, cubic_stiffness=S.cubic_stiffness,
+                                         static_rest_force=S.max_rest_force, static_stick_slip=S.stick_slip)
+                        for tst, tt_, dd_ in records]
+            Rs = ident(k_use, f0_use)
+            if S.stick_slip and not S.cubic_supported:  # as shoerig identify does (pipeline.identify_tracks)
+                dec = stiffness_from_decays(Rs, [tst.load_after for tst, _, _ in records])
+                if dec is not None:
+                    k_use, f0_use = dec[0], dec[1]
+                    Rs = ident(k_use, f0_use)
+            R = Rs[0]
             dt = time.perf_counter() - t0
             s = cfg.shoe
             fn = math.sqrt((s.stiffness + 3 * s.cubic_stiffness * R.rest_deflection**2) / s.equivalent_mass) / (2 * math.pi)
@@ -69,7 +82,9 @@ def noise_free(seeds):
             p = R.selected.params
             row = {"seed": seed, "effects": "+".join(cfg.effects), "named": "+".join(R.selected.effects),
                    "ok": tuple(R.selected.effects) == cfg.effects,
-                   "k_err_%": 100 * (S.plate_stiffness / s.stiffness - 1),
+                   "k_err_%": 100 * (k_use / s.stiffness - 1),
+                   "k_from": "decay centres" if k_use != S.plate_stiffness else "static",
+                   "records": len(records),
                    "fn_err_%": 100 * (R.natural_frequency / fn - 1),
                    "Fc_err_%": 100 * (p["coulomb_friction_N"] / s.coulomb_friction - 1) if "coulomb_friction_N" in p else None,
                    "c_err_%": 100 * (p["viscous_damping_N_s_per_m"] / s.viscous_damping - 1)
@@ -92,27 +107,38 @@ def stiction_sweep(seeds):
             _, _, d = simulate_static(cfg, st, np.arange(20) / cfg.fps)
             y = -(d + rng.normal(0, 1e-6, d.shape))
             pts.append(StaticPoint(st.load, st.direction, float(np.mean(y)), float(np.std(y)), 20))
-        test = cfg.dynamic_tests[0]
-        traj, _ = simulate_dynamic(cfg, test)
-        t = np.arange(int(round(test.duration * cfg.fps))) / cfg.fps
-        d = traj(t)[0] + rng.normal(0, 1e-6, t.shape)
         S = identify_static(pts, cfg.lever)
-        R = identify_dynamic(t, d, stiffness=S.plate_stiffness, threshold_force=S.threshold_force,
-                             load_before=test.load_before, load_after=test.load_after,
-                             cubic_stiffness=S.cubic_stiffness, static_rest_force=S.max_rest_force,
-                             static_stick_slip=S.stick_slip)
+        Rs = []
+        for test in cfg.dynamic_tests:  # the rig films two releases when stiction is drawn
+            traj, _ = simulate_dynamic(cfg, test)
+            t = np.arange(int(round(test.duration * cfg.fps))) / cfg.fps
+            d = traj(t)[0] + rng.normal(0, 1e-6, t.shape)
+            Rs.append(identify_dynamic(t, d, stiffness=S.plate_stiffness, threshold_force=S.threshold_force,
+                                       load_before=test.load_before, load_after=test.load_after,
+                                       cubic_stiffness=S.cubic_stiffness, static_rest_force=S.max_rest_force,
+                                       static_stick_slip=S.stick_slip))
+        R = Rs[0]
+        dec = stiffness_from_decays(Rs, [t.load_after for t in cfg.dynamic_tests]) if S.stick_slip else None
         s = cfg.shoe
         iv = R.selected.params.get("stiction_force_N_interval")
-        row = {"seed": seed, "named": tuple(R.selected.effects) == cfg.effects,
+        row = {"seed": seed, "named": all(tuple(r.selected.effects) == cfg.effects for r in Rs),
                "interval": iv, "breakaway_N": s.breakaway_force,
                "interval_holds_truth": bool(iv is not None and iv[0] <= s.breakaway_force <= iv[1]),
                "k_err_%": 100 * (S.plate_stiffness / s.stiffness - 1),
-               "k_err_sigmas": (S.plate_stiffness - s.stiffness) / S.plate_stiffness_stderr}
+               "k_err_sigmas": (S.plate_stiffness - s.stiffness) / S.plate_stiffness_stderr,
+               "stick_slip": S.stick_slip,
+               "k_decays_err_%": None if dec is None else 100 * (dec[0] / s.stiffness - 1),
+               "F0_decays_err_N": None if dec is None else dec[1] - s.threshold_force}
         rows.append(row)
         print(json.dumps(row), flush=True)
     print(json.dumps({"named": sum(r["named"] for r in rows), "interval": sum(r["interval_holds_truth"] for r in rows),
                       "within_2_sigma": sum(abs(r["k_err_sigmas"]) < 2 for r in rows),
-                      "within_3_sigma": sum(abs(r["k_err_sigmas"]) < 3 for r in rows), "of": len(rows)}))
+                      "within_3_sigma": sum(abs(r["k_err_sigmas"]) < 3 for r in rows),
+                      "k_decays_within_0.5%": sum(r["k_decays_err_%"] is not None and abs(r["k_decays_err_%"]) < 0.5
+                                                  for r in rows),
+                      "k_decays_max_abs_err_%": max((abs(r["k_decays_err_%"]) for r in rows
+                                                     if r["k_decays_err_%"] is not None), default=None),
+                      "of": len(rows)}))
     return rows
 
 

@@ -110,6 +110,31 @@ def test_stiction_is_named_and_bounded(seed):
     assert R.natural_frequency == pytest.approx(_true_fn(shoe, R.rest_deflection), rel=0.002)
 
 
+def test_two_decay_centres_fix_the_stiffness_under_stiction():
+    # seed 22: the worst static slope of stiction seeds 1-25 (-5.5 %, 8.6 of its standard errors);
+    # the rig films a second release when stiction is drawn, and the two decays' centres give k
+    from shoerig.identify.dynamic import stiffness_from_decays
+
+    cfg = draw_config(22, ["stiction"])
+    assert len(cfg.dynamic_tests) == 2
+    pts, _, _, _ = _records(cfg, 22)
+    S = identify_static(pts, cfg.lever)
+    assert S.stick_slip and abs(S.plate_stiffness / cfg.shoe.stiffness - 1) > 0.03
+    rng = np.random.RandomState(22)
+    results = []
+    for test in cfg.dynamic_tests:
+        traj, _ = simulate_dynamic(cfg, test)
+        t = np.arange(int(round(test.duration * cfg.fps))) / cfg.fps
+        d = traj(t)[0] + rng.normal(0, NOISE, t.shape)
+        results.append(identify_dynamic(t, d, stiffness=S.plate_stiffness, threshold_force=S.threshold_force,
+                                        load_before=test.load_before, load_after=test.load_after,
+                                        static_rest_force=S.max_rest_force, static_stick_slip=S.stick_slip))
+    k, F0, centres = stiffness_from_decays(results, [t.load_after for t in cfg.dynamic_tests])
+    # the issue's 0.5 %: the centres are placed to the frame noise (1 µm over ~20 mm apart)
+    assert k == pytest.approx(cfg.shoe.stiffness, rel=0.005)
+    assert F0 == pytest.approx(cfg.shoe.threshold_force, abs=0.05)  # [N]: 0.05 N, a tenth of the friction
+
+
 def test_static_records_without_stiction_do_not_scatter():
     # dry friction alone: a slowly approached plate rests at the band's edge, so the points
     # sit on the two lines (naming stiction here would be a failure)

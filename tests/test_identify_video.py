@@ -16,9 +16,9 @@ from shoerig.rig.virtual import DynamicTest, draw_config, make_campaign
 
 def _campaign(tmp_path_factory, seed, effects):
     cfg = draw_config(seed, effects)
-    d = cfg.dynamic_tests[0]
     cfg = cfg.with_(static_frames=3, n_calibration=6,
-                    dynamic_tests=(DynamicTest(d.name, d.load_before, d.load_after, t_change=0.3, duration=3.5),))
+                    dynamic_tests=tuple(DynamicTest(d.name, d.load_before, d.load_after, t_change=0.3, duration=3.5)
+                                        for d in cfg.dynamic_tests))
     out = tmp_path_factory.mktemp(f"id{seed}") / "camp"
     truth = make_campaign(cfg, out, progress=False)
     return cfg, out, truth
@@ -43,19 +43,16 @@ def test_video_pipeline_names_the_hidden_effect(tmp_path_factory, seed, effects,
     assert dyn["selected"]["effects"] == list(cfg.effects)
     st = ident["static"]
     k_rel = st["plate_stiffness_N_per_m"] / shoe.stiffness
+    assert k_rel == pytest.approx(1.0, rel=0.01)                                            # 2 x 0.5 %
     if "stiction" in effects:
-        # the static records rest anywhere inside the band: the slope is as good as that
-        # scatter allows, which its standard error measures (3 sigma)
-        assert abs(st["plate_stiffness_N_per_m"] - shoe.stiffness) < 3 * st["plate_stiffness_N_per_m_stderr"]
-    else:
-        assert k_rel == pytest.approx(1.0, rel=0.01)                                        # 2 x 0.5 %
+        # the static records stick-slip: k comes from the two releases' decay centres
+        assert st["stick_slip"] and "plate_stiffness_static_N_per_m" in st
     d_rest = dyn["rest_deflection_mm"] * 1e-3
     fn = math.sqrt((shoe.stiffness + 3 * shoe.cubic_stiffness * d_rest**2) / shoe.equivalent_mass) / (2 * math.pi)
     assert dyn["natural_frequency_Hz"] == pytest.approx(fn, rel=0.004)                      # 2 x 0.2 %
     p = dyn["selected"]["parameters"]
     if "coulomb_friction" in effects:
-        # the decay's drop per half cycle is 2 Fc / k: Fc carries k's static error, then 2 x 3 %
-        assert p["coulomb_friction_N"] / k_rel == pytest.approx(shoe.coulomb_friction, rel=0.06)
+        assert p["coulomb_friction_N"] == pytest.approx(shoe.coulomb_friction, rel=0.06)        # 2 x 3 %
     if "coulomb_friction" in effects and "stiction" not in effects:
         assert st["friction_force_N"] == pytest.approx(shoe.coulomb_friction, rel=0.06)
     if "stiction" in effects:
@@ -75,4 +72,4 @@ def test_video_pipeline_names_the_hidden_effect(tmp_path_factory, seed, effects,
     for k in ("oscillation_frequency_Hz", "natural_frequency_Hz", "decay_time_s", "equivalent_mass_kg",
               "baseline", "selected", "gain", "diagnosis"):
         assert k in dyn
-    assert (out / "tracks").is_dir() and len(list((out / "tracks").iterdir())) == len(cfg.static_tests) + 1
+    assert (out / "tracks").is_dir() and len(list((out / "tracks").iterdir())) == len(cfg.static_tests) + len(cfg.dynamic_tests)

@@ -160,20 +160,50 @@ def identify_tracks(camp: Campaign, static_tracks: dict, dynamic_tracks: dict) -
         st["cubic_stiffness_N_per_m3_stderr"] = S.cubic_stiffness_stderr
     out["static"] = st
     out["dynamic"] = []
-    for rec in camp.dynamic:
-        tr = dynamic_tracks[rec.name]
-        if not np.all(np.isfinite(tr.time)):
-            raise ShoerigInputError(f"{rec.video}: no frame times (a folder of frames needs a timestamps file)")
-        ok = np.isfinite(tr.y) & (tr.quality >= MIN_QUALITY)
-        d = S.stop_height - tr.y[ok]
-        try:
-            R = identify_dynamic(tr.time[ok], d, stiffness=S.plate_stiffness, threshold_force=S.threshold_force,
-                                 load_before=rec.load_before, load_after=rec.load_after,
-                                 cubic_stiffness=S.cubic_stiffness, weighed_mass=camp.rig.moving_mass,
-                                 static_friction=S.friction_force,
-                                 static_rest_force=S.max_rest_force, static_stick_slip=S.stick_slip)
-        except ValueError as e:
-            raise ShoerigInputError(f"{rec.video}: {e}") from None
+
+    def run_dynamic(k, F0):
+        res = []
+        for rec in camp.dynamic:
+            tr = dynamic_tracks[rec.name]
+            if not np.all(np.isfinite(tr.time)):
+                raise ShoerigInputError(f"{rec.video}: no frame times (a folder of frames needs a timestamps file)")
+            ok = np.isfinite(tr.y) & (tr.quality >= MIN_QUALITY)
+            d = S.stop_height - tr.y[ok]
+            try:
+                R = identify_dynamic(tr.time[ok], d, stiffness=k, threshold_force=F0,
+                                     load_before=rec.load_before, load_after=rec.load_after,
+                                     cubic_stiffness=S.cubic_stiffness, weighed_mass=camp.rig.moving_mass,
+                                     static_friction=S.friction_force,
+                                     static_rest_force=S.max_rest_force, static_stick_slip=S.stick_slip)
+            except ValueError as e:
+                raise ShoerigInputError(f"{rec.video}: {e}") from None
+            res.append((rec, tr, ok, d, R))
+        return res
+
+    runs = run_dynamic(S.plate_stiffness, S.threshold_force)
+    from_decays = None
+    if S.stick_slip and not S.cubic_supported:
+        # stick-slip: the static points rest anywhere inside the friction band, so their
+        # slope is only as good as that scatter; two or more decay centres fix k exactly
+        from .identify.dynamic import stiffness_from_decays
+        from_decays = stiffness_from_decays([r[4] for r in runs], [r[0].load_after for r in runs])
+    if from_decays is not None:
+        k_dec, f0_dec, centres = from_decays
+        # centre uncertainty ~ frame noise / sqrt(frames); as a load error k·σ on each point
+        sig = np.array([k_dec * r[4].noise / np.sqrt(r[2].sum()) for r in runs])
+        A = np.column_stack([np.ones_like(centres), centres])
+        cov = np.linalg.pinv(A.T @ (A / sig[:, None] ** 2))
+        st.update({"plate_stiffness_static_N_per_m": S.plate_stiffness,
+                   "plate_stiffness_static_N_per_m_stderr": S.plate_stiffness_stderr,
+                   "threshold_force_static_N": S.threshold_force,
+                   "plate_stiffness_N_per_m": k_dec, "plate_stiffness_N_per_m_stderr": float(np.sqrt(cov[1, 1])),
+                   "threshold_force_N": f0_dec, "threshold_force_N_stderr": float(np.sqrt(cov[0, 0])),
+                   "spring_stiffness_N_per_m": float(lever.spring_stiffness(k_dec)),
+                   "stiffness_source": (f"the centres of {len(runs)} free decays (the static records show "
+                                        "stick-slip, so their slope is not used)"),
+                   "decay_centres_mm": [float(c * 1e3) for c in centres]})
+        runs = run_dynamic(k_dec, f0_dec)
+    for rec, tr, ok, d, R in runs:
         sel = _fit_json(R.selected, R.decay_time_selected)
         if R.unexplained:
             sel["effects"].append("unexplained")
@@ -196,7 +226,10 @@ def identify_tracks(camp: Campaign, static_tracks: dict, dynamic_tracks: dict) -
             "selected": sel,
             "gain": {"rms_residual_ratio": R.baseline.rms / R.selected.rms,
                      "decay_time_error_ratio": err_b / err_s},
-            "diagnosis": R.diagnosis,
+            "diagnosis": R.diagnosis + (
+                f" The static records show stick-slip, so their slope ({S.plate_stiffness:.1f} N/m) is not "
+                f"trusted: the plate stiffness, {st['plate_stiffness_N_per_m']:.1f} N/m, comes from the centres of "
+                f"the {len(runs)} free decays." if from_decays is not None else ""),
             "decrement": R.decrement,
             "candidates": [{"effects": list(f.effects), "rms_residual_mm": f.rms * 1e3, "bic": f.bic}
                            for f in sorted(R.candidates, key=lambda f: f.bic)],

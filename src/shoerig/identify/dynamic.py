@@ -46,7 +46,7 @@ from ..shoegear import (LoadProtocol, Shoegear, decay_time, free_response, natur
                         spring_force)
 
 __all__ = ["FitResult", "DynamicResult", "locate_change", "oscillation_frequency", "extrema",
-           "decrement_analysis", "fit_candidate", "identify_dynamic", "CANDIDATES"]
+           "decrement_analysis", "fit_candidate", "identify_dynamic", "stiffness_from_decays", "CANDIDATES"]
 
 #: ΔBIC by which a richer model must win to be preferred
 BIC_MARGIN = 10.0
@@ -950,6 +950,45 @@ def identify_dynamic(t, d, *, stiffness, threshold_force, load_before, load_afte
         unexplained=unexplained, noise=noise)
     res.diagnosis = _diagnosis(res, weighed_mass, static_friction, stiffness)
     return res
+
+
+def stiffness_from_decays(results, loads_after, min_span=2.0):
+    """Plate stiffness [N/m] and threshold [N] from the centres of two or more free decays.
+
+    A decay oscillates about the position where the spring balances the
+    load after the change, ``F0 + k d = P`` (dry friction shifts each half
+    swing's centre by ``±Fc/k`` symmetrically; the fitted model places the
+    centre to the frame noise). Two records at different loads therefore fix
+    ``k`` exactly, where static records with stiction cannot (they rest
+    anywhere inside the friction band). A straight line through the centres
+    by least squares.
+
+    Parameters
+    ----------
+    results : sequence of DynamicResult
+        Fitted with a linear spring (no cubic term).
+    loads_after : sequence of float
+        Their loads after the change [N].
+    min_span : float
+        Loads must span at least this [N] (else None).
+
+    Returns
+    -------
+    (k, F0, centres) or None
+        ``centres`` [m] per record.
+    """
+    P = np.asarray(loads_after, float)
+    if len(results) < 2 or np.ptp(P) < min_span:
+        return None
+    if any(r.selected.shoe.cubic_stiffness != 0.0 for r in results):
+        return None
+    centres = np.array([(p - r.selected.shoe.threshold_force) / r.selected.shoe.stiffness
+                        for r, p in zip(results, P)])
+    A = np.column_stack([np.ones_like(centres), centres])
+    (F0, k), *_ = np.linalg.lstsq(A, P, rcond=None)
+    if not k > 0:
+        return None
+    return float(k), float(F0), centres
 
 
 def published_model(stiffness, mass, lever, t, d, t_change, d_start, load_after, threshold_force):

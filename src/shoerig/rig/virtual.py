@@ -308,14 +308,22 @@ def draw_config(seed: int, effects=None, *, base: RigConfig | None = None) -> Ri
         after = float(np.round(f0 + 0.3 * (before - f0), 1))
     else:
         after = float(np.round(f0 + 0.5 * (before - f0), 1))
-    dyn = DynamicTest(f"release_{before:g}_{after:g}", before, after, t_change=0.5, duration=5.0)
+    dyn = (DynamicTest(f"release_{before:g}_{after:g}", before, after, t_change=0.5, duration=5.0),)
+    if "stiction" in effects:
+        # a rig engineer who sees stick-slip in the static records films a second release: the
+        # static slope is then only as good as the band's scatter, two decay centres fix k exactly
+        # (a sudden load increase, from a quarter to three quarters of the range: as large a
+        # swing as the first, and clear of the stop)
+        low = float(np.round(f0 + 0.25 * (before - f0), 1))
+        high = float(np.round(f0 + 0.75 * (before - f0), 1))
+        dyn += (DynamicTest(f"step_{low:g}_{high:g}", low, high, t_change=0.5, duration=5.0),)
     return base.with_(
         name=f"shoegear-random-{seed}",
         shoe=shoe,
         effects=effects,
         weighed_mass=round(float(rng.uniform(6.0, 10.0)), 3),
         static_tests=tuple(StaticTest(ld, d) for ld in loads for d in ("loading", "unloading")),
-        dynamic_tests=(dyn,),
+        dynamic_tests=dyn,
         seed=seed,
     )
 
