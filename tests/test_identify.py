@@ -83,6 +83,16 @@ def test_hidden_effect_is_named_and_estimated(effects):
         assert R.decay_time_selected == pytest.approx(true_td, abs=0.05)
 
 
+@pytest.mark.parametrize("seed", [31, 32, 33, 34])
+def test_drawn_effect_set_is_named(seed):
+    # the effect set itself drawn from the seed (draw_config's plausible sets), not chosen here
+    cfg = draw_config(seed)
+    S, R = _identify(cfg, seed)
+    assert R.selected.effects == cfg.effects
+    if not S.stick_slip:  # (with stick-slip the pipeline takes k from the decay centres, tested below)
+        assert S.plate_stiffness == pytest.approx(cfg.shoe.stiffness, rel=0.005)  # the 0.5 %
+
+
 @pytest.mark.parametrize("seed", [
     1,    # the free decay stops a reversal early: the decay shows the break-away force
     2,    # weak: the decay stops at the same reversal without it, only the static records show it
