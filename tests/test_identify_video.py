@@ -40,7 +40,7 @@ def test_video_pipeline_names_the_hidden_effect(tmp_path_factory, seed, effects,
     ident = json.loads((out / "identification.json").read_text())
     dyn = ident["dynamic"][0]
     shoe = cfg.shoe
-    assert dyn["selected"]["effects"] == list(cfg.effects)
+    assert [dd["selected"]["effects"] for dd in ident["dynamic"]] == [list(cfg.effects)] * len(cfg.dynamic_tests)
     st = ident["static"]
     k_rel = st["plate_stiffness_N_per_m"] / shoe.stiffness
     assert k_rel == pytest.approx(1.0, rel=0.01)                                            # 2 x 0.5 %
