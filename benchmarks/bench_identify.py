@@ -39,17 +39,23 @@ SETS = [("viscous_damping",), ("coulomb_friction",), ("viscous_damping", "coulom
         ("viscous_damping", "end_stop")]
 
 
+def _static_points(cfg, rng):
+    """The rig's static records as 20 frames of true height plus 1 µm noise each."""
+    pts = []
+    for st in cfg.static_tests:
+        _, _, d = simulate_static(cfg, st, np.arange(20) / cfg.fps)
+        y = -(d + rng.normal(0, 1e-6, d.shape))
+        pts.append(StaticPoint(st.load, st.direction, float(np.mean(y)), float(np.std(y)), 20))
+    return pts
+
+
 def noise_free(seeds):
     rows = []
     for seed in seeds:
         for eff in SETS:
             cfg = draw_config(seed, eff)
             rng = np.random.RandomState(seed)
-            pts = []
-            for st in cfg.static_tests:
-                _, _, d = simulate_static(cfg, st, np.arange(20) / cfg.fps)
-                y = -(d + rng.normal(0, 1e-6, d.shape))
-                pts.append(StaticPoint(st.load, st.direction, float(np.mean(y)), float(np.std(y)), 20))
+            pts = _static_points(cfg, rng)
             test = cfg.dynamic_tests[0]
             traj, _ = simulate_dynamic(cfg, test)
             long, _ = simulate_dynamic(cfg, test, extra=60.0)
@@ -102,11 +108,7 @@ def stiction_sweep(seeds):
     for seed in seeds:
         cfg = draw_config(seed, ["stiction"])
         rng = np.random.RandomState(seed)
-        pts = []
-        for st in cfg.static_tests:
-            _, _, d = simulate_static(cfg, st, np.arange(20) / cfg.fps)
-            y = -(d + rng.normal(0, 1e-6, d.shape))
-            pts.append(StaticPoint(st.load, st.direction, float(np.mean(y)), float(np.std(y)), 20))
+        pts = _static_points(cfg, rng)
         S = identify_static(pts, cfg.lever)
         Rs = []
         for test in cfg.dynamic_tests:  # the rig films two releases when stiction is drawn
