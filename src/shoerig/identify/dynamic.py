@@ -810,7 +810,7 @@ def identify_dynamic(t, d, *, stiffness, threshold_force, load_before, load_afte
         sets.append(tuple(eff))
     sets = list(dict.fromkeys(sets))
 
-    def fit_best(eff, base=base1, init=init):
+    def fit_best(eff, base=base, init=init):
         best_fit = None
         for start in _starts(eff, init, dec, stiffness):
             try:
@@ -847,11 +847,11 @@ def identify_dynamic(t, d, *, stiffness, threshold_force, load_before, load_afte
     # the laws with the static cubic spring held: parents of stage 2 only (their
     # spring is not what their effects say, so they are not candidates)
     held = []
+    # the measured frequency is the tangent stiffness's near the swing's centre, k + 3 k3 d²
+    d_end = float(np.median(d[t >= t[-1] - 0.5]))
+    kt = stiffness + 3 * cubic_stiffness * d_end**2
     if static_cubic:
-        # the measured frequency is the tangent stiffness's near the swing's centre, k + 3 k3 d²
-        d_mid = float(np.median(d[t >= t[-1] - 0.5]))
-        kt_mid = stiffness + 3 * cubic_stiffness * d_mid**2
-        w_h = w0 * math.sqrt(stiffness / kt_mid) if kt_mid > 0 else w0
+        w_h = w0 * math.sqrt(stiffness / kt) if kt > 0 else w0
         lo_w, hi_w = sorted((w0, w_h))
         ws = _w_scan(("coulomb_friction",), init, t, d, base1, load_after, d_start,
                      np.linspace(0.9 * lo_w, 1.1 * hi_w, 61), n_best=1)
@@ -864,9 +864,6 @@ def identify_dynamic(t, d, *, stiffness, threshold_force, load_before, load_afte
     # cubic term may hold one effect too many)
     if may_cubic:
         fits.sort(key=lambda f: f.bic)
-        # the measured frequency is the tangent stiffness's, k + 3 k3 d², at the rest: start there
-        d_rest0 = float(np.median(d[t >= t[-1] - 0.5]))
-        kt = stiffness + 3 * cubic_stiffness * d_rest0**2
         if static_cubic:
             # free the held cubic term, from each of the two best held-cubic laws
             jobs = [(par, _ordered(par.effects + ("cubic_stiffness",)), t, d, base, init, load_after, d_start,
