@@ -74,11 +74,11 @@ def noise_free(seeds):
                                          static_rest_force=S.max_rest_force, static_stick_slip=S.stick_slip)
                         for tst, tt_, dd_ in records]
             Rs = ident(k_use, f0_use)
-            if S.stick_slip and not S.cubic_supported:  # as shoerig identify does (pipeline.identify_tracks)
-                dec = stiffness_from_decays(Rs, [tst.load_after for tst, _, _ in records])
-                if dec is not None:
-                    k_use, f0_use = dec[0], dec[1]
-                    Rs = ident(k_use, f0_use)
+            # as shoerig identify does (pipeline.identify_tracks)
+            dec = stiffness_from_decays(Rs, [tst.load_after for tst, _, _ in records], S)
+            if dec is not None:
+                k_use, f0_use = dec.stiffness, dec.threshold_force
+                Rs = ident(k_use, f0_use)
             R = Rs[0]
             dt = time.perf_counter() - t0
             s = cfg.shoe
@@ -120,7 +120,7 @@ def stiction_sweep(seeds):
                                        cubic_stiffness=S.cubic_stiffness, static_rest_force=S.max_rest_force,
                                        static_stick_slip=S.stick_slip))
         R = Rs[0]
-        dec = stiffness_from_decays(Rs, [t.load_after for t in cfg.dynamic_tests]) if S.stick_slip else None
+        dec = stiffness_from_decays(Rs, [t.load_after for t in cfg.dynamic_tests], S)
         s = cfg.shoe
         iv = R.selected.params.get("stiction_force_N_interval")
         row = {"seed": seed, "named": all(tuple(r.selected.effects) == cfg.effects for r in Rs),
@@ -129,8 +129,8 @@ def stiction_sweep(seeds):
                "k_err_%": 100 * (S.plate_stiffness / s.stiffness - 1),
                "k_err_sigmas": (S.plate_stiffness - s.stiffness) / S.plate_stiffness_stderr,
                "stick_slip": S.stick_slip,
-               "k_decays_err_%": None if dec is None else 100 * (dec[0] / s.stiffness - 1),
-               "F0_decays_err_N": None if dec is None else dec[1] - s.threshold_force}
+               "k_decays_err_%": None if dec is None else 100 * (dec.stiffness / s.stiffness - 1),
+               "F0_decays_err_N": None if dec is None else dec.threshold_force - s.threshold_force}
         rows.append(row)
         print(json.dumps(row), flush=True)
     print(json.dumps({"named": sum(r["named"] for r in rows), "interval": sum(r["interval_holds_truth"] for r in rows),

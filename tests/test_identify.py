@@ -139,10 +139,10 @@ def test_two_decay_centres_fix_the_stiffness_under_stiction():
         results.append(identify_dynamic(t, d, stiffness=S.plate_stiffness, threshold_force=S.threshold_force,
                                         load_before=test.load_before, load_after=test.load_after,
                                         static_rest_force=S.max_rest_force, static_stick_slip=S.stick_slip))
-    k, F0, centres = stiffness_from_decays(results, [t.load_after for t in cfg.dynamic_tests])
+    dec = stiffness_from_decays(results, [t.load_after for t in cfg.dynamic_tests], S)
     # the 0.5 %: the centres are placed to the frame noise (1 µm over ~20 mm apart)
-    assert k == pytest.approx(cfg.shoe.stiffness, rel=0.005)
-    assert F0 == pytest.approx(cfg.shoe.threshold_force, abs=0.05)  # [N]: 0.05 N, a tenth of the friction
+    assert dec.stiffness == pytest.approx(cfg.shoe.stiffness, rel=0.005)
+    assert dec.threshold_force == pytest.approx(cfg.shoe.threshold_force, abs=0.05)  # [N]: a tenth of the friction
 
 
 def test_static_records_without_stiction_do_not_scatter():

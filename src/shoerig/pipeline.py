@@ -130,7 +130,7 @@ def identify_tracks(camp: Campaign, static_tracks: dict, dynamic_tracks: dict) -
     dynamic_tracks : dict
         record name -> TrackResult of each dynamic record.
     """
-    from .identify.dynamic import identify_dynamic, published_model
+    from .identify.dynamic import identify_dynamic, published_model, stiffness_from_decays
     from .identify.static import StaticPoint, identify_static
     from .shoegear import Lever
 
@@ -181,27 +181,20 @@ def identify_tracks(camp: Campaign, static_tracks: dict, dynamic_tracks: dict) -
         return res
 
     runs = run_dynamic(S.plate_stiffness, S.threshold_force)
-    from_decays = None
-    if S.stick_slip and not S.cubic_supported:
-        # stick-slip: the static points rest anywhere inside the friction band, so their
-        # slope is only as good as that scatter; two or more decay centres fix k exactly
-        from .identify.dynamic import stiffness_from_decays
-        from_decays = stiffness_from_decays([r[4] for r in runs], [r[0].load_after for r in runs])
+    # stick-slip: the static points rest anywhere inside the friction band, so their
+    # slope is only as good as that scatter; two or more decay centres fix k exactly
+    from_decays = stiffness_from_decays([r[4] for r in runs], [r[0].load_after for r in runs], S)
     if from_decays is not None:
-        k_dec, f0_dec, centres = from_decays
-        # centre uncertainty ~ frame noise / sqrt(frames); as a load error k·σ on each point
-        sig = np.array([k_dec * r[4].noise / np.sqrt(r[2].sum()) for r in runs])
-        A = np.column_stack([np.ones_like(centres), centres])
-        cov = np.linalg.pinv(A.T @ (A / sig[:, None] ** 2))
+        k_dec, f0_dec = from_decays.stiffness, from_decays.threshold_force
         st.update({"plate_stiffness_static_N_per_m": S.plate_stiffness,
                    "plate_stiffness_static_N_per_m_stderr": S.plate_stiffness_stderr,
                    "threshold_force_static_N": S.threshold_force,
-                   "plate_stiffness_N_per_m": k_dec, "plate_stiffness_N_per_m_stderr": float(np.sqrt(cov[1, 1])),
-                   "threshold_force_N": f0_dec, "threshold_force_N_stderr": float(np.sqrt(cov[0, 0])),
+                   "plate_stiffness_N_per_m": k_dec, "plate_stiffness_N_per_m_stderr": from_decays.stiffness_stderr,
+                   "threshold_force_N": f0_dec, "threshold_force_N_stderr": from_decays.threshold_force_stderr,
                    "spring_stiffness_N_per_m": float(lever.spring_stiffness(k_dec)),
                    "stiffness_source": (f"the centres of {len(runs)} free decays (the static records show "
                                         "stick-slip, so their slope is not used)"),
-                   "decay_centres_mm": [float(c * 1e3) for c in centres]})
+                   "decay_centres_mm": [float(c * 1e3) for c in from_decays.centres]})
         runs = run_dynamic(k_dec, f0_dec)
     for rec, tr, ok, d, R in runs:
         sel = _fit_json(R.selected, R.decay_time_selected)

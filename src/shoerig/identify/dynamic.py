@@ -46,7 +46,8 @@ from ..shoegear import (LoadProtocol, Shoegear, decay_time, free_response, natur
                         spring_force)
 
 __all__ = ["FitResult", "DynamicResult", "locate_change", "oscillation_frequency", "extrema",
-           "decrement_analysis", "fit_candidate", "identify_dynamic", "stiffness_from_decays", "CANDIDATES"]
+           "decrement_analysis", "fit_candidate", "identify_dynamic", "stiffness_from_decays", "DecayStiffness",
+           "CANDIDATES"]
 
 #: ΔBIC by which a richer model must win to be preferred
 BIC_MARGIN = 10.0
@@ -949,7 +950,28 @@ def identify_dynamic(t, d, *, stiffness, threshold_force, load_before, load_afte
     return res
 
 
-def stiffness_from_decays(results, loads_after, min_span=2.0):
+@dataclass
+class DecayStiffness:
+    """Plate stiffness and threshold from decay centres (:func:`stiffness_from_decays`).
+
+    Attributes
+    ----------
+    stiffness, stiffness_stderr : float
+        ``k`` [N/m].
+    threshold_force, threshold_force_stderr : float
+        ``F0`` [N].
+    centres : ndarray
+        Each record's centre, where the spring balances its load [m].
+    """
+
+    stiffness: float
+    stiffness_stderr: float
+    threshold_force: float
+    threshold_force_stderr: float
+    centres: np.ndarray
+
+
+def stiffness_from_decays(results, loads_after, static, min_span=2.0):
     """Plate stiffness [N/m] and threshold [N] from the centres of two or more free decays.
 
     A decay oscillates about the position where the spring balances the
@@ -958,24 +980,25 @@ def stiffness_from_decays(results, loads_after, min_span=2.0):
     centre to the frame noise). Two records at different loads therefore fix
     ``k`` exactly, where static records with stiction cannot (they rest
     anywhere inside the friction band). A straight line through the centres
-    by least squares.
+    by weighted least squares, each centre known to ~noise / √frames.
 
     Parameters
     ----------
     results : sequence of DynamicResult
-        Fitted with a linear spring (no cubic term).
     loads_after : sequence of float
         Their loads after the change [N].
+    static : StaticResult
+        Used only when it shows stick-slip and no curvature (a linear spring);
+        otherwise its slope stands and this returns None.
     min_span : float
         Loads must span at least this [N] (else None).
 
     Returns
     -------
-    (k, F0, centres) or None
-        ``centres`` [m] per record.
+    DecayStiffness or None
     """
     P = np.asarray(loads_after, float)
-    if len(results) < 2 or np.ptp(P) < min_span:
+    if not static.stick_slip or static.cubic_supported or len(results) < 2 or np.ptp(P) < min_span:
         return None
     if any(r.selected.shoe.cubic_stiffness != 0.0 for r in results):
         return None
@@ -985,7 +1008,10 @@ def stiffness_from_decays(results, loads_after, min_span=2.0):
     (F0, k), *_ = np.linalg.lstsq(A, P, rcond=None)
     if not k > 0:
         return None
-    return float(k), float(F0), centres
+    # a centre's error as a load error k·σ on its point
+    sig = np.array([k * r.noise / math.sqrt(max(r.selected.residual.size, 1)) for r in results])
+    cov = np.linalg.pinv(A.T @ (A / sig[:, None] ** 2))
+    return DecayStiffness(float(k), float(math.sqrt(cov[1, 1])), float(F0), float(math.sqrt(cov[0, 0])), centres)
 
 
 def published_model(stiffness, mass, lever, t, d, t_change, d_start, load_after, threshold_force):
