@@ -14,7 +14,8 @@ change) this module
 3. fits each candidate effect set by output-error least squares on the
    event-driven simulation of :mod:`shoerig.shoegear` (no smoothed sign
    function; :func:`~shoerig.shoegear.free_response`, compiled), the plate
-   stiffness held at its static value; stiction by a discrete search over
+   stiffness held at its static value (or at the decay centres' one, see
+   :func:`stiffness_from_decays`, when the static records stick-slip); stiction by a discrete search over
    the reversal at which the plate stops (the residual is a step function of
    the break-away force, which the record bounds to an interval), and from
    the static records' stick-slip where the decay cannot show it;
