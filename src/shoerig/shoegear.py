@@ -57,7 +57,11 @@ from .errors import ParameterError
 
 __all__ = [
     "Lever",
+    "Parameter",
+    "PARAMETERS",
+    "parameter",
     "Shoegear",
+    "restoring_force",
     "LoadProtocol",
     "Trajectory",
     "EFFECTS",
@@ -137,6 +141,72 @@ class Lever:
         th = self.arm_angle(deflection)
         return self.pivot_to_plate * np.cos(th), self.pivot_to_plate * np.sin(th)
 
+@dataclass(frozen=True)
+class Parameter:
+    """One parameter of the shoegear: the one place its names, unit and bounds live.
+
+    Attributes
+    ----------
+    name : str
+        Attribute of :class:`Shoegear` (SI value).
+    key : str
+        CONTRACT §3 name in ``identification.json``, ``truth.json`` and a
+        scenario's ``[shoegear]`` table.
+    unit : str
+        Unit of the value under ``key``.
+    scale : float
+        ``value[key] = value[SI] * scale`` (1000 for a ``_mm`` key) [-].
+    lower, upper : float
+        Physical bounds of the SI value, used as fit bounds [SI unit].
+    effect : str or None
+        The effect (:data:`EFFECTS`) the parameter belongs to; None for the
+        always-present mass, stiffness and threshold.
+    fitted : bool
+        Whether the effect's output-error fit estimates it (the stop's
+        position comes from the static records, its restitution from the fit).
+    """
+
+    name: str
+    key: str
+    unit: str
+    scale: float = 1.0
+    lower: float = -math.inf
+    upper: float = math.inf
+    effect: str | None = None
+    fitted: bool = True
+
+
+#: Every parameter of :class:`Shoegear`, in its field order (CONTRACT §3 names).
+PARAMETERS = (
+    Parameter("equivalent_mass", "equivalent_mass_kg", "kg", lower=0.0),
+    Parameter("stiffness", "plate_stiffness_N_per_m", "N/m", lower=0.0),
+    Parameter("threshold_force", "threshold_force_N", "N"),
+    Parameter("cubic_stiffness", "cubic_stiffness_N_per_m3", "N/m^3", lower=-1e7, upper=1e7, effect="cubic_stiffness"),
+    Parameter("viscous_damping", "viscous_damping_N_s_per_m", "N s/m", lower=0.0, upper=200.0,
+              effect="viscous_damping"),
+    Parameter("quadratic_damping", "quadratic_damping_N_s2_per_m2", "N s^2/m^2", lower=0.0, upper=1e4,
+              effect="quadratic_damping"),
+    Parameter("coulomb_friction", "coulomb_friction_N", "N", lower=0.0, upper=50.0, effect="coulomb_friction"),
+    # fitted as the excess Fs - Fc >= 0 (the bounds are those of the excess)
+    Parameter("stiction_force", "stiction_force_N", "N", lower=0.0, upper=50.0, effect="stiction"),
+    Parameter("restitution", "restitution", "-", lower=0.0, upper=0.95, effect="end_stop"),
+    Parameter("stop_deflection", "stop_deflection_mm", "mm", scale=1e3, effect="end_stop", fitted=False),
+)
+
+_BY_NAME = {p.name: p for p in PARAMETERS}
+_BY_KEY = {p.key: p for p in PARAMETERS}
+
+#: effect -> the parameter its output-error fit estimates
+EFFECT_PARAMETER = {p.effect: p for p in PARAMETERS if p.effect and p.fitted}
+
+
+def parameter(name: str) -> Parameter:
+    """The :class:`Parameter` of an attribute name or a CONTRACT key; KeyError names the valid ones."""
+    try:
+        return _BY_NAME.get(name) or _BY_KEY[name]
+    except KeyError:
+        raise KeyError(f"no shoegear parameter {name!r}; known: {', '.join(_BY_KEY)}") from None
+
 
 @dataclass(frozen=True)
 class Shoegear:
@@ -205,6 +275,68 @@ class Shoegear:
         """A copy with some parameters changed."""
         return replace(self, **changes)
 
+    def to_dict(self, *, skip_none: bool = True) -> dict:
+        """The parameters under their CONTRACT keys and units (:data:`PARAMETERS`).
+
+        ``stiction_force`` is left out while it is None (no stiction) unless
+        ``skip_none`` is False.
+        """
+        out = {}
+        for p in PARAMETERS:
+            v = getattr(self, p.name)
+            if v is None:
+                if not skip_none:
+                    out[p.key] = None
+                continue
+            out[p.key] = float(v) * p.scale
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict, *, base: "Shoegear | None" = None, strict: bool = False) -> "Shoegear":
+        """A shoe from CONTRACT keys (:meth:`to_dict`'s form); missing keys come from ``base``.
+
+        Keys that are not shoegear parameters are ignored, or refused with
+        :class:`~shoerig.errors.ParameterError` when ``strict``. A
+        ``stiction_force_N`` below the sliding friction is raised to it
+        (the break-away force cannot be smaller). Without ``base`` the mass,
+        stiffness and threshold must be given.
+        """
+        kw = {} if base is None else {p.name: getattr(base, p.name) for p in PARAMETERS}
+        for key, v in data.items():
+            p = _BY_KEY.get(key)
+            if p is None:
+                if strict:
+                    raise ParameterError(f"unknown shoegear parameter {key!r}; known: {', '.join(_BY_KEY)}")
+                continue
+            kw[p.name] = None if v is None else float(v) / p.scale
+        missing = [p.key for p in PARAMETERS[:3] if p.name not in kw]
+        if missing:
+            raise ParameterError(f"shoegear parameters missing: {', '.join(missing)}")
+        if kw.get("stiction_force") is not None:
+            kw["stiction_force"] = max(kw["stiction_force"], kw.get("coulomb_friction", 0.0))
+        return cls(**kw)
+
+
+def _law(d, v, f0, k, k3, c1, c2):
+    """The shoegear's smooth restoring force [N]: spring plus rate-dependent damping.
+
+    ``F0 + k d + k3 d^3 + c v + c2 v |v|`` at deflection ``d`` [m] and
+    velocity ``v`` [m/s] (paper Eq. 3 with the cubic and quadratic terms).
+    The one definition of the force law: :func:`restoring_force`,
+    :func:`spring_force`, :func:`damping_force`, the DOP853 right-hand side,
+    the compiled RK4 of :func:`free_response` and the rail simulator's shoe
+    step all evaluate it (compiled by Numba where they are compiled). Dry
+    friction is not in it: it is set-valued at rest, and each integrator
+    treats it exactly in its own way. Scalars or arrays.
+    """
+    return f0 + d * (k + k3 * d * d) + v * (c1 + c2 * abs(v))
+
+
+def restoring_force(deflection, velocity, shoe: Shoegear):
+    """Spring plus damping force [N] opposing the load at a deflection [m] and velocity [m/s]."""
+    return _law(deflection, velocity, shoe.threshold_force, shoe.stiffness, shoe.cubic_stiffness,
+                shoe.viscous_damping, shoe.quadratic_damping)
+
 
 def spring_force(deflection, shoe: Shoegear):
     """Spring force at the plate, ``F0 + k d + k3 d^3`` [N], at a deflection [m].
@@ -212,10 +344,9 @@ def spring_force(deflection, shoe: Shoegear):
     The paper's Eq. (3) restoring term ``(k/l^2)·μ`` plus the preload ``N``,
     with an optional cubic term.
     """
-    if isinstance(deflection, float):  # scalar fast path (float, numpy.float64) for time-stepping loops
-        return shoe.threshold_force + deflection * (shoe.stiffness + shoe.cubic_stiffness * deflection * deflection)
-    d = np.asarray(deflection, float)
-    return shoe.threshold_force + shoe.stiffness * d + shoe.cubic_stiffness * d**3
+    if not isinstance(deflection, float):  # float and numpy.float64 pass straight through
+        deflection = np.asarray(deflection, float)
+    return _law(deflection, 0.0, shoe.threshold_force, shoe.stiffness, shoe.cubic_stiffness, 0.0, 0.0)
 
 
 def tangent_stiffness(deflection, shoe: Shoegear):
@@ -265,10 +396,9 @@ def damping_force(velocity, shoe: Shoegear):
     integrator treats it exactly in its own way (events here, a
     complementarity step in the rail simulator).
     """
-    if isinstance(velocity, float):  # scalar fast path (float, numpy.float64) for time-stepping loops
-        return velocity * (shoe.viscous_damping + shoe.quadratic_damping * abs(velocity))
-    v = np.asarray(velocity, float)
-    return shoe.viscous_damping * v + shoe.quadratic_damping * v * np.abs(v)
+    if not isinstance(velocity, float):  # float and numpy.float64 pass straight through
+        velocity = np.asarray(velocity, float)
+    return _law(0.0, velocity, 0.0, 0.0, 0.0, shoe.viscous_damping, shoe.quadratic_damping)
 
 
 #: Stiffness of the cable stop [N/m] where a time-stepping integrator needs it
@@ -589,9 +719,7 @@ def _slide_numeric(shoe, load, traj, t, d, v, s, t_end, rtol, atol):
         def rhs(tt, y, pa=pa, ta=ta, slope=slope, s=s):
             dd, vv = y
             p = pa + slope * (tt - ta)
-            f = (p - shoe.threshold_force - shoe.stiffness * dd - shoe.cubic_stiffness * dd**3
-                 - shoe.viscous_damping * vv - shoe.quadratic_damping * vv * abs(vv) - s * fc)
-            return (vv, f / m)
+            return (vv, (p - restoring_force(dd, vv, shoe) - s * fc) / m)
 
         def ev_zero_v(tt, y, s=s):
             return y[1]
@@ -760,15 +888,19 @@ def decay_time(t, d, t_change: float, d_final: float, band: float = 1e-3) -> flo
 
 
 # ------------------------------------------------------- compiled free response
+#: the force law as the compiled kernels call it (:func:`_law`; replaced by its
+#: Numba-compiled twin below, so kernels compiled anywhere inline the same law)
+law_kernel = _law
+
 def _rk4(d, v, x, s, m, k, k3, f0, c1, c2, fc, load):
     """One classical RK4 step of length ``x`` [s] sliding in direction ``s``: (d, v)."""
-    a1 = (load - f0 - d * (k + k3 * d * d) - v * (c1 + c2 * abs(v)) - s * fc) / m
+    a1 = (load - law_kernel(d, v, f0, k, k3, c1, c2) - s * fc) / m
     d2, v2 = d + 0.5 * x * v, v + 0.5 * x * a1
-    a2 = (load - f0 - d2 * (k + k3 * d2 * d2) - v2 * (c1 + c2 * abs(v2)) - s * fc) / m
+    a2 = (load - law_kernel(d2, v2, f0, k, k3, c1, c2) - s * fc) / m
     d3, v3 = d + 0.5 * x * v2, v + 0.5 * x * a2
-    a3 = (load - f0 - d3 * (k + k3 * d3 * d3) - v3 * (c1 + c2 * abs(v3)) - s * fc) / m
+    a3 = (load - law_kernel(d3, v3, f0, k, k3, c1, c2) - s * fc) / m
     d4, v4 = d + x * v3, v + x * a3
-    a4 = (load - f0 - d4 * (k + k3 * d4 * d4) - v4 * (c1 + c2 * abs(v4)) - s * fc) / m
+    a4 = (load - law_kernel(d4, v4, f0, k, k3, c1, c2) - s * fc) / m
     return d + x / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4), v + x / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
 
 
@@ -818,7 +950,7 @@ def _free_response_kernel(m, k, k3, f0, c1, c2, fc, fb, e, d_stop, load, t0, d0,
     while i < n:
         if v == 0.0:
             # at rest for an instant: stuck for good (the load is constant), or off the way the net force pushes
-            net = load - (f0 + d * (k + k3 * d * d))
+            net = load - law_kernel(d, 0.0, f0, k, k3, 0.0, 0.0)
             on_stop = d <= d_stop + 1e-15
             if (on_stop and net <= fb) or (not on_stop and abs(net) <= fb * (1.0 + 1e-9)):
                 while i < n:
@@ -865,6 +997,8 @@ def _free_response_kernel(m, k, k3, f0, c1, c2, fc, fb, e, d_stop, load, t0, d0,
 try:  # Numba compiles the kernel to machine code (~100× the Python loop); optional
     import numba as _numba
 
+    #: the force law compiled, for compiled integrators (this one, the rail simulator's)
+    law_kernel = _numba.njit(cache=True, inline="always")(_law)
     _rk4 = _numba.njit(cache=True)(_rk4)
     _rk4_root = _numba.njit(cache=True)(_rk4_root)
     _free_response_compiled = _numba.njit(cache=True)(_free_response_kernel)

@@ -43,8 +43,8 @@ import numpy as np
 from scipy import stats
 from scipy.optimize import least_squares
 
-from ..shoegear import (LoadProtocol, Shoegear, decay_time, free_response, natural_frequency, simulate,
-                        spring_force)
+from ..shoegear import (EFFECT_PARAMETER, LoadProtocol, Shoegear, decay_time, free_response, natural_frequency,
+                        simulate, spring_force)
 
 __all__ = ["FitResult", "DynamicResult", "locate_change", "oscillation_frequency", "extrema",
            "decrement_analysis", "fit_candidate", "identify_dynamic", "stiffness_from_decays", "DecayStiffness",
@@ -56,15 +56,8 @@ BIC_MARGIN = 10.0
 #: energy is not reported as present, however small its standard error
 MIN_ENERGY_SHARE = 0.01
 
-# effect -> (contract parameter name, SI->output scale, lower, upper)
-_PARAMS = {
-    "viscous_damping": ("viscous_damping_N_s_per_m", 1.0, 0.0, 200.0),
-    "coulomb_friction": ("coulomb_friction_N", 1.0, 0.0, 50.0),
-    "stiction": ("stiction_force_N", 1.0, 0.0, 50.0),          # fitted as Fs - Fc >= 0
-    "quadratic_damping": ("quadratic_damping_N_s2_per_m2", 1.0, 0.0, 1e4),
-    "cubic_stiffness": ("cubic_stiffness_N_per_m3", 1.0, -1e7, 1e7),
-    "end_stop": ("restitution", 1.0, 0.0, 0.95),
-}
+# effect -> (contract parameter name, SI->output scale, lower, upper): from the one registry
+_PARAMS = {e: (p.key, p.scale, p.lower, p.upper) for e, p in EFFECT_PARAMETER.items()}
 
 
 @dataclass
@@ -320,18 +313,11 @@ def _unpack(x, effects, base, fixed=None):
             continue
         v = x[i]
         i += 1
-        if e == "viscous_damping":
-            kw["viscous_damping"] = v
+        if e == "stiction":
+            v = fc + v  # fitted as the excess over the sliding friction
         elif e == "coulomb_friction":
-            kw["coulomb_friction"] = fc = v
-        elif e == "stiction":
-            kw["stiction_force"] = fc + v
-        elif e == "quadratic_damping":
-            kw["quadratic_damping"] = v
-        elif e == "cubic_stiffness":
-            kw["cubic_stiffness"] = v
-        elif e == "end_stop":
-            kw["restitution"] = v
+            fc = v
+        kw[EFFECT_PARAMETER[e].name] = v
     if "stiction" in effects and "coulomb_friction" not in effects:
         raise ValueError("stiction needs coulomb_friction")
     if "stiction" in effects and "stiction_force" in fixed:
@@ -1091,16 +1077,9 @@ def fit_trajectory(fit: dict, static: dict, load_after: float, t):
     time, start deflection), ``static`` the ``static`` section (stiffness,
     cubic term). Before the load change the plate rests at the start deflection.
     """
-    p = fit["parameters"]
-    fc = float(p.get("coulomb_friction_N", 0.0))
-    fs = p.get("stiction_force_N")
-    shoe = Shoegear(equivalent_mass=float(p["equivalent_mass_kg"]), stiffness=float(static["plate_stiffness_N_per_m"]),
-                    threshold_force=float(p.get("threshold_force_N", static["threshold_force_N"])),
-                    cubic_stiffness=float(p.get("cubic_stiffness_N_per_m3", static.get("cubic_stiffness_N_per_m3", 0.0))),
-                    viscous_damping=float(p.get("viscous_damping_N_s_per_m", 0.0)),
-                    quadratic_damping=float(p.get("quadratic_damping_N_s2_per_m2", 0.0)),
-                    coulomb_friction=fc, stiction_force=None if fs is None else max(float(fs), fc),
-                    restitution=float(p.get("restitution", 0.0)),
-                    stop_deflection=float(p.get("stop_deflection_mm", 0.0)) * 1e-3)
+    base = Shoegear(equivalent_mass=1.0, stiffness=float(static["plate_stiffness_N_per_m"]),
+                    threshold_force=float(static["threshold_force_N"]),
+                    cubic_stiffness=float(static.get("cubic_stiffness_N_per_m3", 0.0)))
+    shoe = Shoegear.from_dict(fit["parameters"], base=base)
     return _simulate_record(shoe, float(fit["load_change_time_s"]), float(fit["start_deflection_mm"]) * 1e-3,
                             float(load_after), np.asarray(t, float))

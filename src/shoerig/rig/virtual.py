@@ -39,7 +39,7 @@ import numpy as np
 from .. import __version__
 from ..errors import ParameterError, ShoerigInputError
 from ..io import VideoSink, atomic_dir, to_jsonable, write_image, write_json, write_timestamps, write_toml
-from ..shoegear import (EFFECTS, Lever, LoadProtocol, Shoegear, decay_time, natural_frequency,
+from ..shoegear import (EFFECTS, PARAMETERS, Lever, LoadProtocol, Shoegear, decay_time, natural_frequency,
                         rest_deflection, simulate)
 from ..vision.camera import CameraModel, plane_pixel_grid, pose_look_at, project_plane_points
 from .render import (Imaging, PlateRenderer, SceneGeometry, board_reflectance, downsample, render_board_image,
@@ -623,15 +623,10 @@ def make_campaign(cfg: RigConfig, out_dir, *, overwrite: bool = False, progress:
 
 def _truth(cfg, renderer, rvec, tvec, origin, truth_static, truth_dyn):
     s = cfg.shoe
-    params = {
-        "viscous_damping_N_s_per_m": s.viscous_damping,
-        "coulomb_friction_N": s.coulomb_friction,
-        "stiction_force_N": s.breakaway_force,
-        "quadratic_damping_N_s2_per_m2": s.quadratic_damping,
-        "cubic_stiffness_N_per_m3": s.cubic_stiffness,
-        "stop_deflection_mm": s.stop_deflection * 1e3,
-        "restitution": s.restitution,
-    }
+    # every effect's parameter under its CONTRACT key (the registry); the break-away
+    # force is given even without stiction (then it equals the sliding friction)
+    params = {p.key: (s.breakaway_force if p.name == "stiction_force" else getattr(s, p.name)) * p.scale
+              for p in PARAMETERS if p.effect}
     # half the loading/unloading gap of the simulated static records, as a force
     by_load = {}
     for r in truth_static:
