@@ -28,7 +28,7 @@ def main():
     ap.add_argument("--draws", type=int, default=8)
     a = ap.parse_args()
     root = Path(__file__).resolve().parents[1]
-    ident, _, _ = identify_campaign(load_campaign(root))
+    ident = identify_campaign(load_campaign(root)).to_json()
     scn = load_scenario("paper")
     spec = shoegear_from_identification(ident, scn.shoe)
     scn = scn.with_shoe(spec, "example campaign")

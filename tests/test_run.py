@@ -52,6 +52,23 @@ def test_report_holds_every_section_and_is_self_contained(finished_run):
     for must in ("Recommended maximum speed", "Table 2", "What the published linear model gets wrong",
                  "Monte Carlo", "The paper beside shoerig", "RMS reprojection error"):
         assert must in html, must
+    # provenance: the example campaign is synthetic, and the report says so and checks it against its truth
+    assert "Synthetic data." in html and "Truth against identified" in html
+
+
+def test_report_truth_table_is_the_truth(finished_run):
+    """The truth-vs-identified table reads truth.json's own numbers (not the identification's)."""
+    _, _, out, truth = finished_run
+    from shoerig.io import read_identification
+
+    ident = read_identification(out)
+    assert ident.provenance.kind == "virtual" and ident.provenance.truth == truth
+    rows = {r["quantity"]: r for r in ident.truth_table()}
+    k = rows["plate stiffness"]
+    assert k["truth"] == truth["shoegear"]["plate_stiffness_N_per_m"]
+    assert k["identified"] == ident.plate_stiffness
+    # 0.5 %: the identification benchmark's stiffness tolerance on virtual campaigns
+    assert abs(k["error"]) < 5e-3
 
 
 def test_recommended_speed_and_interval_are_consistent_with_the_sweep(finished_run):

@@ -103,6 +103,8 @@ class Campaign:
     camera: CameraSpec
     static: tuple = field(default_factory=tuple)
     dynamic: tuple = field(default_factory=tuple)
+    #: ``[campaign] generator``: what made a synthetic campaign (tool, preset, seed, look, truth file); None if measured
+    generator: dict | None = None
 
 
 # ------------------------------------------------------------------ checks
@@ -163,7 +165,7 @@ class _Ctx:
 
 
 _TOP = {"campaign", "rig", "camera", "static", "dynamic"}
-_CAMPAIGN = {"name"}
+_CAMPAIGN = {"name", "generator"}
 _RIG = {"pivot_to_plate_mm", "pivot_to_spring_mm", "moving_mass_kg"}
 _CAMERA = {"calibration_images", "plane_image", "board", "marker_roi_px"}
 _BOARD = {"inner_corners", "square_mm"}
@@ -205,6 +207,12 @@ def load_campaign(path) -> Campaign:
 
     c.table(data["campaign"], "[campaign]", _CAMPAIGN, ["name"])
     name = c.string(data["campaign"], "name", "[campaign].name")
+    generator = data["campaign"].get("generator")
+    if generator is not None:
+        if not isinstance(generator, dict):
+            c.fail("[campaign].generator", "expected a table, e.g. { tool = \"...\", preset = \"paper\", seed = 0 }")
+        if "truth" in generator:
+            generator = {**generator, "truth": str(c.file_path(generator["truth"], "[campaign].generator.truth"))}
 
     r = data["rig"]
     c.table(r, "[rig]", _RIG, ["pivot_to_plate_mm", "pivot_to_spring_mm"])
@@ -268,7 +276,7 @@ def load_campaign(path) -> Campaign:
 
     if not statics and not dynamics:
         c.fail("(top level)", "no [[static]] or [[dynamic]] record: nothing to identify")
-    return Campaign(name, folder, rig, camera, tuple(statics), tuple(dynamics))
+    return Campaign(name, folder, rig, camera, tuple(statics), tuple(dynamics), generator)
 
 
 def _records(c: _Ctx, data, key):

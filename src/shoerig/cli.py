@@ -62,14 +62,13 @@ def _roi(text):
 
 
 def cmd_calibrate(args) -> int:
-    from .campaign import load_campaign
-    from .io import write_json
-    from .pipeline import calibrate_campaign
+    from .api import calibrate
+    from .io import output_file, write_json
     from .vision.calibration import calibration_to_json
 
-    camp = load_campaign(args.campaign)
-    cal = calibrate_campaign(camp)
-    write_json(args.out, calibration_to_json(cal))
+    out = output_file(args.out)
+    cal = calibrate(args.campaign)
+    write_json(out, calibration_to_json(cal))
     used = sum(1 for p in cal.per_image if p["used"])
     print(f"wrote {args.out}: {used}/{len(cal.per_image)} images used, RMS reprojection "
           f"{cal.rms_reprojection_px:.3f} px, plane board {cal.plane_rms_px:.3f} px, "
@@ -81,16 +80,16 @@ def cmd_calibrate(args) -> int:
 
 
 def cmd_track(args) -> int:
-    from .io import read_json, write_track_csv
+    from .io import output_file, read_json, write_track_csv
     from .pipeline import track_video
     from .vision.calibration import calibration_from_json
 
     cal = calibration_from_json(read_json(args.camera), str(args.camera)) if args.camera else None
     if cal is None and args.roi is None and args.target == "any":
         raise ShoerigInputError("--target any needs --roi: which target?")
+    out = output_file(args.out or f"{Path(args.video).stem}_track.csv")
     res = track_video(args.video, cal, timestamps=args.timestamps, roi=_roi(args.roi),
                       progress=not args.quiet, shape=args.target, polarity=args.polarity)
-    out = args.out or f"{Path(args.video).stem}_track.csv"
     df = res.to_pandas()
     if cal is None:  # no calibration: image positions only
         print("shoerig: no --camera: positions are in pixels (u_px, v_px); x_mm, y_mm left empty",
@@ -105,59 +104,40 @@ def cmd_track(args) -> int:
 
 
 def cmd_identify(args) -> int:
-    from .campaign import load_campaign
-    from .io import atomic_dir, write_json, write_track_csv
-    from .pipeline import identify_campaign
-    from .vision.calibration import calibration_to_json
+    from .api import identify, load_campaign
+    from .io import output_dir, write_identification
 
     camp = load_campaign(args.campaign)
+    out = output_dir(args.out)  # an unusable --out is refused before any work
     t0 = time.perf_counter()
-    ident, tracks, cal = identify_campaign(camp, progress=not args.quiet)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    with atomic_dir(out / "tracks", overwrite=True) as tmp:
-        for stem, tr in tracks.items():
-            write_track_csv(tmp / f"{stem}.csv", tr.to_pandas())
-    write_json(out / "camera.json", calibration_to_json(cal))
-    write_json(out / "identification.json", ident)
-    st = ident["static"]
-    print(f"wrote {out / 'identification.json'} in {time.perf_counter() - t0:.1f} s")
+    ident = identify(camp, progress=not args.quiet)
+    path = write_identification(out, ident)
+    st = ident.static
+    print(f"wrote {path} in {time.perf_counter() - t0:.1f} s")
     print(f"  static: plate stiffness {st['plate_stiffness_N_per_m']:.1f} N/m (spring "
           f"{st['spring_stiffness_N_per_m']:.0f} N/m), threshold {st['threshold_force_N']:.2f} N, "
           f"friction {st['friction_force_N']:.3f} N")
-    for d in ident["dynamic"]:
+    for d in ident.dynamic:
         print(f"  {d['name']}: {d['oscillation_frequency_Hz']:.3f} Hz, settles in {d['decay_time_measured_s']:.2f} s; "
               f"baseline predicts {d['baseline']['decay_time_s']:.2f} s; selected: {', '.join(d['selected']['effects'])} "
               f"({d['gain']['rms_residual_ratio']:.1f}x smaller residual)")
     return 0
 
 
-def _scenario_with_shoe(path, identified, which):
-    from .io import read_json
-    from .sim.scenario import load_scenario, shoegear_from_identification
-
-    scn = load_scenario(path)
-    if identified:
-        ident = read_json(identified)
-        spec = shoegear_from_identification(ident, scn.shoe, which=which, source=str(identified))
-        scn = scn.with_shoe(spec, f"{identified} ({which} model)")
-    return scn
-
-
 def cmd_simulate(args) -> int:
-    from .pipeline import simulate_scenario
+    from .api import scenario_with_shoe, simulate
+    from .io import output_dir, write_simulation
 
-    scn = _scenario_with_shoe(args.scenario, args.identified, args.model)
     if args.workers is not None and args.workers < 1:
         raise ShoerigInputError("--workers: at least 1")
-    res = simulate_scenario(scn, args.out, workers=args.workers, progress=not args.quiet)
-    out = Path(args.out)
+    scn = scenario_with_shoe(args.scenario, args.identified, model=args.model)
+    out = output_dir(args.out)
+    sim = simulate(scn, workers=args.workers, progress=not args.quiet)
+    write_simulation(out, sim)
+    res, df = sim.data, sim.sweep
     print(f"wrote {out / 'sweep.csv'}, {out / 'simulation.json'} and {len(scn.run.speeds_kmh)} runs in "
           f"{res['wall_time_s']:.1f} s ({res['simulated_time_s'] / res['wall_time_s']:.2f} s simulated per s)")
     print(f"  shoe: {scn.shoe_source}; working deflection {res['working_deflection_mm']:.1f} mm")
-    import pandas as pd
-
-    df = pd.read_csv(out / "sweep.csv")
     for _, r in df.iterrows():
         print(f"  {r.speed_kmh:5.0f} km/h: contact force {r.contact_force_mean_N:6.1f} ± {r.contact_force_std_N:5.1f} N "
               f"(min {r.contact_force_min_N:5.1f}, max {r.contact_force_max_N:5.1f}), {int(r.loss_of_contact_count)} "
@@ -175,20 +155,25 @@ def cmd_simulate(args) -> int:
 
 def _print_summary(res, path):
     ident = res["identification"]
-    st = ident["static"]
-    print(f"  static:  plate stiffness {st['plate_stiffness_N_per_m']:.1f} N/m (spring {st['spring_stiffness_N_per_m']:.0f} N/m, "
-          f"paper 11300), threshold {st['threshold_force_N']:.2f} N (paper 120), friction {st['friction_force_N']:.3f} N")
-    for d in ident["dynamic"]:
+    paper = ident.provenance.paper_rig
+    st = ident.static
+    print(f"  data:    {ident.provenance.description}")
+    print(f"  static:  plate stiffness {st['plate_stiffness_N_per_m']:.1f} N/m (spring {st['spring_stiffness_N_per_m']:.0f} N/m"
+          f"{', paper 11300' if paper else ''}), threshold {st['threshold_force_N']:.2f} N{' (paper 120)' if paper else ''}, "
+          f"friction {st['friction_force_N']:.3f} N")
+    for d in ident.dynamic:
         print(f"  dynamic: {d['name']}: {d['oscillation_frequency_Hz']:.3f} Hz, settles in {d['decay_time_measured_s']:.2f} s "
-              f"(paper 2.7 s); linear viscous model predicts {d['baseline']['decay_time_s']:.2f} s, selected "
-              f"{', '.join(d['selected']['effects'])} {d['selected']['decay_time_s']:.2f} s "
+              f"{'(paper 2.7 s)' if paper else ''}; linear viscous model predicts {d['baseline']['decay_time_s']:.2f} s, "
+              f"selected {', '.join(d['selected']['effects'])} {d['selected']['decay_time_s']:.2f} s "
               f"({d['gain']['rms_residual_ratio']:.0f}x smaller residual)")
-    for label, sim, _ in res["sims"]:
-        rec = sim["recommended_speed_kmh"]
-        print(f"  rail:    {label}: recommended {'none' if rec is None else f'{rec:g} km/h'}"
-              + (f" (at {sim['first_failing_speed_kmh']:g} km/h {sim['failure']})" if sim["first_failing_speed_kmh"] else ""))
+    for sim in res["sims"]:
+        rec = sim.recommended_speed_kmh
+        print(f"  rail:    {sim.label}: recommended {'none' if rec is None else f'{rec:g} km/h'}"
+              + (f" (at {sim.data['first_failing_speed_kmh']:g} km/h {sim.data['failure']})"
+                 if sim.data["first_failing_speed_kmh"] else ""))
     mc = res["montecarlo"]
     if mc:
+        mc = mc.data
         print(f"  speed limit: {mc['recommended_speed_kmh']:g} km/h, {mc['level'] * 100:.0f} % interval "
               f"{mc['interval_kmh'][0]:g}-{mc['interval_kmh'][1]:g} km/h over {mc['draws']} draws")
     print(f"  report: {path}")

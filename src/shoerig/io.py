@@ -531,3 +531,166 @@ class FrameSource:
         finally:
             stop.set()
             th.join(timeout=5)
+
+
+# ------------------------------------------------------------ outputs of the steps
+def output_dir(path) -> Path:
+    """An output folder, created if needed; an unusable path is an input error naming it.
+
+    Raises :class:`~shoerig.errors.ShoerigInputError` (exit 2) when the path
+    exists and is not a folder, or the folder cannot be created.
+    """
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise ShoerigInputError(f"{p}: exists and is not a folder: choose another --out")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ShoerigInputError(f"{p}: cannot create the output folder: {e.strerror}") from None
+    if not os.access(p, os.W_OK):
+        raise ShoerigInputError(f"{p}: the output folder is not writable")
+    return p
+
+
+def output_file(path) -> Path:
+    """An output file's path, its folder created; a folder or an unwritable place is an input error."""
+    p = Path(path)
+    if p.is_dir():
+        raise ShoerigInputError(f"{p}: is a folder: --out names the file to write")
+    output_dir(p.parent if str(p.parent) else ".")
+    return p
+
+
+def write_identification(out, ident) -> Path:
+    """Write an :class:`~shoerig.results.Identification` into ``out``: ``tracks/*.csv``, ``camera.json``,
+    and ``identification.json`` last (a folder with it is complete). Returns the JSON's path."""
+    out = output_dir(out)
+    stale = out / "identification.json"
+    if stale.exists():
+        stale.unlink()  # the old result must not sit beside new tracks
+    with atomic_dir(out / "tracks", overwrite=True) as tmp:
+        for stem, df in ident.tracks.items():
+            write_track_csv(tmp / f"{stem}.csv", df)
+    write_json(out / "camera.json", ident.camera)
+    write_json(out / "identification.json", ident.to_json())
+    return out / "identification.json"
+
+
+def read_identification(path):
+    """An :class:`~shoerig.results.Identification` from ``identification.json`` (a file or its folder).
+
+    ``camera.json`` and ``tracks/*.csv`` beside it are read when present,
+    and a virtual campaign's truth when its provenance names a file that exists.
+    """
+    import pandas as pd
+
+    from .results import Identification
+
+    p = Path(path)
+    folder, file = (p, p / "identification.json") if p.is_dir() else (p.parent, p)
+    data = read_json(file)
+    if not isinstance(data, dict) or "static" not in data:
+        raise ShoerigInputError(f"{file}: not an identification.json (no 'static' section)")
+    cam = read_json(folder / "camera.json") if (folder / "camera.json").is_file() else {}
+    tracks = {}
+    if (folder / "tracks").is_dir():
+        tracks = {q.stem: pd.read_csv(q) for q in sorted((folder / "tracks").glob("*.csv"))}
+    truth = None
+    tfile = ((data.get("provenance") or {}).get("generator") or {}).get("truth")
+    if tfile and Path(tfile).is_file():
+        truth = read_json(tfile)
+    return Identification.from_json(data, camera=cam, tracks=tracks, truth=truth)
+
+
+def write_simulation(out, sim) -> Path:
+    """Write a :class:`~shoerig.results.Simulation` (CONTRACT §3): ``runs/<speed>.csv`` and
+    ``sweep.csv`` first, each atomically, ``simulation.json`` (which names the verdict) last."""
+    import pandas as pd
+
+    out = output_dir(out)
+    stale = out / "simulation.json"
+    if stale.exists():
+        stale.unlink()  # the old verdict must not sit beside new runs
+    with atomic_dir(out / "runs", overwrite=True) as tmp:
+        for speed, table in sim.runs.items():
+            pd.DataFrame(table).to_csv(tmp / f"{speed:g}.csv", index=False, float_format="%.9g")
+    with atomic_path(out / "sweep.csv") as tmp:
+        sim.sweep.to_csv(tmp, index=False, float_format="%.9g")
+    write_json(out / "simulation.json", sim.to_json())
+    return out / "simulation.json"
+
+
+def read_simulation(folder, label: str = ""):
+    """A :class:`~shoerig.results.Simulation` from a folder written by :func:`write_simulation`."""
+    import pandas as pd
+
+    from .results import Simulation
+
+    folder = Path(folder)
+    data = read_json(folder / "simulation.json")
+    sweep = pd.read_csv(folder / "sweep.csv")
+    runs = {}
+    if (folder / "runs").is_dir():
+        for q in (folder / "runs").glob("*.csv"):
+            try:
+                runs[float(q.stem)] = pd.read_csv(q)
+            except ValueError:
+                continue
+    return Simulation.from_json(data, sweep, runs, label)
+
+
+def write_text(path, text: str) -> Path:
+    """Write a text file (a report) atomically."""
+    with atomic_path(path) as tmp:
+        Path(tmp).write_text(text, encoding="utf-8")
+    return Path(path)
+
+
+def read_first_frame(video):
+    """The first frame of a video or frame folder as 8-bit grey, or None if it cannot be read."""
+    p = Path(video)
+    if p.is_dir():
+        files = sorted(q for q in p.iterdir() if q.suffix.lower() in _IMAGE_EXT)
+        if not files:
+            return None
+        img = read_image_gray(files[0])
+        return (img / 256).astype(np.uint8) if img.dtype == np.uint16 else img
+    cap = cv2.VideoCapture(str(p))
+    ok, frame = cap.read()
+    cap.release()
+    if not ok:
+        return None
+    return cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY) if frame.ndim == 3 else frame
+
+
+def append_line(path, line: str):
+    """Append one line to a text file (a log)."""
+    with open(path, "a", encoding="utf-8") as fh:
+        fh.write(line + "\n")
+
+
+def read_json_if_valid(path):
+    """A JSON file's content, or None when it is missing or malformed (a cache record)."""
+    try:
+        with open(path) as fh:
+            return json.load(fh)
+    except (OSError, ValueError):
+        return None
+
+
+def file_digest(path) -> str:
+    """SHA-256 of a file's bytes (hex)."""
+    import hashlib
+
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def file_signatures(files, root) -> list:
+    """(path relative to root, size [B], modification time [ns]) of each file, and of each file in a folder."""
+    out = []
+    for f in files:
+        p = Path(f)
+        for q in (sorted(p.iterdir()) if p.is_dir() else [p]):
+            st = q.stat()
+            out.append((os.path.relpath(q, root), st.st_size, st.st_mtime_ns))
+    return out

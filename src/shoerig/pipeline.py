@@ -16,7 +16,8 @@ from .io import FrameSource, read_image_gray, read_timestamps
 from .vision.calibration import Calibration, calibrate
 from .vision.track import TrackResult, track_frames
 
-__all__ = ["calibrate_campaign", "track_video", "frame_times", "pixel_maps", "simulate_scenario"]
+__all__ = ["calibrate_campaign", "track_video", "track_campaign", "frame_times", "pixel_maps", "identify_campaign",
+           "identify_tracks", "campaign_provenance", "simulate_scenario", "MIN_QUALITY"]
 
 
 def calibrate_campaign(camp: Campaign) -> Calibration:
@@ -241,18 +242,20 @@ def identify_tracks(camp: Campaign, static_tracks: dict, dynamic_tracks: dict) -
     return out
 
 
-def identify_campaign(camp: Campaign, *, progress: bool = False):
-    """Calibrate, track every record and identify (CONTRACT §2 ``identify``).
+def campaign_provenance(camp: Campaign):
+    """What the campaign is (:class:`~shoerig.results.Provenance`): virtual (with its truth) or measured."""
+    from .io import read_json
+    from .results import Provenance
 
-    Returns
-    -------
-    identification : dict
-        ``identification.json`` content.
-    tracks : dict
-        file stem -> TrackResult of every record.
-    calibration : Calibration
-    """
-    cal = calibrate_campaign(camp)
+    gen = dict(camp.generator or {})
+    truth = None
+    if gen.get("truth"):
+        truth = read_json(gen["truth"])
+    return Provenance("virtual" if gen else "measured", bool(getattr(camp, "paper_rig", False)), gen, truth)
+
+
+def track_campaign(camp: Campaign, cal: Calibration, *, progress: bool = False):
+    """Track every record of a campaign: (static tracks by record index, dynamic tracks by name, by file stem)."""
     maps = cal.plate_maps()
     static_tracks, dynamic_tracks, tracks = {}, {}, {}
     for rec in camp.static:
@@ -265,41 +268,49 @@ def identify_campaign(camp: Campaign, *, progress: bool = False):
                          roi=rec.marker_roi_px or camp.camera.marker_roi_px, progress=progress, maps=maps)
         dynamic_tracks[rec.name] = tr
         tracks[Path(rec.video).stem] = tr
-    ident = identify_tracks(camp, static_tracks, dynamic_tracks)
-    return ident, tracks, cal
+    return static_tracks, dynamic_tracks, tracks
 
 
-def simulate_scenario(scn, out, *, workers=None, progress: bool = False) -> dict:
-    """Run a scenario's speed sweep and write CONTRACT §3's outputs into ``out``.
+def identify_campaign(camp: Campaign, *, progress: bool = False):
+    """Calibrate, track every record and identify (CONTRACT §2 ``identify``).
 
-    ``runs/<speed>.csv`` and ``sweep.csv`` are written first, each atomically,
-    ``simulation.json`` (which names the verdict) last: a folder with a
-    ``simulation.json`` is complete.
+    Returns
+    -------
+    Identification
+        ``identification.json`` content, ``camera.json`` content, every
+        record's track table (by file stem) and the campaign's provenance.
+    """
+    from .results import Identification
+    from .vision.calibration import calibration_to_json
 
-    Returns the ``simulation.json`` content.
+    prov = campaign_provenance(camp)  # a broken truth file is reported before any work
+    cal = calibrate_campaign(camp)
+    static_tracks, dynamic_tracks, tracks = track_campaign(camp, cal, progress=progress)
+    data = identify_tracks(camp, static_tracks, dynamic_tracks)
+    return Identification(data, calibration_to_json(cal), {k: tr.to_pandas() for k, tr in tracks.items()}, prov)
+
+
+def simulate_scenario(scn, *, label: str = "", workers=None, progress: bool = False):
+    """Run a scenario's speed sweep (CONTRACT §3 ``simulate``).
+
+    Returns
+    -------
+    Simulation
+        ``simulation.json`` content, the sweep table and every speed's run
+        table; :func:`shoerig.io.write_simulation` writes them.
     """
     import time
 
     import pandas as pd
 
-    from .io import atomic_dir, atomic_path, write_json
+    from .results import Simulation
     from .sim.sweep import CRITERION, PAPER_SWEEP, SWEEP_COLUMNS, recommend_speed, run_sweep, run_table
 
-    out = Path(out)
     t0 = time.perf_counter()
     rows, runs = run_sweep(scn, workers=workers, progress=progress)
     wall = time.perf_counter() - t0
-    out.mkdir(parents=True, exist_ok=True)
-    stale = out / "simulation.json"
-    if stale.exists():
-        stale.unlink()  # the old verdict must not sit beside new runs
-    with atomic_dir(out / "runs", overwrite=True) as tmp:
-        for speed, res in runs.items():
-            pd.DataFrame(run_table(res)).to_csv(tmp / f"{speed:g}.csv", index=False, float_format="%.9g")
     df = pd.DataFrame(rows)
     df = df[SWEEP_COLUMNS + [c for c in df.columns if c not in SWEEP_COLUMNS]]
-    with atomic_path(out / "sweep.csv") as tmp:
-        df.to_csv(tmp, index=False, float_format="%.9g")
     verdict = recommend_speed(rows)
     some = next(iter(runs.values()))
     sim_time = sum(float(r.t[-1]) for r in runs.values())
@@ -321,5 +332,4 @@ def simulate_scenario(scn, out, *, workers=None, progress: bool = False) -> dict
             f"largest rail displacement at the output points is {peak:.3f} mm, and the static midspan deflection "
             f"under {scn.shoe.nominal_contact_force:g} N is P L^3 / 48 EI = {static:.3f} mm. Table 1 as printed "
             f"cannot give 5.6 mm; an axis in units of 1e-4 m (5.75e-4 m at 48 m/s) read as mm is the likeliest slip.")
-    write_json(out / "simulation.json", result)
-    return result
+    return Simulation(label, result, df, {speed: pd.DataFrame(run_table(res)) for speed, res in runs.items()})

@@ -13,7 +13,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
 import platform
 import time
 from dataclasses import asdict
@@ -24,7 +23,10 @@ import numpy as np
 from . import __version__
 from .campaign import Campaign, load_campaign
 from .errors import ShoerigInputError
-from .io import atomic_dir, atomic_path, read_json, write_json, write_track_csv
+from .io import (append_line, file_digest, file_signatures, output_dir, read_first_frame, read_json_if_valid, read_identification, read_json, read_simulation, write_identification,
+                 write_json, write_simulation, write_text)
+from .pipeline import MIN_QUALITY
+from .results import Identification, MonteCarlo, Simulation
 
 __all__ = ["run_campaign", "Runner"]
 
@@ -45,18 +47,13 @@ class Runner:
     def log(self, msg):
         line = f"{time.strftime('%Y-%m-%d %H:%M:%S')}  {msg}"
         self.lines.append(line)
-        with open(self.out / "run.log", "a", encoding="utf-8") as fh:
-            fh.write(line + "\n")
+        append_line(self.out / "run.log", line)
         if not self.quiet:
             print(msg, flush=True)
 
     def done(self, step, fingerprint, outputs) -> bool:
-        rec = self.state / f"{step}.json"
-        if not rec.is_file():
-            return False
-        try:
-            data = json.loads(rec.read_text())
-        except (OSError, ValueError):
+        data = read_json_if_valid(self.state / f"{step}.json")
+        if data is None:
             return False
         return data.get("fingerprint") == fingerprint and all((self.out / o).exists() for o in outputs)
 
@@ -81,47 +78,35 @@ def campaign_fingerprint(camp: Campaign) -> str:
         files.append(r.video)
         if r.timestamps:
             files.append(r.timestamps)
-    stats = []
-    for f in files:
-        p = Path(f)
-        if p.is_dir():
-            stats.extend((os.path.relpath(q, camp.folder), q.stat().st_size, q.stat().st_mtime_ns)
-                         for q in sorted(p.iterdir()))
-        else:
-            stats.append((os.path.relpath(p, camp.folder), p.stat().st_size, p.stat().st_mtime_ns))
-    toml = (Path(camp.folder) / "campaign.toml").read_bytes()
-    return _hash({"toml": hashlib.sha256(toml).hexdigest(), "files": stats, "version": __version__})
+    return _hash({"toml": file_digest(Path(camp.folder) / "campaign.toml"),
+                  "files": file_signatures(files, camp.folder), "version": __version__})
 
 
-def _identify_step(run: Runner, camp: Campaign, progress: bool):
+def _identify_step(run: Runner, camp: Campaign, progress: bool) -> Identification:
     from .pipeline import identify_campaign
-    from .vision.calibration import calibration_to_json
 
     fp = campaign_fingerprint(camp)
     outs = ["identification.json", "camera.json", "tracks"]
     if run.done("identify", fp, outs):
         run.log("identify: inputs unchanged, reusing identification.json, camera.json, tracks/")
-        return
+        return read_identification(run.out)
     run.forget("identify")
     t0 = time.perf_counter()
     run.log(f"identify: calibrating and tracking {len(camp.static)} static and {len(camp.dynamic)} dynamic records")
-    ident, tracks, cal = identify_campaign(camp, progress=progress)
-    with atomic_dir(run.out / "tracks", overwrite=True) as tmp:
-        for stem, tr in tracks.items():
-            write_track_csv(tmp / f"{stem}.csv", tr.to_pandas())
-    write_json(run.out / "camera.json", calibration_to_json(cal))
-    write_json(run.out / "identification.json", ident)
+    ident = identify_campaign(camp, progress=progress)
+    write_identification(run.out, ident)
     dt = time.perf_counter() - t0
-    st = ident["static"]
+    st = ident.static
     run.log(f"identify: done in {dt:.1f} s: k {st['plate_stiffness_N_per_m']:.2f} N/m, F0 {st['threshold_force_N']:.3f} N, "
-            f"friction {st['friction_force_N']:.4f} N; RMS reprojection {cal.rms_reprojection_px:.3f} px")
-    for d in ident["dynamic"]:
+            f"friction {st['friction_force_N']:.4f} N; RMS reprojection {ident.camera['rms_reprojection_px']:.3f} px")
+    for d in ident.dynamic:
         run.log(f"identify: {d['name']}: selected {', '.join(d['selected']['effects'])}, residual "
                 f"{d['gain']['rms_residual_ratio']:.0f}x smaller than the linear viscous model")
     run.finish("identify", fp, outs, dt)
+    return ident
 
 
-def _simulate_step(run: Runner, scn, sub: str, label: str, workers, progress):
+def _simulate_step(run: Runner, scn, sub: str, label: str, workers, progress) -> Simulation:
     from .pipeline import simulate_scenario
 
     fp = _hash({"scenario": scn.to_dict(), "shoe": asdict(scn.shoe), "version": __version__})
@@ -131,21 +116,24 @@ def _simulate_step(run: Runner, scn, sub: str, label: str, workers, progress):
     step = f"simulate_{sub or 'selected'}"
     if run.done(step, fp, outs):
         run.log(f"simulate ({label}): unchanged, reusing {rel}sweep.csv")
-        return read_json(folder / "simulation.json")
+        return read_simulation(folder, label)
     run.forget(step)
     run.log(f"simulate ({label}): {len(scn.run.speeds_kmh)} speeds, {scn.run.method}, shoe from {scn.shoe_source}")
-    res = simulate_scenario(scn, folder, workers=workers, progress=progress)
+    sim = simulate_scenario(scn, label=label, workers=workers, progress=progress)
+    write_simulation(folder, sim)
+    res = sim.data
     run.log(f"simulate ({label}): done in {res['wall_time_s']:.1f} s; recommended "
             f"{res['recommended_speed_kmh']} km/h" + (f", first failure {res['first_failing_speed_kmh']} km/h: "
                                                       f"{res['failure']}" if res["first_failing_speed_kmh"] else ""))
     run.finish(step, fp, outs, res["wall_time_s"])
-    return res
+    return sim
 
 
-def _montecarlo_step(run: Runner, scn, ident, draws, seed, workers, scheduler, progress):
+def _montecarlo_step(run: Runner, scn, ident: Identification, draws, seed, workers, scheduler,
+                     progress) -> MonteCarlo | None:
     from .sim.montecarlo import monte_carlo, uncertain_parameters
 
-    params = uncertain_parameters(ident, scn.shoe)
+    params = uncertain_parameters(ident.to_json(), scn.shoe)
     if not params or draws <= 0:
         run.log("monte carlo: skipped (no standard errors, or --mc 0)")
         return None
@@ -154,7 +142,7 @@ def _montecarlo_step(run: Runner, scn, ident, draws, seed, workers, scheduler, p
     outs = ["montecarlo.json"]
     if run.done("montecarlo", fp, outs):
         run.log("monte carlo: unchanged, reusing montecarlo.json")
-        return read_json(run.out / "montecarlo.json")
+        return MonteCarlo.from_json(read_json(run.out / "montecarlo.json"))
     run.forget("montecarlo")
     where = f"Dask cluster {scheduler}" if scheduler else "local processes"
     run.log(f"monte carlo: {draws} draws + {2 * len(params)} one-at-a-time runs of "
@@ -168,32 +156,26 @@ def _montecarlo_step(run: Runner, scn, ident, draws, seed, workers, scheduler, p
     run.log(f"monte carlo: done in {mc['wall_time_s']:.1f} s: recommended {mc['recommended_speed_kmh']:g} km/h, "
             f"{mc['level'] * 100:.0f} % interval {mc['interval_kmh'][0]:g}–{mc['interval_kmh'][1]:g} km/h")
     run.finish("montecarlo", fp, outs, mc["wall_time_s"])
-    return mc
+    return MonteCarlo(mc)
 
 
-def _first_frame(video):
-    import cv2
-
-    p = Path(video)
-    if p.is_dir():
-        from .io import read_image_gray
-
-        files = sorted(q for q in p.iterdir() if q.suffix.lower() in (".png", ".tif", ".tiff", ".jpg", ".jpeg"))
-        img = read_image_gray(files[0])
-        return (img / 256).astype(np.uint8) if img.dtype == np.uint16 else img
-    cap = cv2.VideoCapture(str(p))
-    ok, frame = cap.read()
-    cap.release()
-    if not ok:
-        return None
-    return cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY) if frame.ndim == 3 else frame
+#: what the virtual rig's ``paper`` preset was built from (rig/virtual.py ``_paper_shoe``/``_paper_config``):
+#: agreement with these paper numbers is by construction, not validation
+PRESET_INPUTS = ("spring stiffness 11300 N/m (→ plate 260.6 N/m via the lever), threshold 120 N, the measured "
+                 "periods 0.474/0.470/0.472 s (→ equivalent mass 1.47 kg), the weighed mass 8.914 kg, and dry "
+                 "friction 0.38 N with viscous damping 0.12 N·s/m chosen so the plate settles within 1 mm in "
+                 "about 2.7 s, as measured")
+_BUILT = "by construction: the preset was made from it"
+_PRED = "prediction"
 
 
-def _paper_rows(ident, sims, mc):
-    st = ident["static"]
-    d = ident["dynamic"][0] if ident["dynamic"] else None
+def _paper_rows(ident: Identification, sims: list, mc: MonteCarlo | None, virtual: bool):
+    """(quantity, paper, shoerig, how to read it) rows; for a virtual campaign the rows its preset was
+    built from say so."""
+    st = ident.static
+    d = ident.dynamic[0] if ident.dynamic else None
     t2 = {round(r["load_N"], 3): r for r in st.get("table2", [])}
-    sim, df = sims[0][1], sims[0][2]
+    sim, df = sims[0].data, sims[0].sweep
 
     def at(v, col):
         row = df[df.speed_kmh == v]
@@ -202,71 +184,72 @@ def _paper_rows(ident, sims, mc):
     def f(x, fmt):
         return "—" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, fmt)
 
+    built = _BUILT if virtual else "measured here"
     rows = [
-        ("spring stiffness [N/m]", "11300 (fitted)", f(st["spring_stiffness_N_per_m"], ".0f"), "via the lever (65/428)²"),
-        ("plate stiffness [N/m]", "260.6 (implied)", f(st["plate_stiffness_N_per_m"], ".2f"), ""),
-        ("load at which the plate moves [N]", "120", f(st["threshold_force_N"], ".2f"), "friction taken out"),
+        ("spring stiffness [N/m]", "11300 (fitted)", f(st["spring_stiffness_N_per_m"], ".0f"), built),
+        ("plate stiffness [N/m]", "260.6 (implied)", f(st["plate_stiffness_N_per_m"], ".2f"), built),
+        ("load at which the plate moves [N]", "120", f(st["threshold_force_N"], ".2f"), built),
         ("deflection at 130 N [mm]", "39 (measured), 38.4 (model)", f(t2.get(130.0, {}).get("measured_mm"), ".2f"),
-         "mean of loading and unloading"),
-        ("deflection at 140 N [mm]", "75 (measured), 76.9 (model)", f(t2.get(140.0, {}).get("measured_mm"), ".2f"), ""),
+         (built + " (k and F0)") if virtual else "mean of loading and unloading"),
+        ("deflection at 140 N [mm]", "75 (measured), 76.9 (model)", f(t2.get(140.0, {}).get("measured_mm"), ".2f"),
+         (built + " (k and F0)") if virtual else ""),
     ]
     if d:
         rows += [
-            ("first three periods [s]", "0.474, 0.470, 0.472", ", ".join(f"{p:.4f}" for p in d["periods_s"]), ""),
+            ("first three periods [s]", "0.474, 0.470, 0.472", ", ".join(f"{p:.4f}" for p in d["periods_s"]), built),
             ("decay below 1 mm [s]", "2.7 (test), 2.54 (their model)",
              f"{d['decay_time_measured_s']:.2f} (test), {d['baseline']['decay_time_s']:.2f} (linear viscous), "
-             f"{d['selected']['decay_time_s']:.2f} (selected)", "the published form cannot decay like the test"),
+             f"{d['selected']['decay_time_s']:.2f} (selected)",
+             (built + "; the linear viscous fit's decay is a finding") if virtual else
+             "the published form cannot decay like the test"),
             ("equivalent mass [kg]", "8.914 (weighed)", f(d["equivalent_mass_kg"], ".3f"),
-             "what the stiffness and frequency imply"),
+             built if virtual else "what the stiffness and frequency imply"),
         ]
     rows += [
         ("mean contact force [N]", "≈134, rising", f"{df.contact_force_mean_N.min():.1f}–{df.contact_force_mean_N.max():.1f}",
-         "flat section"),
-        ("contact force std at 140 km/h [N]", "117", f(at(140, "contact_force_std_N"), ".1f"), ""),
+         _PRED + ", flat section"),
+        ("contact force std at 140 km/h [N]", "117", f(at(140, "contact_force_std_N"), ".1f"), _PRED),
         ("losses of contact at 120 / 140 km/h", "1 / 9",
-         f"{f(at(120, 'loss_of_contact_count'), '.0f')} / {f(at(140, 'loss_of_contact_count'), '.0f')}", "flat section"),
-        ("plate acceleration at 140 km/h [m/s²]", "≈200", f(at(140, "plate_acceleration_max_m_s2"), ".0f"), ""),
+         f"{f(at(120, 'loss_of_contact_count'), '.0f')} / {f(at(140, 'loss_of_contact_count'), '.0f')}",
+         _PRED + ", flat section"),
+        ("plate acceleration at 140 km/h [m/s²]", "≈200", f(at(140, "plate_acceleration_max_m_s2"), ".0f"), _PRED),
         ("recommended speed [km/h]", "120", f(sim["recommended_speed_kmh"], "g") if sim["recommended_speed_kmh"] else "none",
-         "ramp geometry assumed (not given in the paper)"),
+         _PRED + "; ramp geometry assumed (not given in the paper)"),
     ]
     if mc:
-        rows.append(("speed interval [km/h]", "—", f"{mc['interval_kmh'][0]:g}–{mc['interval_kmh'][1]:g}",
-                     f"{mc['draws']} Monte Carlo draws"))
+        rows.append(("speed interval [km/h]", "—", f"{mc.data['interval_kmh'][0]:g}–{mc.data['interval_kmh'][1]:g}",
+                     f"{mc.data['draws']} Monte Carlo draws"))
     return rows
 
 
-def build_report(run: Runner, camp: Campaign, sims, mc):
-    """Collect what the report shows from the output folder and render ``report.html``."""
-    import pandas as pd
-
+def build_report(run: Runner, camp: Campaign, ident: Identification, sims: list, mc: MonteCarlo | None):
+    """Render ``report.html`` from the step results (nothing is re-read from the output folder)."""
     from .identify.dynamic import fit_trajectory
     from .report import figures as F
     from .report.html import render_report
 
-    ident = read_json(run.out / "identification.json")
-    cam = read_json(run.out / "camera.json")
-    st = ident["static"]
-    for row in st.get("table2", []):
-        pap = PAPER_TABLE2.get(round(row["load_N"], 3))
-        if pap:
-            row["paper_simulated_mm"], row["paper_difference_mm"] = pap
+    st = ident.static
+    paper = ident.provenance.paper_rig
+    if paper:
+        for row in st.get("table2", []):
+            pap = PAPER_TABLE2.get(round(row["load_N"], 3))
+            if pap:
+                row["paper_simulated_mm"], row["paper_difference_mm"] = pap
     figs = {}
-    tracks = {}
-    for rec in camp.dynamic:
-        tracks[rec.name] = pd.read_csv(run.out / "tracks" / f"{Path(rec.video).stem}.csv")
+    tracks = {rec.name: ident.tracks[Path(rec.video).stem] for rec in camp.dynamic}
     if camp.dynamic:
         rec = camp.dynamic[0]
         tr = tracks[rec.name]
-        img = _first_frame(rec.video)
+        img = read_first_frame(rec.video)
         ok = tr.dropna(subset=["u_px"])
         if img is not None and not ok.empty and int(ok.frame.iloc[0]) == 0:
             figs["marker"] = F.marker_frame(img, float(ok.u_px.iloc[0]), float(ok.v_px.iloc[0]),
                                             f"{Path(rec.video).name}, frame 0")
     recs = []
     stop = st["stop_height_mm"]
-    for i, (rec, dd) in enumerate(zip(camp.dynamic, ident["dynamic"])):
+    for i, (rec, dd) in enumerate(zip(camp.dynamic, ident.dynamic)):
         tr = tracks[rec.name]
-        good = tr.quality >= 0.5
+        good = tr.quality >= MIN_QUALITY
         t = tr.time_s[good].to_numpy()
         d = stop - tr.y_mm[good].to_numpy()
         recs.append((rec.name, t, d, dd["load_change_time_s"]))
@@ -277,42 +260,37 @@ def build_report(run: Runner, camp: Campaign, sims, mc):
         figs[f"decay_{i}"] = F.free_decay(t, d, curves, dd["load_change_time_s"])
     if recs:
         figs["displacement"] = F.displacement(recs)
-    paper_pts = None
-    if abs(camp.rig.pivot_to_plate - 0.428) < 1e-6:
-        paper_pts = [(130.0, 39.0), (140.0, 75.0)]
+    paper_pts = [(130.0, 39.0), (140.0, 75.0)] if paper else None
     figs["static"] = F.static_points(st["points"], st["plate_stiffness_N_per_m"], st["threshold_force_N"],
                                      st["friction_force_N"], st.get("cubic_stiffness_N_per_m3", 0.0), paper_pts)
-    paper = {"std": [(140, 117.0)], "loss": [(120, 1), (140, 9)], "plate": [(140, 200.0)]}
-    figs["sweep"] = F.sweep_figures([(label, df) for label, _, df in sims], paper)
-    sel_sim, sel_df = sims[0][1], sims[0][2]
-    speeds = []
-    if sel_sim["recommended_speed_kmh"] is not None:
-        speeds.append(sel_sim["recommended_speed_kmh"])
-    if sel_sim["first_failing_speed_kmh"] is not None:
-        speeds.append(sel_sim["first_failing_speed_kmh"])
+    paper_sweep = {"std": [(140, 117.0)], "loss": [(120, 1), (140, 9)], "plate": [(140, 200.0)]} if paper else None
+    figs["sweep"] = F.sweep_figures([(s.label, s.sweep) for s in sims], paper_sweep)
+    sel = sims[0]
     hist = []
-    for v in speeds:
-        p = run.out / "runs" / f"{v:g}.csv"
-        if p.is_file():
-            r = pd.read_csv(p)
+    for v in (sel.data["recommended_speed_kmh"], sel.data["first_failing_speed_kmh"]):
+        if v is not None and float(v) in sel.runs:
+            r = sel.runs[float(v)]
             hist.append((f"{v:g} km/h", r.x_contact_m.to_numpy(), r.contact_force_N.to_numpy()))
     if hist:
-        figs["history"] = F.contact_history(hist, sel_sim["flat_section_m"])
+        figs["history"] = F.contact_history(hist, sel.data["flat_section_m"])
     if mc:
-        vals = [s["recommended_speed_kmh"] or 0.0 for s in mc["samples"]]
-        figs["montecarlo"] = F.monte_carlo_histogram(vals, sel_df.speed_kmh.tolist(), mc["nominal"]["recommended_speed_kmh"],
-                                                     mc["interval_kmh"])
-    html = render_report({
+        m = mc.data
+        vals = [s["recommended_speed_kmh"] or 0.0 for s in m["samples"]]
+        figs["montecarlo"] = F.monte_carlo_histogram(vals, sel.sweep.speed_kmh.tolist(),
+                                                     m["nominal"]["recommended_speed_kmh"], m["interval_kmh"])
+    virtual = ident.provenance.kind == "virtual"
+    return render_report({
         "title": f"shoerig report — {camp.name}",
         "subtitle": f"campaign {camp.folder}; generated {time.strftime('%Y-%m-%d %H:%M')}",
-        "identification": ident, "camera": cam, "sims": sims, "montecarlo": mc, "figures": figs,
-        "paper_rows": _paper_rows(ident, sims, mc),
-        "log": (run.out / "run.log").read_text(encoding="utf-8").splitlines()[-200:],
+        "identification": ident.to_json(), "camera": ident.camera, "figures": figs,
+        "sims": [(s.label, s.data, s.sweep) for s in sims], "montecarlo": mc.data if mc else None,
+        "provenance": ident.provenance.to_json(),
+        "truth_rows": ident.truth_table(), "effects_rows": ident.effects_table(),
+        "paper_rows": _paper_rows(ident, sims, mc, virtual) if paper else None,
+        "preset_inputs": PRESET_INPUTS if (paper and virtual) else None,
+        "log": run.lines[-200:],
         "versions": f"shoerig {__version__}, Python {platform.python_version()}, numpy {np.__version__}",
     })
-    with atomic_path(run.out / "report.html") as tmp:
-        tmp.write_text(html, encoding="utf-8")
-    return run.out / "report.html"
 
 
 def run_campaign(campaign, scenario, out, *, mc_draws: int = 16, seed: int = 0, workers=None, scheduler=None,
@@ -332,33 +310,34 @@ def run_campaign(campaign, scenario, out, *, mc_draws: int = 16, seed: int = 0, 
         Local processes (default one per core).
     scheduler : str
         Dask scheduler address (``tcp://host:port``) for the Monte Carlo.
-    """
-    import pandas as pd
 
-    from .sim.scenario import load_scenario, shoegear_from_identification
+    Returns
+    -------
+    path : Path
+        ``report.html``.
+    results : dict
+        ``identification`` (Identification), ``sims`` (list of Simulation:
+        selected model, then baseline), ``montecarlo`` (MonteCarlo or None).
+    """
+    from .api import scenario_with_shoe
 
     camp = load_campaign(campaign)
-    scn = load_scenario(scenario)  # both validated before any work
+    scn = scenario_with_shoe(scenario)  # both validated before any work
     if mc_draws < 0:
         raise ShoerigInputError("--mc: the number of draws cannot be negative")
+    output_dir(out)
     run = Runner(out, quiet=quiet)
     t0 = time.perf_counter()
     run.log(f"shoerig {__version__} run: campaign {camp.folder}, scenario {scn.source} -> {run.out}")
-    _identify_step(run, camp, progress)
-    ident = read_json(run.out / "identification.json")
-    if not ident.get("dynamic"):
+    ident = _identify_step(run, camp, progress)
+    if not ident.dynamic:
         raise ShoerigInputError(f"{camp.folder}: no dynamic record: the shoe's mass and damping come from one")
-    sel = scn.with_shoe(shoegear_from_identification(ident, scn.shoe, "selected", source="identification.json"),
-                        "identification.json (selected model)")
-    base = scn.with_shoe(shoegear_from_identification(ident, scn.shoe, "baseline", source="identification.json"),
-                         "identification.json (baseline: linear viscous)")
     sims = []
-    for s, sub, label in ((sel, "", "identified shoe (selected model)"),
-                          (base, "baseline", "published linear viscous shoe (baseline)")):
-        res = _simulate_step(run, s, sub, label, workers, progress)
-        df = pd.read_csv((run.out / sub if sub else run.out) / "sweep.csv")
-        sims.append((label, res, df))
-    mc = _montecarlo_step(run, sel, ident, mc_draws, seed, workers, scheduler, progress)
-    path = build_report(run, camp, sims, mc)
+    for model, sub, label in (("selected", "", "identified shoe (selected model)"),
+                              ("baseline", "baseline", "published linear viscous shoe (baseline)")):
+        sims.append(_simulate_step(run, scenario_with_shoe(scn, ident, model=model), sub, label, workers, progress))
+    mc = _montecarlo_step(run, scenario_with_shoe(scn, ident), ident, mc_draws, seed, workers, scheduler, progress)
+    html = build_report(run, camp, ident, sims, mc)
+    path = write_text(run.out / "report.html", html)
     run.log(f"report: {path} ({path.stat().st_size / 1e6:.1f} MB); whole run {time.perf_counter() - t0:.1f} s")
     return path, {"identification": ident, "sims": sims, "montecarlo": mc}

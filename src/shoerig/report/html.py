@@ -13,7 +13,7 @@ import math
 __all__ = ["render_report", "SECTIONS"]
 
 #: Section ids, in order; the tests check that each is present.
-SECTIONS = ["summary", "calibration", "tracking", "static", "dynamic", "diagnosis", "simulation",
+SECTIONS = ["summary", "data", "calibration", "tracking", "static", "dynamic", "diagnosis", "simulation",
             "speed-limit", "paper", "log"]
 
 CSS = """
@@ -52,14 +52,64 @@ def _table(head, rows, left=1):
     return f"<table><tr>{h}</tr>{body}</table>"
 
 
+def _data_section(r: dict) -> str:
+    """Where the data came from; for a virtual campaign, truth against what was identified."""
+    prov = r.get("provenance") or {}
+    out = ["<section id='data'><h2>Where the data came from</h2>",
+           f"<p>{html.escape(prov.get('description', 'Measured campaign.'))}</p>"]
+    gen = prov.get("generator") or {}
+    if gen:
+        out.append(_table(["generator", "value"], [[html.escape(str(k)), html.escape(str(v))] for k, v in gen.items()]))
+    rows = r.get("truth_rows") or []
+    if rows:
+        out.append("<h3>Truth against identified</h3><p class='note'>The virtual rig knows the shoe it filmed; "
+                   "errors are relative where the truth is non-zero, absolute otherwise.</p>")
+        out.append(_table(["quantity", "truth", "identified", "error"], [
+            [html.escape(x["quantity"] + (f" [{x['unit']}]" if x["unit"] else "")), _f(x["truth"], ".6g"),
+             _f(x["identified"], ".6g"),
+             (_f(100 * x["error"], "+.3f") + " %") if x["relative"] and x["error"] is not None else _f(x["error"], "+.3g")]
+            for x in rows]))
+    eff = r.get("effects_rows") or []
+    if eff:
+        out.append(_table(["record", "true effects", "named effects", "named exactly"], [
+            [html.escape(e["record"]), html.escape(", ".join(e["true"]) or "none"),
+             html.escape(", ".join(e["named"]) or "none"), "yes" if e["exact"] else "<b>no</b>"] for e in eff]))
+    out.append("</section>")
+    return "\n".join(out)
+
+
+def _paper_section(r: dict) -> str:
+    """The paper's numbers beside shoerig's, only for a campaign that says it is the paper's rig."""
+    out = ["<section id='paper'><h2>The paper beside shoerig</h2>"]
+    rows = r.get("paper_rows")
+    if not rows:
+        out.append("<p class='note'>This campaign does not say it is the reference paper's rig "
+                   "(<code>[campaign] paper_rig = true</code>), so its numbers are not compared with the paper's.</p>")
+    else:
+        if r.get("preset_inputs"):
+            out.append("<div class='warn'><b>Read with care:</b> this synthetic campaign was made by the virtual rig's "
+                       f"<code>paper</code> preset from the paper's own numbers — {html.escape(r['preset_inputs'])}. "
+                       "Where a row says <i>by construction</i>, agreement is no validation; only the rows marked "
+                       "<i>prediction</i> test the method.</div>")
+        out.append(_table(["quantity", "paper", "shoerig", "how to read it"],
+                          [[html.escape(a), html.escape(b), html.escape(c), html.escape(d)] for a, b, c, d in rows],
+                          left=4))
+    out.append("</section>")
+    return "\n".join(out)
+
+
 def render_report(r: dict) -> str:
     """The report's HTML.
 
     ``r`` holds: ``title``, ``campaign``, ``camera`` (camera.json),
     ``identification`` (identification.json), ``sims`` (list of (label,
     simulation.json, sweep DataFrame)), ``montecarlo`` (or None),
-    ``figures`` (name -> PNG bytes), ``paper_rows`` (list of (quantity,
-    paper, shoerig, note)), ``log`` (lines), ``versions``.
+    ``figures`` (name -> PNG bytes), ``provenance`` (where the data came
+    from), ``truth_rows`` / ``effects_rows`` (a virtual campaign's truth
+    against the identification), ``paper_rows`` (list of (quantity, paper,
+    shoerig, how to read it), or None when the campaign is not the paper's
+    rig), ``preset_inputs`` (the paper numbers a virtual preset was built
+    from), ``log`` (lines), ``versions``.
     """
     ident, cam, figs = r["identification"], r["camera"], r["figures"]
     st = ident["static"]
@@ -75,6 +125,9 @@ def render_report(r: dict) -> str:
 
     # --- summary
     out.append("<section id='summary'><h2>Summary</h2>")
+    prov = r.get("provenance") or {}
+    if prov.get("kind") == "virtual":
+        out.append(f"<div class='warn'><b>Synthetic data.</b> {html.escape(prov.get('description', ''))}</div>")
     if rec is None:
         verdict = (f"No speed of the sweep meets the criterion: at {_f(sel_sim['first_failing_speed_kmh'], 'g')} "
                    f"km/h {_f(sel_sim['failure'])}.")
@@ -109,6 +162,8 @@ def render_report(r: dict) -> str:
         out.append("<div class='warn'><b>Scenario assumptions</b> (" + html.escape(sel_sim['scenario'].get('source', ''))
                    + "):<ul>" + "".join(f"<li>{html.escape(n)}</li>" for n in notes) + "</ul></div>")
     out.append("</section>")
+
+    out.append(_data_section(r))
 
     # --- calibration
     used = [p for p in cam.get("per_image", []) if p.get("used")]
@@ -240,11 +295,7 @@ def render_report(r: dict) -> str:
         out.append("<p class='note'>No Monte Carlo was run (the identification gave no standard errors).</p>")
     out.append("</section>")
 
-    # --- paper
-    out.append("<section id='paper'><h2>The paper beside shoerig</h2>")
-    out.append(_table(["quantity", "paper", "shoerig", "note"],
-                      [[html.escape(a), html.escape(b), html.escape(c), html.escape(d)] for a, b, c, d in r["paper_rows"]], left=4))
-    out.append("</section>")
+    out.append(_paper_section(r))
 
     # --- log
     out.append("<section id='log'><h2>What was done</h2><pre>" + html.escape("\n".join(r["log"])) + "</pre>")

@@ -603,7 +603,10 @@ def make_campaign(cfg: RigConfig, out_dir, *, overwrite: bool = False, progress:
         bar.close()
 
         toml = {
-            "campaign": {"name": cfg.name},
+            "campaign": {"name": cfg.name,
+                         # provenance: the report says the campaign is synthetic, and where its truth is
+                         "generator": {"tool": f"shoerig {__version__} virtual-rig", "config": cfg.name,
+                                       "seed": cfg.seed, "truth": "truth.json"}},
             "rig": {"pivot_to_plate_mm": cfg.lever.pivot_to_plate * 1e3,
                     "pivot_to_spring_mm": cfg.lever.pivot_to_spring * 1e3},
             "camera": {"calibration_images": cal_rel, "plane_image": "calibration/plane.png",
