@@ -63,3 +63,18 @@ def test_unusable_output_paths_exit_2_in_one_line(tmp_path, capsys):
     scn = write_scenario(tmp_path / "s.toml", small_scenario(speeds_kmh=[20]))
     assert main(["simulate", str(scn), "--out", str(f), "--quiet"]) == 2
     assert f.read_text() == "x"  # nothing overwritten
+
+
+@pytest.mark.slow
+def test_readme_python_example_runs(monkeypatch, capsys):
+    """The README's Python API example, exactly as written, from the repository root."""
+    import re
+
+    text = (EXAMPLE / "README.md").read_text(encoding="utf-8")
+    block = re.search(r"## Python API.*?```python\n(.*?)```", text, re.S).group(1)
+    monkeypatch.chdir(EXAMPLE)
+    ns = {}
+    exec(compile(block, "README.md", "exec"), ns)
+    assert isinstance(ns["ident"], Identification) and ns["ident"].provenance.kind == "virtual"
+    assert ns["sim"].recommended_speed_kmh is not None
+    assert "speed_kmh" in capsys.readouterr().out
