@@ -11,11 +11,11 @@ from __future__ import annotations
 import glob
 import math
 import os
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from .errors import CampaignError
+from .io import read_toml
 
 __all__ = ["Board", "CameraSpec", "RigSpec", "StaticRecord", "DynamicRecord", "Campaign",
            "load_campaign", "DIRECTIONS"]
@@ -195,13 +195,7 @@ def load_campaign(path) -> Campaign:
     if not file.exists():
         raise CampaignError(f"{file}: no campaign here (expected a folder with campaign.toml)")
     folder = file.parent.resolve()
-    try:
-        with open(file, "rb") as fh:
-            data = tomllib.load(fh)
-    except tomllib.TOMLDecodeError as e:
-        raise CampaignError(f"{file}: not valid TOML: {e}") from None
-    except OSError as e:
-        raise CampaignError(f"{file}: cannot read: {e.strerror}") from None
+    data = read_toml(file, CampaignError)
     c = _Ctx(file, folder)
     c.table(data, "(top level)", _TOP, ["campaign", "rig", "camera"])
 

@@ -155,15 +155,18 @@ def cmd_simulate(args) -> int:
 
 def _print_summary(res, path):
     ident = res["identification"]
+    from . import paper as P
+
     paper = ident.provenance.paper_rig
     st = ident.static
     print(f"  data:    {ident.provenance.description}")
     print(f"  static:  plate stiffness {st['plate_stiffness_N_per_m']:.1f} N/m (spring {st['spring_stiffness_N_per_m']:.0f} N/m"
-          f"{', paper 11300' if paper else ''}), threshold {st['threshold_force_N']:.2f} N{' (paper 120)' if paper else ''}, "
+          f"{f', paper {P.SPRING_STIFFNESS_N_PER_M:g}' if paper else ''}), threshold {st['threshold_force_N']:.2f} N"
+          f"{f' (paper {P.THRESHOLD_FORCE_N:g})' if paper else ''}, "
           f"friction {st['friction_force_N']:.3f} N")
     for d in ident.dynamic:
         print(f"  dynamic: {d['name']}: {d['oscillation_frequency_Hz']:.3f} Hz, settles in {d['decay_time_measured_s']:.2f} s "
-              f"{'(paper 2.7 s)' if paper else ''}; linear viscous model predicts {d['baseline']['decay_time_s']:.2f} s, "
+              f"{f'(paper {P.DECAY_TIME_S:g} s)' if paper else ''}; linear viscous model predicts {d['baseline']['decay_time_s']:.2f} s, "
               f"selected {', '.join(d['selected']['effects'])} {d['selected']['decay_time_s']:.2f} s "
               f"({d['gain']['rms_residual_ratio']:.0f}x smaller residual)")
     for sim in res["sims"]:

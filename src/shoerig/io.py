@@ -694,3 +694,18 @@ def file_signatures(files, root) -> list:
             st = q.stat()
             out.append((os.path.relpath(q, root), st.st_size, st.st_mtime_ns))
     return out
+
+
+def read_toml(path, error=ShoerigInputError) -> dict:
+    """A TOML file's content; unreadable or malformed → ``error`` naming the file."""
+    import tomllib
+
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except tomllib.TOMLDecodeError as e:
+        raise error(f"{path}: not valid TOML: {e}") from None
+    except UnicodeDecodeError as e:
+        raise error(f"{path}: not valid TOML: {e}") from None
+    except OSError as e:
+        raise error(f"{path}: cannot read: {e.strerror}") from None

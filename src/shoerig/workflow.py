@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
+from . import paper as P
 from .campaign import Campaign, load_campaign
 from .errors import ShoerigInputError
 from .io import (append_line, file_digest, file_signatures, output_dir, read_first_frame, read_json_if_valid, read_identification, read_json, read_simulation, write_identification,
@@ -30,7 +31,6 @@ from .results import Identification, MonteCarlo, Simulation
 
 __all__ = ["run_campaign", "Runner"]
 
-PAPER_TABLE2 = {130.0: (38.4, 0.6), 135.0: (57.6, 4.6), 140.0: (76.9, 1.9), 120.0: (0.0, 0.0)}
 
 
 class Runner:
@@ -161,8 +161,9 @@ def _montecarlo_step(run: Runner, scn, ident: Identification, draws, seed, worke
 
 #: what the virtual rig's ``paper`` preset was built from (rig/virtual.py ``_paper_shoe``/``_paper_config``):
 #: agreement with these paper numbers is by construction, not validation
-PRESET_INPUTS = ("spring stiffness 11300 N/m (→ plate 260.6 N/m via the lever), threshold 120 N, the measured "
-                 "periods 0.474/0.470/0.472 s (→ equivalent mass 1.47 kg), the weighed mass 8.914 kg, and dry "
+PRESET_INPUTS = (f"spring stiffness {P.SPRING_STIFFNESS_N_PER_M:g} N/m (→ plate 260.6 N/m via the lever), threshold "
+                 f"{P.THRESHOLD_FORCE_N:g} N, the measured periods {'/'.join(map(str, P.PERIODS_S))} s (→ equivalent "
+                 f"mass 1.47 kg), the weighed mass {P.WEIGHED_MASS_KG} kg, and dry "
                  "friction 0.38 N with viscous damping 0.12 N·s/m chosen so the plate settles within 1 mm in "
                  "about 2.7 s, as measured")
 _BUILT = "by construction: the preset was made from it"
@@ -186,23 +187,23 @@ def _paper_rows(ident: Identification, sims: list, mc: MonteCarlo | None, virtua
 
     built = _BUILT if virtual else "measured here"
     rows = [
-        ("spring stiffness [N/m]", "11300 (fitted)", f(st["spring_stiffness_N_per_m"], ".0f"), built),
+        ("spring stiffness [N/m]", f"{P.SPRING_STIFFNESS_N_PER_M:g} (fitted)", f(st["spring_stiffness_N_per_m"], ".0f"), built),
         ("plate stiffness [N/m]", "260.6 (implied)", f(st["plate_stiffness_N_per_m"], ".2f"), built),
-        ("load at which the plate moves [N]", "120", f(st["threshold_force_N"], ".2f"), built),
-        ("deflection at 130 N [mm]", "39 (measured), 38.4 (model)", f(t2.get(130.0, {}).get("measured_mm"), ".2f"),
+        ("load at which the plate moves [N]", f"{P.THRESHOLD_FORCE_N:g}", f(st["threshold_force_N"], ".2f"), built),
+        ("deflection at 130 N [mm]", f"{P.DEFLECTION_MEASURED_MM[130.0]:g} (measured), {P.TABLE2_SIMULATED[130.0][0]:g} (model)", f(t2.get(130.0, {}).get("measured_mm"), ".2f"),
          (built + " (k and F0)") if virtual else "mean of loading and unloading"),
-        ("deflection at 140 N [mm]", "75 (measured), 76.9 (model)", f(t2.get(140.0, {}).get("measured_mm"), ".2f"),
+        ("deflection at 140 N [mm]", f"{P.DEFLECTION_MEASURED_MM[140.0]:g} (measured), {P.TABLE2_SIMULATED[140.0][0]:g} (model)", f(t2.get(140.0, {}).get("measured_mm"), ".2f"),
          (built + " (k and F0)") if virtual else ""),
     ]
     if d:
         rows += [
-            ("first three periods [s]", "0.474, 0.470, 0.472", ", ".join(f"{p:.4f}" for p in d["periods_s"]), built),
-            ("decay below 1 mm [s]", "2.7 (test), 2.54 (their model)",
+            ("first three periods [s]", ", ".join(f"{x:.3f}" for x in P.PERIODS_S), ", ".join(f"{p:.4f}" for p in d["periods_s"]), built),
+            ("decay below 1 mm [s]", f"{P.DECAY_TIME_S:g} (test), {P.PUBLISHED_DECAY_TIME_S:g} (their model)",
              f"{d['decay_time_measured_s']:.2f} (test), {d['baseline']['decay_time_s']:.2f} (linear viscous), "
              f"{d['selected']['decay_time_s']:.2f} (selected)",
              (built + "; the linear viscous fit's decay is a finding") if virtual else
              "the published form cannot decay like the test"),
-            ("equivalent mass [kg]", "8.914 (weighed)", f(d["equivalent_mass_kg"], ".3f"),
+            ("equivalent mass [kg]", f"{P.WEIGHED_MASS_KG} (weighed)", f(d["equivalent_mass_kg"], ".3f"),
              built if virtual else "what the stiffness and frequency imply"),
         ]
     rows += [
@@ -213,7 +214,7 @@ def _paper_rows(ident: Identification, sims: list, mc: MonteCarlo | None, virtua
          f"{f(at(120, 'loss_of_contact_count'), '.0f')} / {f(at(140, 'loss_of_contact_count'), '.0f')}",
          _PRED + ", flat section"),
         ("plate acceleration at 140 km/h [m/s²]", "≈200", f(at(140, "plate_acceleration_max_m_s2"), ".0f"), _PRED),
-        ("recommended speed [km/h]", "120", f(sim["recommended_speed_kmh"], "g") if sim["recommended_speed_kmh"] else "none",
+        ("recommended speed [km/h]", f"{P.SWEEP['recommended_speed_kmh']:g}", f(sim["recommended_speed_kmh"], "g") if sim["recommended_speed_kmh"] else "none",
          _PRED + "; ramp geometry assumed (not given in the paper)"),
     ]
     if mc:
@@ -232,7 +233,7 @@ def build_report(run: Runner, camp: Campaign, ident: Identification, sims: list,
     paper = ident.provenance.paper_rig
     if paper:
         for row in st.get("table2", []):
-            pap = PAPER_TABLE2.get(round(row["load_N"], 3))
+            pap = P.TABLE2_SIMULATED.get(round(row["load_N"], 3))
             if pap:
                 row["paper_simulated_mm"], row["paper_difference_mm"] = pap
     figs = {}
@@ -260,10 +261,10 @@ def build_report(run: Runner, camp: Campaign, ident: Identification, sims: list,
         figs[f"decay_{i}"] = F.free_decay(t, d, curves, dd["load_change_time_s"])
     if recs:
         figs["displacement"] = F.displacement(recs)
-    paper_pts = [(130.0, 39.0), (140.0, 75.0)] if paper else None
+    paper_pts = sorted(P.DEFLECTION_MEASURED_MM.items()) if paper else None
     figs["static"] = F.static_points(st["points"], st["plate_stiffness_N_per_m"], st["threshold_force_N"],
                                      st["friction_force_N"], st.get("cubic_stiffness_N_per_m3", 0.0), paper_pts)
-    paper_sweep = {"std": [(140, 117.0)], "loss": [(120, 1), (140, 9)], "plate": [(140, 200.0)]} if paper else None
+    paper_sweep = P.SWEEP_POINTS if paper else None
     figs["sweep"] = F.sweep_figures([(s.label, s.sweep) for s in sims], paper_sweep)
     sel = sims[0]
     hist = []

@@ -98,32 +98,18 @@ def _paper_section(r: dict) -> str:
     return "\n".join(out)
 
 
-def render_report(r: dict) -> str:
-    """The report's HTML.
-
-    ``r`` holds: ``title``, ``campaign``, ``camera`` (camera.json),
-    ``identification`` (identification.json), ``sims`` (list of (label,
-    simulation.json, sweep DataFrame)), ``montecarlo`` (or None),
-    ``figures`` (name -> PNG bytes), ``provenance`` (where the data came
-    from), ``truth_rows`` / ``effects_rows`` (a virtual campaign's truth
-    against the identification), ``paper_rows`` (list of (quantity, paper,
-    shoerig, how to read it), or None when the campaign is not the paper's
-    rig), ``preset_inputs`` (the paper numbers a virtual preset was built
-    from), ``log`` (lines), ``versions``.
-    """
+def _unpack(r: dict):
+    """The report's inputs as the section renderers use them."""
     ident, cam, figs = r["identification"], r["camera"], r["figures"]
-    st = ident["static"]
-    dyn = ident["dynamic"]
     sims = r["sims"]
-    mc = r.get("montecarlo")
-    sel_label, sel_sim, sel_df = sims[0]
-    rec = sel_sim["recommended_speed_kmh"]
-    out = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>{html.escape(r['title'])}</title>"
-           f"<style>{CSS}</style></head><body>"]
-    out.append(f"<h1>{html.escape(r['title'])}</h1><p class='note'>{html.escape(r.get('subtitle', ''))}</p>")
-    out.append("<nav>" + "".join(f"<a href='#{s}'>{s.replace('-', ' ')}</a>" for s in SECTIONS) + "</nav>")
+    _, sel_sim, sel_df = sims[0]
+    return (ident, cam, figs, ident["static"], ident["dynamic"], sims, r.get("montecarlo"), sel_sim, sel_df,
+            sel_sim["recommended_speed_kmh"])
 
-    # --- summary
+
+def _summary_section(r: dict) -> str:
+    ident, cam, figs, st, dyn, sims, mc, sel_sim, sel_df, rec = _unpack(r)
+    out = []
     out.append("<section id='summary'><h2>Summary</h2>")
     prov = r.get("provenance") or {}
     if prov.get("kind") == "virtual":
@@ -164,8 +150,12 @@ def render_report(r: dict) -> str:
     out.append("</section>")
 
     out.append(_data_section(r))
+    return "\n".join(out)
 
-    # --- calibration
+
+def _calibration_section(r: dict) -> str:
+    ident, cam, figs, st, dyn, sims, mc, sel_sim, sel_df, rec = _unpack(r)
+    out = []
     used = [p for p in cam.get("per_image", []) if p.get("used")]
     rej = [p for p in cam.get("per_image", []) if not p.get("used")]
     out.append("<section id='calibration'><h2>Camera calibration</h2>")
@@ -180,17 +170,26 @@ def render_report(r: dict) -> str:
     for p in rej:
         out.append(f"<p class='note'>rejected {html.escape(str(p['file']))}: {html.escape(p['reason'])}</p>")
     out.append("</section>")
+    return "\n".join(out)
 
-    # --- tracking
+
+def _tracking_section(r: dict) -> str:
+    ident, cam, figs, st, dyn, sims, mc, sel_sim, sel_df, rec = _unpack(r)
+    out = []
     out.append("<section id='tracking'><h2>Marker tracking</h2>")
+    d0 = dyn[0] if dyn else None
     out.append(_img(figs.get("marker"), "frame with the detected marker"))
     out.append(_img(figs.get("displacement"), "displacement against time"))
     if d0:
         out.append(f"<p class='note'>{d0['frames_used']} frames used, {d0['frames_lost']} lost or below quality; "
                    f"noise {d0['noise_mm'] * 1e3:.2f} µm RMS.</p>")
     out.append("</section>")
+    return "\n".join(out)
 
-    # --- static
+
+def _static_section(r: dict) -> str:
+    ident, cam, figs, st, dyn, sims, mc, sel_sim, sel_df, rec = _unpack(r)
+    out = []
     out.append("<section id='static'><h2>Static records</h2>")
     out.append(_img(figs.get("static"), "static points and fit"))
     rows = []
@@ -211,8 +210,12 @@ def render_report(r: dict) -> str:
          "cubic term used" if st.get("cubic_stiffness_N_per_m3") else "linear"],
     ]))
     out.append("</section>")
+    return "\n".join(out)
 
-    # --- dynamic
+
+def _dynamic_section(r: dict) -> str:
+    ident, cam, figs, st, dyn, sims, mc, sel_sim, sel_df, rec = _unpack(r)
+    out = []
     out.append("<section id='dynamic'><h2>Free vibration</h2>")
     for i, dd in enumerate(dyn):
         out.append(f"<h3>{html.escape(dd['name'])}</h3>")
@@ -236,8 +239,12 @@ def render_report(r: dict) -> str:
                    f"(weighed {_f(dd.get('weighed_mass_kg'), '.3f')} kg); decay below 1 mm measured "
                    f"{dd['decay_time_measured_s']:.2f} s.</p>")
     out.append("</section>")
+    return "\n".join(out)
 
-    # --- diagnosis
+
+def _diagnosis_section(r: dict) -> str:
+    ident, cam, figs, st, dyn, sims, mc, sel_sim, sel_df, rec = _unpack(r)
+    out = []
     out.append("<section id='diagnosis'><h2>What the published linear model gets wrong</h2>")
     for dd in dyn:
         out.append(f"<p><b>{html.escape(dd['name'])}.</b> {html.escape(dd['diagnosis'])}</p>")
@@ -247,8 +254,12 @@ def render_report(r: dict) -> str:
         out.append(_table(["candidate effects", "RMS residual [mm]", "BIC"],
                           [[", ".join(c["effects"]), _f(c["rms_residual_mm"], ".4f"), _f(c["bic"], ".0f")] for c in cands]))
     out.append("</section>")
+    return "\n".join(out)
 
-    # --- simulation
+
+def _simulation_section(r: dict) -> str:
+    ident, cam, figs, st, dyn, sims, mc, sel_sim, sel_df, rec = _unpack(r)
+    out = []
     out.append("<section id='simulation'><h2>Conductor-rail simulation</h2>")
     sc = sel_sim["scenario"]
     out.append(f"<p>Rail {sc['rail']['length_m']} m, supports at {', '.join(map(str, sc['rail']['supports_m']))} m "
@@ -271,8 +282,12 @@ def render_report(r: dict) -> str:
                    + (f"; first failure at {sim['first_failing_speed_kmh']:g} km/h ({html.escape(sim['failure'])})"
                       if sim["first_failing_speed_kmh"] is not None else "") + ".</p>")
     out.append("</section>")
+    return "\n".join(out)
 
-    # --- speed limit
+
+def _speed_limit_section(r: dict) -> str:
+    ident, cam, figs, st, dyn, sims, mc, sel_sim, sel_df, rec = _unpack(r)
+    out = []
     out.append("<section id='speed-limit'><h2>Speed limit with confidence</h2>")
     if mc:
         out.append(f"<p>{mc['draws']} draws of the shoe from the identification's standard errors (seed {mc['seed']}), "
@@ -296,9 +311,42 @@ def render_report(r: dict) -> str:
     out.append("</section>")
 
     out.append(_paper_section(r))
+    return "\n".join(out)
 
-    # --- log
+
+def _log_section(r: dict) -> str:
+    ident, cam, figs, st, dyn, sims, mc, sel_sim, sel_df, rec = _unpack(r)
+    out = []
     out.append("<section id='log'><h2>What was done</h2><pre>" + html.escape("\n".join(r["log"])) + "</pre>")
     out.append(f"<p class='note'>{html.escape(r.get('versions', ''))}</p></section>")
+    return "\n".join(out)
+
+
+def render_report(r: dict) -> str:
+    """The report's HTML.
+
+    ``r`` holds: ``title``, ``campaign``, ``camera`` (camera.json),
+    ``identification`` (identification.json), ``sims`` (list of (label,
+    simulation.json, sweep DataFrame)), ``montecarlo`` (or None),
+    ``figures`` (name -> PNG bytes), ``provenance`` (where the data came
+    from), ``truth_rows`` / ``effects_rows`` (a virtual campaign's truth
+    against the identification), ``paper_rows`` (list of (quantity, paper,
+    shoerig, how to read it), or None when the campaign is not the paper's
+    rig), ``preset_inputs`` (the paper numbers a virtual preset was built
+    from), ``log`` (lines), ``versions``.
+    """
+    out = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>{html.escape(r['title'])}</title>"
+           f"<style>{CSS}</style></head><body>"]
+    out.append(f"<h1>{html.escape(r['title'])}</h1><p class='note'>{html.escape(r.get('subtitle', ''))}</p>")
+    out.append("<nav>" + "".join(f"<a href='#{s}'>{s.replace('-', ' ')}</a>" for s in SECTIONS) + "</nav>")
+    out.append(_summary_section(r))
+    out.append(_calibration_section(r))
+    out.append(_tracking_section(r))
+    out.append(_static_section(r))
+    out.append(_dynamic_section(r))
+    out.append(_diagnosis_section(r))
+    out.append(_simulation_section(r))
+    out.append(_speed_limit_section(r))
+    out.append(_log_section(r))
     out.append("</body></html>")
     return "\n".join(out)
