@@ -82,8 +82,12 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--opensees-python", default=os.environ.get("OPENSEES_PYTHON", "/tmp/ops/bin/python"))
     ap.add_argument("--speeds", type=float, nargs="*", default=SPEEDS_KMH)
+    ap.add_argument("--time-step", type=float, default=None, help="override the scenario's [s]")
+    ap.add_argument("--out", default=str(HERE / "results_opensees.json"))
     args = ap.parse_args()
     base = load_scenario("paper")
+    if args.time_step:
+        base = replace(base, run=replace(base.run, time_step=args.time_step))
     r, s, run = base.rail, base.shoe, base.run
     cfg = {"rail": {"length": r.length, "EI": r.bending_stiffness, "rhoA": r.mass_per_length,
                     "supports": list(r.supports), "support_stiffness": r.support_stiffness,
@@ -164,7 +168,7 @@ def main():
             print(name, json.dumps(row, default=float))
         res[name] = {"rows": rows, "opensees_subprocess_wall_s": os_wall,
                      "shoerig_wall_s_sum": float(sum(r_["shoerig_s"] for r_ in rows))}
-    (HERE / "results_opensees.json").write_text(json.dumps(res, indent=1, default=float))
+    Path(args.out).write_text(json.dumps(res, indent=1, default=float))
 
 
 if __name__ == "__main__":
