@@ -11,8 +11,8 @@ A. a moving constant force of 130 N (``[shoegear] model = "constant_force"``): t
 B. the moving oscillator: the preset's shoe (1.47 kg, 260.6 N/m, threshold 120 N, 2.73 N s/m,
    working height set for 130 N nominal contact force) on the 5e4 N/m unilateral penalty contact,
    on a flat rail (profile zero: no end ramps), so that the shoe keeps contact at these speeds in
-   both codes and the comparison is of the same model (shoerig's ramps would make it lose contact
-   at most speeds, where a staggered coupling is not the same scheme).
+   both codes and the comparison is of the same smooth solution (with the preset's ramps shoerig
+   loses contact at 160 km/h, where a staggered coupling's error is no longer O(h²)).
 
 shoerig's displacement under the moving load is read from output points placed at the load's
 positions at about ``SAMPLES`` evenly spaced steps (each such point is under the load at that step).
@@ -34,7 +34,6 @@ import glob
 import json
 import os
 import subprocess
-import sys
 import tempfile
 import time
 from dataclasses import replace
@@ -65,7 +64,7 @@ def opensees(py, cfg):
         cj.write_text(json.dumps(cfg))
         t0 = time.perf_counter()
         p = subprocess.run([py, str(HERE / "peer_opensees.py"), str(cj), str(out)], env=env,
-                           capture_output=True, text=True)
+                           capture_output=True, text=True, check=False)
         wall = time.perf_counter() - t0
         if p.returncode:
             raise RuntimeError(f"OpenSees run failed:\n{p.stdout}\n{p.stderr}")

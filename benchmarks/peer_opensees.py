@@ -29,6 +29,7 @@ Displacement w is positive in the direction the load pushes (OpenSees's +y).
 import json
 import sys
 import time
+from itertools import pairwise
 
 import numpy as np
 import openseespy.opensees as ops
@@ -37,7 +38,7 @@ import openseespy.opensees as ops
 def mesh_nodes(length, supports, element_length):
     keys = np.unique(np.concatenate([[0.0, length], np.asarray(supports, float)]))
     nodes = [keys[0]]
-    for a, b in zip(keys[:-1], keys[1:]):
+    for a, b in pairwise(keys):
         n = max(1, int(np.ceil((b - a) / element_length - 1e-9)))
         nodes.extend(a + (b - a) * np.arange(1, n + 1) / n)
     return np.array(nodes)
@@ -112,7 +113,7 @@ def static_at(pt, f, tag):
 
 
 def one_pass(cfg, speed):
-    r, s = cfg["rail"], cfg.get("shoe")
+    s = cfg.get("shoe")
     nodes = build(cfg)
     v = float(speed)
     x0, x1 = 0.0, float(nodes[-1])
@@ -188,13 +189,14 @@ def one_pass(cfg, speed):
 
 
 def main():
-    cfg = json.load(open(sys.argv[1]))
+    with open(sys.argv[1]) as fh:
+        cfg = json.load(fh)
     out = {"openseespy_version": ops.version()}
     for sp in cfg["speeds"]:
         res = one_pass(cfg, sp)
         for key, val in res.items():
             out[f"{sp:g}/{key}"] = np.asarray(val)
-    np.savez(sys.argv[2], **{k: (np.asarray(v) if not isinstance(v, str) else np.array(v)) for k, v in out.items()})
+    np.savez(sys.argv[2], **out)
 
 
 if __name__ == "__main__":
