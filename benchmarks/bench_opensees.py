@@ -40,8 +40,10 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from scipy.linalg import eigh
+from scipy.sparse.linalg import spsolve
 
-from shoerig.sim.fem import build_rail
+from shoerig.sim.fem import build_rail, hermite_shape
 from shoerig.sim.scenario import load_scenario
 from shoerig.sim.sweep import run_pass
 
@@ -106,6 +108,21 @@ def main():
     for name, (scn, case) in cases.items():
         z, os_wall = opensees(args.opensees_python, dict(cfg, case=case))
         res["openseespy"] = str(z["openseespy_version"])
+        if "check/freq_hz" in z:  # the two rails before anything moves
+            lam = eigh(mesh.K.toarray(), mesh.M.toarray(), eigvals_only=True, subset_by_index=[0, 5])
+            f_sr = np.sqrt(lam) / (2 * np.pi)
+            e, s_ = mesh.element_of(float(z["check/static_x_m"]))
+            load = np.zeros(2 * len(mesh.nodes))
+            load[2 * e:2 * e + 4] = s.nominal_contact_force * hermite_shape(s_, mesh.nodes[e + 1] - mesh.nodes[e])
+            u = np.zeros(2 * len(mesh.nodes))
+            u[mesh.free] = spsolve(mesh.K.tocsc(), load[mesh.free])
+            res["rail_check"] = {
+                "freq_hz_shoerig": f_sr.tolist(), "freq_hz_opensees": z["check/freq_hz"].tolist(),
+                "freq_max_rel_diff": float(np.max(np.abs(z["check/freq_hz"] / f_sr - 1))),
+                "static_x_m": float(z["check/static_x_m"]),
+                "static_max_w_mm": float(np.abs(u[0::2]).max() * 1e3),
+                "static_max_rel_diff": rel(z["check/static_w"], u[0::2])}
+            print("rail check", json.dumps(res["rail_check"]))
         rows = []
         sr_wall = 0.0
         for kmh in args.speeds:

@@ -188,10 +188,22 @@ def one_pass(cfg, speed):
             "h": h, "wall_s": wall, "nodes": nodes}
 
 
+def rail_check(cfg, x=5.03):
+    """First six eigenfrequencies [Hz] and the static deflection of every node under the force at x."""
+    nodes = build(cfg)
+    lam = np.asarray(ops.eigen("-fullGenLapack", 6))
+    ops.wipeAnalysis()
+    static_at(Point(nodes, x), cfg["force"], 1)
+    w_static = [ops.nodeDisp(i + 1, 2) for i in range(len(nodes))]
+    return {"freq_hz": np.sqrt(lam) / (2 * np.pi), "static_x_m": x, "static_w": np.array(w_static)}
+
+
 def main():
     with open(sys.argv[1]) as fh:
         cfg = json.load(fh)
     out = {"openseespy_version": ops.version()}
+    if cfg["case"] == "force":
+        out.update({f"check/{k}": v for k, v in rail_check(cfg).items()})
     for sp in cfg["speeds"]:
         res = one_pass(cfg, sp)
         for key, val in res.items():
