@@ -346,8 +346,12 @@ class PlateRenderer:
         flicker_phase : float
             Phase of the mains ripple [rad].
         """
-        L = self.radiance(deflections, occluders)
-        return sensor(L * self.vignette, self.im, t_mid, rng, flicker_phase)
+        # a plate at rest (stuck by friction, on its stop, or settled) renders the same
+        # radiance frame after frame: the last one is kept (exactly the same values)
+        key = (np.asarray(deflections, float).tobytes(), tuple(map(tuple, occluders)))
+        if getattr(self, "_last_key", None) != key:
+            self._last_key, self._last_L = key, self.radiance(deflections, occluders) * self.vignette
+        return sensor(self._last_L, self.im, t_mid, rng, flicker_phase)
 
 
 def _path_kernel(offs, reach):
