@@ -55,14 +55,15 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
-from scipy.linalg import cholesky_banded, get_blas_funcs, get_lapack_funcs
+from scipy.linalg import cho_solve_banded, cholesky_banded, get_blas_funcs, get_lapack_funcs
 from scipy.optimize import brentq
 
 from ..errors import ParameterError
-from ..shoegear import Shoegear, damping_force, rest_deflection, spring_force, stop_penalty
+from ..shoegear import Shoegear, damping_force, law_kernel, rest_deflection, spring_force, stop_penalty
 from .fem import RailMesh
 
-__all__ = ["Profile", "PassResult", "simulate_pass", "working_deflection"]
+__all__ = ["Profile", "PassResult", "simulate_pass", "working_deflection", "contact_time_step", "contact_damping",
+           "CONTACT_STEPS_PER_PERIOD", "PLATE_LENGTH"]
 
 
 @dataclass(frozen=True)
@@ -99,6 +100,16 @@ class Profile:
             r = r + amp * np.sin(2 * np.pi * x / lam + ph)
         return r
 
+    def slope(self, x):
+        """Slope dr/dx [-] at positions x [m] (a breakpoint takes the segment to its right)."""
+        x = np.asarray(x, float)
+        seg = np.clip(np.searchsorted(self.x, x, side="right") - 1, 0, self.x.size - 2)
+        out = (self.rise[seg + 1] - self.rise[seg]) / (self.x[seg + 1] - self.x[seg])
+        out = np.where((x < self.x[0]) | (x > self.x[-1]), 0.0, out)
+        for lam, amp, ph in self.irregularity:
+            out = out + amp * 2 * np.pi / lam * np.cos(2 * np.pi * x / lam + ph)
+        return out
+
     def flat_section(self):
         """(start, end) [m] of the flat section: from the first to the last breakpoint at zero rise."""
         z = np.flatnonzero(np.abs(self.rise) <= 1e-12)
@@ -133,6 +144,10 @@ class PassResult:
         [s].
     working_deflection : float
         d_w [m].
+    point_forces : ndarray (n, n_contact_points) or None
+        Force [N] at each contact point (compiled engine; they sum to ``contact_force``).
+    point_offsets : ndarray or None
+        Contact points' positions relative to ``x`` [m].
     """
 
     t: np.ndarray
@@ -148,6 +163,8 @@ class PassResult:
     speed: float
     time_step: float
     working_deflection: float = float("nan")
+    point_forces: np.ndarray | None = None
+    point_offsets: np.ndarray | None = None
 
 
 def working_deflection(shoe: Shoegear, nominal_force: float) -> float:
@@ -182,15 +199,56 @@ class _Point:
         return float(self.w @ u[self.idx])
 
 
-def _banded_upper(A, nf):
-    """Upper banded storage (LAPACK 'U') of a symmetric sparse matrix."""
+def _banded_upper(A, nf, bw=None):
+    """Upper banded storage (LAPACK 'U') of a symmetric sparse matrix (bandwidth ``bw``, or its own)."""
     A = sp.coo_matrix(A)
     keep = A.col >= A.row
     r, c, v = A.row[keep], A.col[keep], A.data[keep]
-    bw = int((c - r).max()) if v.size else 0
+    if bw is None:
+        bw = int((c - r).max()) if v.size else 0
     ab = np.zeros((bw + 1, nf))
     np.add.at(ab, (bw + r - c, c), v)
     return ab
+
+
+#: Steps per period of the plate-on-contact mode: the automatic time step (:func:`contact_time_step`).
+#: Newmark's trapezoidal rule lengthens a period by (ωh)²/12: 0.2 % at 40 steps.
+CONTACT_STEPS_PER_PERIOD = 40.0
+
+#: Length of the sliding plate along the rail [m]: the spacing of the paper's two contact points
+#: (§7, Fig. 24: one at each end of the plate). The paper gives the plate's section as
+#: 150 mm × 50 mm (§5); its 150 mm side runs along the rail.
+PLATE_LENGTH = 0.150
+
+_ENGINES = ("numba", "python")
+
+
+def contact_time_step(shoe: Shoegear, contact_stiffness: float,
+                      steps_per_period: float = CONTACT_STEPS_PER_PERIOD) -> float:
+    """Longest time step [s] that resolves the plate-on-contact mode.
+
+    ``T_c / n`` with ``T_c = 2π sqrt(m / (k_c + k))``: the plate's equivalent
+    mass m [kg] on the contact stiffness k_c [N/m] in parallel with its own
+    spring k [N/m] over a rigid rail (the stiffest the mode can be: the rail's
+    compliance in series only lowers it). At the paper's 50 kN/m this is
+    0.85 ms, longer than the default 0.1 ms step, so it binds only for stiffer
+    contacts (k_c = 1e9 N/m: 6.0 µs).
+    """
+    return 2.0 * math.pi * math.sqrt(shoe.equivalent_mass / (contact_stiffness + shoe.stiffness)) / steps_per_period
+
+
+def contact_damping(contact_stiffness: float, mass: float, damping_ratio: float) -> float:
+    """Contact dashpot c = 2ζ sqrt(k_c m) [N s/m] of the plate-on-contact mode.
+
+    ``k_c`` [N/m], the plate's equivalent mass ``m`` [kg], damping ratio ζ [-]
+    of the mode the plate makes on the penalty spring (29 Hz and ζ ≈ 0.005
+    from the shoe's own damping on the paper's 50 kN/m). A fixed ζ gives a
+    fixed coefficient of restitution of the plate's impact on the rail
+    whatever k_c (:func:`shoerig.shoegear._clamped_restitution`), so a stiffer
+    penalty tends to a rigid contact with that restitution instead of an
+    elastic (ζ = 0: e = 1) one.
+    """
+    return 2.0 * damping_ratio * math.sqrt(contact_stiffness * mass)
 
 
 def simulate_pass(mesh: RailMesh, speed: float, *, shoe: Shoegear | None = None,
@@ -198,8 +256,260 @@ def simulate_pass(mesh: RailMesh, speed: float, *, shoe: Shoegear | None = None,
                   profile: Profile | None = None, contact_stiffness: float = 5.0e4,
                   time_step: float = 1e-4, output_points=(), rail_damping=(0.0, 0.0),
                   x_start: float | None = None, x_end: float | None = None,
-                  solver: str = "sparse") -> PassResult:
+                  solver: str = "sparse", engine: str | None = None, contact_damping_ratio: float = 0.0,
+                  contact_points: int = 1, point_spacing: float = PLATE_LENGTH,
+                  steps_per_contact_period: float = CONTACT_STEPS_PER_PERIOD) -> PassResult:
     """Pass a shoe (or a constant force) along the rail at constant speed.
+
+    Parameters
+    ----------
+    mesh : RailMesh
+        Rail from :func:`shoerig.sim.fem.build_rail`.
+    speed : float
+        v [m/s], > 0.
+    shoe : Shoegear
+        Plate-equivalent shoegear; required unless ``constant_force``.
+    nominal_force : float
+        N [N]: the contact force of the shoe at rest on a rigid flat rail,
+        or the moving force itself with ``constant_force``.
+    constant_force : bool
+        Move a constant force ``nominal_force`` instead of a shoe (Frýba's
+        case); applied at the plate's centre whatever ``contact_points``.
+    profile : Profile
+        Contact-surface rise; None is a flat rail.
+    contact_stiffness : float
+        k_c [N/m], > 0: the whole plate's penalty stiffness (Eq. 31), shared
+        equally by its contact points.
+    time_step : float
+        Largest step h [s]; the pass is cut into equal steps no longer than
+        it, nor than :func:`contact_time_step` (the plate-on-contact period
+        over ``steps_per_contact_period``).
+    output_points : sequence of float
+        Rail positions [m] where displacement and acceleration are recorded.
+    rail_damping : (alpha, beta)
+        Rayleigh damping C = αM + βK of the rail [1/s, s].
+    x_start, x_end : float
+        Path of the plate's centre [m]; default the whole rail.
+    solver : {"sparse", "dense"}
+        "sparse" factorises the effective stiffness once; "dense" is the
+        straightforward reference that solves the dense system every step
+        (same results, for the benchmark; Python engine only).
+    engine : {"numba", "python"}
+        "numba" (default; "python" with ``solver="dense"``): the time loop
+        compiled (:func:`_pass_kernel`, banded Cholesky substitution written
+        out in it); "python": the reference stepper as it was before, one
+        undamped contact point (the compiled engine matches it to 1e-6 N,
+        tests/test_passage.py).
+    contact_damping_ratio : float
+        ζ [-] of the plate-on-contact mode: a dashpot c = 2ζ sqrt(k_c m)
+        (:func:`contact_damping`) beside the penalty spring. The contact force
+        ``max(k_c p + c ṗ, 0)`` acts only while the surfaces overlap (p > 0)
+        and never pulls; ṗ is the penetration's total rate, convective terms
+        (profile slope, rail slope) included.
+    contact_points : {1, 2}
+        One contact point at the plate's centre, or the paper's two (§7,
+        Fig. 24) at ``±point_spacing/2`` about it, each with half of k_c and
+        of c, so that the nominal force splits equally on a flat rail and the
+        working height is unchanged.
+    point_spacing : float
+        Distance between the two points [m] (default :data:`PLATE_LENGTH`).
+    steps_per_contact_period : float
+        Steps per plate-on-contact period (0 turns the automatic step off).
+
+    Notes
+    -----
+    Penetration of point j at ``x_j`` (Eqs. 31–32 with the working height):
+    ``p_j = d_w + p_0 - r(x_j) - w(x_j, t) - d``, ``p_0 = N/k_c``; the plate
+    is set where it presses the nominal force N into the penalty on a rigid
+    flat rail. For one undamped point the force is ``k_c max(p, 0)``; in
+    general each point is off (``f_j = 0``; ``p_j <= 0`` or the spring–dashpot
+    force ``k_c p_j + c ṗ_j <= 0``), pressing (``f_j = k_c p_j + c ṗ_j > 0``,
+    ``p_j >= 0``), or closed (``p_j = 0`` with ``0 <= f_j <= k_c p_j + c ṗ_j``:
+    the dashpot would push the rail away faster than it can move, so the
+    surfaces just touch). The rail's response is linear in the point forces,
+    so each step's contact is a small complementarity problem, solved exactly
+    inside the plate's monotone scalar equation.
+    """
+    if not speed > 0:
+        raise ParameterError(f"speed must be positive [m/s], got {speed}")
+    if not time_step > 0 or not contact_stiffness > 0:
+        raise ParameterError("time step and contact stiffness must be positive")
+    if not constant_force and shoe is None:
+        raise ParameterError("simulate_pass: give a shoe, or constant_force=True")
+    engine = engine or ("python" if solver == "dense" else "numba")
+    if engine not in _ENGINES:
+        raise ParameterError(f"engine must be one of {_ENGINES}, got {engine!r}")
+    if engine == "numba" and solver != "sparse":
+        raise ParameterError(f"the compiled engine solves with the banded factor: solver 'sparse', got {solver!r}")
+    if contact_points not in (1, 2):
+        raise ParameterError(f"contact_points must be 1 or 2, got {contact_points!r}")
+    if not contact_damping_ratio >= 0 or not math.isfinite(contact_damping_ratio):
+        raise ParameterError(f"contact damping ratio must be finite and >= 0, got {contact_damping_ratio}")
+    if contact_points == 2 and not point_spacing > 0:
+        raise ParameterError(f"point spacing must be positive [m], got {point_spacing}")
+    if not steps_per_contact_period >= 0:
+        raise ParameterError(f"steps per contact period must be >= 0, got {steps_per_contact_period}")
+    h_max = float(time_step)
+    if not constant_force and steps_per_contact_period:
+        h_max = min(h_max, contact_time_step(shoe, contact_stiffness, steps_per_contact_period))
+    kw = dict(shoe=shoe, nominal_force=nominal_force, constant_force=constant_force, profile=profile,
+              contact_stiffness=contact_stiffness, time_step=h_max, output_points=output_points,
+              rail_damping=rail_damping, x_start=x_start, x_end=x_end)
+    if engine == "python":
+        if contact_damping_ratio or contact_points != 1:
+            raise ParameterError("the Python reference stepper has one undamped contact point: "
+                                 "use engine='numba' for contact damping or two points")
+        return _simulate_python(mesh, speed, solver=solver, **kw)
+    return _simulate_compiled(mesh, speed, damping_ratio=float(contact_damping_ratio),
+                              points=1 if constant_force else int(contact_points),
+                              spacing=float(point_spacing), **kw)
+
+
+def _hermite_rows(nodes, gmap, xq):
+    """Hermite weights, their x-derivatives [1/m] and free-DOF indices at positions xq [m].
+
+    Returns W, dW (len(xq), 4) and IDX (len(xq), 4) int64; pinned DOFs get
+    weight 0 and index 0 (fem.hermite_shape and its derivative).
+    """
+    el = np.clip(np.searchsorted(nodes, xq, side="right") - 1, 0, len(nodes) - 2)
+    le = nodes[el + 1] - nodes[el]
+    sl = (xq - nodes[el]) / le
+    W = np.stack([1 - 3 * sl**2 + 2 * sl**3, le * (sl - 2 * sl**2 + sl**3), 3 * sl**2 - 2 * sl**3,
+                  le * (sl**3 - sl**2)], axis=1)
+    dW = np.stack([(-6 * sl + 6 * sl**2) / le, 1 - 4 * sl + 3 * sl**2, (6 * sl - 6 * sl**2) / le,
+                   3 * sl**2 - 2 * sl], axis=1)
+    IDX = gmap[2 * el[:, None] + np.arange(4)]
+    W[IDX < 0] = 0.0
+    dW[IDX < 0] = 0.0
+    IDX = np.where(IDX < 0, 0, IDX).astype(np.int64)
+    return W, dW, IDX
+
+
+def _simulate_compiled(mesh, speed, *, shoe, nominal_force, constant_force, profile, contact_stiffness,
+                       time_step, output_points, rail_damping, x_start, x_end, damping_ratio, points, spacing):
+    """The pass with the compiled time loop (see :func:`simulate_pass`)."""
+    L = float(mesh.nodes[-1])
+    x0 = float(mesh.nodes[0]) if x_start is None else float(x_start)
+    x1 = L if x_end is None else float(x_end)
+    if not (mesh.nodes[0] <= x0 < x1 <= L):
+        raise ParameterError(f"path {x0}…{x1} m must lie on the rail (0…{L} m)")
+    profile = profile or Profile(np.array([mesh.nodes[0], L]), np.zeros(2))
+    v = float(speed)
+    n = max(1, int(math.ceil((x1 - x0) / v / time_step - 1e-9)))
+    h = (x1 - x0) / v / n
+
+    nodes = mesh.nodes
+    ndof_all = 2 * len(nodes)
+    gmap = np.full(ndof_all, -1)
+    gmap[mesh.free] = np.arange(len(mesh.free))
+    nf = len(mesh.free)
+    K, M = mesh.K.tocsc(), mesh.M.tocsc()
+    alpha, beta_r = rail_damping
+    C = alpha * M + beta_r * K
+    c0, c1 = 4.0 / h**2, 2.0 / h
+    Keff = (K + c0 * M + c1 * C).tocsc()
+    kb = _banded_upper(Keff, nf).shape[0] - 1
+    cb = cholesky_banded(_banded_upper(Keff, nf, kb))
+    cbT = np.ascontiguousarray(cb.T)
+    # K_eff⁻¹ (symmetric) once, when small: a unit load's response is then 4 columns, not a solve per step
+    Kinv = cho_solve_banded((cb, False), np.eye(nf)) if nf <= _INVERSE_DOFS else np.zeros((0, nf))
+    MbT = np.ascontiguousarray(_banded_upper(M, nf, kb).T)
+    damped = bool(alpha or beta_r)
+    CbT = np.ascontiguousarray(_banded_upper(C, nf, kb).T) if damped else np.zeros((1, kb + 1))
+    wdofs = gmap[0::2]
+    wdofs = wdofs[wdofs >= 0].astype(np.int64)
+    pts = np.asarray(output_points, float)
+    if pts.size:
+        OW, _, OIDX = _hermite_rows(nodes, gmap, pts)
+    else:
+        OW, OIDX = np.zeros((0, 4)), np.zeros((0, 4), np.int64)
+
+    P = float(nominal_force)
+    kc = float(contact_stiffness)
+    offs = np.array([0.0]) if points == 1 else np.array([-0.5, 0.5]) * spacing
+    t = np.arange(n + 1) * h
+    xs = x0 + v * t
+    xq = (xs[:, None] + offs[None, :]).ravel()
+    on = ((xq >= nodes[0]) & (xq <= L)).reshape(n + 1, points)
+    W, dW, IDX = _hermite_rows(nodes, gmap, np.clip(xq, nodes[0], L))
+    W, dW, IDX = (a.reshape(n + 1, points, 4) for a in (W, dW, IDX))
+    W[~on], dW[~on] = 0.0, 0.0
+    if constant_force:
+        m = 1.0
+        dw = float("nan")
+        p0 = kst = cst = fh = fc = d_stop = f0 = k = k3 = cv = cq = 0.0
+        base = np.zeros((n + 1, 1))
+        slope = np.zeros((n + 1, 1))
+        kcj = cj = np.zeros(1)
+    else:
+        m = shoe.equivalent_mass
+        dw = working_deflection(shoe, P)
+        p0 = P / kc
+        kst, cst = stop_penalty(shoe)
+        fh, fc = shoe.breakaway_force, shoe.coulomb_friction
+        d_stop = shoe.stop_deflection
+        f0, k, k3 = shoe.threshold_force, shoe.stiffness, shoe.cubic_stiffness
+        cv, cq = shoe.viscous_damping, shoe.quadratic_damping
+        base = np.where(on, dw + p0 - profile(xq).reshape(n + 1, points), _OFF_RAIL)
+        slope = np.where(on, profile.slope(xq).reshape(n + 1, points), 0.0)
+        kcj = np.full(points, kc / points)
+        cj = np.full(points, contact_damping(kc, m, damping_ratio) / points)
+
+    # initial state: at rest, in static equilibrium at x0 (friction-free; the rail's static flexibility)
+    Ks = spla.splu(K)
+    Y0 = np.zeros((points, nf))
+    for j in range(points):
+        unit = np.zeros(nf)
+        np.add.at(unit, IDX[0, j], W[0, j])
+        Y0[j] = Ks.solve(unit)
+    G0 = np.array([[W[0, a] @ Y0[b][IDX[0, a]] for b in range(points)] for a in range(points)])
+    fpts = np.zeros(points)
+    if constant_force:
+        d = 0.0
+        fpts[0] = P
+    else:
+        A0 = base[0].copy()
+        zeros = np.zeros(points)
+        zz = np.zeros((points, points))
+        simple = points == 1
+
+        def forces(dd):
+            keff0 = kcj[0] / (1.0 + kcj[0] * G0[0, 0])
+            F, _ = _contact_forces(dd, A0, zeros, G0, zz, kcj, zeros, c1, simple, keff0, fpts)
+            return F
+
+        def static_res(dd):
+            return float(spring_force(dd, shoe)) - kst * max(d_stop - dd, 0.0) - forces(dd)
+
+        lo, hi = d_stop - 2 * P / kst - 1e-3, max(A0.max(), d_stop) + 1e-12
+        d = brentq(static_res, lo, hi, xtol=1e-15, rtol=1e-15)
+        forces(d)
+    u0 = fpts @ Y0
+    kern = _pass_compiled or _pass_kernel
+    F, D, V, Acc, amax, U, AO, FP = kern(
+        h, v, cbT, 1.0 / cbT[:, -1], Kinv, MbT, CbT, damped, W, dW, IDX, base, slope, OW, OIDX, wdofs, bool(constant_force), P,
+        m, f0, k, k3, cv, cq, kst, cst, d_stop, fh, fc, kcj, cj, u0, fpts.copy(), float(d))
+    return PassResult(t, xs, F, D, V, Acc, U, AO, amax, pts, v, h, dw, FP, offs)
+
+
+#: Largest rail (free DOFs) for which the compiled engine keeps K_eff⁻¹ (8·n² bytes: 50 MB).
+_INVERSE_DOFS = 2500
+
+#: Base penetration given to a contact point beyond the rail's ends [m]: it never touches.
+_OFF_RAIL = -1.0e30
+
+
+def _simulate_python(mesh: RailMesh, speed: float, *, shoe: Shoegear | None = None,
+                  nominal_force: float = 130.0, constant_force: bool = False,
+                  profile: Profile | None = None, contact_stiffness: float = 5.0e4,
+                  time_step: float = 1e-4, output_points=(), rail_damping=(0.0, 0.0),
+                  x_start: float | None = None, x_end: float | None = None,
+                  solver: str = "sparse") -> PassResult:
+    """The reference stepper (pure Python, ``engine="python"``): one point, undamped penalty.
+
+    Kept as it was before the compiled loop (issue #13) so that the compiled
+    engine can be checked against it; see :func:`simulate_pass` for the
+    parameters.
 
     Parameters
     ----------
@@ -447,3 +757,352 @@ def _shoe_step(shoe, m, h, d0, v0, a0, A, keff, kst, cst, d_stop, fh, fc):
     vd = 2.0 * (d - d0) / h - v0
     ad = 4.0 * (d - d0 - h * v0) / h**2 - a0
     return d, vd, ad, keff * max(A - d, 0.0)
+
+
+# ------------------------------------------------------------ compiled time loop
+# Plain Python, compiled by Numba below (as shoegear.free_response is); the
+# force law is shoegear.law_kernel, the one definition (issue #10).
+
+def _sign(x):
+    return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
+
+
+def _contact_forces(dd, A, B, G, H, kcj, cj, c1, simple, keff1, fj):
+    """Contact forces [N] of the points at plate deflection ``dd`` [m]; fills ``fj``.
+
+    The rail's new displacement is linear in the point forces: the penetration
+    of point j is ``p_j = A_j - dd - Σ_k G_jk f_k`` [m] and its rate
+    ``ṗ_j = B_j - c1 dd - Σ_k H_jk f_k`` [m/s] (``c1 = 2/h``). Each point is off,
+    pressing (``f_j = k_j p_j + c_j ṗ_j``) or closed (``p_j = 0``); the states
+    are enumerated (2 or 3 per point, at most 9 for two points) and the one that
+    satisfies the complementarity conditions is kept (the least violating, to
+    round-off). ``simple`` is the one undamped point: ``f = k_eff max(A - dd, 0)``
+    with ``k_eff = k_c/(1 + k_c G)``, as the Python stepper computes it.
+
+    Returns (total force [N], its derivative with respect to dd [N/m]).
+    """
+    npts = A.shape[0]
+    if simple:
+        if A[0] > dd:
+            fj[0] = keff1 * (A[0] - dd)
+            return fj[0], -keff1
+        fj[0] = 0.0
+        return 0.0, 0.0
+    ns = 3 if (cj[0] > 0.0 or cj[npts - 1] > 0.0) else 2
+    best, bF, bdF, bf0, bf1 = 1e300, 0.0, 0.0, 0.0, 0.0
+    n1 = ns if npts == 2 else 1
+    for s0 in range(ns):
+        for s1 in range(n1):
+            # rows of the linear system  Mx f = r + dr·dd  (2×2; the second row trivial for one point)
+            m00, m01, m10, m11 = 1.0, 0.0, 0.0, 1.0
+            r0 = dr0 = r1 = dr1 = 0.0
+            for j in range(npts):
+                s = s0 if j == 0 else s1
+                if s == 0:
+                    a0, a1, rr, dr = (1.0, 0.0, 0.0, 0.0) if j == 0 else (0.0, 1.0, 0.0, 0.0)
+                elif s == 1:
+                    a0 = kcj[j] * G[j, 0] + cj[j] * H[j, 0] + (1.0 if j == 0 else 0.0)
+                    a1 = (kcj[j] * G[j, 1] + cj[j] * H[j, 1] + (1.0 if j == 1 else 0.0)) if npts == 2 else 0.0
+                    rr = kcj[j] * (A[j] - dd) + cj[j] * (B[j] - c1 * dd)
+                    dr = -(kcj[j] + cj[j] * c1)
+                else:
+                    a0 = G[j, 0]
+                    a1 = G[j, 1] if npts == 2 else 0.0
+                    rr = A[j] - dd
+                    dr = -1.0
+                if j == 0:
+                    m00, m01, r0, dr0 = a0, a1, rr, dr
+                else:
+                    m10, m11, r1, dr1 = a0, a1, rr, dr
+            det = m00 * m11 - m01 * m10
+            if det == 0.0:
+                continue
+            f0 = (r0 * m11 - m01 * r1) / det
+            f1 = (m00 * r1 - m10 * r0) / det
+            g0 = (dr0 * m11 - m01 * dr1) / det
+            g1 = (m00 * dr1 - m10 * dr0) / det
+            if npts == 1:
+                f1 = g1 = 0.0
+            viol = 0.0
+            for j in range(npts):
+                s = s0 if j == 0 else s1
+                fjj = f0 if j == 0 else f1
+                gf = G[j, 0] * f0 + (G[j, 1] * f1 if npts == 2 else 0.0)
+                hf = H[j, 0] * f0 + (H[j, 1] * f1 if npts == 2 else 0.0)
+                p = A[j] - dd - gf
+                kv = kcj[j] * p + cj[j] * (B[j] - c1 * dd - hf)
+                if s == 0:
+                    viol += min(max(p, 0.0) * kcj[j], max(kv, 0.0))
+                elif s == 1:
+                    viol += max(-fjj, 0.0) + max(-p, 0.0) * kcj[j]
+                else:
+                    viol += max(-fjj, 0.0) + max(fjj - kv, 0.0)
+            if viol < best:
+                best, bF, bdF, bf0, bf1 = viol, f0 + f1, g0 + g1, f0, f1
+                if viol == 0.0:
+                    break
+        if best == 0.0:
+            break
+    fj[0] = bf0
+    if npts == 2:
+        fj[1] = bf1
+    return bF, bdF
+
+
+def _plate_residual(dd, d0, v0, a0, h, m, f0, k, k3, cv, cq, kst, cst, d_stop, A, B, G, H, kcj, cj, simple,
+                    keff1, fj):
+    """Newmark residual [N] of the plate at new deflection dd [m] (friction apart) and its slope [N/m]."""
+    vd = 2.0 * (dd - d0) / h - v0
+    ad = 4.0 * (dd - d0 - h * v0) / h**2 - a0
+    val = m * ad + law_kernel(dd, vd, f0, k, k3, cv, cq)
+    der = 4.0 * m / h**2 + k + 3.0 * k3 * dd * dd + (cv + 2.0 * cq * abs(vd)) * 2.0 / h
+    if dd < d_stop:
+        st = kst * (d_stop - dd) - cst * vd
+        if st > 0:
+            val -= st
+            der += kst + 2.0 * cst / h
+    F, dF = _contact_forces(dd, A, B, G, H, kcj, cj, 2.0 / h, simple, keff1, fj)
+    return val - F, der - dF
+
+
+def _shoe_step_kernel(d0, v0, a0, h, m, f0, k, k3, cv, cq, kst, cst, d_stop, fh, fc, A, B, G, H, kcj, cj,
+                      simple, keff1, fj):
+    """One implicit Newmark step of the plate against the condensed rail (as :func:`_shoe_step`).
+
+    Stick when the net force at zero new velocity is within the break-away
+    force ``fh`` [N], else slide with ``fc`` [N] against the motion: the
+    residual is strictly increasing in the new deflection, and a safeguarded
+    Newton iteration on a bracket finds its root to round-off. Returns
+    (d [m], v [m/s], a [m/s²]); the point forces [N] are left in ``fj``.
+    """
+    mc = 4.0 * m / h**2
+    ds = d0 + 0.5 * h * v0
+    rs, der = _plate_residual(ds, d0, v0, a0, h, m, f0, k, k3, cv, cq, kst, cst, d_stop, A, B, G, H, kcj, cj,
+                              simple, keff1, fj)
+    if fh > 0 and abs(rs) <= fh:
+        d = ds
+    else:
+        target = fc if rs > 0 else -fc
+        if rs == target:
+            d = ds
+        else:
+            lo_v = rs - target
+            step = -(lo_v / mc) * 1.5 - _sign(lo_v) * 1e-15
+            far = ds + step
+            kk = 0
+            while _sign(_plate_residual(far, d0, v0, a0, h, m, f0, k, k3, cv, cq, kst, cst, d_stop, A, B, G, H,
+                                        kcj, cj, simple, keff1, fj)[0] - target) == _sign(lo_v):
+                far = ds + step * 2.0 ** (kk + 1)
+                kk += 1
+                if kk > 60:
+                    raise RuntimeError("shoe step: no bracket (time step far too long?)")
+            a, b = (ds, far) if ds < far else (far, ds)
+            d = ds - lo_v / der
+            for _ in range(100):
+                if not a < d < b:
+                    d = 0.5 * (a + b)
+                val, der = _plate_residual(d, d0, v0, a0, h, m, f0, k, k3, cv, cq, kst, cst, d_stop, A, B, G,
+                                           H, kcj, cj, simple, keff1, fj)
+                val -= target
+                if val == 0.0:
+                    break
+                if val > 0:
+                    b = d
+                else:
+                    a = d
+                dn = d - val / der
+                if abs(dn - d) <= 4e-16 * max(1.0, abs(d)) or b - a <= 4e-16 * max(1.0, abs(d)):
+                    d = dn if a <= dn <= b else d
+                    break
+                d = dn
+    _contact_forces(d, A, B, G, H, kcj, cj, 2.0 / h, simple, keff1, fj)
+    vd = 2.0 * (d - d0) / h - v0
+    ad = 4.0 * (d - d0 - h * v0) / h**2 - a0
+    return d, vd, ad
+
+
+def _sbmv(abT, x, y, add):
+    """y (+)= A x for a symmetric banded A in upper storage, transposed: ``abT[j, bw + i - j] = A[i, j]``."""
+    n = x.shape[0]
+    bw = abT.shape[1] - 1
+    if not add:
+        for j in range(n):
+            y[j] = 0.0
+    for j in range(n):
+        xj = x[j]
+        s = abT[j, bw] * xj
+        for i in range(max(0, j - bw), j):
+            a = abT[j, bw + i - j]
+            y[i] += a * xj
+            s += a * x[i]
+        y[j] += s
+
+
+def _pb_solve(uT, rdiag, X, nrhs):
+    """Solve ``UᵀU x = b`` in place for rows 0…nrhs-1 of X; U the banded Cholesky factor (as ``_sbmv``).
+
+    ``rdiag`` holds 1/U_jj. The right-hand sides advance together (their
+    substitutions are independent chains, so the processor overlaps them).
+    """
+    n = X.shape[1]
+    bw = uT.shape[1] - 1
+    for j in range(n):                         # Uᵀ z = b
+        lo = max(0, j - bw)
+        for r in range(nrhs):
+            s = X[r, j]
+            for i in range(lo, j):
+                s -= uT[j, bw + i - j] * X[r, i]
+            X[r, j] = s * rdiag[j]
+    for i in range(n - 1, -1, -1):             # U x = z
+        hi = min(n, i + bw + 1)
+        for r in range(nrhs):
+            s = X[r, i]
+            for j in range(i + 1, hi):
+                s -= uT[j, bw + i - j] * X[r, j]
+            X[r, i] = s * rdiag[i]
+
+
+def _pass_kernel(h, v, cbT, rdiag, Kinv, MbT, CbT, damped, W, dW, IDX, base, slope, OW, OIDX, wdofs, constant_force, P,
+                 m, f0, k, k3, cv, cq, kst, cst, d_stop, fh, fc, kcj, cj, u0, fp0, d0):
+    """The passage's Newmark-β time loop (β = 1/4, γ = 1/2; Eqs. 20–21), compiled.
+
+    Per step: the predictor ``M(c0 u + c2 u̇ + ü) + C(c1 u + u̇)`` and the unit
+    loads of the contact points (Hermite weights ``W``, Eq. 26) are solved
+    with the banded Cholesky factor of ``K + c0 M + c1 C`` (forward and back
+    substitution); the plate and its contact points are then one scalar
+    monotone equation (:func:`_shoe_step_kernel`). Units SI; ``base`` [m] is
+    ``d_w + p_0 - r(x_j)`` per step and point, ``slope`` [-] the profile's
+    slope there. Returns the histories (force [N], d [m], ḋ [m/s], d̈ [m/s²],
+    largest rail acceleration [m/s²], rail u and ü at the output points,
+    point forces [N]).
+    """
+    n = W.shape[0] - 1
+    npts = W.shape[1]
+    nf = u0.shape[0]
+    nout = OW.shape[0]
+    c0, c1, c2 = 4.0 / h**2, 2.0 / h, 4.0 / h
+    F = np.empty(n + 1)
+    D = np.empty(n + 1)
+    V = np.empty(n + 1)
+    Acc = np.empty(n + 1)
+    amax = np.empty(n + 1)
+    U = np.empty((n + 1, nout))
+    AO = np.empty((n + 1, nout))
+    FP = np.empty((n + 1, npts))
+    u = u0.copy()
+    ur = np.zeros(nf)
+    ar = np.zeros(nf)
+    tmp = np.empty(nf)
+    X = np.empty((1 + npts, nf))
+    A = np.empty(npts)
+    B = np.zeros(npts)
+    G = np.zeros((npts, 2))
+    H = np.zeros((npts, 2))
+    fj = fp0.copy()
+    damped_contact = False
+    for j in range(npts):
+        if cj[j] > 0.0:
+            damped_contact = True
+    simple = npts == 1 and not damped_contact
+    d, dv, da = d0, 0.0, 0.0
+    f = 0.0
+    for j in range(npts):
+        f += fp0[j]
+    for i in range(n + 1):
+        if i > 0:
+            for q in range(nf):
+                tmp[q] = c0 * u[q] + c2 * ur[q] + ar[q]
+            _sbmv(MbT, tmp, X[0], False)
+            if damped:
+                for q in range(nf):
+                    tmp[q] = c1 * u[q] + ur[q]
+                _sbmv(CbT, tmp, X[0], True)
+            if Kinv.shape[0] == nf:              # the unit loads' responses from the columns of K_eff⁻¹
+                _pb_solve(cbT, rdiag, X, 1)
+                for j in range(npts):
+                    for q in range(nf):
+                        X[1 + j, q] = 0.0
+                    for a in range(4):
+                        wa = W[i, j, a]
+                        if wa != 0.0:
+                            col = IDX[i, j, a]
+                            for q in range(nf):
+                                X[1 + j, q] += wa * Kinv[col, q]
+            else:
+                for j in range(npts):
+                    for q in range(nf):
+                        X[1 + j, q] = 0.0
+                    for a in range(4):
+                        X[1 + j, IDX[i, j, a]] += W[i, j, a]
+                _pb_solve(cbT, rdiag, X, 1 + npts)
+            if constant_force:
+                f = P
+                fj[0] = P
+            else:
+                for j in range(npts):
+                    wu = 0.0
+                    for a in range(4):
+                        wu += W[i, j, a] * X[0, IDX[i, j, a]]
+                    A[j] = base[i, j] - wu
+                    for kk in range(npts):
+                        g = 0.0
+                        for a in range(4):
+                            g += W[i, j, a] * X[1 + kk, IDX[i, j, a]]
+                        G[j, kk] = g
+                    if damped_contact:
+                        nu = nur = dnp = 0.0
+                        for a in range(4):
+                            q = IDX[i, j, a]
+                            nu += W[i, j, a] * u[q]
+                            nur += W[i, j, a] * ur[q]
+                            dnp += dW[i, j, a] * X[0, q]
+                        B[j] = -slope[i, j] * v - c1 * (wu - nu) + nur - v * dnp + c1 * d + dv
+                        for kk in range(npts):
+                            dg = 0.0
+                            for a in range(4):
+                                dg += dW[i, j, a] * X[1 + kk, IDX[i, j, a]]
+                            H[j, kk] = c1 * G[j, kk] + v * dg
+                keff1 = kcj[0] / (1.0 + kcj[0] * G[0, 0])
+                d, dv, da = _shoe_step_kernel(d, dv, da, h, m, f0, k, k3, cv, cq, kst, cst, d_stop, fh, fc,
+                                              A, B, G, H, kcj, cj, simple, keff1, fj)
+                f = 0.0
+                for j in range(npts):
+                    f += fj[j]
+            for q in range(nf):
+                un = X[0, q]
+                for j in range(npts):
+                    un += fj[j] * X[1 + j, q]
+                an = c0 * (un - u[q]) - c2 * ur[q] - ar[q]
+                ur[q] = ur[q] + 0.5 * h * (ar[q] + an)
+                u[q] = un
+                ar[q] = an
+        F[i], D[i], V[i], Acc[i] = f, d, dv, da
+        for j in range(npts):
+            FP[i, j] = fj[j]
+        mx = 0.0
+        for q in wdofs:
+            if abs(ar[q]) > mx:
+                mx = abs(ar[q])
+        amax[i] = mx
+        for o in range(nout):
+            su = sa = 0.0
+            for a in range(4):
+                su += OW[o, a] * u[OIDX[o, a]]
+                sa += OW[o, a] * ar[OIDX[o, a]]
+            U[i, o] = su
+            AO[i, o] = sa
+    return F, D, V, Acc, amax, U, AO, FP
+
+
+try:  # compiled to machine code (cache=True: once per installation); optional
+    import numba as _numba
+
+    _sign = _numba.njit(cache=True)(_sign)
+    _contact_forces = _numba.njit(cache=True)(_contact_forces)
+    _plate_residual = _numba.njit(cache=True)(_plate_residual)
+    _shoe_step_kernel = _numba.njit(cache=True)(_shoe_step_kernel)
+    _sbmv = _numba.njit(cache=True)(_sbmv)
+    _pb_solve = _numba.njit(cache=True)(_pb_solve)
+    _pass_compiled = _numba.njit(cache=True)(_pass_kernel)
+except ImportError:  # pragma: no cover - numba is a declared dependency
+    _pass_compiled = None
