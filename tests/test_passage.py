@@ -175,3 +175,41 @@ def test_stop_impact_rebounds_with_the_shoes_restitution(e, low):
     apex = (-120.0 + math.sqrt(120.0**2 + 2 * 260.6 * E)) / 260.6
     # the preload acting during the 4 ms penalty contact costs some rebound (measured 0.996, 0.955)
     assert low * apex < r.deflection[i0:].max() < 1.005 * apex
+
+
+def _paper_pass(kmh, engine):
+    from shoerig.sim.scenario import load_scenario
+    from shoerig.sim.sweep import _mesh
+    scn = load_scenario("paper")
+    s = scn.shoe
+    return simulate_pass(_mesh(scn), kmh / 3.6, shoe=s.shoegear(), nominal_force=s.nominal_contact_force,
+                         profile=scn.rail.profile_model(), contact_stiffness=scn.run.contact_stiffness,
+                         time_step=scn.run.time_step, output_points=scn.run.output_points,
+                         rail_damping=scn.rail.rayleigh_damping, engine=engine)
+
+
+@pytest.mark.parametrize("kmh", [60, 100, 160])
+def test_compiled_engine_matches_the_python_stepper_on_the_paper_scenario(kmh):
+    a, b = _paper_pass(kmh, "python"), _paper_pass(kmh, "numba")
+    # issue #13: same results to 1e-6 N. Only the order of round-off differs (substitution written out vs
+    # LAPACK pbtrs, K_eff⁻¹ columns for the unit load); 60 and 160 km/h lose contact (1 and 11 times), which
+    # amplifies it most: measured 3e-8 N (160), 2e-7 N (60)
+    assert np.max(np.abs(a.contact_force - b.contact_force)) < 1e-6
+    assert np.max(np.abs(a.deflection - b.deflection)) < 1e-9          # 1e-6 N over k_c = 5e4 N/m: 2e-11 m
+    assert np.max(np.abs(a.rail_u - b.rail_u)) < 1e-9
+    np.testing.assert_array_equal(a.t, b.t)
+
+
+def test_compiled_engine_matches_the_python_stepper_with_friction_stop_and_rail_damping():
+    # every branch of the shoe step (stick, slip, stop penalty, cubic and quadratic laws) and the Rayleigh term
+    rail = build_rail(23.2, EI, RHOA, [0.8, 4.4, 9.2, 14.0, 18.8, 22.4], 1e4, element_length=0.2)
+    shoe = Shoegear(1.47, 260.6, 120.0, viscous_damping=0.5, coulomb_friction=0.4, stiction_force=0.9,
+                    cubic_stiffness=-2e3, quadratic_damping=0.3, restitution=0.5)
+    prof = Profile(np.array([0, 1.5, 20.2, 23.2]), np.array([60, 0, 0, 60]) * 1e-3)
+    kw = dict(shoe=shoe, profile=prof, time_step=2e-4, x_end=8.0, rail_damping=(0.5, 2e-5), output_points=[2.4])
+    a = simulate_pass(rail, 30.0, engine="python", **kw)
+    b = simulate_pass(rail, 30.0, engine="numba", **kw)
+    assert np.any(a.contact_force == 0) and np.any(a.deflection < 0)   # it does leave the rail and hit the stop
+    # round-off only (the friction decision could flip on a tie: it does not)
+    assert np.max(np.abs(a.contact_force - b.contact_force)) < 1e-6
+    assert np.max(np.abs(a.rail_acc - b.rail_acc)) < 1e-6

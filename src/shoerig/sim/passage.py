@@ -79,11 +79,18 @@ class Profile:
         flat section, at each breakpoint [m].
     irregularity : tuple of (wavelength [m], amplitude [m], phase [rad])
         Vertical irregularity added everywhere.
+    radius : float
+        Radius [m] of the circular (parabolic) transitions that round every
+        interior breakpoint; 0 (default) keeps the kinks. A transition of
+        slope change Δs spans ``R|Δs|/2`` either side of its breakpoint; the
+        surface's curvature there is 1/R, so a plate riding it at speed v needs
+        an acceleration v²/R, against a kink's impulse.
     """
 
     x: np.ndarray = field(default_factory=lambda: np.array([0.0, 1.0]))
     rise: np.ndarray = field(default_factory=lambda: np.zeros(2))
     irregularity: tuple = ()
+    radius: float = 0.0
 
     def __post_init__(self):
         x, r = np.asarray(self.x, float), np.asarray(self.rise, float)
@@ -91,11 +98,28 @@ class Profile:
             raise ParameterError("profile: needs two or more (x, rise) pairs with increasing x")
         object.__setattr__(self, "x", x)
         object.__setattr__(self, "rise", r)
+        if not (self.radius >= 0 and math.isfinite(self.radius)):
+            raise ParameterError(f"profile: transition radius must be finite and >= 0 [m], got {self.radius}")
+        half = self.radius * np.abs(np.diff(np.diff(r) / np.diff(x))) / 2   # half-length of each transition
+        if half.size and np.any(half[:-1] + half[1:] > np.diff(x)[1:-1] + 1e-12) or \
+                (half.size and (x[1] - half[0] < x[0] or x[-2] + half[-1] > x[-1])):
+            raise ParameterError(f"profile: transitions of radius {self.radius} m overlap or leave the profile")
+
+    def _blends(self):
+        """(breakpoint [m], slope change [-], half-length [m]) of each rounded breakpoint."""
+        if not self.radius:
+            return ()
+        s = np.diff(self.rise) / np.diff(self.x)
+        ds = np.diff(s)
+        return tuple((xk, dk, self.radius * abs(dk) / 2) for xk, dk in zip(self.x[1:-1], ds) if dk != 0)
 
     def __call__(self, x):
         """Rise [m] at positions x [m]."""
         x = np.asarray(x, float)
         r = np.interp(x, self.x, self.rise)
+        for xk, dk, a in self._blends():
+            z = x - xk
+            r = r + np.where(np.abs(z) < a, dk * ((z + a) ** 2 / (4 * a) - np.maximum(z, 0.0)), 0.0)
         for lam, amp, ph in self.irregularity:
             r = r + amp * np.sin(2 * np.pi * x / lam + ph)
         return r
@@ -106,6 +130,9 @@ class Profile:
         seg = np.clip(np.searchsorted(self.x, x, side="right") - 1, 0, self.x.size - 2)
         out = (self.rise[seg + 1] - self.rise[seg]) / (self.x[seg + 1] - self.x[seg])
         out = np.where((x < self.x[0]) | (x > self.x[-1]), 0.0, out)
+        for xk, dk, a in self._blends():
+            z = x - xk
+            out = out + np.where(np.abs(z) < a, dk * ((z + a) / (2 * a) - (z >= 0)), 0.0)
         for lam, amp, ph in self.irregularity:
             out = out + amp * 2 * np.pi / lam * np.cos(2 * np.pi * x / lam + ph)
         return out
@@ -115,7 +142,9 @@ class Profile:
         z = np.flatnonzero(np.abs(self.rise) <= 1e-12)
         if z.size == 0:
             return float(self.x[0]), float(self.x[-1])
-        return float(self.x[z[0]]), float(self.x[z[-1]])
+        half = {float(xk): a for xk, _, a in self._blends()}   # a rounded end starts flat beyond its transition
+        xa, xb = float(self.x[z[0]]), float(self.x[z[-1]])
+        return xa + half.get(xa, 0.0), xb - half.get(xb, 0.0)
 
 
 @dataclass

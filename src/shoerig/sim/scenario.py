@@ -19,7 +19,7 @@ import numpy as np
 
 from ..errors import ShoerigInputError
 from ..shoegear import Shoegear
-from .passage import Profile
+from .passage import PLATE_LENGTH, Profile
 
 __all__ = ["ScenarioError", "RailSpec", "ShoeSpec", "RunSpec", "Scenario", "load_scenario",
            "scenario_from_dict", "shoegear_from_identification", "preset_path"]
@@ -84,6 +84,14 @@ class RunSpec:
     time_step: float = 1e-4
     element_length: float = 0.1
     contact_stiffness: float = 5.0e4
+    contact_damping_ratio: float = 0.0   # [contact] damping_ratio [-]
+    contact_points: int = 1              # [contact] points
+    point_spacing: float = PLATE_LENGTH  # [contact] point_spacing_m [m]
+
+    def contact_kwargs(self) -> dict:
+        """The ``[contact]`` table as :func:`~shoerig.sim.passage.simulate_pass` keywords (SI)."""
+        return {"contact_stiffness": self.contact_stiffness, "contact_damping_ratio": self.contact_damping_ratio,
+                "contact_points": self.contact_points, "point_spacing": self.point_spacing}
 
 
 @dataclass(frozen=True)
@@ -118,7 +126,8 @@ class Scenario:
                          "cubic_stiffness_N_per_m3": s.cubic_stiffness, "restitution": s.restitution,
                          "stop_deflection_mm": s.stop_deflection * 1e3,
                          "nominal_contact_force_N": s.nominal_contact_force, "source": self.shoe_source},
-            "contact": {"stiffness_N_per_m": u.contact_stiffness},
+            "contact": {"stiffness_N_per_m": u.contact_stiffness, "damping_ratio": u.contact_damping_ratio,
+                        "points": u.contact_points, "point_spacing_m": u.point_spacing},
             "run": {"speeds_kmh": list(u.speeds_kmh), "output_points_m": list(u.output_points),
                     "method": u.method, "modes": u.modes, "time_step_s": u.time_step,
                     "element_length_m": u.element_length},
@@ -137,7 +146,7 @@ _SHOE = {"equivalent_mass_kg": "equivalent_mass", "plate_stiffness_N_per_m": "pl
          "cubic_stiffness_N_per_m3": "cubic_stiffness", "restitution": "restitution"}
 #: accepted in [shoegear] in mm (converted)
 _SHOE_MM = {"stop_deflection_mm": "stop_deflection"}
-_CONTACT = {"stiffness_N_per_m"}
+_CONTACT = {"stiffness_N_per_m", "damping_ratio", "points", "point_spacing_m"}
 _RUN = {"speeds_kmh", "output_points_m", "method", "modes", "time_step_s", "element_length_m"}
 
 
@@ -264,6 +273,11 @@ def scenario_from_dict(data: dict, source: str = "scenario") -> Scenario:
     c = data.get("contact", {})
     rd.keys(c, _CONTACT, "[contact]")
     kc = rd.number(c, "stiffness_N_per_m", "[contact]", required=False, default=5.0e4, positive=True)
+    zeta = rd.number(c, "damping_ratio", "[contact]", required=False, default=0.0, nonneg=True)
+    npts = c.get("points", 1)
+    if isinstance(npts, bool) or npts not in (1, 2):
+        rd.fail("[contact].points", f"expected 1 or 2 (the paper's two points, §7 Fig. 24), got {npts!r}")
+    spacing = rd.number(c, "point_spacing_m", "[contact]", required=False, default=PLATE_LENGTH, positive=True)
 
     u = data.get("run", {})
     rd.keys(u, _RUN, "[run]")
@@ -293,8 +307,14 @@ def scenario_from_dict(data: dict, source: str = "scenario") -> Scenario:
         if not (math.isinf(rail.support_stiffness) and len(sup) == 2 and sup[0] == 0 and sup[1] == length):
             rd.fail("[run].method", "'modal' is the §2–4 model of one simply supported span: it needs "
                     "supports_m = [0, length_m] with support_stiffness_N_per_m = inf")
+    if method == "modal" and (npts != 1 or zeta):
+        rd.fail("[contact].points" if npts != 1 else "[contact].damping_ratio",
+                "[run].method = 'modal' keeps one permanent contact point: use method = 'fem'")
+    if spacing > length / 4:
+        rd.fail("[contact].point_spacing_m", f"{spacing} m is not a sliding plate on a {length} m rail")
     run = RunSpec(speeds_kmh=tuple(speeds), output_points=tuple(pts), method=method, modes=modes,
-                  time_step=dt, element_length=le, contact_stiffness=kc)
+                  time_step=dt, element_length=le, contact_stiffness=kc, contact_damping_ratio=zeta,
+                  contact_points=int(npts), point_spacing=spacing)
     notes = data.get("notes", [])
     if isinstance(notes, str):
         notes = [notes]

@@ -73,7 +73,7 @@ def run_pass(scn: Scenario, speed_kmh: float, *, solver: str = "sparse", shoe: S
         return _modal_pass(scn, v, shoe)
     return simulate_pass(_mesh(scn), v, shoe=shoe, nominal_force=s.nominal_contact_force,
                          constant_force=(s.model == "constant_force"), profile=prof,
-                         contact_stiffness=scn.run.contact_stiffness, time_step=scn.run.time_step,
+                         **scn.run.contact_kwargs(), time_step=scn.run.time_step,
                          output_points=scn.run.output_points, rail_damping=scn.rail.rayleigh_damping,
                          solver=solver)
 
