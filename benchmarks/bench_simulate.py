@@ -25,7 +25,8 @@ Measures, in one run:
 
 Run by hand:
 
-    python benchmarks/bench_simulate.py
+    python benchmarks/bench_simulate.py            # everything (~10 min on an idle machine)
+    python benchmarks/bench_simulate.py engines    # only the compiled-vs-Python timings (0.)
 """
 
 from __future__ import annotations
@@ -186,6 +187,12 @@ def main():
         "fresh_process_cache_written_s": {"import": warm[0], "first_pass_160": warm[1], "second_pass_160": warm[2]},
     }
     print(json.dumps(res["engines"], indent=1), flush=True)
+    if "engines" in sys.argv[1:]:                    # only this part: merged into the stored results
+        path = Path(__file__).with_name("results_simulate.json")
+        old = json.loads(path.read_text()) if path.exists() else {}
+        old["engines"] = res["engines"]
+        path.write_text(json.dumps(old, indent=1, default=float))
+        return
     t0 = time.perf_counter()
     rows, runs = run_sweep(scn, workers=2)
     wall_par = time.perf_counter() - t0

@@ -1028,6 +1028,10 @@ def _pass_kernel(h, v, cbT, rdiag, Kinv, MbT, CbT, damped, W, dW, IDX, base, slo
     G = np.zeros((npts, 2))
     H = np.zeros((npts, 2))
     fj = fp0.copy()
+    use_inv = Kinv.shape[0] == nf
+    rows = np.zeros(4 * npts, np.int64)
+    coef = np.zeros(4 * npts)
+    nco = 0
     damped_contact = False
     for j in range(npts):
         if cj[j] > 0.0:
@@ -1046,17 +1050,8 @@ def _pass_kernel(h, v, cbT, rdiag, Kinv, MbT, CbT, damped, W, dW, IDX, base, slo
                 for q in range(nf):
                     tmp[q] = c1 * u[q] + ur[q]
                 _sbmv(CbT, tmp, X[0], True)
-            if Kinv.shape[0] == nf:              # the unit loads' responses from the columns of K_eff⁻¹
+            if use_inv:                          # the unit loads' responses: rows of K_eff⁻¹, never formed
                 _pb_solve(cbT, rdiag, X, 1)
-                for j in range(npts):
-                    for q in range(nf):
-                        X[1 + j, q] = 0.0
-                    for a in range(4):
-                        wa = W[i, j, a]
-                        if wa != 0.0:
-                            col = IDX[i, j, a]
-                            for q in range(nf):
-                                X[1 + j, q] += wa * Kinv[col, q]
             else:
                 for j in range(npts):
                     for q in range(nf):
@@ -1075,8 +1070,13 @@ def _pass_kernel(h, v, cbT, rdiag, Kinv, MbT, CbT, damped, W, dW, IDX, base, slo
                     A[j] = base[i, j] - wu
                     for kk in range(npts):
                         g = 0.0
-                        for a in range(4):
-                            g += W[i, j, a] * X[1 + kk, IDX[i, j, a]]
+                        if use_inv:
+                            for a in range(4):
+                                for b in range(4):
+                                    g += W[i, j, a] * W[i, kk, b] * Kinv[IDX[i, j, a], IDX[i, kk, b]]
+                        else:
+                            for a in range(4):
+                                g += W[i, j, a] * X[1 + kk, IDX[i, j, a]]
                         G[j, kk] = g
                     if damped_contact:
                         nu = nur = dnp = 0.0
@@ -1088,8 +1088,13 @@ def _pass_kernel(h, v, cbT, rdiag, Kinv, MbT, CbT, damped, W, dW, IDX, base, slo
                         B[j] = -slope[i, j] * v - c1 * (wu - nu) + nur - v * dnp + c1 * d + dv
                         for kk in range(npts):
                             dg = 0.0
-                            for a in range(4):
-                                dg += dW[i, j, a] * X[1 + kk, IDX[i, j, a]]
+                            if use_inv:
+                                for a in range(4):
+                                    for b in range(4):
+                                        dg += dW[i, j, a] * W[i, kk, b] * Kinv[IDX[i, j, a], IDX[i, kk, b]]
+                            else:
+                                for a in range(4):
+                                    dg += dW[i, j, a] * X[1 + kk, IDX[i, j, a]]
                             H[j, kk] = c1 * G[j, kk] + v * dg
                 keff1 = kcj[0] / (1.0 + kcj[0] * G[0, 0])
                 d, dv, da = _shoe_step_kernel(d, dv, da, h, m, f0, k, k3, cv, cq, kst, cst, d_stop, fh, fc,
@@ -1097,10 +1102,22 @@ def _pass_kernel(h, v, cbT, rdiag, Kinv, MbT, CbT, damped, W, dW, IDX, base, slo
                 f = 0.0
                 for j in range(npts):
                     f += fj[j]
+            if use_inv:
+                nco = 0
+                for j in range(npts):
+                    for a in range(4):
+                        if W[i, j, a] != 0.0:
+                            rows[nco] = IDX[i, j, a]
+                            coef[nco] = fj[j] * W[i, j, a]
+                            nco += 1
             for q in range(nf):
                 un = X[0, q]
-                for j in range(npts):
-                    un += fj[j] * X[1 + j, q]
+                if use_inv:
+                    for c in range(nco):
+                        un += coef[c] * Kinv[rows[c], q]
+                else:
+                    for j in range(npts):
+                        un += fj[j] * X[1 + j, q]
                 an = c0 * (un - u[q]) - c2 * ur[q] - ar[q]
                 ur[q] = ur[q] + 0.5 * h * (ar[q] + an)
                 u[q] = un
