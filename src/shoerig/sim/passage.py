@@ -43,6 +43,15 @@ converge with the time step.
 The cable stop is a penalty spring–dashpot (:func:`shoerig.shoegear.stop_penalty`)
 with the shoe's restitution.
 
+Issue #13: the time loop is compiled by Numba (:func:`_pass_kernel`, ~6× the
+Python stepper, which stays reachable as ``engine="python"`` and agrees to
+1e-6 N); the contact may be damped (a dashpot ``c = 2ζ sqrt(k_c m)`` of the
+plate-on-contact mode, acting only while the surfaces overlap, never pulling)
+and may have the paper's two points (§7, Fig. 24) at the ends of the sliding
+plate, each with half of ``k_c``; several points make each step's contact a
+small complementarity problem, still inside the one monotone scalar equation.
+The step follows the contact: at most 1/40 of the plate-on-contact period.
+
 Units: SI.
 """
 
