@@ -1,13 +1,21 @@
-"""Benchmark: Monte Carlo speed limit, scaling with workers, local processes against Dask (issue #6).
+"""Benchmark: the paper scenario's continuous limit, its distribution, Sobol indices and robust limit (issue #13).
 
-Identifies the example campaign at the repository root, then runs the same
-Monte Carlo (paper scenario, 8 draws + one-at-a-time runs, seed 0) on 1 and 2
-local processes and on a local Dask cluster with 1 and 2 workers, checking
-that every configuration gives the same result.
+Identifies the example campaign at the repository root, puts the identified
+shoe into the paper scenario, then
+
+1. the 7-speed grid sweep and its refinement (margin every 5 km/h, every
+   pass band's edges bisected to 1 km/h): the pass bands and the limit;
+2. the Monte Carlo over the preset's ``[uncertainty]`` ranges and the
+   identification's standard errors: Saltelli's design with N base samples
+   (``--base-samples``, default 16: N (G + 2) evaluations), each evaluation
+   the drawn scenario's lowest failing speed to 2 km/h; the limit's
+   distribution, SALib's first-order and total Sobol indices, the robust limit;
+3. with ``--executors``: the same small Monte Carlo (N = 2) on 1 and 2 local
+   processes and a 2-worker local Dask cluster, checking the results agree.
 
 Run by hand:
 
-    python benchmarks/bench_montecarlo.py [--draws 8]
+    python benchmarks/bench_montecarlo.py [--base-samples 16] [--workers 2] [--executors]
 """
 
 from __future__ import annotations
@@ -21,43 +29,66 @@ from shoerig.campaign import load_campaign
 from shoerig.pipeline import identify_campaign
 from shoerig.sim.montecarlo import monte_carlo, uncertain_parameters
 from shoerig.sim.scenario import load_scenario, shoegear_from_identification
+from shoerig.sim.sweep import refine_sweep, run_sweep
 
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--draws", type=int, default=8)
+    ap.add_argument("--base-samples", type=int, default=16)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--executors", action="store_true")
+    ap.add_argument("--skip-refine", action="store_true")
     a = ap.parse_args()
     root = Path(__file__).resolve().parents[1]
+    t0 = time.perf_counter()
     ident, _, _ = identify_campaign(load_campaign(root))
     scn = load_scenario("paper")
-    spec = shoegear_from_identification(ident, scn.shoe)
-    scn = scn.with_shoe(spec, "example campaign")
-    params = uncertain_parameters(ident, spec)
-    res, ref = {}, None
-    import distributed
+    shoe = shoegear_from_identification(ident, scn.shoe)
+    scn = scn.with_shoe(shoe, "example campaign (selected model)")
+    params = uncertain_parameters(ident, shoe)
+    out = {"identify_s": time.perf_counter() - t0, "shoe": shoe.to_dict()}
+    print(f"identified in {out['identify_s']:.1f} s: {shoe}", flush=True)
 
-    configs = [("local", 1), ("local", 2), ("dask", 1), ("dask", 2)]
-    for kind, w in configs:
+    if not a.skip_refine:
         t0 = time.perf_counter()
-        if kind == "local":
-            r = monte_carlo(scn, spec, params, n=a.draws, seed=0, workers=w)
-        else:
-            with distributed.LocalCluster(n_workers=w, threads_per_worker=1, processes=True,
-                                          dashboard_address=None) as cl:
-                t0 = time.perf_counter()  # cluster start-up excluded
-                r = monte_carlo(scn, spec, params, n=a.draws, seed=0, scheduler=cl.scheduler_address)
-        dt = time.perf_counter() - t0
-        same = ref is None or r == ref
-        ref = ref or r
-        res[f"{kind}_{w}"] = {"wall_s": dt, "same_as_first": same}
-        print(f"{kind:5s} {w} worker(s): {dt:6.1f} s, same result as the first: {same}", flush=True)
-    base = res["local_1"]["wall_s"]
-    for k, v in res.items():
-        v["speedup_vs_local_1"] = base / v["wall_s"]
-    res["runs"] = 1 + a.draws + 2 * len(params)
-    res["result"] = {k: ref[k] for k in ("recommended_speed_kmh", "interval_kmh", "limit_interval_kmh")}
-    Path(__file__).with_name("results_montecarlo.json").write_text(json.dumps(res, indent=1))
-    print(json.dumps(res, indent=1))
+        rows, _ = run_sweep(scn, workers=a.workers, keep_runs=False)
+        t_grid = time.perf_counter() - t0
+        ref = refine_sweep(scn, rows, workers=a.workers)
+        t_ref = time.perf_counter() - t0 - t_grid
+        out["refine"] = {"grid_s": t_grid, "refine_s": t_ref, "grid_passes": len(rows), **ref}
+        print(f"grid {t_grid:.1f} s, refinement {t_ref:.1f} s ({ref['evaluations']} passes): bands "
+              f"{ref['pass_bands_kmh']}, limit {ref['speed_limit_kmh']} km/h, lowest failing "
+              f"{ref['lowest_failing_speed_kmh']} km/h", flush=True)
+
+    t0 = time.perf_counter()
+    mc = monte_carlo(scn, shoe, params, base_samples=a.base_samples, seed=0, workers=a.workers, progress=True)
+    dt = time.perf_counter() - t0
+    out["montecarlo"] = {"wall_s": dt, "per_evaluation_s": dt / (mc["draws"] + 1),
+                         "per_pass_core_s": dt * a.workers / mc["passes"], **mc}
+    print(f"Monte Carlo: {mc['draws']} evaluations + nominal in {dt:.1f} s ({mc['passes']} passes, "
+          f"{mc['steps']} steps): limit median {mc['speed_limit_median_kmh']:.1f} km/h, 5-95 % "
+          f"{mc['speed_limit_interval_kmh']}, robust limit {mc['robust_limit_kmh']} km/h", flush=True)
+    for s in mc["sobol"]["indices"]:
+        print(f"  {s['input']:40s} S1 {s['S1']:+.3f} ± {s['S1_conf']:.3f}   ST {s['ST']:+.3f} ± {s['ST_conf']:.3f}")
+
+    if a.executors:
+        import distributed
+
+        res = {}
+        for kind, w in (("local", 1), ("local", 2), ("dask", 2)):
+            t0 = time.perf_counter()
+            if kind == "local":
+                r = monte_carlo(scn, shoe, params, base_samples=2, seed=0, workers=w)
+            else:
+                with distributed.LocalCluster(n_workers=w, threads_per_worker=1, processes=True,
+                                              dashboard_address=None) as cl:
+                    t0 = time.perf_counter()  # cluster start-up excluded
+                    r = monte_carlo(scn, shoe, params, base_samples=2, seed=0, scheduler=cl.scheduler_address)
+            res[f"{kind}_{w}"] = {"wall_s": time.perf_counter() - t0, "result": r}
+        ref = res["local_1"]["result"]
+        out["executors"] = {k: {"wall_s": v["wall_s"], "same_as_local_1": v["result"] == ref} for k, v in res.items()}
+        print(json.dumps(out["executors"], indent=1))
+    Path(__file__).with_name("results_montecarlo.json").write_text(json.dumps(out, indent=1, default=str))
 
 
 if __name__ == "__main__":

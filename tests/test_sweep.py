@@ -11,7 +11,8 @@ import pytest
 from shoerig.cli import main
 from shoerig.sim.modal import TABLE1, simulate_modal
 from shoerig.sim.scenario import ScenarioError, load_scenario, scenario_from_dict, shoegear_from_identification
-from shoerig.sim.sweep import SWEEP_COLUMNS, pass_statistics, recommend_speed, run_pass, run_sweep
+from shoerig.sim.sweep import (SWEEP_COLUMNS, first_failure, pass_bands, pass_statistics, recommend_speed,
+                               refine_limit, refine_sweep, run_pass, run_sweep)
 
 
 def small_scenario(**run):
@@ -23,7 +24,7 @@ def small_scenario(**run):
         "shoegear": {"equivalent_mass_kg": 1.47, "plate_stiffness_N_per_m": 260.6, "threshold_force_N": 120.0,
                      "viscous_damping_N_s_per_m": 2.73, "nominal_contact_force_N": 130.0},
         "run": {"speeds_kmh": [20, 60, 160], "output_points_m": [1.75, 4.5], "time_step_s": 2e-4,
-                "element_length_m": 0.25, **run},
+                "element_length_m": 0.25, "margin_step_kmh": 20.0, "refine_tolerance_kmh": 5.0, **run},
     }
     return d
 
@@ -113,14 +114,16 @@ def test_identified_shoe_replaces_the_scenarios_and_friction_changes_the_predict
                                                       "equivalent_mass_kg": 1.45}}}]}
     sel = shoegear_from_identification(ident, scn.shoe, "selected")
     base = shoegear_from_identification(ident, scn.shoe, "baseline")
-    assert (sel.plate_stiffness, sel.threshold_force, sel.equivalent_mass, sel.coulomb_friction) == (250.0, 119.0, 1.45, 3.0)
+    assert (sel.stiffness, sel.threshold_force, sel.equivalent_mass, sel.coulomb_friction) == (250.0, 119.0, 1.45, 3.0)
     assert (base.equivalent_mass, base.viscous_damping, base.coulomb_friction) == (1.5, 2.0, 0.0)
     ident["dynamic"][0]["selected"]["parameters"].update(stop_deflection_mm=-0.5, restitution=0.4,
                                                          cubic_stiffness_N_per_m3=1e4)
-    stop = shoegear_from_identification(ident, scn.shoe, "selected").shoegear()
+    stop = shoegear_from_identification(ident, scn.shoe, "selected")
     # everything identification.json can hold reaches the simulator's shoe
     assert (stop.stop_deflection, stop.restitution, stop.cubic_stiffness) == (-0.5e-3, 0.4, 1e4)
-    assert sel.nominal_contact_force == 130.0
+    assert scn.with_shoe(sel, "sel").nominal_contact_force == 130.0   # the installation's, not the shoe's
+    with pytest.raises(ScenarioError, match="not below the scenario's nominal contact force"):
+        scn.with_shoe(replace(sel, threshold_force=131.0), "too stiff")
     prof = scn.rail.profile_model()
     a = pass_statistics(run_pass(scn.with_shoe(sel, "sel"), 60), prof, 60)
     b = pass_statistics(run_pass(scn.with_shoe(replace(sel, coulomb_friction=0.0), "nofric"), 60), prof, 60)
@@ -147,6 +150,13 @@ def test_simulate_cli_writes_the_contract_outputs(tmp_path, capsys):
     assert list(sweep.speed_kmh) == [20, 60, 160]
     sim = json.loads((out / "simulation.json").read_text())
     assert sim["criterion"]["name"] == "flat_section_contact"
+    # the refinement: bands and margin curve agree with each other, and the alternation shows
+    # (20 km/h passes, 40 fails, 60 passes on this rail: two bands, not one limit)
+    curve = sim["margin_curve"]
+    assert [c["speed_kmh"] for c in curve] == sorted(c["speed_kmh"] for c in curve)
+    assert sim["pass_bands_kmh"] == pass_bands(curve)["pass_bands_kmh"] and len(sim["pass_bands_kmh"]) >= 2
+    assert sim["lowest_failing_speed_kmh"] - sim["speed_limit_kmh"] <= 5.0 + 1e-9  # [run] refine_tolerance_kmh
+    assert sim["speed_limit_kmh"] >= sim["recommended_speed_kmh"]  # the grid's verdict is a passing speed below it
     assert sim["scenario"]["rail"]["supports_m"] == [0.5, 3.0, 6.0, 8.5]
     # the verdict is the one the rows give
     ok = (sweep.loss_of_contact_count == 0) & (sweep.contact_force_mean_N - 3 * sweep.contact_force_std_N > 0)
@@ -165,3 +175,140 @@ def test_simulate_cli_writes_the_contract_outputs(tmp_path, capsys):
         # sweep.csv is computed from the same samples the run file holds (9 significant digits)
         assert run.contact_force_N[flat].mean() == pytest.approx(row.contact_force_mean_N, rel=1e-7)
         assert run.contact_force_N[flat].max() == pytest.approx(row.contact_force_max_N, rel=1e-7)
+
+
+def _synthetic(margin):
+    """evaluate(speeds) -> rows of a criterion given by a margin function [N] of speed [km/h]."""
+    calls = []
+
+    def evaluate(speeds):
+        calls.append(list(speeds))
+        return [{"speed_kmh": v, "contact_force_margin_N": margin(v), "loss_of_contact_count": 0,
+                 "passes_criterion": bool(margin(v) > 0)} for v in speeds]
+    return evaluate, calls
+
+
+def test_refinement_finds_every_band_edge_of_a_known_margin():
+    # passes below 47.3, between 93.6 and 108.2, and above 151.0 km/h; fails elsewhere
+    edges = (47.3, 93.6, 108.2, 151.0)
+    margin = lambda v: float(np.prod([v - e for e in edges]))  # noqa: E731 - sign changes at each edge
+    evaluate, calls = _synthetic(margin)
+    grid = evaluate([40, 60, 80, 100, 120, 140, 160])
+    r = refine_limit(evaluate, grid, tolerance_kmh=1.0, step_kmh=5.0)
+    bands = r["pass_bands_kmh"]
+    assert len(bands) == 3
+    # each band end is a passing speed within the 1 km/h tolerance of its true edge (and on its side)
+    assert bands[0][0] == 40 and bands[-1][1] == 160
+    for got, true in ((bands[0][1], 47.3), (bands[1][0], 93.6), (bands[1][1], 108.2), (bands[2][0], 151.0)):
+        assert abs(got - true) <= 1.0
+    assert 47.3 < r["lowest_failing_speed_kmh"] <= 47.3 + 1.0
+    assert r["speed_limit_kmh"] == bands[0][1]
+    # bisection: each edge bracket of 5 km/h halves three times (5 -> 0.625), the rounds run together
+    assert r["evaluations"] == len(calls[1]) + 3 * 4 and all(len(c) == 4 for c in calls[2:])
+
+
+def test_first_failure_walks_then_bisects_to_the_tolerance():
+    evaluate, calls = _synthetic(lambda v: 52.4 - v)
+    one = lambda v: evaluate([v])[0]  # noqa: E731
+    r = first_failure(one, [40, 60, 80], tolerance_kmh=2.0)
+    assert (r["recommended_speed_kmh"], r["first_failing_speed_kmh"]) == (40, 60)
+    assert r["speed_limit_kmh"] < 52.4 <= r["lowest_failing_speed_kmh"] <= r["speed_limit_kmh"] + 2.0
+    assert r["evaluations"] == 2 + 4            # 80 is never run; 20 -> 1.25 km/h in four halvings
+    assert first_failure(one, [60, 80])["speed_limit_kmh"] is None            # the lowest speed fails
+    assert first_failure(one, [20, 40])["lowest_failing_speed_kmh"] is None   # every speed passes
+
+
+def test_refinement_on_a_real_scenario_brackets_the_speed_where_it_turns():
+    # on this rail 20 km/h passes (margin +86 N) and 40 km/h fails (-8 N, no loss of contact)
+    scn = scenario_from_dict(small_scenario(speeds_kmh=[20, 40], time_step_s=4e-4, element_length_m=0.3,
+                                            margin_step_kmh=10.0, refine_tolerance_kmh=2.5))
+    rows, _ = run_sweep(scn, workers=2, keep_runs=False)
+    r = refine_sweep(scn, rows, workers=2)
+    lim, fail = r["speed_limit_kmh"], r["lowest_failing_speed_kmh"]
+    assert 20 <= lim < fail <= 40 and fail - lim <= 2.5   # [run] refine_tolerance_kmh
+    # the walk-and-bisect of one Monte Carlo draw finds the same edge, from its own evaluations
+    prof = scn.rail.profile_model()
+    ff = first_failure(lambda v: pass_statistics(run_pass(scn, v), prof, v), [20, 40], tolerance_kmh=2.5)
+    assert abs(ff["lowest_failing_speed_kmh"] - fail) <= 2.5   # both brackets are 2.5 km/h wide
+
+
+UNCERTAIN = """
+[rail]
+length_m = 9.0
+mass_per_length_kg_per_m = 14.5
+bending_stiffness_N_m2 = 7.67e5
+supports_m = [0.5, 3.0, 6.0, 8.5]
+support_stiffness_N_per_m = 1.0e6
+profile = [[0.0, 60.0], [3.0, 0.0], [6.0, 0.0], [9.0, 60.0]]
+[shoegear]
+nominal_contact_force_N = 130.0
+[run]
+speeds_kmh = [20, 40]
+[uncertainty]
+limit_tolerance_kmh = 2.0
+[uncertainty.rail]
+ramp_gradient = { uniform = [0.015, 0.03], reason = "unknown" }
+transition_length_m = { uniform = [0.0, 1.0] }
+damping_ratio = { uniform = [0.0, 0.03] }
+[uncertainty.shoegear]
+working_height_offset_mm = { uniform = [-3.0, 3.0] }
+viscous_damping_N_s_per_m = { uniform = [0.5, 2.0], relative = true }
+[uncertainty.contact]
+stiffness_N_per_m = { loguniform = [2.5e4, 5.0e5] }
+"""
+
+
+def test_uncertainty_table_is_read_and_its_draws_change_the_scenario(tmp_path):
+    from shoerig.sim.scenario import apply_inputs
+
+    p = tmp_path / "u.toml"
+    p.write_text(UNCERTAIN)
+    scn = load_scenario(p)
+    by = {i.name: i for i in scn.uncertainty.inputs}
+    assert set(by) == {"rail.ramp_gradient", "rail.transition_length_m", "rail.damping_ratio",
+                       "shoegear.working_height_offset_mm", "shoegear.viscous_damping_N_s_per_m",
+                       "contact.stiffness_N_per_m"}
+    s = apply_inputs(scn, {by["rail.ramp_gradient"]: 0.03, by["shoegear.working_height_offset_mm"]: 2.0,
+                           by["contact.stiffness_N_per_m"]: 1e5, by["rail.damping_ratio"]: 0.01,
+                           by["rail.transition_length_m"]: 0.5})
+    assert s.rail.profile[0][1] == pytest.approx(0.090) and s.rail.profile[1] == (3.0, 0.0)  # 1:50 -> 1:33.3
+    assert s.run.contact_stiffness == 1e5
+    # 2 mm lower base: 2 mm more spring deflection, k = 260.6 N/m -> +0.521 N
+    assert s.nominal_contact_force == pytest.approx(130.0 + 260.6 * 2e-3, rel=1e-12)
+    alpha, beta = s.rail.rayleigh_damping
+    w = 2 * np.pi * np.array([2.0, 100.0])
+    assert np.allclose(alpha / (2 * w) + beta * w / 2, 0.01, rtol=1e-12)  # the ratio at both band ends
+    prof = s.rail.profile_model()
+    assert prof.flat_section() == pytest.approx((3.25, 5.75))   # judged from where the 0.5 m curves end
+    assert np.all(np.abs(np.diff(np.diff(prof.rise) / np.diff(prof.x))) <= 0.03 / 32 + 1e-12)  # no kink left
+    rel = apply_inputs(scn.with_shoe(replace(scn.shoe, viscous_damping=2.0), "x"),
+                       {by["shoegear.viscous_damping_N_s_per_m"]: 1.5})
+    assert rel.shoe.viscous_damping == pytest.approx(3.0)          # relative: 1.5 x the shoe's 2.0 N s/m
+    assert scenario_from_dict(small_scenario()).uncertainty is None  # the table is optional
+
+
+@pytest.mark.parametrize("table, message", [
+    ("[uncertainty.rail]\nramp_gradient = { triangular = [0.01, 0.02] }",
+     "[uncertainty.rail].ramp_gradient.triangular: unknown key"),
+    ("[uncertainty.rail]\nsupport_stiffness_N_per_m = { loguniform = [-1.0, 1e7] }",
+     "[uncertainty.rail].support_stiffness_N_per_m.loguniform: a log-uniform range must be positive"),
+    ("[uncertainty.rail]\nramp_gradient = { uniform = [0.03, 0.01] }", "[uncertainty.rail].ramp_gradient.uniform: expected low < high"),
+    ("[uncertainty.rail]\ncolour = { uniform = [0, 1] }", "[uncertainty.rail].colour: not a number of [rail]"),
+    ("[uncertainty.contact]\nwetness = { uniform = [0, 1] }", "[uncertainty.contact].wetness: at 0: [contact].wetness: unknown key"),
+    ("[uncertainty.shoegear]\nthreshold_force_N = { uniform = [110.0, 135.0] }",
+     "[uncertainty.shoegear].threshold_force_N: at 135: "),
+    ("[uncertainty.rail]\ntransition_length_m = { uniform = [0.0, 4.0] }",
+     "[uncertainty.rail].transition_length_m: at 4: [rail].transition_length_m: transition length 4.0 m exceeds"),
+    ("[uncertainty]\nbase_samples = 12", "[uncertainty].base_samples: expected a power of 2"),
+    ("[uncertainty.run]\ntime_step_s = { uniform = [1e-4, 2e-4] }", "[uncertainty].run: unknown key"),
+])
+def test_bad_uncertainty_is_refused_naming_the_key(table, message, tmp_path, capsys):
+    base = UNCERTAIN[:UNCERTAIN.index("[uncertainty]")]
+    p = tmp_path / "u.toml"
+    p.write_text(base + table + "\n")
+    with pytest.raises(ScenarioError) as e:
+        load_scenario(p)
+    assert message in str(e.value) and str(e.value).startswith("u.toml: ")
+    assert main(["simulate", str(p), "--out", str(tmp_path / "out"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err

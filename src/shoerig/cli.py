@@ -170,6 +170,10 @@ def cmd_simulate(args) -> int:
         tail = (f"; at {res['first_failing_speed_kmh']:g} km/h {res['failure']}" if res["first_failing_speed_kmh"]
                 else " (every speed passes)")
         print(f"  recommended speed: {rec:g} km/h{tail}")
+    if "pass_bands_kmh" in res:
+        bands = ", ".join(f"{a:g}-{b:g}" for a, b in res["pass_bands_kmh"]) or "none"
+        print(f"  refined to {res['refine_tolerance_kmh']:g} km/h: limit {res['speed_limit_kmh']} km/h, lowest failing "
+              f"speed {res['lowest_failing_speed_kmh']} km/h; pass bands [km/h]: {bands}")
     return 0
 
 

@@ -269,8 +269,15 @@ def identify_campaign(camp: Campaign, *, progress: bool = False):
     return ident, tracks, cal
 
 
-def simulate_scenario(scn, out, *, workers=None, progress: bool = False) -> dict:
+def simulate_scenario(scn, out, *, workers=None, progress: bool = False, refine: bool | None = None) -> dict:
     """Run a scenario's speed sweep and write CONTRACT §3's outputs into ``out``.
+
+    With ``refine`` (default: the scenario's ``[run] refine``) the sweep is
+    followed by :func:`~shoerig.sim.sweep.refine_sweep`: the margin on a
+    fine grid and every pass band's edges bisected to
+    ``[run] refine_tolerance_kmh``; ``simulation.json`` then also holds
+    ``speed_limit_kmh``, ``lowest_failing_speed_kmh``, ``pass_bands_kmh``
+    and ``margin_curve``.
 
     ``runs/<speed>.csv`` and ``sweep.csv`` are written first, each atomically,
     ``simulation.json`` (which names the verdict) last: a folder with a
@@ -283,12 +290,18 @@ def simulate_scenario(scn, out, *, workers=None, progress: bool = False) -> dict
     import pandas as pd
 
     from .io import atomic_dir, atomic_path, write_json
-    from .sim.sweep import CRITERION, PAPER_SWEEP, SWEEP_COLUMNS, recommend_speed, run_sweep, run_table
+    from .sim.sweep import (CRITERION, PAPER_SWEEP, SWEEP_COLUMNS, recommend_speed, refine_sweep, run_sweep,
+                            run_table)
 
     out = Path(out)
     t0 = time.perf_counter()
     rows, runs = run_sweep(scn, workers=workers, progress=progress)
     wall = time.perf_counter() - t0
+    refined = None
+    if scn.run.refine if refine is None else refine:
+        t1 = time.perf_counter()
+        refined = refine_sweep(scn, rows, workers=workers, progress=progress)
+        refined["refine_wall_time_s"] = time.perf_counter() - t1
     out.mkdir(parents=True, exist_ok=True)
     stale = out / "simulation.json"
     if stale.exists():
@@ -313,13 +326,16 @@ def simulate_scenario(scn, out, *, workers=None, progress: bool = False) -> dict
         "simulated_time_s": sim_time,
         "paper": PAPER_SWEEP,
     }
+    if refined is not None:
+        refined["refine_evaluations"] = refined.pop("evaluations")
+        result.update(refined)
     if scn.run.method == "modal":
         peak = max(r["rail_displacement_max_mm"] for r in rows)
-        static = scn.shoe.nominal_contact_force * scn.rail.length**3 / (48 * scn.rail.bending_stiffness) * 1e3
+        static = scn.nominal_contact_force * scn.rail.length**3 / (48 * scn.rail.bending_stiffness) * 1e3
         result["paper_section4"] = (
             f"The paper reports a midspan displacement of up to 5.6 mm at 48 m/s for Table 1; this sweep's "
             f"largest rail displacement at the output points is {peak:.3f} mm, and the static midspan deflection "
-            f"under {scn.shoe.nominal_contact_force:g} N is P L^3 / 48 EI = {static:.3f} mm. Table 1 as printed "
+            f"under {scn.nominal_contact_force:g} N is P L^3 / 48 EI = {static:.3f} mm. Table 1 as printed "
             f"cannot give 5.6 mm; an axis in units of 1e-4 m (5.75e-4 m at 48 m/s) read as mm is the likeliest slip.")
     write_json(out / "simulation.json", result)
     return result

@@ -134,7 +134,7 @@ def _simulate_step(run: Runner, scn, sub: str, label: str, workers, progress):
         return read_json(folder / "simulation.json")
     run.forget(step)
     run.log(f"simulate ({label}): {len(scn.run.speeds_kmh)} speeds, {scn.run.method}, shoe from {scn.shoe_source}")
-    res = simulate_scenario(scn, folder, workers=workers, progress=progress)
+    res = simulate_scenario(scn, folder, workers=workers, progress=progress, refine=None if not sub else False)
     run.log(f"simulate ({label}): done in {res['wall_time_s']:.1f} s; recommended "
             f"{res['recommended_speed_kmh']} km/h" + (f", first failure {res['first_failing_speed_kmh']} km/h: "
                                                       f"{res['failure']}" if res["first_failing_speed_kmh"] else ""))
@@ -146,7 +146,7 @@ def _montecarlo_step(run: Runner, scn, ident, draws, seed, workers, scheduler, p
     from .sim.montecarlo import monte_carlo, uncertain_parameters
 
     params = uncertain_parameters(ident, scn.shoe)
-    if not params or draws <= 0:
+    if (not params and scn.uncertainty is None) or draws <= 0:
         run.log("monte carlo: skipped (no standard errors, or --mc 0)")
         return None
     fp = _hash({"scenario": scn.to_dict(), "shoe": asdict(scn.shoe), "params": params, "draws": draws,
@@ -157,8 +157,9 @@ def _montecarlo_step(run: Runner, scn, ident, draws, seed, workers, scheduler, p
         return read_json(run.out / "montecarlo.json")
     run.forget("montecarlo")
     where = f"Dask cluster {scheduler}" if scheduler else "local processes"
-    run.log(f"monte carlo: {draws} draws + {2 * len(params)} one-at-a-time runs of "
-            f"{', '.join(p['name'] for p in params)} on {where}")
+    run.log(f"monte carlo: about {draws} draws (Saltelli design) of "
+            f"{', '.join([i.name for i in (scn.uncertainty.inputs if scn.uncertainty else ())] + [p['name'] for p in params])}"
+            f" on {where}")
     t0 = time.perf_counter()
     mc = monte_carlo(scn, scn.shoe, params, n=draws, seed=seed, workers=workers, scheduler=scheduler,
                      progress=progress)

@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 import os
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import replace
 
 import numpy as np
 
@@ -26,7 +27,12 @@ from .passage import PassResult, Profile, simulate_pass, working_deflection
 from .scenario import Scenario, ScenarioError
 
 __all__ = ["run_pass", "pass_statistics", "recommend_speed", "run_sweep", "CRITERION", "SWEEP_COLUMNS",
-           "run_table", "contact_region", "PAPER_SWEEP"]
+           "run_table", "contact_region", "PAPER_SWEEP", "refine_limit", "pass_bands", "first_failure",
+           "refine_sweep", "MARGIN_COLUMNS"]
+
+#: What ``simulation.json``'s ``margin_curve`` keeps of each evaluated speed.
+MARGIN_COLUMNS = ["speed_kmh", "contact_force_margin_N", "contact_force_mean_N", "contact_force_std_N",
+                  "loss_of_contact_count", "passes_criterion"]
 
 #: The columns of ``sweep.csv`` fixed by CONTRACT §3 (more follow them).
 SWEEP_COLUMNS = ["speed_kmh", "contact_force_mean_N", "contact_force_std_N", "contact_force_max_N",
@@ -63,24 +69,33 @@ def _mesh(scn: Scenario):
                       element_length=scn.run.element_length)
 
 
-def run_pass(scn: Scenario, speed_kmh: float, *, solver: str = "sparse", shoe: Shoegear | None = None) -> PassResult:
-    """One pass at a speed [km/h]: FEM with penalty contact, or the modal model (``[run] method``)."""
+def run_pass(scn: Scenario, speed_kmh: float, *, solver: str = "sparse", shoe: Shoegear | None = None,
+             judged_only: bool = False) -> PassResult:
+    """One pass at a speed [km/h]: FEM with penalty contact, or the modal model (``[run] method``).
+
+    ``judged_only`` stops the pass at the end of the flat section: the exit
+    ramp cannot change what happened before it (the criterion's statistics
+    are the same to the resampling of the steps), and it is 13 % of the
+    paper rail. The Monte Carlo uses it; ``sweep.csv`` keeps whole passes.
+    """
     v = float(speed_kmh) / 3.6
-    s = scn.shoe
-    shoe = shoe or (s.shoegear() if s.model == "lever" else None)
+    shoe = shoe or scn.shoegear()
     prof = scn.rail.profile_model()
     if scn.run.method == "modal":
         return _modal_pass(scn, v, shoe)
-    return simulate_pass(_mesh(scn), v, shoe=shoe, nominal_force=s.nominal_contact_force,
-                         constant_force=(s.model == "constant_force"), profile=prof,
+    x_end = None
+    if judged_only:
+        xb = prof.flat_section()[1]
+        x_end = xb if xb < scn.rail.length else None
+    return simulate_pass(_mesh(scn), v, shoe=shoe, nominal_force=scn.nominal_contact_force,
+                         constant_force=(scn.shoe_model == "constant_force"), profile=prof,
                          contact_stiffness=scn.run.contact_stiffness, time_step=scn.run.time_step,
                          output_points=scn.run.output_points, rail_damping=scn.rail.rayleigh_damping,
-                         solver=solver)
+                         solver=solver, x_end=x_end)
 
 
 def _modal_pass(scn: Scenario, v: float, shoe: Shoegear | None) -> PassResult:
-    s = scn.shoe
-    if s.model == "constant_force":
+    if scn.shoe_model == "constant_force":
         mass, ks, c = 1e-9, 0.0, 0.0
         dw = float("nan")
     else:
@@ -92,9 +107,9 @@ def _modal_pass(scn: Scenario, v: float, shoe: Shoegear | None) -> PassResult:
             raise ScenarioError(f"{scn.source}: [run].method = 'modal' has no profile or irregularity: "
                                 "use method = 'fem'")
         mass, ks, c = shoe.equivalent_mass, shoe.stiffness, shoe.viscous_damping
-        dw = working_deflection(shoe, s.nominal_contact_force)
+        dw = working_deflection(shoe, scn.nominal_contact_force)
     L = scn.rail.length
-    sysm = ModalSystem(scn.rail.mass_per_length, scn.rail.bending_stiffness, L, mass, ks, c, s.nominal_contact_force)
+    sysm = ModalSystem(scn.rail.mass_per_length, scn.rail.bending_stiffness, L, mass, ks, c, scn.nominal_contact_force)
     steps = max(10, int(math.ceil(L / v / scn.run.time_step)))
     r = simulate_modal(sysm, v, modes=scn.run.modes, steps=steps)
     pts = np.asarray(scn.run.output_points, float)
@@ -209,6 +224,183 @@ def recommend_speed(rows) -> dict:
             "failure": reason,
             "limit_interpolated_kmh": interp,
             "all_pass": fail is None}
+
+
+def _key(v) -> float:
+    """Speeds as dictionary keys: bisection midpoints rounded to 1e-6 km/h."""
+    return round(float(v), 6)
+
+
+def pass_bands(rows, *, tolerance_kmh: float | None = None) -> dict:
+    """Pass bands, the lowest failing speed and the margin curve of evaluated speeds.
+
+    Parameters
+    ----------
+    rows : iterable of dict
+        Rows with ``speed_kmh`` [km/h], ``passes_criterion`` and the margin
+        columns (:data:`MARGIN_COLUMNS`), any order.
+    tolerance_kmh : float
+        The refinement's tolerance, recorded with the result [km/h].
+
+    Returns
+    -------
+    dict
+        ``pass_bands_kmh``: ``[[first, last], ...]``, each a run of passing
+        evaluated speeds with no failing one between [km/h];
+        ``lowest_failing_speed_kmh`` (None: every speed passes);
+        ``speed_limit_kmh``: the highest evaluated speed below the lowest
+        failing one (None: the lowest speed fails); ``margin_curve``: one
+        dict per evaluated speed (:data:`MARGIN_COLUMNS`), by speed.
+    """
+    pts = sorted(rows, key=lambda r: r["speed_kmh"])
+    bands, cur = [], None
+    for r in pts:
+        if r["passes_criterion"]:
+            cur = [r["speed_kmh"], r["speed_kmh"]] if cur is None else [cur[0], r["speed_kmh"]]
+        elif cur is not None:
+            bands.append(cur)
+            cur = None
+    if cur is not None:
+        bands.append(cur)
+    fail = next((r["speed_kmh"] for r in pts if not r["passes_criterion"]), None)
+    below = [r["speed_kmh"] for r in pts if fail is None or r["speed_kmh"] < fail]
+    return {"speed_limit_kmh": below[-1] if below else None,
+            "lowest_failing_speed_kmh": fail,
+            "pass_bands_kmh": bands,
+            "refine_tolerance_kmh": tolerance_kmh,
+            "margin_curve": [{k: r.get(k) for k in MARGIN_COLUMNS} for r in pts]}
+
+
+def refine_limit(evaluate, rows, *, tolerance_kmh: float = 1.0, step_kmh: float = 5.0,
+                 speed_range_kmh=None) -> dict:
+    """Every pass band's edges to ``tolerance_kmh``: a margin grid, then bisection of each edge.
+
+    Parameters
+    ----------
+    evaluate : callable
+        ``evaluate(speeds) -> rows``: the criterion's rows (``speed_kmh``
+        [km/h], ``passes_criterion``, margins) at a list of speeds [km/h];
+        called with every new speed of one round at once (they may run in
+        parallel).
+    rows : list of dict
+        Speeds already evaluated (the grid sweep).
+    tolerance_kmh : float
+        Each edge is bracketed by a passing and a failing speed at most this
+        far apart [km/h].
+    step_kmh : float
+        Spacing of the margin grid [km/h]; a band narrower than it can be
+        missed (the grid is what finds bands, the bisection only sharpens them).
+    speed_range_kmh : (float, float)
+        Lowest and highest speed [km/h]; default the rows' range.
+
+    Returns
+    -------
+    dict
+        :func:`pass_bands` of every evaluated speed, plus ``margin_step_kmh``,
+        ``speed_range_kmh`` and ``evaluations`` (speeds added here).
+
+    Notes
+    -----
+    An edge between a passing speed ``a`` and a failing ``b`` is halved
+    ``ceil(log2((b - a) / tolerance))`` times; all edges of one round are
+    evaluated together. The criterion is not monotone in speed (the entry
+    ringing cancels at some speeds), so every edge is refined, not only the
+    first.
+    """
+    if not tolerance_kmh > 0 or not step_kmh > 0:
+        raise ParameterError("refine_limit: tolerance and step must be positive [km/h]")
+    known = {_key(r["speed_kmh"]): r for r in rows}
+    if not known and speed_range_kmh is None:
+        raise ParameterError("refine_limit: no rows and no speed range")
+    lo, hi = speed_range_kmh or (min(known), max(known))
+    n = int(math.floor((hi - lo) / step_kmh + 1e-9))
+    grid = [_key(lo + i * step_kmh) for i in range(n + 1)] + [_key(hi)]
+    added = 0
+
+    def take(speeds):
+        nonlocal added
+        new = sorted({_key(v) for v in speeds} - set(known))
+        if new:
+            for r in evaluate(new):
+                known[_key(r["speed_kmh"])] = r
+            added += len(new)
+
+    take(grid)
+    while True:
+        pts = sorted(v for v in known if lo - 1e-9 <= v <= hi + 1e-9)
+        mids = [0.5 * (a + b) for a, b in zip(pts, pts[1:])
+                if known[a]["passes_criterion"] != known[b]["passes_criterion"] and b - a > tolerance_kmh + 1e-9]
+        if not mids:
+            break
+        take(mids)
+    inside = [r for v, r in known.items() if lo - 1e-9 <= v <= hi + 1e-9]
+    return {**pass_bands(inside, tolerance_kmh=tolerance_kmh), "margin_step_kmh": step_kmh,
+            "speed_range_kmh": [lo, hi], "evaluations": added}
+
+
+def first_failure(evaluate, speeds, *, tolerance_kmh: float = 2.0) -> dict:
+    """The lowest failing speed: walk the speeds upward to the first failure, then bisect.
+
+    Parameters
+    ----------
+    evaluate : callable
+        ``evaluate(speed) -> row`` at one speed [km/h].
+    speeds : sequence of float
+        The coarse grid [km/h], walked from the lowest.
+    tolerance_kmh : float
+        Final bracket width [km/h].
+
+    Returns
+    -------
+    dict
+        ``recommended_speed_kmh`` / ``first_failing_speed_kmh``: the grid's
+        verdict (as :func:`recommend_speed`); ``speed_limit_kmh`` /
+        ``lowest_failing_speed_kmh``: the bracket after bisection (the
+        passing and the failing end); ``rows`` (every evaluated speed, by
+        speed) and ``evaluations``.
+
+    Notes
+    -----
+    Cost: the grid speeds up to the first failure, then
+    ``ceil(log2(spacing / tolerance))`` passes. Only the first edge is
+    refined: the draw's limit is the lowest failure, and speeds above it do
+    not change it.
+    """
+    rows = []
+    a = b = None
+    for v in sorted(speeds):
+        rows.append(evaluate(v))
+        if not rows[-1]["passes_criterion"]:
+            b = v
+            break
+        a = v
+    grid_a, grid_b = a, b
+    if a is not None and b is not None:
+        while b - a > tolerance_kmh + 1e-9:
+            m = _key(0.5 * (a + b))
+            rows.append(evaluate(m))
+            if rows[-1]["passes_criterion"]:
+                a = m
+            else:
+                b = m
+    return {"recommended_speed_kmh": grid_a, "first_failing_speed_kmh": grid_b,
+            "speed_limit_kmh": a, "lowest_failing_speed_kmh": b,
+            "rows": sorted(rows, key=lambda r: r["speed_kmh"]), "evaluations": len(rows)}
+
+
+def refine_sweep(scn: Scenario, rows, *, workers: int | None = None, progress: bool = False,
+                 shoe: Shoegear | None = None) -> dict:
+    """:func:`refine_limit` of a scenario's sweep with its ``[run]`` settings (passes in parallel)."""
+    u = scn.run
+
+    def evaluate(speeds):
+        sub = replace(scn, run=replace(u, speeds_kmh=tuple(speeds)))
+        out, _ = run_sweep(sub, workers=workers, progress=progress, shoe=shoe, keep_runs=False)
+        return out
+
+    lo, hi = min(u.speeds_kmh), max(u.speeds_kmh)
+    return refine_limit(evaluate, rows, tolerance_kmh=u.refine_tolerance_kmh, step_kmh=u.margin_step_kmh,
+                        speed_range_kmh=(lo, hi))
 
 
 def _job(args):
