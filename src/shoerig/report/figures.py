@@ -179,3 +179,96 @@ def monte_carlo_histogram(values, speeds, nominal, interval):
     ax.legend(fontsize=8)
     ax.set_title("Monte Carlo over the identification's uncertainty", fontsize=10)
     return _png(fig)
+
+
+# --- issue 13: the continuous limit and its uncertainty -------------------------------------------
+
+def margin_against_speed(curve, bands, limit=None, lowest_failing=None, title="criterion margin against speed"):
+    """The criterion's margin ``F_mean - 3σ`` [N] against speed [km/h], pass bands shaded.
+
+    ``curve``: ``simulation.json``'s ``margin_curve`` (dicts with ``speed_kmh``,
+    ``contact_force_margin_N``, ``loss_of_contact_count``, ``passes_criterion``);
+    ``bands``: its ``pass_bands_kmh`` (``[[first, last], ...]``); ``limit`` and
+    ``lowest_failing`` [km/h] are marked when given.
+    """
+    pts = sorted(curve, key=lambda c: c["speed_kmh"])
+    v = np.array([c["speed_kmh"] for c in pts], float)
+    m = np.array([c["contact_force_margin_N"] for c in pts], float)
+    ok = np.array([bool(c["passes_criterion"]) for c in pts])
+    loss = np.array([(c.get("loss_of_contact_count") or 0) > 0 for c in pts])
+    fig, ax = plt.subplots(figsize=(9, 3.8))
+    for i, (a, b) in enumerate(bands):
+        ax.axvspan(a, b if b > a else a + 0.5, color=GREEN, alpha=0.15, lw=0,
+                   label="pass band" if i == 0 else None)
+    ax.plot(v, m, color=GREY, lw=0.8, zorder=1)
+    ax.scatter(v[ok], m[ok], s=14, color=GREEN, zorder=2, label="passes")
+    ax.scatter(v[~ok & ~loss], m[~ok & ~loss], s=14, color=ORANGE, zorder=2, label="fails: mean − 3σ ≤ 0")
+    ax.scatter(v[loss], m[loss], s=18, marker="x", color=RED, zorder=2, label="fails: loss of contact")
+    ax.axhline(0.0, color="k", lw=0.8)
+    if limit is not None:
+        ax.axvline(limit, color=BLUE, lw=1.2, ls="--", label=f"limit {limit:.0f} km/h")
+    if lowest_failing is not None:
+        ax.axvline(lowest_failing, color=RED, lw=0.8, ls=":", label=f"lowest failing {lowest_failing:.0f} km/h")
+    ax.set_xlabel("speed [km/h]")
+    ax.set_ylabel("mean − 3σ of contact force [N]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, ncol=3)
+    ax.set_title(title, fontsize=10)
+    return _png(fig)
+
+
+def limit_distribution(limits, median, interval, robust=None, nominal=None, tolerance=None):
+    """Histogram of the Monte Carlo draws' speed limits [km/h].
+
+    ``limits``: each draw's ``speed_limit_kmh`` (``montecarlo.json`` ``samples``;
+    None counted at the lowest searched speed by the caller); ``median`` and
+    ``interval`` (``[5 %, 95 %]``) [km/h]; ``robust``: the robust limit (lowest
+    failing speed anywhere) [km/h]; ``nominal``: the nominal scenario's limit;
+    ``tolerance``: each draw's bisection tolerance [km/h] (bin width).
+    """
+    x = np.asarray([np.nan if v is None else v for v in limits], float)
+    x = x[np.isfinite(x)]
+    fig, ax = plt.subplots(figsize=(7, 3.4))
+    if x.size:
+        w = tolerance or max(1.0, (x.max() - x.min()) / 20 or 1.0)
+        bins = np.arange(x.min() - w / 2, x.max() + w, w)
+        ax.hist(x, bins=bins, color=BLUE, alpha=0.7, rwidth=0.85)
+    ax.axvline(median, color="k", lw=1.5, label=f"median {median:.0f} km/h")
+    ax.axvspan(interval[0], interval[1], color=ORANGE, alpha=0.15,
+               label=f"5–95 %: {interval[0]:.0f}–{interval[1]:.0f} km/h")
+    if nominal is not None:
+        ax.axvline(nominal, color=GREEN, lw=1.2, ls="--", label=f"nominal {nominal:.0f} km/h")
+    if robust is not None:
+        ax.axvline(robust, color=RED, lw=1.5, ls=":", label=f"robust: fails at {robust:.0f} km/h somewhere")
+    ax.set_xlabel("speed limit of the draw [km/h]")
+    ax.set_ylabel("draws")
+    ax.legend(fontsize=7)
+    ax.set_title("speed limit over the stated ranges and the identification's errors", fontsize=10)
+    return _png(fig)
+
+
+def sobol_bars(indices):
+    """First-order and total Sobol indices per input, with their 95 % bootstrap half-widths.
+
+    ``indices``: ``montecarlo.json``'s ``sobol.indices`` (dicts with ``input``,
+    ``S1``, ``S1_conf``, ``ST``, ``ST_conf``) [-].
+    """
+    names = [s["input"] for s in indices]
+    y = np.arange(len(names))
+    fig, ax = plt.subplots(figsize=(7, 0.45 * len(names) + 1.2))
+    h = 0.38
+    ax.barh(y - h / 2, [s["S1"] for s in indices], h, xerr=[s["S1_conf"] for s in indices], color=BLUE,
+            alpha=0.8, label="first order S1", error_kw={"lw": 0.8})
+    ax.barh(y + h / 2, [s["ST"] for s in indices], h, xerr=[s["ST_conf"] for s in indices], color=ORANGE,
+            alpha=0.8, label="total ST", error_kw={"lw": 0.8})
+    ax.set_yticks(y, names, fontsize=8)
+    ax.invert_yaxis()
+    ax.axvline(0.0, color="k", lw=0.6)
+    ax.set_xlabel("share of the limit's variance [-]")
+    ax.grid(alpha=0.3, axis="x")
+    ax.legend(fontsize=7)
+    ax.set_title("which assumption decides the limit (Sobol indices)", fontsize=10)
+    return _png(fig)
+
+
+__all__ += ["margin_against_speed", "limit_distribution", "sobol_bars"]
