@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import resource
 import time
 from pathlib import Path
 
@@ -29,7 +30,20 @@ from shoerig.campaign import load_campaign
 from shoerig.pipeline import identify_campaign
 from shoerig.sim.montecarlo import monte_carlo, uncertain_parameters
 from shoerig.sim.scenario import load_scenario, shoegear_from_identification
-from shoerig.sim.sweep import refine_sweep, run_sweep
+from shoerig.sim.sweep import pass_statistics, refine_sweep, run_pass, run_sweep
+
+
+def _cpu():
+    """CPU seconds used so far by this process and its finished children (the process pools' workers)."""
+    s, c = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return s.ru_utime + s.ru_stime + c.ru_utime + c.ru_stime
+
+
+def _reference_pass(scn):
+    """CPU seconds of one reference pass (paper rail, 100 km/h, 1e-4 s, whole pass), measured here."""
+    t0 = time.process_time()
+    run_pass(scn, 100.0)
+    return time.process_time() - t0
 
 
 def main():
@@ -49,25 +63,29 @@ def main():
     out = {"identify_s": time.perf_counter() - t0, "shoe": shoe.to_dict()}
     print(f"identified in {out['identify_s']:.1f} s: {shoe}", flush=True)
 
+    ref_cpu = _reference_pass(scn)
+    out["reference_pass_cpu_s"] = ref_cpu
+    print(f"reference pass (100 km/h, 1e-4 s): {ref_cpu:.2f} CPU s", flush=True)
     if not a.skip_refine:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), _cpu()
         rows, _ = run_sweep(scn, workers=a.workers, keep_runs=False)
-        t_grid = time.perf_counter() - t0
+        t_grid, c_grid = time.perf_counter() - t0, _cpu() - c0
         ref = refine_sweep(scn, rows, workers=a.workers)
-        t_ref = time.perf_counter() - t0 - t_grid
-        out["refine"] = {"grid_s": t_grid, "refine_s": t_ref, "grid_passes": len(rows), **ref}
-        print(f"grid {t_grid:.1f} s, refinement {t_ref:.1f} s ({ref['evaluations']} passes): bands "
-              f"{ref['pass_bands_kmh']}, limit {ref['speed_limit_kmh']} km/h, lowest failing "
-              f"{ref['lowest_failing_speed_kmh']} km/h", flush=True)
+        t_ref, c_ref = time.perf_counter() - t0 - t_grid, _cpu() - c0 - c_grid
+        out["refine"] = {"grid_s": t_grid, "grid_cpu_s": c_grid, "refine_s": t_ref, "refine_cpu_s": c_ref,
+                         "grid_passes": len(rows), **ref}
+        print(f"grid {t_grid:.1f} s ({c_grid:.1f} CPU s), refinement {t_ref:.1f} s ({c_ref:.1f} CPU s, "
+              f"{ref['evaluations']} passes): bands {ref['pass_bands_kmh']}, limit {ref['speed_limit_kmh']} km/h, "
+              f"lowest failing {ref['lowest_failing_speed_kmh']} km/h", flush=True)
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), _cpu()
     mc = monte_carlo(scn, shoe, params, base_samples=a.base_samples, seed=0, workers=a.workers, progress=True)
-    dt = time.perf_counter() - t0
-    out["montecarlo"] = {"wall_s": dt, "per_evaluation_s": dt / (mc["draws"] + 1),
-                         "per_pass_core_s": dt * a.workers / mc["passes"], **mc}
-    print(f"Monte Carlo: {mc['draws']} evaluations + nominal in {dt:.1f} s ({mc['passes']} passes, "
-          f"{mc['steps']} steps): limit median {mc['speed_limit_median_kmh']:.1f} km/h, 5-95 % "
-          f"{mc['speed_limit_interval_kmh']}, robust limit {mc['robust_limit_kmh']} km/h", flush=True)
+    dt, cpu = time.perf_counter() - t0, _cpu() - c0
+    out["montecarlo"] = {"wall_s": dt, "cpu_s": cpu, "cpu_per_evaluation_s": cpu / (mc["draws"] + 1),
+                         "cpu_per_evaluation_in_reference_passes": cpu / (mc["draws"] + 1) / ref_cpu, **mc}
+    print(f"Monte Carlo: {mc['draws']} evaluations + nominal in {dt:.1f} s wall, {cpu:.1f} CPU s "
+          f"({mc['passes']} passes, {mc['steps']} steps): limit median {mc['speed_limit_median_kmh']:.1f} km/h, "
+          f"5-95 % {mc['speed_limit_interval_kmh']}, robust limit {mc['robust_limit_kmh']} km/h", flush=True)
     for s in mc["sobol"]["indices"]:
         print(f"  {s['input']:40s} S1 {s['S1']:+.3f} ± {s['S1_conf']:.3f}   ST {s['ST']:+.3f} ± {s['ST_conf']:.3f}")
 

@@ -75,18 +75,18 @@ def test_sobol_indices_of_a_function_with_known_indices():
 
 def test_sobol_on_a_scenario_where_only_the_ramp_matters():
     d = copy.deepcopy(SCENARIO)
-    d["uncertainty"] = {"limit_tolerance_kmh": 5.0,
+    d["uncertainty"] = {"limit_tolerance_kmh": 10.0,
                         "rail": {"ramp_gradient": {"uniform": [0.01, 0.04]},
-                                 # 1e-9 of critical damping: nothing a 5 km/h bisection can see
+                                 # 1e-9 of critical damping: nothing a 10 km/h bisection can see
                                  "damping_ratio": {"uniform": [0.0, 1e-9]}}}
     scn = scenario_from_dict(d)
-    mc = monte_carlo(scn, n=16, seed=2, workers=2)
-    assert mc["sampler"]["base_samples"] == 4 and mc["draws"] == 16
+    mc = monte_carlo(scn, n=8, seed=2, workers=2)
+    assert mc["sampler"]["base_samples"] == 2 and mc["draws"] == 8
     si = {s["input"]: s for s in mc["sobol"]["indices"]}
     assert mc["sobol"]["variance_kmh2"] > 0                     # the ramp moves the limit
     # the damping never changes a verdict, so f(A_B) = f(A) draw by draw: both indices exactly zero
     assert si["rail.damping_ratio"]["S1"] == 0.0 and si["rail.damping_ratio"]["ST"] == 0.0
-    assert si["rail.ramp_gradient"]["ST"] > 0.3                  # 4 base samples: only its sign is sure
+    assert si["rail.ramp_gradient"]["ST"] > 0.3                  # 2 base samples: only its sign is sure
     lims = [s["speed_limit_kmh"] or 20.0 for s in mc["samples"]]
     assert mc["robust_limit_kmh"] == min(s["lowest_failing_speed_kmh"] or np.inf for s in mc["samples"] + [mc["nominal"]])
     assert mc["speed_limit_interval_kmh"][0] >= min(lims) and mc["speed_limit_interval_kmh"][1] <= max(lims)

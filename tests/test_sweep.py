@@ -156,7 +156,8 @@ def test_simulate_cli_writes_the_contract_outputs(tmp_path, capsys):
     assert [c["speed_kmh"] for c in curve] == sorted(c["speed_kmh"] for c in curve)
     assert sim["pass_bands_kmh"] == pass_bands(curve)["pass_bands_kmh"] and len(sim["pass_bands_kmh"]) >= 2
     assert sim["lowest_failing_speed_kmh"] - sim["speed_limit_kmh"] <= 5.0 + 1e-9  # [run] refine_tolerance_kmh
-    assert sim["speed_limit_kmh"] >= sim["recommended_speed_kmh"]  # the grid's verdict is a passing speed below it
+    # the 20 km/h grid step hid the failure at 40 km/h: the grid recommends 60, the refined limit is below 40
+    assert sim["recommended_speed_kmh"] == 60 and sim["speed_limit_kmh"] < sim["lowest_failing_speed_kmh"] <= 40
     assert sim["scenario"]["rail"]["supports_m"] == [0.5, 3.0, 6.0, 8.5]
     # the verdict is the one the rows give
     ok = (sweep.loss_of_contact_count == 0) & (sweep.contact_force_mean_N - 3 * sweep.contact_force_std_N > 0)
