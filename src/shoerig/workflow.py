@@ -157,7 +157,7 @@ def _montecarlo_step(run: Runner, scn, ident, draws, seed, workers, scheduler, p
         return read_json(run.out / "montecarlo.json")
     run.forget("montecarlo")
     where = f"Dask cluster {scheduler}" if scheduler else "local processes"
-    run.log(f"monte carlo: about {draws} draws (Saltelli design) of "
+    run.log(f"monte carlo: {draws} draws asked (Saltelli's design: N (G + 2) evaluations) of "
             f"{', '.join([i.name for i in (scn.uncertainty.inputs if scn.uncertainty else ())] + [p['name'] for p in params])}"
             f" on {where}")
     t0 = time.perf_counter()
