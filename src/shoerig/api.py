@@ -13,6 +13,7 @@ Every function takes paths or objects and returns a typed result
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 from .errors import ShoerigInputError
@@ -73,8 +74,6 @@ def scenario_with_shoe(scenario, shoe=None, *, model: str = "selected", record: 
     ``identification.json`` dict, a :class:`~shoerig.shoegear.Shoegear`, or
     None (the scenario's own shoe).
     """
-    from dataclasses import replace
-
     from .io import read_json
     from .sim.scenario import shoegear_from_identification
 
@@ -82,12 +81,7 @@ def scenario_with_shoe(scenario, shoe=None, *, model: str = "selected", record: 
     if shoe is None:
         return scn
     if isinstance(shoe, Shoegear):
-        spec = replace(scn.shoe, equivalent_mass=shoe.equivalent_mass, plate_stiffness=shoe.stiffness,
-                       threshold_force=shoe.threshold_force, viscous_damping=shoe.viscous_damping,
-                       coulomb_friction=shoe.coulomb_friction, stiction_force=shoe.stiction_force,
-                       quadratic_damping=shoe.quadratic_damping, cubic_stiffness=shoe.cubic_stiffness,
-                       restitution=shoe.restitution, stop_deflection=shoe.stop_deflection, model="lever")
-        return scn.with_shoe(spec, source or "a Shoegear given to simulate()")
+        return replace(scn, shoe_model="lever").with_shoe(shoe, source or "a Shoegear given to simulate()")
     if isinstance(shoe, (str, Path)):
         source = source or str(shoe)
         shoe = read_json(shoe)
@@ -95,7 +89,7 @@ def scenario_with_shoe(scenario, shoe=None, *, model: str = "selected", record: 
     src = source or "identification.json"
     spec = shoegear_from_identification(data, scn.shoe, model, record=record, source=src)
     label = "selected model" if model == "selected" else "baseline: linear viscous"
-    return scn.with_shoe(spec, f"{src} ({label})")
+    return replace(scn, shoe_model="lever").with_shoe(spec, f"{src} ({label})")
 
 
 def simulate(scenario, shoe=None, *, model: str = "selected", label: str = "", workers: int | None = None,
