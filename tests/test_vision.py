@@ -16,6 +16,7 @@ from shoerig.rig.virtual import DEFAULT_CAMERA
 from shoerig.shoegear import Lever
 from shoerig.vision.calibration import calibrate, calibration_from_json, calibration_to_json
 from shoerig.vision.camera import CameraModel, pose_look_at, project_plane_points
+from shoerig.vision.detect import find_candidates
 from shoerig.vision.track import MarkerTracker, find_marker
 
 
@@ -128,9 +129,11 @@ def test_marker_found_among_distractors_and_rejects_them():
         c = find_marker(img)
         p = r.marker_pixel(d)[0]
         assert c is not None and math.hypot(c.u - p[0], c.v - p[1]) < 1.0
-    # without the marker (an occluder over the plate), nothing '+'-like is reported
+    # without the marker (an occluder over the plate), nothing of the marker's size is
+    # reported (as when re-acquiring it); what is '+'-like is only the screws' dark slots
     img = r.frame([0.04], 0.0, rng, occluders=((-0.2, -0.2, 0.035, 0.2),))
-    assert find_marker(img) is None
+    assert find_marker(img, expected_half_length=c.half_length) is None
+    assert all(k.polarity == "dark" and k.half_length < 0.5 * c.half_length for k in find_candidates(img))
 
 
 def test_bad_inputs_give_clear_errors(calibrated, tmp_path, capsys):

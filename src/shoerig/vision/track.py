@@ -44,80 +44,15 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-__all__ = ["MarkerCandidate", "find_marker", "MarkerTracker", "TrackResult", "track_frames"]
+from .detect import AmbiguousMarkerError, MarkerCandidate, find_candidates, select_marker
 
-#: largest tilt of the marker's arms from the image axes accepted at detection [rad]
-MAX_TILT = math.radians(25.0)
-#: fewest pixels in a candidate component
-MIN_AREA_PX = 40
-#: IoU with an ideal '+' that a candidate needs
-MIN_IOU = 0.55
+__all__ = ["MarkerCandidate", "AmbiguousMarkerError", "find_marker", "MarkerTracker", "TrackResult",
+           "track_frames", "measure_plus"]
 
 
-@dataclass(frozen=True)
-class MarkerCandidate:
-    """A ``+`` found in an image.
-
-    Attributes
-    ----------
-    u, v : float
-        Centroid of the component [px].
-    half_length, half_width : float
-        Arm half length and half width of the fitted ideal ``+`` [px].
-    angle : float
-        Orientation of the arms from the image axes [rad], in [-π/4, π/4).
-    area : int
-        Pixels in the component.
-    iou : float
-        Intersection over union with the ideal ``+`` [-].
-    """
-
-    u: float
-    v: float
-    half_length: float
-    half_width: float
-    angle: float
-    area: int
-    iou: float
-
-
-_ANGLES = np.radians(np.arange(-45.0, 45.0, 2.0))
-
-
-def _cross_fit(mask):
-    """Fit an ideal '+' to a binary component. Returns (iou, angle, L, w) or None."""
-    vv, uu = np.nonzero(mask)
-    n = uu.size
-    cu, cv = uu.mean(), vv.mean()
-    du, dv = uu - cu, vv - cv
-    r = np.hypot(du, dv)
-    L = float(np.percentile(r, 99.5)) + 0.5
-    disc = 64 * L * L - 16 * n
-    if disc <= 0 or L < 4:
-        return None
-    w = (8 * L - math.sqrt(disc)) / 8  # area ≈ 8 L w − 4 w²
-    if not (0.5 <= w <= 0.45 * L):
-        return None
-    h, wd = mask.shape
-    gv, gu = np.mgrid[0:h, 0:wd]
-    gu = gu - cu
-    gv = gv - cv
-    best = (0.0, 0.0)
-    m = mask.astype(bool)
-    for a in _ANGLES:
-        c, s = math.cos(a), math.sin(a)
-        x = c * gu + s * gv
-        y = -s * gu + c * gv
-        ideal = ((np.abs(x) <= L) & (np.abs(y) <= w)) | ((np.abs(x) <= w) & (np.abs(y) <= L))
-        inter = np.count_nonzero(ideal & m)
-        iou = inter / (np.count_nonzero(ideal | m) or 1)
-        if iou > best[0]:
-            best = (iou, a)
-    return best[0], best[1], L, w
-
-
-def find_marker(gray, roi=None, *, expected_half_length=None, shape: str = "plus") -> MarkerCandidate | None:
-    """Find the painted ``+`` in an 8-bit grey image.
+def find_marker(gray, roi=None, *, expected_half_length=None, shape: str = "plus",
+                polarity: str = "auto") -> MarkerCandidate | None:
+    """Find the painted ``+`` in an 8-bit grey image (:mod:`shoerig.vision.detect`).
 
     Parameters
     ----------
@@ -131,59 +66,29 @@ def find_marker(gray, roi=None, *, expected_half_length=None, shape: str = "plus
         ``"plus"`` (the painted marker) or ``"any"``: the bright component
         nearest the search window's centre, whatever its shape (for footage
         of other point-symmetric targets; needs a ROI to mean anything).
+    polarity : str
+        ``"auto"``, ``"bright"`` or ``"dark"`` (for ``shape="plus"``).
 
     Returns
     -------
     MarkerCandidate or None
+
+    Raises
+    ------
+    AmbiguousMarkerError
+        When several candidates compete and the selection rule cannot decide.
     """
-    x0, y0 = 0, 0
-    img = gray
-    if roi is not None:
-        x0, y0, w, h = (int(v) for v in roi)
-        img = gray[y0:y0 + h, x0:x0 + w]
-    if img.size == 0:
-        return None
-    blur = cv2.GaussianBlur(img, (3, 3), 0)
     if shape == "any":
-        return _nearest_component(blur, x0, y0)
-    otsu, _ = cv2.threshold(blur, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
-    hi = float(np.percentile(blur, 99.5))
-    levels = sorted({int(otsu), int(0.5 * (otsu + hi)), int(0.25 * otsu + 0.75 * hi)})
-    best = None
-    for t in levels:
-        _, bw = cv2.threshold(blur, t, 255, cv2.THRESH_BINARY)
-        n, lab, stats, cents = cv2.connectedComponentsWithStats(bw, connectivity=8)
-        for k in range(1, n):
-            area = stats[k, cv2.CC_STAT_AREA]
-            bw_k, bh_k = stats[k, cv2.CC_STAT_WIDTH], stats[k, cv2.CC_STAT_HEIGHT]
-            if area < MIN_AREA_PX or bw_k < 7 or bh_k < 7:
-                continue
-            fill = area / (bw_k * bh_k)
-            if not (0.15 < fill < 0.7):  # a '+' fills 30–55 % of its box
-                continue
-            ls, ts = stats[k, cv2.CC_STAT_LEFT], stats[k, cv2.CC_STAT_TOP]
-            if ls == 0 or ts == 0 or ls + bw_k >= img.shape[1] or ts + bh_k >= img.shape[0]:
-                continue  # cut by the search window: not a whole marker
-            sub = lab[ts:ts + bh_k, ls:ls + bw_k] == k
-            sub = np.pad(sub, 2)
-            fit = _cross_fit(sub)
-            if fit is None:
-                continue
-            iou, ang, L, wid = fit
-            if abs(ang) > MAX_TILT or iou < MIN_IOU:
-                continue
-            if expected_half_length and abs(L / expected_half_length - 1) > 0.35:
-                continue
-            # polarity: brighter than its surroundings
-            ring = cv2.dilate(sub.astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool) & ~sub
-            patch = np.pad(blur[ts:ts + bh_k, ls:ls + bw_k].astype(float), 2, mode="edge")
-            if patch[sub].mean() <= patch[ring].mean() + 10:
-                continue
-            cand = MarkerCandidate(float(cents[k, 0] + x0), float(cents[k, 1] + y0), L, wid, ang,
-                                   int(area), float(iou))
-            if best is None or cand.iou > best.iou:
-                best = cand
-    return best
+        x0, y0 = 0, 0
+        img = gray
+        if roi is not None:
+            x0, y0, w, h = (int(v) for v in roi)
+            img = gray[y0:y0 + h, x0:x0 + w]
+        if img.size == 0:
+            return None
+        return _nearest_component(cv2.GaussianBlur(img, (3, 3), 0), x0, y0)
+    cands = find_candidates(gray, roi, polarity=polarity, expected_half_length=expected_half_length)
+    return select_marker(cands, roi)
 
 
 def _line_at_zero(t, n, w):
@@ -219,6 +124,259 @@ def _nearest_component(blur, x0, y0):
                            0.5 * min(bw_k, bh_k), 0.0, int(stats[best, cv2.CC_STAT_AREA]), 1.0)
 
 
+def _robust_plane(a, b, g, rounds=2):
+    """Least-squares plane g ≈ p0 + p1·a + p2·b, outliers (> 3 σ, MAD) left out; (p, σ) or None."""
+    keep = np.ones(g.size, bool)
+    p, sig = None, 0.0
+    for _ in range(rounds + 1):
+        n = int(keep.sum())
+        if n < 6:
+            return None if p is None else (p, sig)
+        aa, bb, gg = a[keep], b[keep], g[keep]
+        M = np.array([[n, aa.sum(), bb.sum()],
+                      [aa.sum(), (aa * aa).sum(), (aa * bb).sum()],
+                      [bb.sum(), (aa * bb).sum(), (bb * bb).sum()]])
+        r = np.array([gg.sum(), (aa * gg).sum(), (bb * gg).sum()])
+        try:
+            p = np.linalg.solve(M, r)
+        except np.linalg.LinAlgError:
+            p = np.array([np.median(gg), 0.0, 0.0])
+        res = g - (p[0] + p[1] * a + p[2] * b)
+        sig = 1.4826 * float(np.median(np.abs(res[keep]))) + 1e-9
+        new = np.abs(res) <= 3.0 * sig
+        if np.array_equal(new, keep):
+            break
+        keep = new
+    return p, sig
+
+
+def _sdf_plus_m(a, b, L, w):
+    """Signed distance [m] to the '+' of half length L and half width w [m] (arms along a and b)."""
+    aa, bb = np.abs(a), np.abs(b)
+
+    def box(qx, qy):
+        return np.hypot(np.maximum(qx, 0.0), np.maximum(qy, 0.0)) + np.minimum(np.maximum(qx, qy), 0.0)
+
+    return np.minimum(box(aa - L, bb - w), box(aa - w, bb - L))
+
+
+def _split_fraction(n, ext):
+    """Fraction of a pixel centred at offset ``n`` [m] that lies on the positive side of the axis.
+
+    ``ext = (p, q)``: the pixel's sides projected on the axis' normal [m]; the
+    projection of a square pixel is the sum of two uniform widths, so the
+    fraction is that trapezoid's CDF (linear only for pixels along the axis).
+    """
+    a, b = max(ext), min(ext)
+    if b < 1e-6 * a:
+        return np.clip(0.5 + n / a, 0.0, 1.0)
+
+    def r(y):
+        y = np.maximum(y, 0.0)
+        return y * y
+
+    h1, h2 = 0.5 * (a + b), 0.5 * (a - b)
+    return (r(n + h1) - r(n + h2) - r(n - h2) + r(n - h1)) / (2.0 * a * b)
+
+
+def _taper(t, lo, hi, ramp):
+    """Weight 1 on lo + ramp ≤ |t| ≤ hi − ramp, falling smoothly (cosine) to 0 at lo and hi."""
+    at = np.abs(t)
+    x = np.clip(np.minimum(at - lo, hi - at) / ramp, 0.0, 1.0)
+    return 0.5 - 0.5 * np.cos(np.pi * x)
+
+
+def _bar_line(t, n, cov, area, lo_t, hi_t, width_ref, pix, half, ext):
+    """Centre line of one bar, from its paint between ``lo_t`` and ``hi_t`` along it.
+
+    ``t`` along the bar, ``n`` across it [m], for the band's pixels
+    (``|n| ≤ half``); ``pix`` is the pixel size [m] and ``ext`` a pixel's
+    sides projected across the bar [m]. Returns (n0, slope, coverage sum, width,
+    accepted bins, bins) or None.
+    """
+    if hi_t - lo_t < 1.5 * pix:
+        return None
+    # one smooth bump over the whole usable arm: a window that ends anywhere
+    # inside the bar cuts it along the pixel grid's staircase (longer on one side)
+    ramp = 0.5 * (hi_t - lo_t)
+    om = _taper(t, lo_t, hi_t, ramp) * area
+    sel = (np.abs(t) >= lo_t) & (np.abs(t) <= hi_t)
+    if sel.sum() < 8:
+        return None
+    t, n, cov, om, area = t[sel], n[sel], cov[sel], om[sel], area[sel]
+    # bins along the bar, a few pixels long, to find where other paint touches it
+    blen = max(pix, min(3.0 * pix, 0.5 * (hi_t - lo_t)))
+    k = np.floor(t / blen).astype(np.intp)
+    k -= k.min()
+    co = cov * om
+    # the bins' paint width, unweighted (the taper would make the end bins look
+    # empty, and leaving a bin out cuts the bar along the grid's staircase)
+    S0 = np.bincount(k, cov * area)
+    N = np.bincount(k, area)
+    ok = N > 0.3 * np.median(N[N > 0])
+    if ok.sum() < 2:
+        return None
+    Wk = np.where(ok, S0 / np.where(ok, N, 1.0), 0.0)  # mean coverage of the bin's band
+    ref = width_ref if width_ref is not None else float(np.median(Wk[ok]))
+    if ref <= 0:
+        return None
+    # a bin where other paint (a ring, a line, a box), an occluder or a shadow's
+    # edge adds or removes paint has the wrong width: it is not the bar alone
+    good = ok & (np.abs(Wk / ref - 1.0) < 0.2)
+    total = int(ok.sum())
+    if good.sum() < max(2, 0.25 * total):
+        return None
+    use = good[k]
+    t, n, co, om = t[use], n[use], co[use], om[use]
+    # the offset of the bar at t from its two edges: (upper − lower)/2, each edge
+    # the integral of coverage on its side; a pixel straddling the axis is split
+    # in proportion (exact for area-sampled pixels, unlike the first moment
+    # Σ c·n / Σ c, off by up to 0.008 px). Per unit length: Σ c·A·side·half / Σ A.
+    # The window along the bar is tapered over 3 px: a hard end would cut the
+    # bar along the pixel grid's staircase, longer on one side than the other.
+    side = 2.0 * _split_fraction(n, ext) - 1.0
+    y = co * side * half
+    s0, s1, s2 = om.sum(), (om * t).sum(), (om * t * t).sum()
+    r0, r1 = y.sum(), (y * t).sum()
+    det = s0 * s2 - s1 * s1
+    if det <= 1e-12 * s0 * s2:
+        return None
+    n0 = (r0 * s2 - r1 * s1) / det
+    slope = (s0 * r1 - s1 * r0) / det
+    return n0, slope, float(S0[good].sum()), float(np.median(Wk[good])), int(good.sum()), total
+
+
+def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=None, jacobian=None,
+                 max_iter=12):
+    """Centre of a ``+`` from its two bars alone, in the plate plane.
+
+    Parameters
+    ----------
+    g : ndarray (N,) float
+        Intensities of the pixels around the marker, paint brighter than the
+        plate (a dark marker's image inverted) [DN].
+    X, Y, A : ndarray (N,) float
+        Plate-frame coordinates [m] and plate-plane area [m^2] of the same
+        pixels.
+    centre : tuple of float
+        First guess of the crossing point ``(x, y)`` [m].
+    phi : float
+        First guess of the arms' orientation in the plate frame [rad].
+    half_length, half_width : float
+        Arm half length and bar half width [m].
+    width_ref : tuple of float, optional
+        Mean band coverage of each bar's slices in earlier frames [-]
+        (which slices are the bar alone); measured when not given.
+    jacobian : ndarray (2, 2), optional
+        ``d(x, y)/d(u, v)`` of the pixel-to-plate map near the marker
+        [m/px] (a pixel's extent across each bar); square pixels of side
+        ``√A`` when not given.
+    max_iter : int
+        Iterations at most [-].
+
+    Returns
+    -------
+    dict or None
+        ``x, y`` [m], ``phi`` [rad], ``half_width`` [m], ``coverage``
+        (paint of the accepted slices, per bar) [m^2], ``width`` (mean band
+        coverage per bar) [-], ``slices`` (accepted, total per bar) and
+        ``contrast`` [DN]; None when no ``+`` can be measured there.
+
+    Notes
+    -----
+    Around the current estimate, the plate level is a plane fitted robustly
+    (outliers — other paint — left out) to a ring of pixels just outside
+    the ``+``, and the paint level a plane fitted to the inside of the bars:
+    a lighting gradient is taken out to first order and each pixel gets its
+    paint coverage ``c = (I − lo)/(hi − lo)``. Each bar is cut into slices
+    1 px long, away from its ends and from the crossing; a slice's centre
+    across the bar is half the difference of its two edges' distances from
+    the current axis, each the integral of coverage on its side within a
+    band ±(w + 2.5 px) wide (exact for area-sampled pixels; the first
+    moment ``Σ c·n / Σ c`` is not, by up to 0.008 px). Slices whose total paint differs by
+    more than 25 % from the bar's (other paint touching or crossing it, an
+    occluder, a shadow edge) are left out, a line is fitted to the others,
+    and the crossing of the two bars' lines is the centre. The centre
+    moment is unbiased by the band's limits because the band is symmetric
+    about the bar at convergence, and by the paint level because it is a
+    ratio. Iterated until the centre moves less than 10⁻⁴ px.
+    """
+    pix = math.sqrt(float(np.median(A)))
+    L, w = float(half_length), float(half_width)
+    m = 2.5 * pix                       # band margin beyond the edge: edge blur and sampling
+    m_end = min(2.0 * pix, 0.25 * L)    # keep off the arm ends
+    jpad = 2.0 * pix  # and off the other bar at the crossing (its edge, tilted on the grid)
+    cx, cy = centre
+    out = None
+    for it in range(max_iter):
+        c, s = math.cos(phi), math.sin(phi)
+        dx, dy = X - cx, Y - cy
+        a = c * dx + s * dy
+        b = -s * dx + c * dy
+        d = _sdf_plus_m(a, b, L, w)
+        ring = (d >= m) & (d <= m + 4 * pix)
+        lo = _robust_plane(a[ring], b[ring], g[ring])
+        if lo is None:
+            return None
+        core = d <= -min(1.5 * pix, 0.5 * w)
+        hi = _robust_plane(a[core], b[core], g[core]) if core.sum() >= 12 else None
+        plo, sig = lo
+        if hi is None:
+            inner = d <= 0
+            if inner.sum() < 3:
+                return None
+            ph = np.array([float(np.percentile(g[inner] - (plo[0] + plo[1] * a[inner] + plo[2] * b[inner]), 90))
+                           + plo[0], plo[1], plo[2]])
+        else:
+            ph = hi[0]
+        contrast = ph[0] - plo[0]
+        if contrast < max(3.0 * sig, 1e-6):
+            return None
+        lo_v = plo[0] + plo[1] * a + plo[2] * b
+        den = (ph[0] - plo[0]) + (ph[1] - plo[1]) * a + (ph[2] - plo[2]) * b
+        den = np.maximum(den, 0.2 * contrast)
+        # clipped: pixels of plate or paint alone lose half their noise, and what
+        # clipping adds is the same on both sides of a bar (no bias at convergence)
+        cov = np.clip((g - lo_v) / den, 0.0, 1.0)
+        half = w + m
+        in_h = np.abs(b) <= half
+        in_v = np.abs(a) <= half
+        ref_h = width_ref[0] if width_ref is not None else None
+        ref_v = width_ref[1] if width_ref is not None else None
+        if jacobian is None:
+            ext_h = ext_v = (pix, 0.0)
+        else:
+            # a pixel's square footprint projected on each bar's normal
+            nh = np.abs(np.array([-s, c]) @ jacobian)    # d(b)/d(u, v)
+            nv = np.abs(np.array([c, s]) @ jacobian)     # d(a)/d(u, v)
+            ext_h, ext_v = (float(nh[0]), float(nh[1])), (float(nv[0]), float(nv[1]))
+        hb = _bar_line(a[in_h], b[in_h], cov[in_h], A[in_h], w + jpad, L - m_end, ref_h, pix, half, ext_h)
+        vb = _bar_line(b[in_v], a[in_v], cov[in_v], A[in_v], w + jpad, L - m_end, ref_v, pix, half, ext_v)
+        if hb is None or vb is None:
+            return None
+        b0, sh = hb[0], hb[1]
+        a0, sv = vb[0], vb[1]
+        den2 = 1.0 - sv * sh
+        a_star = (a0 + sv * b0) / den2
+        b_star = b0 + sh * a_star
+        cx += c * a_star - s * b_star
+        cy += s * a_star + c * b_star
+        phi += 0.5 * (math.atan(sh) - math.atan(sv))
+        # the bars' half width from their slices' paint (band 2(w + m) wide)
+        w_new = 0.25 * (hb[3] + vb[3]) * 2 * half
+        if width_ref is None and 0.5 * w < w_new < 2 * w:
+            w = w_new
+        out = {"x": cx, "y": cy, "phi": phi, "half_width": w, "coverage": (hb[2], vb[2]),
+               "width": (hb[3], vb[3]), "slices": ((hb[4], hb[5]), (vb[4], vb[5])), "contrast": contrast,
+               "noise": sig, "iterations": it + 1}
+        step = math.hypot(a_star, b_star)
+        if step > 0.5 * L:
+            return None  # wandered off: not this marker
+        if step < 1e-4 * pix:
+            break
+    return out
+
+
 @dataclass
 class Measurement:
     """One frame's marker measurement (plate plane [m], image [px])."""
@@ -243,15 +401,27 @@ class MarkerTracker:
     shape : str
         ``"plus"`` or ``"any"`` (see :func:`find_marker`).
     polarity : str
-        ``"bright"`` (a light target on a darker ground, the painted marker)
-        or ``"dark"``.
+        ``"auto"`` (decided from the image when the marker is first found),
+        ``"bright"`` (a light target on a darker ground) or ``"dark"``.
+    half_length, half_width : float, optional
+        The marker's arm half length and bar half width if known [m]
+        (``[camera] marker``'s ``arm_mm``, ``stroke_mm``/2); candidates more
+        than 35 % off the arm are ignored.
     """
 
-    def __init__(self, plate_x, plate_y, plate_area, roi=None, shape: str = "plus", polarity: str = "bright"):
-        if shape not in ("plus", "any") or polarity not in ("bright", "dark"):
-            raise ValueError("shape must be 'plus' or 'any', polarity 'bright' or 'dark'")
+    def __init__(self, plate_x, plate_y, plate_area, roi=None, shape: str = "plus", polarity: str = "auto",
+                 half_length=None, half_width=None):
+        if shape not in ("plus", "any") or polarity not in ("bright", "dark", "auto"):
+            raise ValueError("shape must be 'plus' or 'any', polarity 'auto', 'bright' or 'dark'")
         self.shape = shape
+        self.polarity = polarity
         self.invert = polarity == "dark"
+        self.known_L = half_length
+        self.known_w = half_width
+        self.Lm = None        # arm half length [m]
+        self.wm = None        # bar half width [m]
+        self.width_ref = None
+        self.plate_pos = None  # last centre in the plate frame [m]
         self.X = plate_x
         self.Y = plate_y
         self.A = plate_area
@@ -427,6 +597,8 @@ class MarkerTracker:
 
     def update(self, gray) -> Measurement | None:
         """Measure the marker in the next frame; None when it is lost."""
+        if self.shape == "plus":
+            return self._update_plus(gray)
         full = None
         self._scale = 1.0
         if gray.dtype == np.uint16:
@@ -467,6 +639,139 @@ class MarkerTracker:
         return meas
 
 
+    # ------------------------------------------------------ the painted '+'
+    def _pixel_scale(self, u, v):
+        """Plate-plane size of a pixel at (u, v) [m]."""
+        j = int(np.clip(round(u), 0, self.W - 1))
+        i = int(np.clip(round(v), 0, self.H - 1))
+        return math.sqrt(float(self.A[i, j]))
+
+    def _expected_px(self, u, v):
+        if self.known_L is None:
+            return None
+        return self.known_L / self._pixel_scale(u, v)
+
+    def _acquire_plus(self, g8, roi=None, expected=None):
+        """Detect the marker (whole image, ROI or a window); the candidate or None."""
+        pol = self.polarity if self.cand is None else self.cand.polarity
+        exp = expected
+        if exp is None and self.cand is not None:
+            exp = self.cand.half_length
+        c = find_marker(g8, roi, expected_half_length=exp, polarity=pol)
+        if c is None and roi is not None and self.cand is not None:
+            c = find_marker(g8, None, expected_half_length=exp, polarity=pol)
+        return c
+
+    def _measure_at(self, gf, u, v, centre_m=None):
+        """Measure the '+' around pixel (u, v) (or plate point ``centre_m``); Measurement or None."""
+        pix = self._pixel_scale(u, v)
+        R = self.Lm / pix + self.wm / pix + 10
+        u0, v0 = int(max(0, math.floor(u - R))), int(max(0, math.floor(v - R)))
+        u1, v1 = int(min(self.W, math.ceil(u + R) + 1)), int(min(self.H, math.ceil(v + R) + 1))
+        if u1 - u0 < 8 or v1 - v0 < 8:
+            return None
+        X = self.X[v0:v1, u0:u1].ravel()
+        Y = self.Y[v0:v1, u0:u1].ravel()
+        A = self.A[v0:v1, u0:u1].ravel()
+        g = gf[v0:v1, u0:u1].ravel()
+        if centre_m is None:
+            j = int(np.clip(round(u), 0, self.W - 1))
+            i = int(np.clip(round(v), 0, self.H - 1))
+            centre_m = (float(self.X[i, j]), float(self.Y[i, j]))
+        i, j = int(np.clip(round(v), 1, self.H - 2)), int(np.clip(round(u), 1, self.W - 2))
+        jac = 0.5 * np.array([[self.X[i, j + 1] - self.X[i, j - 1], self.X[i + 1, j] - self.X[i - 1, j]],
+                              [self.Y[i, j + 1] - self.Y[i, j - 1], self.Y[i + 1, j] - self.Y[i - 1, j]]])
+        r = measure_plus(g, X, Y, A, centre_m, self.phi, self.Lm, self.wm, width_ref=self.width_ref,
+                         jacobian=jac)
+        if r is None:
+            return None
+        # the crossing's pixel position: local affine map plate -> image near it
+        dx, dy = X - r["x"], Y - r["y"]
+        near = dx * dx + dy * dy <= (3 * pix) ** 2
+        if near.sum() < 3:
+            return None
+        uu, vv = np.meshgrid(np.arange(u0, u1, dtype=float), np.arange(v0, v1, dtype=float))
+        M = np.column_stack([np.ones(near.sum()), dx[near], dy[near]])
+        cu = np.linalg.lstsq(M, uu.ravel()[near], rcond=None)[0][0]
+        cv_ = np.linalg.lstsq(M, vv.ravel()[near], rcond=None)[0][0]
+        return r, float(cu), float(cv_)
+
+    def _update_plus(self, gray):
+        if gray.ndim == 3:
+            gray = cv2.cvtColor(gray, cv2.COLOR_BGR2GRAY)
+        if gray.dtype == np.uint16:
+            bits = max(8, int(gray.max()).bit_length())
+            top = float(2**bits - 1)
+            gf = gray.astype(np.float32)
+            g8 = np.clip(np.rint(gf * (255.0 / top)), 0, 255).astype(np.uint8)
+        else:
+            top = 255.0
+            gf = gray.astype(np.float32)
+            g8 = gray
+        got = None
+        if self.cand is None or self.pos is None:
+            c = self._acquire_plus(g8, self.roi, self._expected_px(0.5 * self.W, 0.5 * self.H))
+            if c is None:
+                self.misses += 1
+                return None
+            first = self.cand is None
+            if first:
+                self.cand = c
+                self.invert = c.polarity == "dark"
+                self.phi = -c.angle
+                pix = self._pixel_scale(c.u, c.v)
+                self.Lm = c.half_length * pix
+                self.wm = self.known_w if self.known_w is not None else c.half_width * pix
+                self.width_ref = None
+                self.ref_weight = None
+            self.pos = np.array([c.u, c.v])
+            self.vel = np.zeros(2)
+            self.plate_pos = None
+        if self.invert:
+            gf = top - gf
+        pred = self.pos + self.vel
+        got = self._measure_at(gf, pred[0], pred[1],
+                               self.plate_pos if (self.misses == 0 and not np.any(self.vel)) else None)
+        if got is None:
+            # not where predicted: look again in a window, then everywhere
+            L = self.cand.half_length
+            r = 3.0 * L + 2 * float(np.abs(self.vel).max()) + 20
+            roi = (int(pred[0] - r), int(pred[1] - r), int(2 * r), int(2 * r))
+            try:
+                c = self._acquire_plus(g8, roi)
+            except AmbiguousMarkerError:
+                c = None
+            if c is not None:
+                got = self._measure_at(gf, c.u, c.v)
+        if got is None:
+            self.misses += 1
+            if self.misses > 2:
+                self.vel = np.zeros(2)
+            return None
+        r, cu, cv_ = got
+        if self.width_ref is None:
+            self.width_ref = r["width"]
+            self.wm = r["half_width"]
+        self.phi = r["phi"]
+        cov = sum(r["coverage"])
+        if self.ref_weight is None:
+            self.ref_weight, self.ref_bars = cov, r["coverage"]
+        ratio = cov / self.ref_weight
+        rb = min(r["coverage"][0] / self.ref_bars[0], r["coverage"][1] / self.ref_bars[1])
+        if ratio < 0.3 or rb < 0.2:
+            self.misses += 1
+            return None
+        q = min(ratio, 1.0 / ratio) ** 2
+        if rb < 0.5:
+            q *= 0.5
+        new = np.array([cu, cv_])
+        self.vel = new - self.pos if self.misses == 0 else np.zeros(2)
+        self.pos = new
+        self.plate_pos = (r["x"], r["y"])
+        self.misses = 0
+        return Measurement(float(r["x"]), float(r["y"]), cu, cv_, float(np.clip(q, 0.0, 1.0)))
+
+
 @dataclass
 class TrackResult:
     """A marker track.
@@ -501,7 +806,8 @@ class TrackResult:
 
 
 def track_frames(frames, plate_maps, *, times=None, roi=None, first_search=10, progress=None,
-                 shape: str = "plus", polarity: str = "bright") -> TrackResult:
+                 shape: str = "plus", polarity: str = "auto", half_length=None,
+                 half_width=None) -> TrackResult:
     """Track the marker through an iterable of 8-bit grey frames.
 
     Parameters
@@ -520,6 +826,8 @@ def track_frames(frames, plate_maps, *, times=None, roi=None, first_search=10, p
         Called with no argument after each frame.
     shape, polarity : str
         Target kind (see :class:`MarkerTracker`).
+    half_length, half_width : float, optional
+        The marker's arm half length and bar half width if known [m].
 
     Returns
     -------
@@ -528,15 +836,25 @@ def track_frames(frames, plate_maps, *, times=None, roi=None, first_search=10, p
     Raises
     ------
     LookupError
-        If the marker is not found in the first ``first_search`` frames.
+        If the marker is not found in the first ``first_search`` frames, or
+        (:class:`AmbiguousMarkerError`, naming the frame) when the selection
+        rule cannot decide between candidates.
     """
-    tr = MarkerTracker(*plate_maps, roi=roi, shape=shape, polarity=polarity)
+    if shape == "any" and polarity == "auto":
+        polarity = "bright"
+    tr = MarkerTracker(*plate_maps, roi=roi, shape=shape, polarity=polarity, half_length=half_length,
+                       half_width=half_width)
     rows = []
     for i, g in enumerate(frames):
         if tr.cand is None and i >= first_search:
             what = "'+' marker" if shape == "plus" else f"{polarity} target"
             raise LookupError(f"no {what} found in frames 0-{first_search - 1}")
-        m = tr.update(g)
+        try:
+            m = tr.update(g)
+        except AmbiguousMarkerError as e:
+            err = AmbiguousMarkerError(e.candidates)
+            err.args = (f"frame {i}: {e}",)
+            raise err from None
         if m is None:
             rows.append((i, np.nan, np.nan, 0.0, np.nan, np.nan))
         else:
