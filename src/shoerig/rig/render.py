@@ -182,11 +182,13 @@ MARKER_VALUE = 0.88
 _ARM_VISIBLE = 0.10
 
 
-def _moving_layer(X, Y, cx, cy, phi, geom: SceneGeometry, fp):
+def _moving_layer(X, Y, cx, cy, phi, geom: SceneGeometry, fp, look=None, plate_tex=None):
     """Coverage and intensity of the arm, plate and marker at plane points.
 
     The plate's centre (the marker's centre) is at ``(cx, cy)`` [m] and the
-    arm is rotated by ``phi`` [rad] from its angle at the stop.
+    arm is rotated by ``phi`` [rad] from its angle at the stop. ``look``
+    (:class:`shoerig.rig.looks.Look`, None: the paper's) draws the marker
+    and the paint near it; ``plate_tex`` is its random plate texture.
     """
     c, s = math.cos(phi), math.sin(phi)
     dx, dy = X - cx, Y - cy
@@ -197,6 +199,17 @@ def _moving_layer(X, Y, cx, cy, phi, geom: SceneGeometry, fp):
     a_plate = _coverage(_sdf_box(u, w, hu, hw), fp)
     a_mark = _coverage(_sdf_plus(u, w, geom.marker_half_length, geom.marker_half_width), fp)
     val = np.float32(0.40) * np.ones_like(u)
+    if look is not None:
+        from .looks import marker_layer
+
+        pv = look.plate_value if look.plate_value is not None else PLATE_VALUE
+        plate_val = pv + look.plate_texture * np.sin(2 * math.pi * w / 0.0013) * np.sin(2 * math.pi * u / 0.011)
+        if plate_tex is not None and look.plate_noise > 0:
+            plate_val = plate_val + look.plate_noise * plate_tex(u, w)
+        plate_val = marker_layer(u, w, look, geom, fp, plate_val)
+        val = a_plate * plate_val + (1 - a_plate) * val
+        alpha = np.maximum(a_arm, a_plate)
+        return alpha, val
     plate_val = PLATE_VALUE + geom.plate_texture * np.sin(2 * math.pi * w / 0.0013) * np.sin(2 * math.pi * u / 0.011)
     val = a_plate * plate_val + (1 - a_plate) * val
     val = a_mark * MARKER_VALUE + (1 - a_mark) * val
@@ -231,10 +244,16 @@ class PlateRenderer:
     imaging : Imaging
     seed : int
         Seed of the background texture.
+    look : Look, optional
+        The scene's look (:mod:`shoerig.rig.looks`); None or ``PAPER``:
+        the paper's, rendered exactly as before looks existed.
+    background : ndarray, optional
+        The static background at sample resolution (another renderer's
+        ``bg_samples`` with the same camera, pose and seed), to skip making it.
     """
 
     def __init__(self, cam: CameraModel, rvec, tvec, geometry: SceneGeometry, lever: Lever,
-                 imaging: Imaging, seed: int = 0):
+                 imaging: Imaging, seed: int = 0, look=None, background=None):
         self.cam = cam
         self.rvec = np.asarray(rvec, float)
         self.tvec = np.asarray(tvec, float)
@@ -249,10 +268,24 @@ class PlateRenderer:
         dxc = np.hypot(np.gradient(self.X, axis=1), np.gradient(self.Y, axis=1))
         self.fp = float(np.median(dxc))
         rng = np.random.default_rng(seed)
-        self.bg_samples = _background(self.X, self.Y, self.fp, rng).astype(np.float32)
+        if background is not None:
+            self.bg_samples = background
+        else:
+            self.bg_samples = _background(self.X, self.Y, self.fp, rng).astype(np.float32)
         self.bg = downsample(self.bg_samples, S)
         self.vignette = vignette(cam.image_size, imaging.vignetting)
         self.mm_per_px = self.fp * S * 1e3
+        self.look = None if look is None or look.is_paper else look
+        self.plate_tex = None
+        if self.look is not None:
+            from .looks import illumination
+
+            lrng = np.random.default_rng([0 if look.seed is None else look.seed, 2222])
+            self.plate_tex = _PlaneTexture(lrng, extent=0.05, resolution=1e-4)
+            L = look.half_length if look.half_length is not None else geometry.marker_half_length
+            cx, cy, _ = self.plate_pose(np.array([0.0]))
+            E = illumination(self.X, self.Y, look, (float(cx[0]), float(cy[0])), 2 * L)
+            self.vignette = (self.vignette * downsample(E, S)).astype(np.float32)
 
     def plate_pose(self, deflection):
         """Plate centre [m] in the plane and arm rotation [rad] at deflection(s) [m]."""
@@ -315,7 +348,7 @@ class PlateRenderer:
         Xs = self.X[v0 * S:v1 * S, u0 * S:u1 * S]
         Ys = self.Y[v0 * S:v1 * S, u0 * S:u1 * S]
         bgs = self.bg_samples[v0 * S:v1 * S, u0 * S:u1 * S]
-        a, val = _moving_layer(Xs, Ys, cxm, cym, phim, self.geom, self.fp)
+        a, val = _moving_layer(Xs, Ys, cxm, cym, phim, self.geom, self.fp, self.look, self.plate_tex)
         av = (a * val).astype(np.float32)
         a = a.astype(np.float32)
         if reach > 0:

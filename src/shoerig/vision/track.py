@@ -226,7 +226,15 @@ def _bar_line(t, n, cov, area, lo_t, hi_t, width_ref, pix, half, ext):
     total = int(ok.sum())
     if good.sum() < max(2, 0.25 * total):
         return None
-    use = good[k]
+    # leaving bins out smoothly: the weight of a left-out bin and of its
+    # neighbours' near halves falls to 0 linearly in t (a hard cut would follow
+    # the pixel grid's staircase)
+    acc = good.astype(float)
+    acc = np.minimum(acc, np.minimum(np.r_[1.0, acc[:-1]], np.r_[acc[1:], 1.0]) + 0.5)
+    tpos = (t / blen) - np.floor(t.min() / blen) - 0.5
+    om = om * np.interp(tpos, np.arange(acc.size), np.clip(acc, 0.0, 1.0))
+    co = cov * om
+    use = om > 0
     t, n, co, om = t[use], n[use], co[use], om[use]
     # the offset of the bar at t from its two edges: (upper − lower)/2, each edge
     # the integral of coverage on its side; a pixel straddling the axis is split
