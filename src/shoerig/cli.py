@@ -37,6 +37,10 @@ def cmd_virtual_rig(args) -> int:
         cfg = preset(args.preset or "paper", args.seed)
     if args.format:
         cfg = cfg.with_(video_format=args.format)
+    if getattr(args, "look", None) not in (None, "paper"):
+        from .rig.looks import look_by_name
+
+        cfg = cfg.with_(look=look_by_name(args.look, args.seed))
     t0 = time.perf_counter()
     truth = make_campaign(cfg, args.dir, overwrite=args.force, progress=not args.quiet)
     dt = time.perf_counter() - t0
@@ -304,6 +308,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "cubic_stiffness, end_stop)")
     v.add_argument("--format", choices=("avi", "png"), default=None,
                    help="videos as MJPG AVI (default) or folders of PNG frames")
+    v.add_argument("--look", choices=("paper", "random"), default="paper",
+                   help="the scene's look: paper (default, as the paper's rig) or random (drawn from --seed: "
+                        "marker polarity, size, tilt, paint near it, texture, lighting, noise, codec)")
     v.add_argument("--force", action="store_true", help="replace DIR if it exists")
     v.add_argument("--quiet", action="store_true", help="no progress bars")
     v.set_defaults(func=cmd_virtual_rig)

@@ -150,14 +150,14 @@ def random_look(seed: int, *, pixel: float = 2.2e-4) -> Look:
     Notes
     -----
     Ranges (wider than the tracker's stated envelope where that is
-    meaningful): arm 8–60 px, stroke 10–45 % of the arm, tilt ±35°,
+    meaningful): arm 8–45 px (the plate is 24 mm high), stroke 10–45 % of the arm, tilt ±35°,
     contrast 0.05–0.7 of white, either polarity, a ring (half the draws),
     a box or a line (a third each), texture up to 0.05, a gradient up to
     50 % across the marker, a highlight and a shadow (a third each),
     vignetting 0–0.5, read noise 0.3–3 DN, JPEG quality 50–98, any codec.
     """
     rng = np.random.default_rng([seed, 1111])
-    L = _u(rng, 8, 60) * pixel
+    L = _u(rng, 8, 45) * pixel
     w = 0.5 * _u(rng, 0.10, 0.45) * L
     pol = "bright" if rng.random() < 0.5 else "dark"
     plate = _u(rng, 0.15, 0.6)

@@ -141,6 +141,8 @@ class RigConfig:
         Time held at the target before filming [s].
     seed : int
         Seed of every random choice in rendering (noise, poses, texture).
+    look : Look or None
+        The scene's look (:mod:`shoerig.rig.looks`); None: the paper's.
     """
 
     name: str
@@ -168,6 +170,7 @@ class RigConfig:
     approach: float = 1.0
     hold: float = 1.0
     seed: int = 0
+    look: object = None
 
     def with_(self, **changes) -> "RigConfig":
         """A copy with some fields changed."""
@@ -480,10 +483,16 @@ def make_campaign(cfg: RigConfig, out_dir, *, overwrite: bool = False, progress:
     if cfg.video_format not in ("avi", "png"):
         raise ParameterError("video_format must be 'avi' or 'png'")
     out_dir = Path(out_dir)
+    look = cfg.look if cfg.look is not None and not cfg.look.is_paper else None
+    if look is not None:  # the look's sensor and recording (shoerig.rig.looks)
+        from .looks import FrameWriter, imaging_for
+
+        cfg = cfg.with_(imaging=imaging_for(look, cfg.imaging),
+                        jpeg_quality=look.jpeg_quality if look.jpeg_quality is not None else cfg.jpeg_quality)
     rng = np.random.default_rng([cfg.seed, 7])
     rvec, tvec = _plate_pose(cfg)
     renderer = PlateRenderer(cfg.camera, rvec, tvec, cfg.geometry, cfg.lever, cfg.imaging,
-                             seed=int(rng.integers(2**31)))
+                             seed=int(rng.integers(2**31)), look=look)
     origin = _grid_origin(cfg)
     mmpp = renderer.mm_per_px
     n_frames = cfg.static_frames * len(cfg.static_tests) + sum(
@@ -491,6 +500,15 @@ def make_campaign(cfg: RigConfig, out_dir, *, overwrite: bool = False, progress:
     bar = tqdm(total=n_frames + cfg.n_calibration + 1, desc=f"virtual rig {cfg.name}", unit="img",
                disable=None if progress else True, leave=False)  # None: only on a terminal
     ext = ".avi" if cfg.video_format == "avi" else ""
+    codec = look.codec if look is not None else None
+
+    def sink_for(path):
+        if codec is None:
+            return VideoSink(path, cfg.fps, cfg.camera.image_size, cfg.jpeg_quality)
+        return FrameWriter(path, cfg.fps, cfg.camera.image_size, codec, cfg.jpeg_quality)
+
+    if codec is not None:
+        ext = FrameWriter.suffix(codec)
 
     def to_plane_mm(d):
         # the scene origin is the centre of the plane board's corner grid
@@ -522,7 +540,7 @@ def make_campaign(cfg: RigConfig, out_dir, *, overwrite: bool = False, progress:
             t_rel = np.arange(cfg.static_frames) / cfg.fps
             traj, t_film, d = simulate_static(cfg, test, t_rel)
             rel = f"videos/static_{test.load:g}_{test.direction}{ext}"
-            with VideoSink(tmp / rel, cfg.fps, cfg.camera.image_size, cfg.jpeg_quality) as sink:
+            with sink_for(tmp / rel) as sink:
                 for k, tk in enumerate(t_rel):
                     ts = _n_sub(traj, t_film + tk, cfg.imaging.exposure, mmpp, S)
                     dd, _ = traj(ts)
@@ -553,7 +571,7 @@ def make_campaign(cfg: RigConfig, out_dir, *, overwrite: bool = False, progress:
             flick = float(rng.uniform(0, 2 * math.pi))
             occluded = np.zeros(len(t_kept), bool)
             hidden = np.zeros(len(t_kept))
-            with VideoSink(tmp / rel, cfg.fps, cfg.camera.image_size, cfg.jpeg_quality) as sink:
+            with sink_for(tmp / rel) as sink:
                 for k, tk in enumerate(t_kept):
                     ts = _n_sub(traj, tk, cfg.imaging.exposure, mmpp, S)
                     dd, _ = traj(ts)
@@ -566,7 +584,7 @@ def make_campaign(cfg: RigConfig, out_dir, *, overwrite: bool = False, progress:
             bar.update(int((~keep).sum()))  # dropped frames count as done
             row = {"name": test.name, "video": rel, "load_before_N": test.load_before,
                    "load_after_N": test.load_after}
-            if not keep.all() or cfg.video_format == "png":  # a frame folder has no frame rate
+            if not keep.all() or ext == "":  # a frame folder has no frame rate
                 ts_rel = f"videos/{test.name}_timestamps.csv"
                 write_timestamps(tmp / ts_rel, np.arange(len(t_kept)), t_kept)
                 row["timestamps"] = ts_rel
@@ -617,6 +635,7 @@ def make_campaign(cfg: RigConfig, out_dir, *, overwrite: bool = False, progress:
                    comments={"campaign": f"written by shoerig {__version__} virtual-rig (seed {cfg.seed}); "
                                          "the truth is in truth.json"})
         truth = to_jsonable(_truth(cfg, renderer, rvec, tvec, origin, truth_static, truth_dyn))
+        truth["look"] = look.to_json() if look is not None else {"name": "paper"}
         write_json(tmp / "truth.json", truth)
     return truth
 
