@@ -17,7 +17,7 @@ from pathlib import Path
 
 from .errors import CampaignError
 
-__all__ = ["Board", "CameraSpec", "RigSpec", "StaticRecord", "DynamicRecord", "Campaign",
+__all__ = ["Board", "CameraSpec", "MarkerSpec", "RigSpec", "StaticRecord", "DynamicRecord", "Campaign",
            "load_campaign", "DIRECTIONS"]
 
 DIRECTIONS = ("loading", "unloading")
@@ -52,12 +52,35 @@ class CameraSpec:
     board : Board
     marker_roi_px : tuple of int or None
         ``(x, y, w, h)`` search window for the marker [px].
+    marker : MarkerSpec
+        What the user knows of the marker (``[camera] marker``).
     """
 
     calibration_images: tuple
     plane_image: Path
     board: Board
     marker_roi_px: tuple | None = None
+    marker: "MarkerSpec" = None
+
+
+@dataclass(frozen=True)
+class MarkerSpec:
+    """``[camera] marker = { polarity, arm_mm, stroke_mm }``: optional knowledge of the marker.
+
+    Attributes
+    ----------
+    polarity : str
+        ``"auto"`` (decided from each record's image), ``"dark"`` (paint
+        darker than the plate) or ``"bright"``.
+    arm : float or None
+        Arm half length, centre to tip [m].
+    stroke : float or None
+        Bar width [m].
+    """
+
+    polarity: str = "auto"
+    arm: float | None = None
+    stroke: float | None = None
 
 
 @dataclass(frozen=True)
@@ -165,19 +188,24 @@ class _Ctx:
 _TOP = {"campaign", "rig", "camera", "static", "dynamic"}
 _CAMPAIGN = {"name"}
 _RIG = {"pivot_to_plate_mm", "pivot_to_spring_mm", "moving_mass_kg"}
-_CAMERA = {"calibration_images", "plane_image", "board", "marker_roi_px"}
+_CAMERA = {"calibration_images", "plane_image", "board", "marker_roi_px", "marker"}
+_MARKER = {"polarity", "arm_mm", "stroke_mm"}
 _BOARD = {"inner_corners", "square_mm"}
 _STATIC = {"load_N", "direction", "video", "marker_roi_px"}
 _DYNAMIC = {"name", "video", "load_before_N", "load_after_N", "timestamps", "marker_roi_px"}
 
 
-def load_campaign(path) -> Campaign:
+def load_campaign(path, *, calibrate_only: bool = False) -> Campaign:
     """Read and validate a campaign (CONTRACT §1).
 
     Parameters
     ----------
     path : str or Path
         The campaign folder or its ``campaign.toml``.
+    calibrate_only : bool
+        Only the camera is needed (``shoerig calibrate`` before filming):
+        ``[campaign]``, ``[rig]`` and the records may be missing (then
+        ``rig`` is None and the name is the folder's).
 
     Returns
     -------
@@ -201,17 +229,22 @@ def load_campaign(path) -> Campaign:
     except OSError as e:
         raise CampaignError(f"{file}: cannot read: {e.strerror}") from None
     c = _Ctx(file, folder)
-    c.table(data, "(top level)", _TOP, ["campaign", "rig", "camera"])
+    c.table(data, "(top level)", _TOP, ["camera"] if calibrate_only else ["campaign", "rig", "camera"])
 
-    c.table(data["campaign"], "[campaign]", _CAMPAIGN, ["name"])
-    name = c.string(data["campaign"], "name", "[campaign].name")
+    if "campaign" in data or not calibrate_only:
+        c.table(data["campaign"], "[campaign]", _CAMPAIGN, ["name"])
+        name = c.string(data["campaign"], "name", "[campaign].name")
+    else:
+        name = folder.name
 
-    r = data["rig"]
-    c.table(r, "[rig]", _RIG, ["pivot_to_plate_mm", "pivot_to_spring_mm"])
-    a = c.number(r, "pivot_to_plate_mm", "[rig].pivot_to_plate_mm", positive=True)
-    b = c.number(r, "pivot_to_spring_mm", "[rig].pivot_to_spring_mm", positive=True)
-    mass = c.number(r, "moving_mass_kg", "[rig].moving_mass_kg", positive=True) if "moving_mass_kg" in r else None
-    rig = RigSpec(a * 1e-3, b * 1e-3, mass)
+    rig = None
+    if "rig" in data or not calibrate_only:
+        r = data["rig"]
+        c.table(r, "[rig]", _RIG, ["pivot_to_plate_mm", "pivot_to_spring_mm"])
+        a = c.number(r, "pivot_to_plate_mm", "[rig].pivot_to_plate_mm", positive=True)
+        b = c.number(r, "pivot_to_spring_mm", "[rig].pivot_to_spring_mm", positive=True)
+        mass = c.number(r, "moving_mass_kg", "[rig].moving_mass_kg", positive=True) if "moving_mass_kg" in r else None
+        rig = RigSpec(a * 1e-3, b * 1e-3, mass)
 
     cam = data["camera"]
     c.table(cam, "[camera]", _CAMERA, ["calibration_images", "plane_image", "board"])
@@ -234,7 +267,19 @@ def load_campaign(path) -> Campaign:
         c.fail("[camera].board.inner_corners", f"expected two whole numbers >= 2, got {ic!r}")
     sq = c.number(bd, "square_mm", "[camera].board.square_mm", positive=True)
     roi = c.roi(cam, "marker_roi_px", "[camera].marker_roi_px") if "marker_roi_px" in cam else None
-    camera = CameraSpec(cal, plane, Board(tuple(ic), sq * 1e-3), roi)
+    marker = MarkerSpec()
+    if "marker" in cam:
+        mk = cam["marker"]
+        c.table(mk, "[camera].marker", _MARKER, [])
+        pol = mk.get("polarity", "auto")
+        if pol not in ("auto", "dark", "bright"):
+            c.fail("[camera].marker.polarity", f"expected 'auto', 'dark' or 'bright', got {pol!r}")
+        arm = c.number(mk, "arm_mm", "[camera].marker.arm_mm", positive=True) * 1e-3 if "arm_mm" in mk else None
+        st = c.number(mk, "stroke_mm", "[camera].marker.stroke_mm", positive=True) * 1e-3 if "stroke_mm" in mk else None
+        if arm is not None and st is not None and st >= 2 * arm:
+            c.fail("[camera].marker.stroke_mm", f"a bar {st * 1e3:g} mm wide does not fit arms of {arm * 1e3:g} mm")
+        marker = MarkerSpec(pol, arm, st)
+    camera = CameraSpec(cal, plane, Board(tuple(ic), sq * 1e-3), roi, marker)
 
     statics = []
     for i, s in enumerate(_records(c, data, "static")):
@@ -266,7 +311,7 @@ def load_campaign(path) -> Campaign:
         droi = c.roi(d, "marker_roi_px", f"{key}.marker_roi_px") if "marker_roi_px" in d else None
         dynamics.append(DynamicRecord(nm, video, lb, la, ts, droi, i))
 
-    if not statics and not dynamics:
+    if not statics and not dynamics and not calibrate_only:
         c.fail("(top level)", "no [[static]] or [[dynamic]] record: nothing to identify")
     return Campaign(name, folder, rig, camera, tuple(statics), tuple(dynamics))
 

@@ -71,7 +71,7 @@ def cmd_calibrate(args) -> int:
     from .pipeline import calibrate_campaign
     from .vision.calibration import calibration_to_json
 
-    camp = load_campaign(args.campaign)
+    camp = load_campaign(args.campaign, calibrate_only=True)  # before filming: [camera] is enough
     cal = calibrate_campaign(camp)
     write_json(args.out, calibration_to_json(cal))
     used = sum(1 for p in cal.per_image if p["used"])
@@ -258,8 +258,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--out", default=None, help="output CSV (default: <video>_track.csv)")
     t.add_argument("--target", choices=("plus", "any"), default="plus",
                    help="the painted '+' (default) or any point-symmetric target inside --roi")
-    t.add_argument("--polarity", choices=("bright", "dark"), default="bright",
-                   help="target lighter (default) or darker than its surroundings")
+    t.add_argument("--polarity", choices=("auto", "bright", "dark"), default="auto",
+                   help="target lighter or darker than its surroundings (default: decided from the image; "
+                        "--target any: bright)")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=cmd_track)
 

@@ -12,6 +12,7 @@ import contextlib
 import json
 import math
 import os
+import re
 import shutil
 import struct
 import tempfile
@@ -415,6 +416,10 @@ def read_timestamps(path):
     return frames, times
 
 
+def _last_good(i):
+    return f"last good frame {i - 1}" if i > 0 else "no frame readable"
+
+
 class FrameSource:
     """Frames of a video file or of a folder of numbered images, as 8-bit grey.
 
@@ -425,8 +430,12 @@ class FrameSource:
     Parameters
     ----------
     path : str or Path
-        A video OpenCV reads (AVI/MJPG, MP4, ...) or a folder of PNG/TIFF/JPEG
-        frames (sorted by name).
+        A video OpenCV reads (AVI/MJPG, MP4/H.264 where this OpenCV build
+        decodes it, ...) or a folder of PNG/TIFF/JPEG frames, 8- or 16-bit,
+        sorted by name with numbers in numeric order. Colour is converted to
+        grey (OpenCV's luma weights). A file that cannot be read, or a video
+        that decodes fewer frames than its container says (truncated), is a
+        :class:`ShoerigInputError` naming the file and the last good frame.
     prefetch : int
         Frames decoded ahead [-].
     keep_depth : bool
@@ -450,7 +459,9 @@ class FrameSource:
         if not self.path.exists():
             raise ShoerigInputError(f"{self.path}: video not found")
         if self.path.is_dir():
-            self.files = sorted(p for p in self.path.iterdir() if p.suffix.lower() in _IMAGE_EXT)
+            # numbered frames in numeric order (frame_9 before frame_10)
+            self.files = sorted((p for p in self.path.iterdir() if p.suffix.lower() in _IMAGE_EXT),
+                                key=lambda p: [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", p.name)])
             if not self.files:
                 raise ShoerigInputError(f"{self.path}: folder holds no image frames")
             raw = cv2.imread(str(self.files[0]), cv2.IMREAD_GRAYSCALE | cv2.IMREAD_ANYDEPTH)
@@ -476,24 +487,37 @@ class FrameSource:
 
     def _decode(self):
         if self.files is not None:
-            for p in self.files:
+            for i, p in enumerate(self.files):
                 if self.keep_depth and self.bits is not None:
                     img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE | cv2.IMREAD_ANYDEPTH)
                     if img is None:
-                        raise ShoerigInputError(f"{p}: not an image OpenCV can read")
-                    yield img
+                        raise ShoerigInputError(f"{p}: not an image OpenCV can read ({_last_good(i)})")
                 else:
-                    yield read_image_gray(p, self.bits)
+                    try:
+                        img = read_image_gray(p, self.bits)
+                    except ShoerigInputError as e:
+                        raise ShoerigInputError(f"{e} ({_last_good(i)})") from None
+                if (img.shape[1], img.shape[0]) != self.size:
+                    raise ShoerigInputError(f"{p}: {img.shape[1]}x{img.shape[0]} px, but the frames before it are "
+                                            f"{self.size[0]}x{self.size[1]} ({_last_good(i)})")
+                yield img
             return
         cap = cv2.VideoCapture(str(self.path))
+        n = 0
         try:
             while True:
                 ok, frame = cap.read()
                 if not ok:
-                    return
+                    break
+                n += 1
                 yield frame if frame.ndim == 2 else cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
         finally:
             cap.release()
+        # the container's count is exact for AVI and MP4 indexes; one frame of
+        # slack for writers that count a trailing empty frame
+        if self.count is not None and n < self.count - 1:
+            raise ShoerigInputError(f"{self.path}: truncated or unreadable: the file says {self.count} frames "
+                                    f"but only {n} decode ({_last_good(n)})")
 
     def __iter__(self):
         import queue

@@ -57,7 +57,7 @@ def pixel_maps(size):
 
 
 def track_video(video, cal: Calibration | None, *, timestamps=None, roi=None, progress: bool = False,
-                maps=None, shape: str = "plus", polarity: str = "bright") -> TrackResult:
+                maps=None, shape: str = "plus", polarity: str = "auto", marker=None) -> TrackResult:
     """Track the marker in one video (file or folder of frames).
 
     Parameters
@@ -74,6 +74,9 @@ def track_video(video, cal: Calibration | None, *, timestamps=None, roi=None, pr
         Precomputed :meth:`Calibration.plate_maps` (reuse across videos).
     shape, polarity : str
         Target kind (:class:`shoerig.vision.track.MarkerTracker`).
+    marker : MarkerSpec, optional
+        ``[camera] marker``: its polarity (unless ``"auto"``) replaces
+        ``polarity``; its arm and stroke [m] are passed to the tracker.
 
     With ``cal=None`` the track's x, y are image pixels (x right, y down).
     """
@@ -89,7 +92,13 @@ def track_video(video, cal: Calibration | None, *, timestamps=None, roi=None, pr
     bar = tqdm(total=src.count, desc=f"track {Path(video).name}", unit="frame", leave=False,
                disable=None if progress else True)
     try:
-        res = track_frames(src, maps, times=times, roi=roi, progress=bar.update, shape=shape, polarity=polarity)
+        hl = hw = None
+        if marker is not None:
+            polarity = marker.polarity if marker.polarity != "auto" else polarity
+            hl = marker.arm
+            hw = 0.5 * marker.stroke if marker.stroke is not None else None
+        res = track_frames(src, maps, times=times, roi=roi, progress=bar.update, shape=shape, polarity=polarity,
+                           half_length=hl, half_width=hw)
     except LookupError as e:
         raise ShoerigInputError(f"{video}: {e}") from None
     finally:
@@ -257,12 +266,13 @@ def identify_campaign(camp: Campaign, *, progress: bool = False):
     static_tracks, dynamic_tracks, tracks = {}, {}, {}
     for rec in camp.static:
         tr = track_video(rec.video, cal, roi=rec.marker_roi_px or camp.camera.marker_roi_px, progress=progress,
-                         maps=maps)
+                         maps=maps, marker=camp.camera.marker)
         static_tracks[rec.index] = tr
         tracks[Path(rec.video).stem] = tr
     for rec in camp.dynamic:
         tr = track_video(rec.video, cal, timestamps=rec.timestamps,
-                         roi=rec.marker_roi_px or camp.camera.marker_roi_px, progress=progress, maps=maps)
+                         roi=rec.marker_roi_px or camp.camera.marker_roi_px, progress=progress, maps=maps,
+                         marker=camp.camera.marker)
         dynamic_tracks[rec.name] = tr
         tracks[Path(rec.video).stem] = tr
     ident = identify_tracks(camp, static_tracks, dynamic_tracks)

@@ -728,7 +728,7 @@ class MarkerTracker:
                 self.invert = c.polarity == "dark"
                 self.phi = -c.angle
                 pix = self._pixel_scale(c.u, c.v)
-                self.Lm = c.half_length * pix
+                self.Lm = self.known_L if self.known_L is not None else c.half_length * pix
                 self.wm = self.known_w if self.known_w is not None else c.half_width * pix
                 self.width_ref = None
                 self.ref_weight = None
