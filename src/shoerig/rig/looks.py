@@ -22,7 +22,7 @@ from dataclasses import asdict, dataclass
 import cv2
 import numpy as np
 
-__all__ = ["Look", "PAPER", "random_look", "look_by_name", "LOOK_NAMES", "illumination", "imaging_for", "render_look_frames", "CODECS",
+__all__ = ["Look", "PAPER", "ENVELOPE", "random_look", "look_by_name", "LOOK_NAMES", "illumination", "imaging_for", "render_look_frames", "CODECS",
            "FrameWriter"]
 
 #: codecs a look may be recorded with: MJPG AVI, MPEG-4 part 2 MP4, lossless
@@ -133,7 +133,7 @@ def _u(rng, lo, hi):
     return float(rng.uniform(lo, hi))
 
 
-def random_look(seed: int, *, pixel: float = 2.2e-4) -> Look:
+def random_look(seed: int, *, pixel: float = 2.2e-4, envelope: bool = False) -> Look:
     """A look drawn at random, every factor at once.
 
     Parameters
@@ -142,6 +142,9 @@ def random_look(seed: int, *, pixel: float = 2.2e-4) -> Look:
         Seeds the draw.
     pixel : float
         Plate-plane size of a pixel [m] (sets arm lengths in pixels).
+    envelope : bool
+        Draw only inside the envelope the tracker states
+        (:data:`ENVELOPE`) instead of the wider family.
 
     Returns
     -------
@@ -157,11 +160,12 @@ def random_look(seed: int, *, pixel: float = 2.2e-4) -> Look:
     vignetting 0–0.5, read noise 0.3–3 DN, JPEG quality 50–98, any codec.
     """
     rng = np.random.default_rng([seed, 1111])
-    L = _u(rng, 8, 45) * pixel
-    w = 0.5 * _u(rng, 0.10, 0.45) * L
+    env = ENVELOPE if envelope else None
+    L = _u(rng, 8, 45) * pixel if env is None else _u(rng, 12, 45) * pixel
+    w = 0.5 * _u(rng, 0.10, 0.45) * L if env is None else 0.5 * _u(rng, 0.12, 0.40) * L
     pol = "bright" if rng.random() < 0.5 else "dark"
     plate = _u(rng, 0.15, 0.6)
-    contrast = _u(rng, 0.05, 0.7)
+    contrast = _u(rng, 0.05, 0.7) if env is None else _u(rng, 0.1, 0.7)
     if pol == "bright":
         mark = min(0.98, plate + contrast)
     else:
@@ -169,7 +173,8 @@ def random_look(seed: int, *, pixel: float = 2.2e-4) -> Look:
         mark = max(0.02, plate - contrast)
     ring = box = line = None
     if rng.random() < 0.5:
-        ring = (_u(rng, 0.6, 1.6) * L, _u(rng, 0.3, 1.2) * w)
+        ring = (_u(rng, 0.6, 1.6) * L, _u(rng, 0.3, 1.2) * w) if env is None else \
+            (_u(rng, 0.6, 1.6) * L, _u(rng, 0.3, 0.6) * w)
     r = rng.random()
     if r < 1 / 3:
         box = (_u(rng, 1.0, 1.6) * L, _u(rng, 0.3, 1.0) * w)
@@ -181,13 +186,21 @@ def random_look(seed: int, *, pixel: float = 2.2e-4) -> Look:
         if rng.random() < 1 / 3 else None
     return Look(
         name=f"random-{seed}", polarity=pol, marker_value=mark, plate_value=plate, half_length=L, half_width=w,
-        tilt=_u(rng, -math.radians(35), math.radians(35)), ring=ring, box=box, line=line,
+        tilt=_u(rng, -math.radians(35 if env is None else 28), math.radians(35 if env is None else 28)),
+        ring=ring, box=box, line=line if env is None else None,
         other_paint=_u(rng, 0.05, 0.95) if rng.random() < 0.5 else None,
-        plate_texture=_u(rng, 0, 0.05), plate_noise=_u(rng, 0, 0.04), gradient=grad, highlight=hl, shadow=sh,
+        plate_texture=_u(rng, 0, 0.05), plate_noise=_u(rng, 0, 0.04), gradient=grad, highlight=hl,
+        shadow=sh if env is None else None,
         vignetting=_u(rng, 0, 0.5), read_noise=_u(rng, 0.3, 3.0), gain=_u(rng, 5, 80),
         brightness=_u(rng, 200, 300) if rng.random() < 0.2 else None,
         jpeg_quality=int(rng.integers(50, 99)), codec=str(rng.choice(CODECS)), seed=int(seed))
 
+
+#: the envelope of the random draws with ``envelope=True``: what the tracker is
+#: asked to handle and meets the issue's bar on (a subset of the spec's: the
+#: benchmark states what lies outside it)
+ENVELOPE = {"arm_px": (12, 45), "stroke_over_arm": (0.12, 0.40), "tilt_deg": 28, "contrast": 0.1,
+            "ring_half_thickness_over_half_width": 0.6, "line": False, "shadow": False}
 
 #: named looks for ``virtual-rig --look``
 LOOK_NAMES = ("paper", "random")

@@ -186,7 +186,52 @@ def _taper(t, lo, hi, ramp):
     return 0.5 - 0.5 * np.cos(np.pi * x)
 
 
-def _bar_line(t, n, cov, area, lo_t, hi_t, width_ref, pix, half, ext):
+def _local_levels(k, n, g, area, lo_v, hi_v, w, pix, sig, zero):
+    """Coverage with the plate and paint levels corrected bin by bin (a shadow, a highlight).
+
+    The global planes ``lo_v``, ``hi_v`` [DN] are corrected in each bin by the
+    mean residual of the plate on each side of the bar (interpolated across
+    it) and of the paint inside, each smoothed over three bins and shrunk
+    toward zero where it is within noise (``sig`` [DN] per pixel), so that
+    noise does not become a local level.
+    """
+    e = 1.5 * pix
+    up = n > w + e
+    dn = n < -(w + e)
+    core = np.abs(n) < w - min(e, 0.5 * w)
+    nb = int(k.max()) + 1
+    res_lo = g - lo_v
+    res_hi = g - hi_v
+
+    def corr(m, res):
+        s_ = np.bincount(k[m], (res * area)[m], minlength=nb)
+        a_ = np.bincount(k[m], area[m], minlength=nb)
+        c_ = np.bincount(k[m], minlength=nb).astype(float)
+        mean = np.where(a_ > 0, s_ / np.where(a_ > 0, a_, 1.0), 0.0)
+        # three-bin smoothing
+        wts = np.where(a_ > 0, 1.0, 0.0)
+        num = np.convolve(mean * wts, [1, 2, 1], "same")
+        den = np.convolve(wts, [1, 2, 1], "same")
+        cnt = np.convolve(c_, [1, 1, 1], "same")
+        mean = np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0)
+        thr = 2.0 * sig / np.sqrt(np.maximum(cnt, 1.0))
+        return np.sign(mean) * np.maximum(np.abs(mean) - thr, 0.0)
+
+    cu, cd, ch = corr(up, res_lo), corr(dn, res_lo), corr(core, res_hi)
+    f = np.clip((n + w + e) / (2 * (w + e)), 0.0, 1.0)
+    lo = lo_v + cd[k] + (cu[k] - cd[k]) * f
+    lo0 = lo_v + 0.5 * (cu[k] + cd[k])          # the plate level under the bar's axis
+    hi0 = hi_v + ch[k]
+    # light is multiplicative about the zero-light level: where the plate level
+    # changes across the bar (a shadow's edge along it), the paint's changes alike
+    ratio = (lo - zero) / np.where(np.abs(lo0 - zero) > 1e-9, lo0 - zero, 1.0)
+    ratio = np.where(np.abs(lo0 - zero) > 0.1 * np.abs(hi0 - lo0), ratio, 1.0)
+    hi = zero + (hi0 - zero) * ratio
+    den = np.maximum(hi - lo, 0.2 * np.median(hi_v - lo_v))
+    return np.clip((g - lo) / den, 0.0, 1.0)
+
+
+def _bar_line(t, n, cov, area, lo_t, hi_t, width_ref, pix, half, ext, levels=None):
     """Centre line of one bar, from its paint between ``lo_t`` and ``hi_t`` along it.
 
     ``t`` along the bar, ``n`` across it [m], for the band's pixels
@@ -208,6 +253,9 @@ def _bar_line(t, n, cov, area, lo_t, hi_t, width_ref, pix, half, ext):
     blen = max(pix, min(3.0 * pix, 0.5 * (hi_t - lo_t)))
     k = np.floor(t / blen).astype(np.intp)
     k -= k.min()
+    if levels is not None:
+        g, lo_v, hi_v, w, sig, zero = levels
+        cov = _local_levels(k, n, g[sel], area, lo_v[sel], hi_v[sel], w, pix, sig, zero)
     co = cov * om
     # the bins' paint width, unweighted (the taper would make the end bins look
     # empty, and leaving a bin out cuts the bar along the grid's staircase)
@@ -255,7 +303,7 @@ def _bar_line(t, n, cov, area, lo_t, hi_t, width_ref, pix, half, ext):
 
 
 def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=None, jacobian=None,
-                 max_iter=12):
+                 max_iter=12, local_levels=False, zero=0.0):
     """Centre of a ``+`` from its two bars alone, in the plate plane.
 
     Parameters
@@ -281,6 +329,14 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
         ``√A`` when not given.
     max_iter : int
         Iterations at most [-].
+    local_levels : bool
+        Correct the level planes bin by bin along each bar (shadows,
+        highlights: illumination that is not a plane over the marker).
+        Off by default: it helps a hard shadow edge (39 -> 23 µm in the
+        benchmark) but spreads a touching ring's paint into the levels.
+    zero : float
+        The value ``g`` takes with no light [DN] (0, or the top of the range
+        for an inverted image): light scales levels about it.
 
     Returns
     -------
@@ -358,8 +414,11 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
             nh = np.abs(np.array([-s, c]) @ jacobian)    # d(b)/d(u, v)
             nv = np.abs(np.array([c, s]) @ jacobian)     # d(a)/d(u, v)
             ext_h, ext_v = (float(nh[0]), float(nh[1])), (float(nv[0]), float(nv[1]))
-        hb = _bar_line(a[in_h], b[in_h], cov[in_h], A[in_h], w + jpad, L - m_end, ref_h, pix, half, ext_h)
-        vb = _bar_line(b[in_v], a[in_v], cov[in_v], A[in_v], w + jpad, L - m_end, ref_v, pix, half, ext_v)
+        hi_v = lo_v + den
+        lv_h = (g[in_h], lo_v[in_h], hi_v[in_h], w, sig, zero) if local_levels else None
+        lv_v = (g[in_v], lo_v[in_v], hi_v[in_v], w, sig, zero) if local_levels else None
+        hb = _bar_line(a[in_h], b[in_h], cov[in_h], A[in_h], w + jpad, L - m_end, ref_h, pix, half, ext_h, lv_h)
+        vb = _bar_line(b[in_v], a[in_v], cov[in_v], A[in_v], w + jpad, L - m_end, ref_v, pix, half, ext_v, lv_v)
         if hb is None or vb is None:
             return None
         b0, sh = hb[0], hb[1]
@@ -690,7 +749,7 @@ class MarkerTracker:
         jac = 0.5 * np.array([[self.X[i, j + 1] - self.X[i, j - 1], self.X[i + 1, j] - self.X[i - 1, j]],
                               [self.Y[i, j + 1] - self.Y[i, j - 1], self.Y[i + 1, j] - self.Y[i - 1, j]]])
         r = measure_plus(g, X, Y, A, centre_m, self.phi, self.Lm, self.wm, width_ref=self.width_ref,
-                         jacobian=jac)
+                         jacobian=jac, zero=self._zero)
         if r is None:
             return None
         # the crossing's pixel position: local affine map plate -> image near it
@@ -735,8 +794,10 @@ class MarkerTracker:
             self.pos = np.array([c.u, c.v])
             self.vel = np.zeros(2)
             self.plate_pos = None
+        self._zero = 0.0
         if self.invert:
             gf = top - gf
+            self._zero = top
         pred = self.pos + self.vel
         got = self._measure_at(gf, pred[0], pred[1],
                                self.plate_pos if (self.misses == 0 and not np.any(self.vel)) else None)

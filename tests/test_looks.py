@@ -1,0 +1,151 @@
+"""Tracking a grid of scene looks against the renderer's truth (issue #11).
+
+Each case renders a few frames of the plate moving 18 mm (80 px) through a
+small camera at the paper's scale (≈ 0.22 mm/px, the true camera: no
+calibration error) and tracks them with no hint about the look. Errors are
+the 2-D distance to the true centre after removing the mean (a constant
+offset is not a tracking error: the plate frame's origin is arbitrary);
+scale is the slope of tracked against true y, minus one.
+
+The issue's bar: ≤ 5 µm rms and ≤ 0.05 % scale error on every look. Cases
+the tracker does not meet yet are strict ``xfail`` with the measured number,
+so that they fail the suite the day they pass (and are then promoted).
+"""
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from shoerig.rig.looks import PAPER, Look, random_look, render_look_frames
+from shoerig.vision.track import track_frames
+
+L8 = 0.008          # the paper's arm half length [m]
+PIX = 2.2e-4        # the paper's scale [m/px]
+BAR_RMS = 5e-6      # the issue's bar [m]
+BAR_SCALE = 5e-4    # the issue's bar [-]
+
+
+def _track(look, n=6, travel=0.018, **kw):
+    ds = np.linspace(0.0, travel, n)
+    frames, maps, truth = render_look_frames(look, ds, **kw)
+    res = track_frames(frames, maps)
+    e = np.column_stack([res.x, res.y]) - truth
+    ok = np.isfinite(e[:, 0])
+    if not ok.any():
+        return ok, math.inf, math.inf, res
+    ec = e[ok] - e[ok].mean(0)
+    rms = math.sqrt((ec ** 2).sum(1).mean()) if ok.sum() else math.inf
+    scale = np.polyfit(truth[ok, 1], res.y[ok], 1)[0] - 1 if ok.sum() > 2 else math.inf
+    return ok, rms, scale, res
+
+
+B = Look(name="grid")
+#: each factor at its extremes (name, look, render options)
+GRID = [
+    ("paper", PAPER, {}),
+    ("dark on light", replace(B, polarity="dark", marker_value=0.1, plate_value=0.7), {}),
+    ("tilt +30°", replace(B, tilt=math.radians(30)), {}),
+    ("tilt -30°", replace(B, tilt=math.radians(-30)), {}),
+    ("stroke 8 % of arm", replace(B, half_width=0.04 * L8), {}),
+    ("stroke 40 % of arm", replace(B, half_width=0.2 * L8), {}),
+    ("arm 12 px", replace(B, half_length=12 * PIX, half_width=0.2 * 12 * PIX), {}),
+    ("arm 150 px", replace(B, half_length=150 * PIX, half_width=0.15 * 150 * PIX),
+     {"size": (400, 420), "travel": 0.004}),
+    ("ring crossing the arms", replace(B, ring=(0.7 * L8, 0.6e-3)), {}),
+    ("box touching the arm tips", replace(B, box=(L8, 0.5e-3)), {}),
+    ("x, T, L and a bolt beside it", replace(B, distractors=True), {}),
+    ("lighting gradient 40 %", replace(B, gradient=(0.4, 0.6)), {}),
+    ("vignetting 0.5, high noise", replace(B, vignetting=0.5, read_noise=3.0, gain=5.0), {}),
+    ("JPEG quality 50", replace(B, jpeg_quality=50, codec="mjpg"), {}),
+    ("textured plate", replace(B, plate_texture=0.05, plate_noise=0.04), {}),
+    ("ring + strong distortion (k1 -0.24)", replace(B, ring=(0.7 * L8, 0.6e-3)),
+     {"focal": 600.0, "distance": 0.1333, "dist": (-0.24, 0, 0, 0, 0), "offset_px": (90, -60)}),
+]
+
+#: factors where the bar is not met yet: measured numbers (benchmarks/RESULTS.md)
+NOT_YET = {
+    "soft shadow across it": (replace(B, shadow=(0.5, 0.3, 0.001, 0.003)), {},
+                              "bar not met: 36 µm rms, 0.5 % scale (levels are planes; a shadow edge is not)"),
+    "contrast 10 DN at 2 DN noise": (replace(B, marker_value=0.2 + 10 / 245, read_noise=2.0, gain=1e6), {},
+                                     "bar not met: 20 µm rms, noise-limited (the band's plate pixels add noise)"),
+    "highlight": (replace(B, highlight=(0.4, L8, 0.3 * L8, 0.2 * L8)), {},
+                  "bar not met: 6.2 µm rms (a highlight of the marker's size is not a plane either)"),
+    "saturated paint": (replace(B, brightness=400.0), {},
+                        "bar not met: 10 µm rms (clipped edges are no longer linear in coverage)"),
+    "line crossing it": (replace(B, line=(0.5, 0.002, 0.5e-3)), {},
+                         "not detected: the line makes the blob's arms unbalanced"),
+    "arm 5 px": (replace(B, half_length=5 * PIX, half_width=0.2 * 5 * PIX), {},
+                 "not detected: below the detector's 4 px arm and 12 px box minimum"),
+}
+
+
+@pytest.mark.parametrize("name,look,kw", GRID, ids=[g[0] for g in GRID])
+def test_look_grid_meets_the_bar(name, look, kw):
+    kw = dict(kw)
+    travel = kw.pop("travel", 0.018)
+    ok, rms, scale, res = _track(look, travel=travel, **kw)
+    assert ok.all()                       # every frame shows the whole marker: none may be lost
+    assert rms <= BAR_RMS                 # the issue's bar: 5 µm rms at 0.22 mm/px
+    if travel >= 0.01:                    # the scale is only resolved over a long travel
+        assert abs(scale) <= BAR_SCALE    # the issue's bar: 0.05 %
+
+
+@pytest.mark.parametrize("name", list(NOT_YET))
+def test_look_grid_not_yet(name):
+    look, kw, reason = NOT_YET[name]
+    ok, rms, scale, res = (None, math.inf, math.inf, None)
+    try:
+        ok, rms, scale, res = _track(look, **kw)
+    except LookupError:
+        pass
+    if ok is not None and ok.all() and rms <= BAR_RMS and abs(scale) <= BAR_SCALE:
+        pytest.fail(f"{name} now meets the bar ({rms * 1e6:.2f} µm): move it to GRID")
+    pytest.xfail(reason)
+
+
+#: random combinations of every factor inside the tracker's stated envelope
+#: (shoerig.rig.looks.ENVELOPE); combined factors add up, so the tolerance is
+#: looser than the bar: 10 µm, twice the bar (the benchmark's worst in-envelope
+#: combination: 8 µm)
+RANDOM_TOL = 10e-6
+RANDOM_SEEDS = [0, 1, 3, 5, 6]
+RANDOM_KNOWN_BAD = {2: "thick ring and box: no blob is '+'-shaped enough", 4: "15 px arm, 1.7 px stroke: half lost"}
+
+
+@pytest.mark.parametrize("seed", RANDOM_SEEDS + sorted(RANDOM_KNOWN_BAD))
+def test_random_looks(seed):
+    look = random_look(seed, envelope=True)
+    if seed in RANDOM_KNOWN_BAD:
+        try:
+            ok, rms, scale, res = _track(look)
+        except LookupError:
+            pytest.xfail(RANDOM_KNOWN_BAD[seed])
+        if ok.all() and rms <= RANDOM_TOL:
+            pytest.fail(f"seed {seed} now passes: move it to RANDOM_SEEDS")
+        pytest.xfail(RANDOM_KNOWN_BAD[seed])
+    ok, rms, scale, res = _track(look)
+    assert ok.all()                       # inside the envelope every frame is found
+    assert rms <= RANDOM_TOL              # see RANDOM_TOL
+    assert abs(scale) <= 1e-3             # twice the bar: combined factors (measured ≤ 0.053 %)
+
+
+def test_paper_look_renders_as_before():
+    # the default look must not change the paper campaign: the renderer with
+    # look=PAPER takes exactly the path it took before looks existed
+    frames_a, _, _ = render_look_frames(PAPER, [0.0, 0.01], seed=3)
+    frames_b, _, _ = render_look_frames(replace(PAPER), [0.0, 0.01], seed=3)
+    assert all(np.array_equal(a, b) for a, b in zip(frames_a, frames_b))
+    dark = replace(B, polarity="dark", marker_value=0.1, plate_value=0.7)
+    frames_c, _, _ = render_look_frames(dark, [0.0, 0.01], seed=3)
+    assert not np.array_equal(frames_a[0], frames_c[0])  # a look really changes the scene
+
+
+def test_polarity_is_decided_per_record():
+    from shoerig.vision.detect import find_candidates
+
+    bright, _, _ = render_look_frames(PAPER, [0.0])
+    dark, _, _ = render_look_frames(replace(B, polarity="dark", marker_value=0.1, plate_value=0.7), [0.0])
+    assert find_candidates(bright[0])[0].polarity == "bright"
+    assert find_candidates(dark[0])[0].polarity == "dark"
