@@ -1,0 +1,148 @@
+"""The formats a rig camera writes, and the inputs that must be refused (issue #11)."""
+
+import math
+import shutil
+
+import cv2
+import numpy as np
+import pytest
+
+from shoerig.cli import main
+from shoerig.errors import ShoerigInputError
+from shoerig.io import FrameSource, VideoSink
+from shoerig.pipeline import track_video
+from shoerig.rig.looks import PAPER, FrameWriter, render_look_frames
+
+
+@pytest.fixture(scope="module")
+def clip():
+    """Eight frames of the paper look moving 4 mm, with the true image positions [px]."""
+    ds = np.linspace(0.0, 0.004, 8)
+    frames, maps, truth = render_look_frames(PAPER, ds, size=(160, 176), seed=1)
+    X, Y, _ = maps
+    # true image position of the marker: invert the maps locally (nearest pixel + Jacobian)
+    uv = []
+    for x, y in truth:
+        i, j = np.unravel_index(np.argmin((X - x) ** 2 + (Y - y) ** 2), X.shape)
+        J = np.array([[X[i, j + 1] - X[i, j], X[i + 1, j] - X[i, j]], [Y[i, j + 1] - Y[i, j], Y[i + 1, j] - Y[i, j]]])
+        du, dv = np.linalg.solve(J, [x - X[i, j], y - Y[i, j]])
+        uv.append((j + du, i + dv))
+    return frames, np.array(uv)
+
+
+def _write(path, frames, codec):
+    with FrameWriter(path, 50.0, (frames[0].shape[1], frames[0].shape[0]), codec, 90) as w:
+        for f in frames:
+            w.write(f)
+
+
+@pytest.mark.parametrize("codec,tol", [
+    ("mjpg", 0.03),     # JPEG at quality 90 moves edges by about a hundredth of a pixel, plus noise
+    ("mp4v", 0.06),     # MPEG-4 part 2 at OpenCV's default bit rate: blockier than MJPG 90
+    ("ffv1", 0.02),     # lossless: 3x the tracker's precision on the renderer's noise (0.005 px rms)
+    ("png", 0.02),      # lossless: as ffv1
+    ("tiff16", 0.02),   # lossless, 16-bit: as ffv1
+])
+def test_formats_track_alike(clip, tmp_path, codec, tol):
+    frames, uv = clip
+    path = tmp_path / ("v" + FrameWriter.suffix(codec))
+    _write(path, frames, codec)
+    src = FrameSource(path, keep_depth=True)
+    first = next(iter(src))
+    if codec == "tiff16":
+        assert first.dtype == np.uint16          # kept at full depth for the tracker
+    res = track_video(path, None)
+    assert np.all(np.isfinite(res.x))
+    d = np.column_stack([res.x, res.y]) - uv
+    assert np.max(np.abs(d - d.mean(0))) < tol   # tol: see the parameter's comment [px]
+
+
+def test_colour_frames_are_read_as_grey(clip, tmp_path):
+    frames, uv = clip
+    folder = tmp_path / "colour"
+    folder.mkdir()
+    for k, f in enumerate(frames):  # a tinted colour camera: grey = OpenCV's luma weights
+        bgr = np.dstack([f, np.clip(f * 0.9, 0, 255), np.clip(f * 1.05, 0, 255)]).astype(np.uint8)
+        cv2.imwrite(str(folder / f"img_{k}.png"), bgr)
+    for k in range(8, 11):  # numeric order: img_10 after img_9
+        shutil.copy(folder / "img_7.png", folder / f"img_{k}.png")
+    res = track_video(folder, None)
+    assert len(res.x) == 11 and np.all(np.isfinite(res.x))
+    d = np.column_stack([res.x, res.y])[:8] - uv
+    assert np.max(np.abs(d - d.mean(0))) < 0.02   # colour→grey rounding: 0.5 DN on a 150 DN marker
+
+
+def test_truncated_video_is_exit_2_naming_the_last_good_frame(clip, tmp_path, capsys):
+    frames, _ = clip
+    good = tmp_path / "good.avi"
+    with VideoSink(good, 50, (frames[0].shape[1], frames[0].shape[0])) as s:
+        for _ in range(4):
+            for f in frames:
+                s.write(f)
+    cut = tmp_path / "cut.avi"
+    cut.write_bytes(good.read_bytes()[: int(good.stat().st_size * 0.6)])
+    assert main(["track", str(cut), "--quiet", "--out", str(tmp_path / "t.csv")]) == 2
+    err = capsys.readouterr().err
+    assert "cut.avi" in err and "truncated" in err and "last good frame" in err
+    # a frame folder with an unreadable frame names it and the frame before
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for k, f in enumerate(frames[:5]):
+        cv2.imwrite(str(folder / f"f_{k:02d}.png"), f)
+    (folder / "f_03.png").write_bytes(b"not a png")
+    with pytest.raises(ShoerigInputError, match=r"f_03.png.*last good frame 2"):
+        list(FrameSource(folder))
+
+
+def _plus(img, cu, cv, L, w, value):
+    vv, uu = np.mgrid[0:img.shape[0], 0:img.shape[1]]
+    a, b = np.abs(uu - cu), np.abs(vv - cv)
+    img[((a <= L) & (b <= w)) | ((a <= w) & (b <= L))] = value
+
+
+def test_ambiguous_marker_is_exit_2_naming_record_frame_and_candidates(tmp_path, capsys):
+    rng = np.random.RandomState(3)
+    folder = tmp_path / "two_markers"
+    folder.mkdir()
+    for k in range(3):
+        img = np.full((120, 240), 60.0)
+        _plus(img, 60.3, 60.2, 25, 5, 200)    # two equal painted '+': the rule cannot choose
+        _plus(img, 180.1, 59.7, 25, 5, 200)
+        img = np.clip(img + rng.normal(0, 1, img.shape), 0, 255).astype(np.uint8)
+        cv2.imwrite(str(folder / f"f_{k}.png"), img)
+    assert main(["track", str(folder), "--quiet", "--out", str(tmp_path / "t.csv")]) == 2
+    err = capsys.readouterr().err
+    assert "two_markers" in err and "frame 0" in err and "marker_roi_px" in err
+    import re
+
+    pos = sorted((float(u), float(v)) for u, v in re.findall(r"\((\d+), (\d+)\) px", err))
+    assert len(pos) == 2   # both candidates, each within 2 px (the detector's integer crossing point)
+    assert np.allclose(pos, [(60.3, 60.2), (180.1, 59.7)], atol=2.0)
+    # with a ROI around one of them the rule decides
+    assert main(["track", str(folder), "--quiet", "--roi", "150,20,60,80", "--out", str(tmp_path / "t.csv")]) == 0
+    import pandas as pd
+
+    df = pd.read_csv(tmp_path / "t.csv")
+    # the right one: its hard-edged raster spans columns 156-205, centre 180.5 (1 DN noise: ±0.01 px)
+    assert math.isclose(df["u_px"].mean(), 180.5, abs_tol=0.02)
+
+
+def test_calibrate_a_campaign_with_only_a_camera(small_campaign, tmp_path, capsys):
+    cfg, out, truth = small_campaign
+    camp = tmp_path / "before_filming"
+    shutil.copytree(out / "calibration", camp / "calibration")
+    cal_list = ", ".join(f'"calibration/{p.name}"' for p in sorted((out / "calibration").glob("cal_*.png")))
+    (camp / "campaign.toml").write_text(
+        "[camera]\n"
+        f"calibration_images = [{cal_list}]\n"
+        'plane_image = "calibration/plane.png"\n'
+        "board = { inner_corners = [9, 6], square_mm = 12.0 }\n"
+        'marker = { polarity = "bright", arm_mm = 8.0, stroke_mm = 3.0 }\n')
+    assert main(["calibrate", str(camp), "--out", str(tmp_path / "camera.json")]) == 0
+    assert (tmp_path / "camera.json").exists()
+    # identify still needs records, and says so
+    assert main(["identify", str(camp), "--out", str(tmp_path / "id")]) == 2
+    # a bad marker key is refused with its name
+    (camp / "campaign.toml").write_text((camp / "campaign.toml").read_text().replace('"bright"', '"shiny"'))
+    assert main(["calibrate", str(camp), "--out", str(tmp_path / "camera2.json")]) == 2
+    assert "[camera].marker.polarity" in capsys.readouterr().err
