@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import subprocess
 import sys
 import tempfile
@@ -218,12 +219,178 @@ def smoke(python):
     return out
 
 
+# ------------------------------------------------------------------ looks
+def _look_cases():
+    """(factor, look, render options) for --looks: the test grid, the cases not yet at the
+    bar, and random draws from the full family and from the stated envelope."""
+    sys.path.insert(0, str(HERE.parent / "tests"))
+    from test_looks import GRID, NOT_YET
+
+    from shoerig.rig.looks import random_look
+
+    cases = [(n, lk, dict(kw)) for n, lk, kw in GRID]
+    cases += [(n, lk, dict(kw)) for n, (lk, kw, _) in NOT_YET.items()]
+    cases += [(f"random in envelope, seed {s}", random_look(s, envelope=True), {}) for s in range(8)]
+    cases += [(f"random, full family, seed {s}", random_look(s), {}) for s in range(8)]
+    return cases
+
+
+def _to_plate(maps, u, v):
+    """Plate coordinates [m] of image points [px] by bilinear interpolation of the maps."""
+    X, Y, _ = maps
+    out = []
+    for uu, vv in zip(u, v):
+        if not (np.isfinite(uu) and np.isfinite(vv)):
+            out.append((np.nan, np.nan))
+            continue
+        j, i = int(np.floor(uu)), int(np.floor(vv))
+        fx, fy = uu - j, vv - i
+        val = []
+        for M in (X, Y):
+            val.append((1 - fx) * (1 - fy) * M[i, j] + fx * (1 - fy) * M[i, j + 1]
+                       + (1 - fx) * fy * M[i + 1, j] + fx * fy * M[i + 1, j + 1])
+        out.append(tuple(val))
+    return np.array(out)
+
+
+def _template_frames(frames, u0, v0, half):
+    """Template matching (as :func:`_template_track`) on frames in memory."""
+    half = int(round(half))
+    ui, vi = int(round(u0)), int(round(v0))
+    tpl = frames[0][vi - half:vi + half + 1, ui - half:ui + half + 1].copy()
+    off = np.array([u0 - ui, v0 - vi])
+    pos = np.array([u0, v0])
+    us, vs = [], []
+    for g in frames:
+        R = half + 60
+        ui, vi = int(round(pos[0])), int(round(pos[1]))
+        x0, y0 = max(0, ui - R), max(0, vi - R)
+        win = g[y0:min(g.shape[0], vi + R + 1), x0:min(g.shape[1], ui + R + 1)]
+        res = cv2.matchTemplate(win, tpl, cv2.TM_CCOEFF_NORMED)
+        _, _, _, (mx, my) = cv2.minMaxLoc(res)
+
+        def para(a, b, c):
+            den = a - 2 * b + c
+            return 0.0 if den == 0 else 0.5 * (a - c) / den
+
+        dx = para(res[my, mx - 1], res[my, mx], res[my, mx + 1]) if 0 < mx < res.shape[1] - 1 else 0.0
+        dy = para(res[my - 1, mx], res[my, mx], res[my + 1, mx]) if 0 < my < res.shape[0] - 1 else 0.0
+        pos = np.array([x0 + mx + dx + half, y0 + my + dy + half]) + off
+        us.append(pos[0])
+        vs.append(pos[1])
+    return np.array(us), np.array(vs)
+
+
+def _look_errors(xy, truth):
+    """(rms, worst frame, scale error, found) of plate positions [m] against truth [m]."""
+    e = xy - truth
+    ok = np.isfinite(e[:, 0])
+    if ok.sum() < 3:
+        return None, None, None, int(ok.sum())
+    ec = e[ok] - e[ok].mean(0)
+    d = np.sqrt((ec ** 2).sum(1))
+    scale = np.polyfit(truth[ok, 1], xy[ok, 1], 1)[0] - 1
+    return float(np.sqrt((d ** 2).mean())), float(d.max()), float(scale), int(ok.sum())
+
+
+def run_looks(python, n_frames=12, only=None):
+    """Accuracy and speed per look factor: shoerig, template matching, pyidi."""
+    from shoerig.rig.looks import render_look_frames
+    from shoerig.vision.track import track_frames
+
+    rows = []
+    for name, look, kw in _look_cases():
+        if only and only not in name:
+            continue
+        travel = kw.pop("travel", 0.018)
+        ds = np.linspace(0.0, travel, n_frames)
+        frames, maps, truth = render_look_frames(look, ds, **kw)
+        row = {"factor": name, "frames": n_frames, "arm_px": None}
+        t0 = time.perf_counter()
+        try:
+            res = track_frames(frames, maps)
+            t_sr = time.perf_counter() - t0
+            sr = _look_errors(np.column_stack([res.x, res.y]), truth)
+            row["shoerig"] = {"rms_um": sr[0] and sr[0] * 1e6, "worst_um": sr[1] and sr[1] * 1e6,
+                              "scale_pct": sr[2] and sr[2] * 100, "found": sr[3], "fps": n_frames / t_sr}
+        except LookupError as e:
+            row["shoerig"] = {"error": str(e)[:120], "found": 0}
+        # peers start from the true first position (they have no detector of their own)
+        X, Y, _ = maps
+        i, j = np.unravel_index(np.argmin((X - truth[0, 0]) ** 2 + (Y - truth[0, 1]) ** 2), X.shape)
+        L_px = (look.half_length or 0.008) / math.sqrt(float(maps[2][i, j]))
+        row["arm_px"] = L_px
+        half = L_px + 4
+        t0 = time.perf_counter()
+        try:
+            tu, tv = _template_frames(frames, float(j), float(i), half)
+            t_tm = time.perf_counter() - t0
+            tm = _look_errors(_to_plate(maps, tu, tv), truth)
+            row["template"] = {"rms_um": tm[0] and tm[0] * 1e6, "worst_um": tm[1] and tm[1] * 1e6,
+                               "scale_pct": tm[2] and tm[2] * 100, "fps": n_frames / t_tm}
+        except Exception as e:  # the template leaves the frame
+            row["template"] = {"error": str(e)[:80]}
+        if python:
+            with tempfile.TemporaryDirectory() as tmpd:
+                roi = int(2 * round(half) + 1)
+                try:
+                    d, t_py, ver = _pyidi(python, np.stack(frames).astype(np.float64), [[int(i), int(j)]],
+                                          [roi, roi], Path(tmpd))
+                    py = _look_errors(_to_plate(maps, j + d[0, :, 1], i + d[0, :, 0]), truth)
+                    row["pyidi"] = {"rms_um": py[0] and py[0] * 1e6, "worst_um": py[1] and py[1] * 1e6,
+                                    "scale_pct": py[2] and py[2] * 100, "fps": n_frames / t_py}
+                except Exception as e:
+                    row["pyidi"] = {"error": str(e)[:80]}
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    return rows
+
+
+def speed_ratio(n=240):
+    """Tracking time over decode time on one MJPG record of ``n`` frames at 800x600 (the rig's size)."""
+    from shoerig.rig.looks import PAPER, FrameWriter, render_look_frames
+
+    ds = 0.04 + 0.03 * np.sin(2 * np.pi * 2.12 * np.arange(n) / 100.0) * np.exp(-np.arange(n) / 300)
+    frames, maps, truth = render_look_frames(PAPER, ds, size=(800, 600))
+    out = {}
+    with tempfile.TemporaryDirectory() as tmpd:
+        video = Path(tmpd) / "v.avi"
+        with FrameWriter(video, 100.0, (800, 600), "mjpg", 85) as w:
+            for f in frames:
+                w.write(f)
+        ratios = []
+        for _ in range(3):  # the machine is shared: best of three of each
+            t0 = time.perf_counter()
+            cap = cv2.VideoCapture(str(video))
+            while cap.read()[0]:
+                pass
+            t_dec = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            res = track_video(video, None, maps=maps)
+            t_tr = time.perf_counter() - t0
+            ratios.append((t_tr / t_dec, t_dec, t_tr))
+        r = min(ratios)
+        sr = _look_errors(np.column_stack([res.x, res.y]), truth)
+        out = {"frames": n, "track_over_decode": r[0], "decode_s": r[1], "track_s": r[2],
+               "all_ratios": [x[0] for x in ratios], "rms_um": sr[0] * 1e6, "worst_um": sr[1] * 1e6}
+    print(json.dumps(out), flush=True)
+    return out
+
+
 def main(argv=None):
     p = argparse.ArgumentParser()
     p.add_argument("--pyidi-python", default=None, help="python of a venv with pyidi installed")
     p.add_argument("--only", default=None, help="run the conditions whose name contains this")
+    p.add_argument("--looks", action="store_true",
+                   help="accuracy per scene look factor (issue #11) and the track/decode ratio instead")
     p.add_argument("--out", default=None, help="write the results as JSON here")
     a = p.parse_args(argv)
+    if a.looks:
+        rows = run_looks(a.pyidi_python, only=a.only)
+        sp = speed_ratio()
+        if a.out:
+            Path(a.out).write_text(json.dumps({"looks": rows, "speed": sp}, indent=1))
+        return 0
     rows = run_conditions(a.pyidi_python, a.only)
     sm = smoke(a.pyidi_python)
     if a.out:
