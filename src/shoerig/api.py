@@ -24,11 +24,14 @@ __all__ = ["load_campaign", "load_scenario", "calibrate", "identify", "simulate"
            "virtual_rig", "scenario_with_shoe"]
 
 
-def load_campaign(campaign):
-    """A validated :class:`~shoerig.campaign.Campaign` from its folder or ``campaign.toml`` (CONTRACT §1)."""
+def load_campaign(campaign, *, calibrate_only: bool = False):
+    """A validated :class:`~shoerig.campaign.Campaign` from its folder or ``campaign.toml`` (CONTRACT §1).
+
+    ``calibrate_only`` accepts a campaign that holds only ``[camera]`` (before filming).
+    """
     from .campaign import Campaign, load_campaign as _load
 
-    return campaign if isinstance(campaign, Campaign) else _load(campaign)
+    return campaign if isinstance(campaign, Campaign) else _load(campaign, calibrate_only=calibrate_only)
 
 
 def load_scenario(scenario):
@@ -39,10 +42,11 @@ def load_scenario(scenario):
 
 
 def calibrate(campaign):
-    """The camera calibration (:class:`~shoerig.vision.calibration.Calibration`) of a campaign."""
+    """The camera calibration (:class:`~shoerig.vision.calibration.Calibration`) of a campaign
+    (one that holds only ``[camera]`` will do)."""
     from .pipeline import calibrate_campaign
 
-    return calibrate_campaign(load_campaign(campaign))
+    return calibrate_campaign(load_campaign(campaign, calibrate_only=True))
 
 
 def identify(campaign, *, progress: bool = False) -> Identification:

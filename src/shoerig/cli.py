@@ -37,6 +37,10 @@ def cmd_virtual_rig(args) -> int:
         cfg = preset(args.preset or "paper", args.seed)
     if args.format:
         cfg = cfg.with_(video_format=args.format)
+    if getattr(args, "look", None) not in (None, "paper"):
+        from .rig.looks import look_by_name
+
+        cfg = cfg.with_(look=look_by_name(args.look, args.seed))
     t0 = time.perf_counter()
     truth = make_campaign(cfg, args.dir, overwrite=args.force, progress=not args.quiet)
     dt = time.perf_counter() - t0
@@ -67,7 +71,7 @@ def cmd_calibrate(args) -> int:
     from .vision.calibration import calibration_to_json
 
     out = output_file(args.out)
-    cal = calibrate(args.campaign)
+    cal = calibrate(args.campaign)  # before filming: [camera] is enough
     write_json(out, calibration_to_json(cal))
     used = sum(1 for p in cal.per_image if p["used"])
     print(f"wrote {args.out}: {used}/{len(cal.per_image)} images used, RMS reprojection "
@@ -246,8 +250,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--out", default=None, help="output CSV (default: <video>_track.csv)")
     t.add_argument("--target", choices=("plus", "any"), default="plus",
                    help="the painted '+' (default) or any point-symmetric target inside --roi")
-    t.add_argument("--polarity", choices=("bright", "dark"), default="bright",
-                   help="target lighter (default) or darker than its surroundings")
+    t.add_argument("--polarity", choices=("auto", "bright", "dark"), default="auto",
+                   help="target lighter or darker than its surroundings (default: decided from the image; "
+                        "--target any: bright)")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=cmd_track)
 
@@ -296,6 +301,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "cubic_stiffness, end_stop)")
     v.add_argument("--format", choices=("avi", "png"), default=None,
                    help="videos as MJPG AVI (default) or folders of PNG frames")
+    v.add_argument("--look", choices=("paper", "random"), default="paper",
+                   help="the scene's look: paper (default, as the paper's rig) or random (drawn from --seed: "
+                        "marker polarity, size, tilt, paint near it, texture, lighting, noise, codec)")
     v.add_argument("--force", action="store_true", help="replace DIR if it exists")
     v.add_argument("--quiet", action="store_true", help="no progress bars")
     v.set_defaults(func=cmd_virtual_rig)
