@@ -86,9 +86,14 @@ def test_recommended_speed_and_interval_are_consistent_with_the_sweep(finished_r
     # verdict lies inside the interval
     assert lo <= (rec or 0.0) <= hi
     html = (out / "report.html").read_text(encoding="utf-8")
-    if rec is not None:
-        assert f"Recommended maximum speed: <b>{rec:g} km/h</b>" in html
-        assert f"interval over the identification's uncertainty <b>{lo:g}–{hi:g} km/h</b>" in html
+    # the headline is the refined limit: below the first failing grid speed, at or above the last passing one
+    # unless the refinement found a failing band the grid skipped
+    lim = sim["speed_limit_kmh"]
+    if lim is not None:
+        assert f"Recommended maximum speed: <b>{lim:g} km/h</b>" in html
+        assert sim["first_failing_speed_kmh"] is None or lim < sim["first_failing_speed_kmh"]
+        assert [b for b in sim["pass_bands_kmh"] if b[0] <= lim <= b[1]], "the limit lies in a pass band"
+    assert "robust limit <b>" in html and "median" in html
     # the baseline (published linear viscous shoe) has its own sweep beside it
     base = pd.read_csv(out / "baseline" / "sweep.csv")
     assert json.loads((out / "baseline" / "simulation.json").read_text())["recommended_speed_kmh"] == _expected_verdict(base)

@@ -167,6 +167,11 @@ PRESET_INPUTS = (f"spring stiffness {P.SPRING_STIFFNESS_N_PER_M:g} N/m (→ plat
                  f"mass 1.47 kg), the weighed mass {P.WEIGHED_MASS_KG} kg, and dry "
                  "friction 0.38 N with viscous damping 0.12 N·s/m chosen so the plate settles within 1 mm in "
                  "about 2.7 s, as measured")
+#: the working-height convention, as the report states it (README, `shoerig simulate`)
+WORKING_HEIGHT = ("Working height: the shoe's base is carried at the height where the plate, on a rigid flat "
+                  "rail, presses the nominal {force:g} N into the contact penalty (the penalty's own penetration "
+                  "counted): working deflection {d:.1f} mm below the stop. The verdict moves with this convention "
+                  "(see benchmarks/RESULTS.md); the Monte Carlo draws it where the scenario's [uncertainty] says so.")
 _BUILT = "by construction: the preset was made from it"
 _PRED = "prediction"
 
@@ -275,7 +280,17 @@ def build_report(run: Runner, camp: Campaign, ident: Identification, sims: list,
             hist.append((f"{v:g} km/h", r.x_contact_m.to_numpy(), r.contact_force_N.to_numpy()))
     if hist:
         figs["history"] = F.contact_history(hist, sel.data["flat_section_m"])
-    if mc:
+    if "margin_curve" in sel.data:
+        figs["margin"] = F.margin_against_speed(sel.data["margin_curve"], sel.data["pass_bands_kmh"],
+                                                sel.data["speed_limit_kmh"], sel.data["lowest_failing_speed_kmh"])
+    if mc and "sobol" in mc.data:
+        m = mc.data
+        figs["limit_distribution"] = F.limit_distribution(
+            [s["speed_limit_kmh"] for s in m["samples"]], m["speed_limit_median_kmh"], m["speed_limit_interval_kmh"],
+            m["robust_limit_kmh"], m["nominal"]["speed_limit_kmh"], m["settings"]["limit_tolerance_kmh"])
+        if m["sobol"]["indices"]:
+            figs["sobol"] = F.sobol_bars(m["sobol"]["indices"])
+    elif mc:
         m = mc.data
         vals = [s["recommended_speed_kmh"] or 0.0 for s in m["samples"]]
         figs["montecarlo"] = F.monte_carlo_histogram(vals, sel.sweep.speed_kmh.tolist(),
@@ -290,6 +305,8 @@ def build_report(run: Runner, camp: Campaign, ident: Identification, sims: list,
         "truth_rows": ident.truth_table(), "effects_rows": ident.effects_table(),
         "paper_rows": _paper_rows(ident, sims, mc, virtual) if paper else None,
         "preset_inputs": PRESET_INPUTS if (paper and virtual) else None,
+        "working_height": WORKING_HEIGHT.format(force=sel.data["scenario"]["shoegear"]["nominal_contact_force_N"],
+                                                d=sel.data["working_deflection_mm"]),
         "log": run.lines[-200:],
         "versions": f"shoerig {__version__}, Python {platform.python_version()}, numpy {np.__version__}",
     })

@@ -107,6 +107,32 @@ def _unpack(r: dict):
             sel_sim["recommended_speed_kmh"])
 
 
+def _verdict(sim: dict, mc: dict | None):
+    """The headline: the speed limit (refined where the sweep was), its spread and the robust limit."""
+    lim = sim.get("speed_limit_kmh", sim["recommended_speed_kmh"])
+    low = sim.get("lowest_failing_speed_kmh", sim["first_failing_speed_kmh"])
+    if lim is None:
+        return (f"No speed meets the criterion: at {_f(low, 'g')} km/h {_f(sim.get('failure'))}.", "verdict bad")
+    text = f"Recommended maximum speed: <b>{lim:g} km/h</b>"
+    if "speed_limit_kmh" in sim:
+        bands = ", ".join(f"{a:g}–{b:g}" for a, b in sim.get("pass_bands_kmh", []))
+        text += (f" (refined to {sim.get('refine_tolerance_kmh', 1):g} km/h; lowest failing speed "
+                 f"{_f(low, 'g')} km/h; pass bands {bands or 'none'} km/h)")
+    if mc and "sobol" in mc:
+        lo, hi = mc["speed_limit_interval_kmh"]
+        text += (f". Over the stated assumptions and the identification's errors ({mc['draws']} draws): median "
+                 f"<b>{_f(mc['speed_limit_median_kmh'], '.0f')} km/h</b>, {mc['level'] * 100:.0f} % interval "
+                 f"<b>{_f(lo, '.0f')}–{_f(hi, '.0f')} km/h</b>; robust limit <b>{_f(mc['robust_speed_limit_kmh'], 'g')} "
+                 f"km/h</b> (the lowest speed that fails anywhere in the ranges: {_f(mc['robust_limit_kmh'], 'g')} km/h)")
+    elif mc:
+        lo, hi = mc["interval_kmh"]
+        text += (f" — {mc['level'] * 100:.0f} % interval over the identification's uncertainty "
+                 f"<b>{lo:g}–{hi:g} km/h</b> ({mc['draws']} Monte Carlo draws)")
+    if sim.get("failure") and low is not None:
+        text += f". At {low:g} km/h: {html.escape(sim['failure'])}."
+    return text, "verdict"
+
+
 def _summary_section(r: dict) -> str:
     ident, cam, figs, st, dyn, sims, mc, sel_sim, sel_df, rec = _unpack(r)
     out = []
@@ -114,19 +140,7 @@ def _summary_section(r: dict) -> str:
     prov = r.get("provenance") or {}
     if prov.get("kind") == "virtual":
         out.append(f"<div class='warn'><b>Synthetic data.</b> {html.escape(prov.get('description', ''))}</div>")
-    if rec is None:
-        verdict = (f"No speed of the sweep meets the criterion: at {_f(sel_sim['first_failing_speed_kmh'], 'g')} "
-                   f"km/h {_f(sel_sim['failure'])}.")
-        cls = "verdict bad"
-    else:
-        verdict = f"Recommended maximum speed: <b>{rec:g} km/h</b>"
-        if mc:
-            lo, hi = mc["interval_kmh"]
-            verdict += (f" — {mc['level'] * 100:.0f} % interval over the identification's uncertainty "
-                        f"<b>{lo:g}–{hi:g} km/h</b> ({mc['draws']} Monte Carlo draws)")
-        if sel_sim["first_failing_speed_kmh"] is not None:
-            verdict += f". At {sel_sim['first_failing_speed_kmh']:g} km/h: {html.escape(sel_sim['failure'])}."
-        cls = "verdict"
+    verdict, cls = _verdict(sel_sim, mc)
     out.append(f"<div class='{cls}'>{verdict}</div>")
     d0 = dyn[0] if dyn else None
     items = [f"Plate stiffness <b>{st['plate_stiffness_N_per_m']:.1f} N/m</b> (spring {st['spring_stiffness_N_per_m']:.0f} N/m "
@@ -289,25 +303,46 @@ def _speed_limit_section(r: dict) -> str:
     ident, cam, figs, st, dyn, sims, mc, sel_sim, sel_df, rec = _unpack(r)
     out = []
     out.append("<section id='speed-limit'><h2>Speed limit with confidence</h2>")
-    if mc:
-        out.append(f"<p>{mc['draws']} draws of the shoe from the identification's standard errors (seed {mc['seed']}), "
-                   f"each through the sweep: recommended speed median <b>{mc['recommended_speed_kmh']:g} km/h</b>, "
-                   f"{mc['level'] * 100:.0f} % interval <b>{mc['interval_kmh'][0]:g}–{mc['interval_kmh'][1]:g} km/h</b>; "
-                   f"interpolated limit {mc['limit_interpolated_kmh']:.1f} km/h "
-                   f"({mc['limit_interval_kmh'][0]:.1f}–{mc['limit_interval_kmh'][1]:.1f}); "
+    out.append(_img(figs.get("margin"), "criterion margin against speed"))
+    if "pass_bands_kmh" in sel_sim:
+        out.append(f"<p>Criterion margin on a fine grid and every pass band's edges bisected to "
+                   f"{sel_sim.get('refine_tolerance_kmh', 1):g} km/h: pass bands "
+                   f"{', '.join(f'{a:g}–{b:g}' for a, b in sel_sim['pass_bands_kmh']) or 'none'} km/h; limit "
+                   f"<b>{_f(sel_sim['speed_limit_kmh'], 'g')} km/h</b>, lowest failing speed "
+                   f"{_f(sel_sim['lowest_failing_speed_kmh'], 'g')} km/h.</p>")
+    if r.get("working_height"):
+        out.append(f"<p class='note'>{html.escape(r['working_height'])}</p>")
+    if mc and "sobol" in mc:
+        st_ = mc["settings"]
+        out.append(f"<p>{mc['draws']} draws ({html.escape(mc['sampler']['method'])}, N = {mc['sampler']['base_samples']}, "
+                   f"seed {mc['seed']}) of the scenario's stated ranges together with the identification's standard "
+                   f"errors; each draw's limit found to {st_['limit_tolerance_kmh']:g} km/h between "
+                   f"{st_['speed_range_kmh'][0]:g} and {st_['speed_range_kmh'][1]:g} km/h. Limit: median "
+                   f"<b>{_f(mc['speed_limit_median_kmh'], '.1f')} km/h</b>, {mc['level'] * 100:.0f} % interval "
+                   f"<b>{_f(mc['speed_limit_interval_kmh'][0], '.1f')}–{_f(mc['speed_limit_interval_kmh'][1], '.1f')} "
+                   f"km/h</b>; robust limit <b>{_f(mc['robust_speed_limit_kmh'], 'g')} km/h</b>; "
                    f"{mc['draws_with_no_passing_speed']} draws with no passing speed. Executor: "
                    f"{html.escape(mc.get('executor', 'local processes'))}.</p>")
+        out.append(_img(figs.get("limit_distribution"), "distribution of the speed limit"))
+        out.append(_img(figs.get("sobol"), "Sobol indices"))
+        idx = {s["input"]: s for s in mc["sobol"]["indices"]}
+        rows = [[html.escape(i["name"]), html.escape(i["distribution"]),
+                 html.escape(", ".join(f"{v:g}" for v in i["parameters"])) + (" (× nominal)" if i["relative"] else ""),
+                 _f(idx.get(i["group"], {}).get("S1"), ".2f"), _f(idx.get(i["group"], {}).get("ST"), ".2f"),
+                 html.escape(i.get("reason", ""))] for i in mc["inputs"]]
+        out.append(_table(["assumption", "distribution", "range", "S1", "ST", "why this range"], rows))
+        top = max(mc["sobol"]["indices"], key=lambda s: s["ST"], default=None)
+        if top:
+            out.append(f"<p>The assumption that decides the limit most: <b>{html.escape(top['input'])}</b> "
+                       f"(total Sobol index {top['ST']:.2f}).</p>")
+    elif mc:
+        out.append(f"<p>{mc['draws']} draws of the shoe from the identification's standard errors (seed {mc['seed']}): "
+                   f"recommended speed median <b>{mc['recommended_speed_kmh']:g} km/h</b>, "
+                   f"{mc['level'] * 100:.0f} % interval <b>{mc['interval_kmh'][0]:g}–{mc['interval_kmh'][1]:g} km/h</b>."
+                   " The scenario states no [uncertainty]: the assumptions nobody measured are held at their values.</p>")
         out.append(_img(figs.get("montecarlo"), "Monte Carlo histogram"))
-        rows = [[html.escape(s["parameter"]), _f(s["value"], ".5g"), _f(s["stderr"], ".2g"),
-                 f"{_f(s['recommended_at_minus_2sigma_kmh'], 'g')} / {_f(s['recommended_at_plus_2sigma_kmh'], 'g')}",
-                 _f(s["margin_change_per_sigma_N"], "+.3f")] for s in mc["sensitivity"]]
-        out.append(_table(["parameter", "estimate", "std. error", "recommended at −2σ / +2σ [km/h]",
-                           "margin F−3σ change per σ [N]"], rows))
-        out.append("<p class='note'>The interval covers the measurement noise of the identification only. The "
-                   "scenario's assumptions (ramp geometry, support stiffness, contact damping) move the limit far "
-                   "more: see the assumptions above and benchmarks/RESULTS.md.</p>")
     else:
-        out.append("<p class='note'>No Monte Carlo was run (the identification gave no standard errors).</p>")
+        out.append("<p class='note'>No Monte Carlo was run (no standard errors and no [uncertainty], or --mc 0).</p>")
     out.append("</section>")
 
     out.append(_paper_section(r))
