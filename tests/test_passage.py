@@ -193,7 +193,7 @@ def test_compiled_engine_matches_the_python_stepper_on_the_paper_scenario(kmh):
     a, b = _paper_pass(kmh, "python"), _paper_pass(kmh, "numba")
     # issue #13: same results to 1e-6 N. Only the order of round-off differs (substitution written out vs
     # LAPACK pbtrs, K_eff⁻¹ columns for the unit load); 60 and 160 km/h lose contact (1 and 11 times), which
-    # amplifies it most: measured 3e-8 N (160), 2e-7 N (60)
+    # amplifies it most: measured 1.5e-8 N (160), 4.5e-7 N (60)
     assert np.max(np.abs(a.contact_force - b.contact_force)) < 1e-6
     assert np.max(np.abs(a.deflection - b.deflection)) < 1e-9          # 1e-6 N over k_c = 5e4 N/m: 2e-11 m
     assert np.max(np.abs(a.rail_u - b.rail_u)) < 1e-9

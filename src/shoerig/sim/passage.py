@@ -525,7 +525,7 @@ def _simulate_compiled(mesh, speed, *, shoe, nominal_force, constant_force, prof
     u0 = fpts @ Y0
     kern = _pass_compiled or _pass_kernel
     F, D, V, Acc, amax, U, AO, FP = kern(
-        h, v, cbT, 1.0 / cbT[:, -1], Kinv, MbT, CbT, damped, W, dW, IDX, base, slope, OW, OIDX, wdofs, bool(constant_force), P,
+        h, v, *_substitution_factors(cbT), Kinv, MbT, CbT, damped, W, dW, IDX, base, slope, OW, OIDX, wdofs, bool(constant_force), P,
         m, f0, k, k3, cv, cq, kst, cst, d_stop, fh, fc, kcj, cj, u0, fpts.copy(), float(d))
     return PassResult(t, xs, F, D, V, Acc, U, AO, amax, pts, v, h, dw, FP, offs)
 
@@ -968,39 +968,79 @@ def _sbmv(abT, x, y, add):
             y[j] = 0.0
     for j in range(n):
         xj = x[j]
-        s = abT[j, bw] * xj
-        for i in range(max(0, j - bw), j):
-            a = abT[j, bw + i - j]
-            y[i] += a * xj
-            s += a * x[i]
-        y[j] += s
+        if bw == 3 and j >= 3:                 # the Hermite beam's bandwidth, written out
+            a0, a1, a2 = abT[j, 0], abT[j, 1], abT[j, 2]
+            y[j - 3] += a0 * xj
+            y[j - 2] += a1 * xj
+            y[j - 1] += a2 * xj
+            y[j] += abT[j, 3] * xj + a0 * x[j - 3] + a1 * x[j - 2] + a2 * x[j - 1]
+        else:
+            s = abT[j, bw] * xj
+            for i in range(max(0, j - bw), j):
+                a = abT[j, bw + i - j]
+                y[i] += a * xj
+                s += a * x[i]
+            y[j] += s
 
 
-def _pb_solve(uT, rdiag, X, nrhs):
-    """Solve ``UᵀU x = b`` in place for rows 0…nrhs-1 of X; U the banded Cholesky factor (as ``_sbmv``).
+def _substitution_factors(uT):
+    """Row factors of the banded Cholesky factor for :func:`_pb_solve` (each row divided by its diagonal).
 
-    ``rdiag`` holds 1/U_jj. The right-hand sides advance together (their
-    substitutions are independent chains, so the processor overlaps them).
+    ``uT`` is U in transposed upper banded storage (as ``_sbmv``). Returns
+    ``rdiag`` (1/U_jj), ``fwd[j, k] = U_{j-bw+k, j}/U_jj`` and
+    ``bwd[i, k] = U_{i, i+1+k}/U_ii``, zero where the band leaves the matrix.
     """
-    n = X.shape[1]
-    bw = uT.shape[1] - 1
-    for j in range(n):                         # Uᵀ z = b
-        lo = max(0, j - bw)
-        for r in range(nrhs):
-            s = X[r, j]
-            for i in range(lo, j):
-                s -= uT[j, bw + i - j] * X[r, i]
-            X[r, j] = s * rdiag[j]
-    for i in range(n - 1, -1, -1):             # U x = z
-        hi = min(n, i + bw + 1)
-        for r in range(nrhs):
-            s = X[r, i]
-            for j in range(i + 1, hi):
-                s -= uT[j, bw + i - j] * X[r, j]
-            X[r, i] = s * rdiag[i]
+    n, bw1 = uT.shape
+    bw = bw1 - 1
+    rdiag = 1.0 / uT[:, bw]
+    fwd = uT[:, :bw] * rdiag[:, None]
+    bwd = np.zeros((n, bw))
+    for k in range(min(bw, n - 1)):
+        bwd[: n - 1 - k, k] = uT[1 + k:, bw - 1 - k] * rdiag[: n - 1 - k]
+    for j in range(min(bw, n)):
+        fwd[j, : bw - j] = 0.0
+    return rdiag, np.ascontiguousarray(fwd), bwd
 
 
-def _pass_kernel(h, v, cbT, rdiag, Kinv, MbT, CbT, damped, W, dW, IDX, base, slope, OW, OIDX, wdofs, constant_force, P,
+def _pb_solve(rdiag, fwd, bwd, x):
+    """Solve ``UᵀU x = b`` in place; U the banded Cholesky factor given by :func:`_substitution_factors`.
+
+    Forward ``z_j = b_j/U_jj - Σ_k fwd[j,k] z_{j-bw+k}``, back
+    ``x_i = z_i/U_ii - Σ_k bwd[i,k] x_{i+1+k}``; the nearest term comes last,
+    so each row waits on its neighbour for one multiply-subtract only (the
+    substitution is a chain of dependent rows). Bandwidth 3 (the Hermite
+    beam) is written out.
+    """
+    n = x.shape[0]
+    bw = fwd.shape[1]
+    if bw == 3 and n > 3:
+        x[0] = x[0] * rdiag[0]
+        x[1] = x[1] * rdiag[1] - fwd[1, 2] * x[0]
+        x[2] = x[2] * rdiag[2] - fwd[2, 1] * x[0] - fwd[2, 2] * x[1]
+        for j in range(3, n):
+            x[j] = x[j] * rdiag[j] - fwd[j, 0] * x[j - 3] - fwd[j, 1] * x[j - 2] - fwd[j, 2] * x[j - 1]
+        x[n - 1] = x[n - 1] * rdiag[n - 1]
+        x[n - 2] = x[n - 2] * rdiag[n - 2] - bwd[n - 2, 0] * x[n - 1]
+        x[n - 3] = x[n - 3] * rdiag[n - 3] - bwd[n - 3, 1] * x[n - 1] - bwd[n - 3, 0] * x[n - 2]
+        for i in range(n - 4, -1, -1):
+            x[i] = x[i] * rdiag[i] - bwd[i, 2] * x[i + 3] - bwd[i, 1] * x[i + 2] - bwd[i, 0] * x[i + 1]
+        return
+    for j in range(n):
+        s = x[j] * rdiag[j]
+        for k in range(bw):
+            i = j - bw + k
+            if i >= 0:
+                s -= fwd[j, k] * x[i]
+        x[j] = s
+    for i in range(n - 1, -1, -1):
+        s = x[i] * rdiag[i]
+        for k in range(bw - 1, -1, -1):
+            if i + 1 + k < n:
+                s -= bwd[i, k] * x[i + 1 + k]
+        x[i] = s
+
+
+def _pass_kernel(h, v, rdiag, fwd, bwd, Kinv, MbT, CbT, damped, W, dW, IDX, base, slope, OW, OIDX, wdofs, constant_force, P,
                  m, f0, k, k3, cv, cq, kst, cst, d_stop, fh, fc, kcj, cj, u0, fp0, d0):
     """The passage's Newmark-β time loop (β = 1/4, γ = 1/2; Eqs. 20–21), compiled.
 
@@ -1060,14 +1100,15 @@ def _pass_kernel(h, v, cbT, rdiag, Kinv, MbT, CbT, damped, W, dW, IDX, base, slo
                     tmp[q] = c1 * u[q] + ur[q]
                 _sbmv(CbT, tmp, X[0], True)
             if use_inv:                          # the unit loads' responses: rows of K_eff⁻¹, never formed
-                _pb_solve(cbT, rdiag, X, 1)
+                _pb_solve(rdiag, fwd, bwd, X[0])
             else:
                 for j in range(npts):
                     for q in range(nf):
                         X[1 + j, q] = 0.0
                     for a in range(4):
                         X[1 + j, IDX[i, j, a]] += W[i, j, a]
-                _pb_solve(cbT, rdiag, X, 1 + npts)
+                for r in range(1 + npts):
+                    _pb_solve(rdiag, fwd, bwd, X[r])
             if constant_force:
                 f = P
                 fj[0] = P
