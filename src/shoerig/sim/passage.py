@@ -43,7 +43,7 @@ converge with the time step.
 The cable stop is a penalty spring–dashpot (:func:`shoerig.shoegear.stop_penalty`)
 with the shoe's restitution.
 
-Issue #13: the time loop is compiled by Numba (:func:`_pass_kernel`, ~6× the
+Issue #13: the time loop is compiled by Numba (:func:`_pass_kernel`, ~8× the
 Python stepper, which stays reachable as ``engine="python"`` and agrees to
 1e-6 N); the contact may be damped (a dashpot ``c = 2ζ sqrt(k_c m)`` of the
 plate-on-contact mode, acting only while the surfaces overlap, never pulling)
@@ -72,7 +72,7 @@ from ..shoegear import Shoegear, damping_force, law_kernel, rest_deflection, spr
 from .fem import RailMesh
 
 __all__ = ["Profile", "PassResult", "simulate_pass", "working_deflection", "contact_time_step", "contact_damping",
-           "CONTACT_STEPS_PER_PERIOD", "PLATE_LENGTH"]
+           "CONTACT_STEPS_PER_PERIOD", "PLATE_LENGTH", "warm_up"]
 
 
 @dataclass(frozen=True)
@@ -401,6 +401,21 @@ def simulate_pass(mesh: RailMesh, speed: float, *, shoe: Shoegear | None = None,
     return _simulate_compiled(mesh, speed, damping_ratio=float(contact_damping_ratio),
                               points=1 if constant_force else int(contact_points),
                               spacing=float(point_spacing), **kw)
+
+
+def warm_up() -> None:
+    """Compile (or load from Numba's cache) the compiled time loop in this process.
+
+    A few steps on a tiny rail; call it before forking worker processes so
+    that they inherit the machine code instead of each compiling it (a few
+    seconds per process the first time after installation, ~1 s to load).
+    """
+    from .fem import build_rail
+    rail = build_rail(1.0, 1e5, 1.0, [0.0, 1.0], math.inf, element_length=0.5)
+    shoe = Shoegear(1.0, 100.0, 10.0)
+    for pts in (1, 2):
+        simulate_pass(rail, 1.0, shoe=shoe, nominal_force=20.0, time_step=0.25, contact_points=pts,
+                      point_spacing=0.1)
 
 
 def _hermite_rows(nodes, gmap, xq):
