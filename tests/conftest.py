@@ -1,8 +1,15 @@
 """Shared fixtures: one small virtual campaign made once per test session."""
 
-import pytest
+import os
 
-from shoerig.rig.virtual import DynamicTest, StaticTest, make_campaign, preset
+# One BLAS thread per process: the suite runs simulations in parallel processes on 2 cores, and
+# BLAS threads fighting over them made the dense reference solve ~20x slower (2.1 s vs 39 s).
+# Set before NumPy is imported; worker processes inherit it. Results do not depend on it.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import pytest  # noqa: E402
+
+from shoerig.rig.virtual import DynamicTest  # noqa: E402, StaticTest, make_campaign, preset
 
 
 def small_config(seed=4):
