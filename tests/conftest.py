@@ -9,7 +9,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import pytest  # noqa: E402
 
-from shoerig.rig.virtual import DynamicTest  # noqa: E402, StaticTest, make_campaign, preset
+from shoerig.rig.virtual import DynamicTest, StaticTest, make_campaign, preset  # noqa: E402
 
 
 def small_config(seed=4):
