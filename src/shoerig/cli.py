@@ -204,6 +204,27 @@ def cmd_run(args) -> int:
     return 0
 
 
+def _warm_kernels():  # pragma: no cover - runs in a child process
+    from .sim.passage import warm_up
+    from .shoegear import Shoegear, free_response
+
+    free_response(Shoegear(1.0, 100.0, 10.0, viscous_damping=1.0, coulomb_friction=0.5), 20.0, 0.0, 0.0,
+                  np.linspace(0.0, 1.0, 11))
+    warm_up()
+
+
+def _start_warm_up():
+    """A child process that compiles (or loads) the Numba kernels into Numba's cache; None if it cannot start."""
+    import multiprocessing as mp
+
+    try:
+        p = mp.get_context("spawn").Process(target=_warm_kernels, daemon=True)
+        p.start()
+        return p
+    except OSError:
+        return None
+
+
 def cmd_demo(args) -> int:
     from .io import read_json, write_json
     from .rig.virtual import make_campaign, preset
@@ -219,8 +240,13 @@ def cmd_demo(args) -> int:
     else:
         print(f"shoerig {__version__} demo: making the 'paper' virtual campaign -> {camp_dir}")
         mark.unlink(missing_ok=True)
+        # on a fresh install the compiled kernels (free response, rail passage) are compiled once and
+        # cached by Numba: do it on the other core while this one renders the campaign
+        warm = _start_warm_up()
         truth = make_campaign(preset("paper", args.seed), camp_dir, overwrite=True, progress=not args.quiet)
         write_json(mark, want)
+        if warm is not None:
+            warm.join()
         print(f"  made in {time.perf_counter() - t0:.1f} s: {len(truth['static'])} static records, dynamic "
               f"'{truth['dynamic'][0]['name']}' (truth in {camp_dir / 'truth.json'})")
     path, res = run_campaign(camp_dir, "paper", out, mc_draws=args.mc, seed=args.seed, workers=args.workers,
