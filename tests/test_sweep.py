@@ -216,6 +216,8 @@ def test_first_failure_walks_then_bisects_to_the_tolerance():
     assert r["speed_limit_kmh"] < 52.4 <= r["lowest_failing_speed_kmh"] <= r["speed_limit_kmh"] + 2.0
     assert r["evaluations"] == 2 + 4            # 80 is never run; 20 -> 1.25 km/h in four halvings
     assert first_failure(one, [60, 80])["speed_limit_kmh"] is None            # the lowest speed fails
+    low = first_failure(one, [60, 80], floor_kmh=20.0)                       # ... so try the floor, bisect to it
+    assert low["recommended_speed_kmh"] is None and low["speed_limit_kmh"] < 52.4 <= low["lowest_failing_speed_kmh"]
     assert first_failure(one, [20, 40])["lowest_failing_speed_kmh"] is None   # every speed passes
 
 

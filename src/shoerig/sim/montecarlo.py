@@ -24,7 +24,9 @@ How
 One evaluation
     The drawn scenario's lowest failing speed (:func:`~shoerig.sim.sweep.first_failure`):
     the sweep's grid walked upward to its first failure, then bisection to
-    ``[uncertainty] limit_tolerance_kmh``. Passes stop at the end of the flat
+    ``[uncertainty] limit_tolerance_kmh``; where the grid's lowest speed
+    already fails, the bottom of ``[uncertainty] speed_range_kmh`` is tried
+    and bisected to. Passes stop at the end of the flat
     section (the exit ramp cannot change the criterion) and use
     ``[uncertainty] time_step_s`` when given.
 
@@ -181,7 +183,8 @@ def sobol_indices(problem: dict, y, seed: int = 0) -> list:
              "ST": float(si["ST"][i]), "ST_conf": float(si["ST_conf"][i])} for i, g in enumerate(names)]
 
 
-def evaluate_draw(scn: Scenario, values=(), speeds=(), tolerance_kmh: float = 2.0, time_step: float | None = None):
+def evaluate_draw(scn: Scenario, values=(), speeds=(), tolerance_kmh: float = 2.0, time_step: float | None = None,
+                  floor_kmh: float | None = None):
     """The lowest failing speed of one drawn scenario.
 
     Parameters
@@ -196,6 +199,8 @@ def evaluate_draw(scn: Scenario, values=(), speeds=(), tolerance_kmh: float = 2.
         Bisection tolerance [km/h].
     time_step : float
         The passes' time step [s] (None: the scenario's).
+    floor_kmh : float
+        Tried only when the lowest grid speed fails [km/h].
 
     Returns
     -------
@@ -214,7 +219,7 @@ def evaluate_draw(scn: Scenario, values=(), speeds=(), tolerance_kmh: float = 2.
         steps += len(res.t) - 1
         return pass_statistics(res, prof, v)
 
-    out = first_failure(evaluate, speeds, tolerance_kmh=tolerance_kmh)
+    out = first_failure(evaluate, speeds, tolerance_kmh=tolerance_kmh, floor_kmh=floor_kmh)
     rows = out.pop("rows")
     fail = next((r for r in rows if not r["passes_criterion"]), None)
     out["failure"] = None if fail is None else (
@@ -334,9 +339,12 @@ def monte_carlo(scn: Scenario, shoe: Shoegear | None = None, params=(), *, n: in
     N = base_samples or unc.base_samples or _base_samples(n, len(groups))
     problem, vals = saltelli_draws(inputs, N, seed, group_of)
     lo, hi = unc.speed_range_kmh or (min(scn.run.speeds_kmh), max(scn.run.speeds_kmh))
-    grid = sorted({float(lo), float(hi)} | {float(v) for v in scn.run.speeds_kmh if lo <= v <= hi})
+    # walk the sweep's grid (and the range's top); the range's bottom only where the grid's lowest fails
+    grid = sorted({float(hi)} | {float(v) for v in scn.run.speeds_kmh if lo <= v <= hi})
+    floor = float(lo) if lo < grid[0] else None
     tol, dt = unc.limit_tolerance_kmh, unc.time_step
-    jobs = [(scn, (), grid, tol, dt)] + [(scn, tuple(zip(inputs, map(float, row))), grid, tol, dt) for row in vals]
+    jobs = [(scn, (), grid, tol, dt, floor)] + [(scn, tuple(zip(inputs, map(float, row))), grid, tol, dt, floor)
+                                                for row in vals]
     res = run_many(_evaluate_job, jobs, workers=workers, scheduler=scheduler, progress=progress,
                    desc="Monte Carlo")
     nominal, mc = res[0], res[1:]
@@ -359,7 +367,7 @@ def monte_carlo(scn: Scenario, shoe: Shoegear | None = None, params=(), *, n: in
         "sampler": {"method": SAMPLER, "base_samples": N, "factors": len(groups), "evaluations": len(mc),
                     "seed": seed},
         "settings": {"limit_tolerance_kmh": tol, "time_step_s": dt or scn.run.time_step,
-                     "speed_range_kmh": [lo, hi], "grid_kmh": grid,
+                     "speed_range_kmh": [lo, hi], "grid_kmh": grid, "floor_kmh": floor,
                      "passes": "each stops at the end of the flat section"},
         "nominal": {**{k: nominal[k] for k in ("recommended_speed_kmh", "first_failing_speed_kmh",
                                                "speed_limit_kmh", "lowest_failing_speed_kmh", "failure")},

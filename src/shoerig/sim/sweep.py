@@ -338,7 +338,7 @@ def refine_limit(evaluate, rows, *, tolerance_kmh: float = 1.0, step_kmh: float 
             "speed_range_kmh": [lo, hi], "evaluations": added}
 
 
-def first_failure(evaluate, speeds, *, tolerance_kmh: float = 2.0) -> dict:
+def first_failure(evaluate, speeds, *, tolerance_kmh: float = 2.0, floor_kmh: float | None = None) -> dict:
     """The lowest failing speed: walk the speeds upward to the first failure, then bisect.
 
     Parameters
@@ -349,6 +349,10 @@ def first_failure(evaluate, speeds, *, tolerance_kmh: float = 2.0) -> dict:
         The coarse grid [km/h], walked from the lowest.
     tolerance_kmh : float
         Final bracket width [km/h].
+    floor_kmh : float
+        A lower speed [km/h] tried only when the lowest grid speed fails
+        (then bisected between the two if it passes); None: the lowest
+        grid speed is the floor.
 
     Returns
     -------
@@ -375,6 +379,12 @@ def first_failure(evaluate, speeds, *, tolerance_kmh: float = 2.0) -> dict:
             break
         a = v
     grid_a, grid_b = a, b
+    if a is None and b is not None and floor_kmh is not None and floor_kmh < b:
+        rows.append(evaluate(floor_kmh))
+        if rows[-1]["passes_criterion"]:
+            a = floor_kmh
+        else:
+            b = floor_kmh
     if a is not None and b is not None:
         while b - a > tolerance_kmh + 1e-9:
             m = _key(0.5 * (a + b))
