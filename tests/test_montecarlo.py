@@ -17,7 +17,7 @@ SCENARIO = {
     "shoegear": {"nominal_contact_force_N": 130.0},
     "run": {"speeds_kmh": [20, 40, 60], "time_step_s": 4e-4, "element_length_m": 0.3},
     # a coarse bisection: the tests check the plumbing, not the limit's value
-    "uncertainty": {"limit_tolerance_kmh": 10.0},
+    "uncertainty": {"limit_tolerance_kmh": 10.0, "walk_step_kmh": 20.0},   # walks 20, 40, 60 km/h
 }
 
 #: an identification with deliberately large standard errors, so that the draws matter
@@ -75,7 +75,7 @@ def test_sobol_indices_of_a_function_with_known_indices():
 
 def test_sobol_on_a_scenario_where_only_the_ramp_matters():
     d = copy.deepcopy(SCENARIO)
-    d["uncertainty"] = {"limit_tolerance_kmh": 10.0,
+    d["uncertainty"] = {"limit_tolerance_kmh": 10.0, "walk_step_kmh": 20.0,
                         "rail": {"ramp_gradient": {"uniform": [0.01, 0.04]},
                                  # 1e-9 of critical damping: nothing a 10 km/h bisection can see
                                  "damping_ratio": {"uniform": [0.0, 1e-9]}}}

@@ -195,7 +195,7 @@ def test_refinement_finds_every_band_edge_of_a_known_margin():
     margin = lambda v: float(np.prod([v - e for e in edges]))  # noqa: E731 - sign changes at each edge
     evaluate, calls = _synthetic(margin)
     grid = evaluate([40, 60, 80, 100, 120, 140, 160])
-    r = refine_limit(evaluate, grid, tolerance_kmh=1.0, step_kmh=5.0)
+    r = refine_limit(evaluate, grid, tolerance_kmh=1.0, step_kmh=1.0)   # 1/v grid: 1 km/h at 40, 6 at 100
     bands = r["pass_bands_kmh"]
     assert len(bands) == 3
     # each band end is a passing speed within the 1 km/h tolerance of its true edge (and on its side)
@@ -204,8 +204,9 @@ def test_refinement_finds_every_band_edge_of_a_known_margin():
         assert abs(got - true) <= 1.0
     assert 47.3 < r["lowest_failing_speed_kmh"] <= 47.3 + 1.0
     assert r["speed_limit_kmh"] == bands[0][1]
-    # bisection: each edge bracket of 5 km/h halves three times (5 -> 0.625), the rounds run together
-    assert r["evaluations"] == len(calls[1]) + 3 * 4 and all(len(c) == 4 for c in calls[2:])
+    # the bisection rounds run every unresolved edge together (at most the four edges at once)
+    assert len(calls) > 2 and all(1 <= len(c) <= 4 for c in calls[2:])
+    assert r["evaluations"] == sum(len(c) for c in calls[1:])
 
 
 def test_first_failure_walks_then_bisects_to_the_tolerance():
@@ -315,3 +316,12 @@ def test_bad_uncertainty_is_refused_naming_the_key(table, message, tmp_path, cap
     assert main(["simulate", str(p), "--out", str(tmp_path / "out"), "--quiet"]) == 2
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err
+
+
+def test_phase_grid_is_uniform_in_one_over_speed():
+    from shoerig.sim.sweep import phase_grid
+
+    g = np.array(phase_grid(40.0, 160.0, 1.0))
+    assert g[0] == 40.0 and g[1] == pytest.approx(41.0) and g[-1] == 160.0
+    assert np.allclose(np.diff(1 / g[:-1]), -(1 / 40 - 1 / 41), rtol=1e-6)   # speeds rounded to 1e-6 km/h
+    assert len(g) == 32   # (1/40 - 1/160) / (1/40 - 1/41) = 30.75 steps, plus both ends

@@ -23,7 +23,9 @@ How
 
 One evaluation
     The drawn scenario's lowest failing speed (:func:`~shoerig.sim.sweep.first_failure`):
-    the sweep's grid walked upward to its first failure, then bisection to
+    a grid uniform in 1/v (:func:`~shoerig.sim.sweep.phase_grid`, ``[uncertainty]
+    walk_step_kmh`` fine at the sweep's lowest speed: the pass/fail bands have
+    equal widths in 1/v) walked upward to its first failure, then bisection to
     ``[uncertainty] limit_tolerance_kmh``; where the grid's lowest speed
     already fails, the bottom of ``[uncertainty] speed_range_kmh`` is tried
     and bisected to. Passes stop at the end of the flat
@@ -52,7 +54,7 @@ import numpy as np
 from ..errors import ShoerigInputError
 from ..shoegear import PARAMETERS, Shoegear
 from .scenario import Scenario, UncertainInput, UncertaintySpec, apply_inputs
-from .sweep import first_failure, pass_statistics, run_pass
+from .sweep import first_failure, pass_statistics, phase_grid, run_pass
 
 __all__ = ["uncertain_parameters", "identification_inputs", "saltelli_draws", "evaluate_draw", "run_many",
            "monte_carlo", "sobol_indices", "SAMPLER"]
@@ -339,8 +341,9 @@ def monte_carlo(scn: Scenario, shoe: Shoegear | None = None, params=(), *, n: in
     N = base_samples or unc.base_samples or _base_samples(n, len(groups))
     problem, vals = saltelli_draws(inputs, N, seed, group_of)
     lo, hi = unc.speed_range_kmh or (min(scn.run.speeds_kmh), max(scn.run.speeds_kmh))
-    # walk the sweep's grid (and the range's top); the range's bottom only where the grid's lowest fails
-    grid = sorted({float(hi)} | {float(v) for v in scn.run.speeds_kmh if lo <= v <= hi})
+    # walk up from the sweep's lowest speed on a 1/v grid; the range's bottom only where that fails
+    v0 = max(float(lo), float(min(scn.run.speeds_kmh)))
+    grid = phase_grid(v0, float(hi), unc.walk_step_kmh) if v0 < hi else [float(hi)]
     floor = float(lo) if lo < grid[0] else None
     tol, dt = unc.limit_tolerance_kmh, unc.time_step
     jobs = [(scn, (), grid, tol, dt, floor)] + [(scn, tuple(zip(inputs, map(float, row))), grid, tol, dt, floor)

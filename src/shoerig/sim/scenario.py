@@ -131,8 +131,9 @@ class RunSpec:
     """``[run]``: speeds [km/h], output points [m], method and numerics.
 
     ``refine``: after the grid, find every pass band's edges to
-    ``refine_tolerance_kmh`` [km/h] by bisection, on a margin grid of
-    ``margin_step_kmh`` [km/h] (:func:`shoerig.sim.sweep.refine_limit`).
+    ``refine_tolerance_kmh`` [km/h] by bisection, on a margin grid uniform
+    in 1/v that is ``margin_step_kmh`` [km/h] fine at the lowest speed
+    (:func:`shoerig.sim.sweep.refine_limit`).
     """
 
     speeds_kmh: tuple = (40, 60, 80, 100, 120, 140, 160)
@@ -144,7 +145,7 @@ class RunSpec:
     contact_stiffness: float = 5.0e4
     refine: bool = True
     refine_tolerance_kmh: float = 1.0
-    margin_step_kmh: float = 5.0
+    margin_step_kmh: float = 1.0
 
 
 #: Distributions an ``[uncertainty]`` input may have, and the numbers each takes.
@@ -218,6 +219,9 @@ class UncertaintySpec:
         (lowest, highest) speed [km/h] searched; None: the sweep's.
     base_samples : int or None
         Saltelli's N (a power of 2); None: chosen from the number of draws.
+    walk_step_kmh : float
+        Each draw walks upward from the sweep's lowest speed on a grid
+        uniform in 1/v, this fine there [km/h] (:func:`shoerig.sim.sweep.phase_grid`).
     """
 
     inputs: tuple = ()
@@ -225,11 +229,12 @@ class UncertaintySpec:
     time_step: float | None = None
     speed_range_kmh: tuple | None = None
     base_samples: int | None = None
+    walk_step_kmh: float = 2.0
 
     def to_dict(self) -> dict:
         return {"limit_tolerance_kmh": self.limit_tolerance_kmh, "time_step_s": self.time_step,
                 "speed_range_kmh": None if self.speed_range_kmh is None else list(self.speed_range_kmh),
-                "base_samples": self.base_samples,
+                "base_samples": self.base_samples, "walk_step_kmh": self.walk_step_kmh,
                 "inputs": [{"name": i.name, "distribution": i.distribution, "parameters": list(i.parameters),
                             "relative": i.relative, "reason": i.reason} for i in self.inputs]}
 
@@ -301,7 +306,7 @@ _CONTACT = {"stiffness_N_per_m"}
 _RUN = {"speeds_kmh", "output_points_m", "method", "modes", "time_step_s", "element_length_m",
         "refine", "refine_tolerance_kmh", "margin_step_kmh"}
 #: [uncertainty]'s settings, and its sub-tables of inputs with the derived inputs each accepts
-_UNC = {"limit_tolerance_kmh", "time_step_s", "speed_range_kmh", "base_samples"}
+_UNC = {"limit_tolerance_kmh", "time_step_s", "speed_range_kmh", "base_samples", "walk_step_kmh"}
 _UNC_DERIVED = {"rail": {"ramp_gradient", "damping_ratio"}, "shoegear": {"working_height_offset_mm"},
                 "contact": set()}
 
@@ -466,7 +471,7 @@ def scenario_from_dict(data: dict, source: str = "scenario") -> Scenario:
     if not isinstance(refine, bool):
         rd.fail("[run].refine", f"expected true or false, got {refine!r}")
     rtol = rd.number(u, "refine_tolerance_kmh", "[run]", required=False, default=1.0, positive=True)
-    mstep = rd.number(u, "margin_step_kmh", "[run]", required=False, default=5.0, positive=True)
+    mstep = rd.number(u, "margin_step_kmh", "[run]", required=False, default=1.0, positive=True)
     if rtol > mstep:
         rd.fail("[run].refine_tolerance_kmh", f"{rtol} km/h is coarser than the margin grid ({mstep} km/h)")
     run = RunSpec(speeds_kmh=tuple(speeds), output_points=tuple(pts), method=method, modes=modes,
@@ -489,6 +494,7 @@ def _uncertainty(rd: _Reader, table, scn: Scenario) -> UncertaintySpec:
     subs = set(_UNC_DERIVED)
     rd.keys(table, _UNC | subs, "[uncertainty]")
     tol = rd.number(table, "limit_tolerance_kmh", "[uncertainty]", required=False, default=2.0, positive=True)
+    walk = rd.number(table, "walk_step_kmh", "[uncertainty]", required=False, default=2.0, positive=True)
     dt = rd.number(table, "time_step_s", "[uncertainty]", required=False, default=None, positive=True)
     if dt is not None and dt > 1e-3:
         rd.fail("[uncertainty].time_step_s", f"{dt} s is too long to resolve the contact (at most 1e-3 s)")
@@ -506,7 +512,7 @@ def _uncertainty(rd: _Reader, table, scn: Scenario) -> UncertaintySpec:
             rd.fail(where, f"expected a table, got {type(sub).__name__}")
         for key, spec in sub.items():
             inputs.append(_uncertain_input(rd, sec, key, spec, scn))
-    return UncertaintySpec(tuple(inputs), tol, dt, None if rng is None else tuple(rng), ns)
+    return UncertaintySpec(tuple(inputs), tol, dt, None if rng is None else tuple(rng), ns, walk)
 
 
 def _uncertain_input(rd: _Reader, sec, key, spec, scn) -> UncertainInput:

@@ -28,7 +28,7 @@ from .scenario import Scenario, ScenarioError
 
 __all__ = ["run_pass", "pass_statistics", "recommend_speed", "run_sweep", "CRITERION", "SWEEP_COLUMNS",
            "run_table", "contact_region", "PAPER_SWEEP", "refine_limit", "pass_bands", "first_failure",
-           "refine_sweep", "MARGIN_COLUMNS"]
+           "refine_sweep", "MARGIN_COLUMNS", "phase_grid"]
 
 #: What ``simulation.json``'s ``margin_curve`` keeps of each evaluated speed.
 MARGIN_COLUMNS = ["speed_kmh", "contact_force_margin_N", "contact_force_mean_N", "contact_force_std_N",
@@ -231,6 +231,30 @@ def _key(v) -> float:
     return round(float(v), 6)
 
 
+def phase_grid(lo: float, hi: float, step_kmh: float) -> list:
+    """Speeds [km/h] from ``lo`` to ``hi``, uniform in 1/v, ``step_kmh`` apart at ``lo``.
+
+    Why 1/v: the pass/fail alternation comes from the entry ringing (the
+    29 Hz plate-on-contact mode on the paper rail) meeting the ramp's kink
+    a distance ``d`` later, i.e. ``f d / v`` cycles later: bands have equal
+    widths in 1/v, so they are ``v²``-times wider at high speed. The paper
+    rail's bands at 45 km/h are ~3 km/h wide, at 100 km/h ~8 km/h. A grid
+    uniform in 1/v resolves them alike everywhere with few points (1 km/h
+    at 40 km/h: 31 speeds up to 160 km/h; 2 km/h: 16).
+    """
+    if not 0 < lo < hi or not step_kmh > 0:
+        raise ParameterError(f"phase_grid: need 0 < lo < hi and a positive step, got {lo}, {hi}, {step_kmh}")
+    delta = step_kmh / (lo * (lo + step_kmh))      # 1/lo - 1/(lo + step)
+    out, k = [], 0
+    while True:
+        inv = 1.0 / lo - k * delta
+        if inv <= 1.0 / hi + 1e-12:
+            break
+        out.append(_key(1.0 / inv))
+        k += 1
+    return out + [_key(hi)]
+
+
 def pass_bands(rows, *, tolerance_kmh: float | None = None) -> dict:
     """Pass bands, the lowest failing speed and the margin curve of evaluated speeds.
 
@@ -288,8 +312,10 @@ def refine_limit(evaluate, rows, *, tolerance_kmh: float = 1.0, step_kmh: float 
         Each edge is bracketed by a passing and a failing speed at most this
         far apart [km/h].
     step_kmh : float
-        Spacing of the margin grid [km/h]; a band narrower than it can be
-        missed (the grid is what finds bands, the bisection only sharpens them).
+        Spacing of the margin grid at the lowest speed [km/h]; the grid is
+        uniform in 1/v (:func:`phase_grid`). A band narrower than the grid's
+        spacing where it lies can be missed (the grid is what finds bands,
+        the bisection only sharpens them).
     speed_range_kmh : (float, float)
         Lowest and highest speed [km/h]; default the rows' range.
 
@@ -313,8 +339,7 @@ def refine_limit(evaluate, rows, *, tolerance_kmh: float = 1.0, step_kmh: float 
     if not known and speed_range_kmh is None:
         raise ParameterError("refine_limit: no rows and no speed range")
     lo, hi = speed_range_kmh or (min(known), max(known))
-    n = int(math.floor((hi - lo) / step_kmh + 1e-9))
-    grid = [_key(lo + i * step_kmh) for i in range(n + 1)] + [_key(hi)]
+    grid = phase_grid(lo, hi, step_kmh)
     added = 0
 
     def take(speeds):
