@@ -61,13 +61,16 @@ def test_recommended_speed_and_interval_are_consistent_with_the_sweep(finished_r
     mc = json.loads((out / "montecarlo.json").read_text())
     rec = _expected_verdict(sweep)
     assert sim["recommended_speed_kmh"] == rec
-    assert mc["nominal"]["recommended_speed_kmh"] == rec
+    # the Monte Carlo recommends on the sweep's grid what its refined limit allows (issue 13: the grid's
+    # own verdict can skip a failing band between grid speeds, as it does on this rail at 40 km/h)
+    on_grid = max((v for v in sweep.speed_kmh if v <= sim["speed_limit_kmh"]), default=None)
+    assert mc["nominal"]["recommended_speed_kmh"] == on_grid
     speeds = set(sweep.speed_kmh) | {0.0}
     lo, hi = mc["interval_kmh"]
     assert lo in speeds and hi in speeds and lo <= hi
     # the draws move the parameters by their standard errors (1e-4 relative here): the estimate's own
     # verdict lies inside the interval
-    assert lo <= (rec or 0.0) <= hi
+    assert lo <= (on_grid or 0.0) <= hi
     html = (out / "report.html").read_text(encoding="utf-8")
     if rec is not None:
         assert f"Recommended maximum speed: <b>{rec:g} km/h</b>" in html

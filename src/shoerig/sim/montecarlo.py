@@ -321,9 +321,11 @@ def monte_carlo(scn: Scenario, shoe: Shoegear | None = None, params=(), *, n: in
         ``robust_speed_limit_kmh`` (lowest passing limit), ``sobol`` (indices
         per input or group), ``samples`` (each draw's inputs and results),
         ``nominal``; and, as before, ``recommended_speed_kmh`` /
-        ``interval_kmh`` (the grid verdicts' median and quantiles, grid
-        speeds) and ``limit_interpolated_kmh`` / ``limit_interval_kmh``
-        (equal to the refined ones).
+        ``interval_kmh`` (median and quantiles of each draw's highest sweep
+        speed at or below its refined limit: grid speeds, 0 where none) and
+        ``limit_interpolated_kmh`` / ``limit_interval_kmh`` (equal to the
+        refined ones). Per draw, ``first_failing_speed_kmh`` is the first
+        failing speed of its walk (a 1/v-grid speed).
     """
     if n < 1:
         raise ShoerigInputError("Monte Carlo: at least one draw")
@@ -350,6 +352,10 @@ def monte_carlo(scn: Scenario, shoe: Shoegear | None = None, params=(), *, n: in
                                                 for row in vals]
     res = run_many(_evaluate_job, jobs, workers=workers, scheduler=scheduler, progress=progress,
                    desc="Monte Carlo")
+    sweep = sorted(float(v) for v in scn.run.speeds_kmh)
+    for r in res:   # the recommended speed on the sweep's grid: the highest grid speed at or below the limit
+        lim = r["speed_limit_kmh"]
+        r["recommended_speed_kmh"] = max((v for v in sweep if lim is not None and v <= lim + 1e-9), default=None)
     nominal, mc = res[0], res[1:]
     q_lo, q_hi = (1 - level) / 2, 1 - (1 - level) / 2
     # censored at the ends of the searched range: no passing speed -> the lowest, all pass -> the highest
