@@ -23,8 +23,12 @@ How
 
 One evaluation
     The drawn scenario's lowest failing speed (:func:`~shoerig.sim.sweep.first_failure`):
-    the sweep's grid walked upward to its first failure, then bisection to
-    ``[uncertainty] limit_tolerance_kmh``. Passes stop at the end of the flat
+    a grid uniform in 1/v (:func:`~shoerig.sim.sweep.phase_grid`, ``[uncertainty]
+    walk_step_kmh`` fine at the sweep's lowest speed: the pass/fail bands have
+    equal widths in 1/v) walked upward to its first failure, then bisection to
+    ``[uncertainty] limit_tolerance_kmh``; where the grid's lowest speed
+    already fails, the bottom of ``[uncertainty] speed_range_kmh`` is tried
+    and bisected to. Passes stop at the end of the flat
     section (the exit ramp cannot change the criterion) and use
     ``[uncertainty] time_step_s`` when given.
 
@@ -50,7 +54,7 @@ import numpy as np
 from ..errors import ShoerigInputError
 from ..shoegear import PARAMETERS, Shoegear
 from .scenario import Scenario, UncertainInput, UncertaintySpec, apply_inputs
-from .sweep import first_failure, pass_statistics, run_pass
+from .sweep import first_failure, pass_statistics, phase_grid, run_pass
 
 __all__ = ["uncertain_parameters", "identification_inputs", "saltelli_draws", "evaluate_draw", "run_many",
            "monte_carlo", "sobol_indices", "SAMPLER"]
@@ -181,7 +185,8 @@ def sobol_indices(problem: dict, y, seed: int = 0) -> list:
              "ST": float(si["ST"][i]), "ST_conf": float(si["ST_conf"][i])} for i, g in enumerate(names)]
 
 
-def evaluate_draw(scn: Scenario, values=(), speeds=(), tolerance_kmh: float = 2.0, time_step: float | None = None):
+def evaluate_draw(scn: Scenario, values=(), speeds=(), tolerance_kmh: float = 2.0, time_step: float | None = None,
+                  floor_kmh: float | None = None):
     """The lowest failing speed of one drawn scenario.
 
     Parameters
@@ -196,6 +201,8 @@ def evaluate_draw(scn: Scenario, values=(), speeds=(), tolerance_kmh: float = 2.
         Bisection tolerance [km/h].
     time_step : float
         The passes' time step [s] (None: the scenario's).
+    floor_kmh : float
+        Tried only when the lowest grid speed fails [km/h].
 
     Returns
     -------
@@ -214,7 +221,7 @@ def evaluate_draw(scn: Scenario, values=(), speeds=(), tolerance_kmh: float = 2.
         steps += len(res.t) - 1
         return pass_statistics(res, prof, v)
 
-    out = first_failure(evaluate, speeds, tolerance_kmh=tolerance_kmh)
+    out = first_failure(evaluate, speeds, tolerance_kmh=tolerance_kmh, floor_kmh=floor_kmh)
     rows = out.pop("rows")
     fail = next((r for r in rows if not r["passes_criterion"]), None)
     out["failure"] = None if fail is None else (
@@ -314,9 +321,11 @@ def monte_carlo(scn: Scenario, shoe: Shoegear | None = None, params=(), *, n: in
         ``robust_speed_limit_kmh`` (lowest passing limit), ``sobol`` (indices
         per input or group), ``samples`` (each draw's inputs and results),
         ``nominal``; and, as before, ``recommended_speed_kmh`` /
-        ``interval_kmh`` (the grid verdicts' median and quantiles, grid
-        speeds) and ``limit_interpolated_kmh`` / ``limit_interval_kmh``
-        (equal to the refined ones).
+        ``interval_kmh`` (median and quantiles of each draw's highest sweep
+        speed at or below its refined limit: grid speeds, 0 where none) and
+        ``limit_interpolated_kmh`` / ``limit_interval_kmh`` (equal to the
+        refined ones). Per draw, ``first_failing_speed_kmh`` is the first
+        failing speed of its walk (a 1/v-grid speed).
     """
     if n < 1:
         raise ShoerigInputError("Monte Carlo: at least one draw")
@@ -334,11 +343,19 @@ def monte_carlo(scn: Scenario, shoe: Shoegear | None = None, params=(), *, n: in
     N = base_samples or unc.base_samples or _base_samples(n, len(groups))
     problem, vals = saltelli_draws(inputs, N, seed, group_of)
     lo, hi = unc.speed_range_kmh or (min(scn.run.speeds_kmh), max(scn.run.speeds_kmh))
-    grid = sorted({float(lo), float(hi)} | {float(v) for v in scn.run.speeds_kmh if lo <= v <= hi})
+    # walk up from the sweep's lowest speed on a 1/v grid; the range's bottom only where that fails
+    v0 = max(float(lo), float(min(scn.run.speeds_kmh)))
+    grid = phase_grid(v0, float(hi), unc.walk_step_kmh) if v0 < hi else [float(hi)]
+    floor = float(lo) if lo < grid[0] else None
     tol, dt = unc.limit_tolerance_kmh, unc.time_step
-    jobs = [(scn, (), grid, tol, dt)] + [(scn, tuple(zip(inputs, map(float, row))), grid, tol, dt) for row in vals]
+    jobs = [(scn, (), grid, tol, dt, floor)] + [(scn, tuple(zip(inputs, map(float, row))), grid, tol, dt, floor)
+                                                for row in vals]
     res = run_many(_evaluate_job, jobs, workers=workers, scheduler=scheduler, progress=progress,
                    desc="Monte Carlo")
+    sweep = sorted(float(v) for v in scn.run.speeds_kmh)
+    for r in res:   # the recommended speed on the sweep's grid: the highest grid speed at or below the limit
+        lim = r["speed_limit_kmh"]
+        r["recommended_speed_kmh"] = max((v for v in sweep if lim is not None and v <= lim + 1e-9), default=None)
     nominal, mc = res[0], res[1:]
     q_lo, q_hi = (1 - level) / 2, 1 - (1 - level) / 2
     # censored at the ends of the searched range: no passing speed -> the lowest, all pass -> the highest
@@ -359,7 +376,7 @@ def monte_carlo(scn: Scenario, shoe: Shoegear | None = None, params=(), *, n: in
         "sampler": {"method": SAMPLER, "base_samples": N, "factors": len(groups), "evaluations": len(mc),
                     "seed": seed},
         "settings": {"limit_tolerance_kmh": tol, "time_step_s": dt or scn.run.time_step,
-                     "speed_range_kmh": [lo, hi], "grid_kmh": grid,
+                     "speed_range_kmh": [lo, hi], "grid_kmh": grid, "floor_kmh": floor,
                      "passes": "each stops at the end of the flat section"},
         "nominal": {**{k: nominal[k] for k in ("recommended_speed_kmh", "first_failing_speed_kmh",
                                                "speed_limit_kmh", "lowest_failing_speed_kmh", "failure")},
