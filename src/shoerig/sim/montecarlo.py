@@ -275,6 +275,9 @@ def run_many(func, items, *, workers: int | None = None, scheduler: str | None =
             else:
                 from concurrent.futures import ProcessPoolExecutor, as_completed as done
 
+                from .passage import warm_up
+
+                warm_up()  # compile or load the kernel once, before the workers fork (they inherit it)
                 with ProcessPoolExecutor(max_workers=min(workers, len(items))) as ex:
                     futs = {ex.submit(func, it): i for i, it in enumerate(items)}
                     for fu in done(futs):

@@ -23,7 +23,7 @@ from ..errors import ParameterError
 from ..shoegear import Shoegear
 from .fem import build_rail
 from .modal import ModalSystem, simulate_modal
-from .passage import PassResult, Profile, simulate_pass, working_deflection
+from .passage import PassResult, Profile, simulate_pass, warm_up, working_deflection
 from .scenario import Scenario, ScenarioError
 
 __all__ = ["run_pass", "pass_statistics", "recommend_speed", "run_sweep", "CRITERION", "SWEEP_COLUMNS",
@@ -485,6 +485,7 @@ def run_sweep(scn: Scenario, *, workers: int | None = None, progress: bool = Fal
             for j in jobs:
                 take(*_job(j))
         else:
+            warm_up()  # compile or load the kernel once, before the workers fork (they inherit it)
             with ProcessPoolExecutor(max_workers=workers) as ex:
                 futs = [ex.submit(_job, j) for j in jobs]
                 for fu in as_completed(futs):
