@@ -78,3 +78,14 @@ def test_readme_python_example_runs(monkeypatch, capsys):
     assert isinstance(ns["ident"], Identification) and ns["ident"].provenance.kind == "virtual"
     assert ns["sim"].recommended_speed_kmh is not None
     assert "speed_kmh" in capsys.readouterr().out
+
+
+def test_shoerig_identify_is_the_api_even_after_the_subpackage_is_imported(monkeypatch):
+    """`import shoerig.identify.static` binds shoerig.identify to the subpackage; it must still call the API."""
+    import shoerig.api
+    import shoerig.identify.static  # noqa: F401
+
+    seen = {}
+    monkeypatch.setattr(shoerig.api, "identify", lambda campaign, **kw: seen.setdefault("args", (campaign, kw)))
+    shoerig.identify("somewhere", progress=False)
+    assert seen["args"] == ("somewhere", {"progress": False})
