@@ -350,7 +350,8 @@ def speed_ratio(n=240):
     """Tracking time over decode time on one MJPG record of ``n`` frames at 800x600 (the rig's size)."""
     from shoerig.rig.looks import PAPER, FrameWriter, render_look_frames
 
-    ds = 0.04 + 0.03 * np.sin(2 * np.pi * 2.12 * np.arange(n) / 100.0) * np.exp(-np.arange(n) / 300)
+    # a decaying 2.12 Hz swing of ±25 mm (±110 px) about the frame centre
+    ds = 0.025 * np.sin(2 * np.pi * 2.12 * np.arange(n) / 100.0) * np.exp(-np.arange(n) / 300)
     frames, maps, truth = render_look_frames(PAPER, ds, size=(800, 600))
     out = {}
     with tempfile.TemporaryDirectory() as tmpd:

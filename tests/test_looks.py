@@ -110,8 +110,8 @@ def test_look_grid_not_yet(name):
 #: looser than the bar: 10 µm, twice the bar (the benchmark's worst in-envelope
 #: combination: 8 µm)
 RANDOM_TOL = 10e-6
-RANDOM_SEEDS = [0, 1, 3, 5, 6]
-RANDOM_KNOWN_BAD = {2: "thick ring and box: no blob is '+'-shaped enough", 4: "15 px arm, 1.7 px stroke: half lost"}
+RANDOM_SEEDS = [0, 1, 3, 4, 5, 6]
+RANDOM_KNOWN_BAD = {2: "ring crossing the arms and a box together, tilted 28°: not detected"}
 
 
 @pytest.mark.parametrize("seed", RANDOM_SEEDS + sorted(RANDOM_KNOWN_BAD))

@@ -284,7 +284,12 @@ def find_candidates(gray, roi=None, *, polarity: str = "auto", expected_half_len
                 big, small = max(bw_k, bh_k), min(bw_k, bh_k)
                 # a '+' (bar half width up to 0.3 of the arm, DT √2·w at the crossing)
                 # spans ≥ 4.7 DT and, tilted by ≤ 45°, has a roughly square box
-                if big < 3.5 * dmax or small < 0.6 * big or area > 10 * dmax * big:
+                if big < 3.5 * dmax:
+                    continue
+                # (a '+' alone has a squarish box and little area for it; paint that
+                # touches it — a line across the plate — changes both: large blobs,
+                # which are few, go on to the ray test regardless)
+                if area < 400 and (small < 0.6 * big or area > 10 * dmax * big):
                     continue
                 peaks = (dt >= 0.75 * dmax) & (dt == cv2.dilate(dt, k3))
                 pv, pu = np.nonzero(peaks)

@@ -124,7 +124,7 @@ def _nearest_component(blur, x0, y0):
                            0.5 * min(bw_k, bh_k), 0.0, int(stats[best, cv2.CC_STAT_AREA]), 1.0)
 
 
-def _robust_plane(a, b, g, rounds=2):
+def _robust_plane(a, b, g, rounds=1):
     """Least-squares plane g ≈ p0 + p1·a + p2·b, outliers (> 3 σ, MAD) left out; (p, σ) or None."""
     keep = np.ones(g.size, bool)
     p, sig = None, 0.0
@@ -363,7 +363,7 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
     and the crossing of the two bars' lines is the centre. The centre
     moment is unbiased by the band's limits because the band is symmetric
     about the bar at convergence, and by the paint level because it is a
-    ratio. Iterated until the centre moves less than 10⁻⁴ px.
+    ratio. Iterated until the centre moves less than 10⁻³ px (0.2 µm at 0.22 mm/px).
     """
     pix = math.sqrt(float(np.median(A)))
     L, w = float(half_length), float(half_width)
@@ -371,37 +371,47 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
     m_end = min(2.0 * pix, 0.25 * L)    # keep off the arm ends
     jpad = 2.0 * pix  # and off the other bar at the crossing (its edge, tilted on the grid)
     cx, cy = centre
+    x0, y0 = cx, cy
+    # only the pixels that can matter: within the level ring of the '+', with room
+    # for the estimate to move by 3 px while it converges
+    c, s = math.cos(phi), math.sin(phi)
+    dx, dy = X - cx, Y - cy
+    keep = _sdf_plus_m(c * dx + s * dy, -s * dx + c * dy, L, w) <= m + 7 * pix
+    X, Y, A, g = X[keep], Y[keep], A[keep], g[keep]
+    DX, DY = X - x0, Y - y0
     out = None
     for it in range(max_iter):
         c, s = math.cos(phi), math.sin(phi)
         dx, dy = X - cx, Y - cy
         a = c * dx + s * dy
         b = -s * dx + c * dy
-        d = _sdf_plus_m(a, b, L, w)
-        ring = (d >= m) & (d <= m + 4 * pix)
-        lo = _robust_plane(a[ring], b[ring], g[ring])
-        if lo is None:
-            return None
-        core = d <= -min(1.5 * pix, 0.5 * w)
-        hi = _robust_plane(a[core], b[core], g[core]) if core.sum() >= 12 else None
-        plo, sig = lo
-        if hi is None:
-            inner = d <= 0
-            if inner.sum() < 3:
+        if it == 0:  # the level planes, in plate coordinates about the first guess (they hardly move)
+            d = _sdf_plus_m(a, b, L, w)
+            ring = (d >= m) & (d <= m + 4 * pix)
+            lo = _robust_plane(DX[ring], DY[ring], g[ring])
+            if lo is None:
                 return None
-            ph = np.array([float(np.percentile(g[inner] - (plo[0] + plo[1] * a[inner] + plo[2] * b[inner]), 90))
-                           + plo[0], plo[1], plo[2]])
-        else:
-            ph = hi[0]
-        contrast = ph[0] - plo[0]
-        if contrast < max(3.0 * sig, 1e-6):
-            return None
-        lo_v = plo[0] + plo[1] * a + plo[2] * b
-        den = (ph[0] - plo[0]) + (ph[1] - plo[1]) * a + (ph[2] - plo[2]) * b
-        den = np.maximum(den, 0.2 * contrast)
+            core = d <= -min(1.5 * pix, 0.5 * w)
+            hi = _robust_plane(DX[core], DY[core], g[core]) if core.sum() >= 12 else None
+            plo, sig = lo
+            if hi is None:
+                inner = d <= 0
+                if inner.sum() < 3:
+                    return None
+                res = g[inner] - (plo[0] + plo[1] * DX[inner] + plo[2] * DY[inner])
+                ph = np.array([float(np.percentile(res, 90)) + plo[0], plo[1], plo[2]])
+            else:
+                ph = hi[0]
+            contrast = ph[0] - plo[0]
+            if contrast < max(3.0 * sig, 1e-6):
+                return None
+            lo_v = plo[0] + plo[1] * DX + plo[2] * DY
+            den = (ph[0] - plo[0]) + (ph[1] - plo[1]) * DX + (ph[2] - plo[2]) * DY
+            den = np.maximum(den, 0.2 * contrast)
+            cov_all = np.clip((g - lo_v) / den, 0.0, 1.0)
         # clipped: pixels of plate or paint alone lose half their noise, and what
         # clipping adds is the same on both sides of a bar (no bias at convergence)
-        cov = np.clip((g - lo_v) / den, 0.0, 1.0)
+        cov = cov_all
         half = w + m
         in_h = np.abs(b) <= half
         in_v = np.abs(a) <= half
@@ -439,7 +449,7 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
         step = math.hypot(a_star, b_star)
         if step > 0.5 * L:
             return None  # wandered off: not this marker
-        if step < 1e-4 * pix:
+        if step < 1e-3 * pix:
             break
     return out
 
@@ -489,6 +499,7 @@ class MarkerTracker:
         self.wm = None        # bar half width [m]
         self.width_ref = None
         self.plate_pos = None  # last centre in the plate frame [m]
+        self.plate_vel = (0.0, 0.0)  # its change over the last frame [m]
         self.X = plate_x
         self.Y = plate_y
         self.A = plate_area
@@ -799,8 +810,10 @@ class MarkerTracker:
             gf = top - gf
             self._zero = top
         pred = self.pos + self.vel
-        got = self._measure_at(gf, pred[0], pred[1],
-                               self.plate_pos if (self.misses == 0 and not np.any(self.vel)) else None)
+        guess = None
+        if self.misses == 0 and self.plate_pos is not None:  # predicted in the plate plane: sub-pixel
+            guess = (self.plate_pos[0] + self.plate_vel[0], self.plate_pos[1] + self.plate_vel[1])
+        got = self._measure_at(gf, pred[0], pred[1], guess)
         if got is None:
             # not where predicted: look again in a window, then everywhere
             L = self.cand.half_length
@@ -836,6 +849,10 @@ class MarkerTracker:
         new = np.array([cu, cv_])
         self.vel = new - self.pos if self.misses == 0 else np.zeros(2)
         self.pos = new
+        if self.misses == 0 and self.plate_pos is not None:
+            self.plate_vel = (r["x"] - self.plate_pos[0], r["y"] - self.plate_pos[1])
+        else:
+            self.plate_vel = (0.0, 0.0)
         self.plate_pos = (r["x"], r["y"])
         self.misses = 0
         return Measurement(float(r["x"]), float(r["y"]), cu, cv_, float(np.clip(q, 0.0, 1.0)))
