@@ -363,7 +363,8 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
     and the crossing of the two bars' lines is the centre. The centre
     moment is unbiased by the band's limits because the band is symmetric
     about the bar at convergence, and by the paint level because it is a
-    ratio. Iterated until the centre moves less than 10⁻³ px (0.2 µm at 0.22 mm/px).
+    ratio. Iterated until the centre moves less than 0.02 px; each iteration
+    shrinks the error some 50-fold, so what is left is under 0.001 px.
     """
     pix = math.sqrt(float(np.median(A)))
     L, w = float(half_length), float(half_width)
@@ -376,7 +377,9 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
     # for the estimate to move by 3 px while it converges
     c, s = math.cos(phi), math.sin(phi)
     dx, dy = X - cx, Y - cy
-    keep = _sdf_plus_m(c * dx + s * dy, -s * dx + c * dy, L, w) <= m + 7 * pix
+    aa, bb = np.abs(c * dx + s * dy), np.abs(-s * dx + c * dy)
+    mk = m + 7 * pix
+    keep = (aa <= L + mk) & (bb <= L + mk) & ((aa <= w + mk) | (bb <= w + mk))
     X, Y, A, g = X[keep], Y[keep], A[keep], g[keep]
     DX, DY = X - x0, Y - y0
     out = None
@@ -387,12 +390,14 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
         b = -s * dx + c * dy
         if it == 0:  # the level planes, in plate coordinates about the first guess (they hardly move)
             d = _sdf_plus_m(a, b, L, w)
-            ring = (d >= m) & (d <= m + 4 * pix)
+            ring = np.flatnonzero((d >= m) & (d <= m + 4 * pix))
+            ring = ring[::max(1, ring.size // 600)]   # a plane needs no more than some hundreds
             lo = _robust_plane(DX[ring], DY[ring], g[ring])
             if lo is None:
                 return None
-            core = d <= -min(1.5 * pix, 0.5 * w)
-            hi = _robust_plane(DX[core], DY[core], g[core]) if core.sum() >= 12 else None
+            core = np.flatnonzero(d <= -min(1.5 * pix, 0.5 * w))
+            core = core[::max(1, core.size // 600)]
+            hi = _robust_plane(DX[core], DY[core], g[core]) if core.size >= 12 else None
             plo, sig = lo
             if hi is None:
                 inner = d <= 0
@@ -449,7 +454,10 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
         step = math.hypot(a_star, b_star)
         if step > 0.5 * L:
             return None  # wandered off: not this marker
-        if step < 1e-3 * pix:
+        # each iteration shrinks the error some 50-fold (measured: a 0.5 px step is
+        # followed by one of 0.01 px): after a step under 0.02 px what is left is
+        # under 0.001 px (0.2 µm at 0.22 mm/px)
+        if step < 0.02 * pix:
             break
     return out
 
@@ -751,7 +759,9 @@ class MarkerTracker:
         X = self.X[v0:v1, u0:u1].ravel()
         Y = self.Y[v0:v1, u0:u1].ravel()
         A = self.A[v0:v1, u0:u1].ravel()
-        g = gf[v0:v1, u0:u1].ravel()
+        g = gf[v0:v1, u0:u1].astype(np.float32).ravel()  # only the window: a frame's worth costs more
+        if self.invert:
+            g = self._top - g
         if centre_m is None:
             j = int(np.clip(round(u), 0, self.W - 1))
             i = int(np.clip(round(v), 0, self.H - 1))
@@ -763,16 +773,18 @@ class MarkerTracker:
                          jacobian=jac, zero=self._zero)
         if r is None:
             return None
-        # the crossing's pixel position: local affine map plate -> image near it
-        dx, dy = X - r["x"], Y - r["y"]
-        near = dx * dx + dy * dy <= (3 * pix) ** 2
-        if near.sum() < 3:
+        # the crossing's pixel position (for the next frame's window): the local
+        # Jacobian of the maps, twice (the first step lands within a pixel)
+        cu, cv_ = float(j), float(i)
+        for _ in range(2):
+            ii, jj = int(np.clip(round(cv_), 1, self.H - 2)), int(np.clip(round(cu), 1, self.W - 2))
+            J = 0.5 * np.array([[self.X[ii, jj + 1] - self.X[ii, jj - 1], self.X[ii + 1, jj] - self.X[ii - 1, jj]],
+                                [self.Y[ii, jj + 1] - self.Y[ii, jj - 1], self.Y[ii + 1, jj] - self.Y[ii - 1, jj]]])
+            du, dv = np.linalg.solve(J, [r["x"] - self.X[ii, jj], r["y"] - self.Y[ii, jj]])
+            cu, cv_ = jj + float(du), ii + float(dv)
+        if not (0 <= cu < self.W and 0 <= cv_ < self.H):
             return None
-        uu, vv = np.meshgrid(np.arange(u0, u1, dtype=float), np.arange(v0, v1, dtype=float))
-        M = np.column_stack([np.ones(near.sum()), dx[near], dy[near]])
-        cu = np.linalg.lstsq(M, uu.ravel()[near], rcond=None)[0][0]
-        cv_ = np.linalg.lstsq(M, vv.ravel()[near], rcond=None)[0][0]
-        return r, float(cu), float(cv_)
+        return r, cu, cv_
 
     def _update_plus(self, gray):
         if gray.ndim == 3:
@@ -780,15 +792,21 @@ class MarkerTracker:
         if gray.dtype == np.uint16:
             bits = max(8, int(gray.max()).bit_length())
             top = float(2**bits - 1)
-            gf = gray.astype(np.float32)
-            g8 = np.clip(np.rint(gf * (255.0 / top)), 0, 255).astype(np.uint8)
+            gf = gray
+            g8 = None  # made when a detection needs it
         else:
             top = 255.0
-            gf = gray.astype(np.float32)
+            gf = gray
             g8 = gray
         got = None
+
+        def eight():
+            if g8 is None:
+                return np.clip(np.rint(gray.astype(np.float32) * (255.0 / top)), 0, 255).astype(np.uint8)
+            return g8
+
         if self.cand is None or self.pos is None:
-            c = self._acquire_plus(g8, self.roi, self._expected_px(0.5 * self.W, 0.5 * self.H))
+            c = self._acquire_plus(eight(), self.roi, self._expected_px(0.5 * self.W, 0.5 * self.H))
             if c is None:
                 self.misses += 1
                 return None
@@ -806,8 +824,8 @@ class MarkerTracker:
             self.vel = np.zeros(2)
             self.plate_pos = None
         self._zero = 0.0
+        self._top = top
         if self.invert:
-            gf = top - gf
             self._zero = top
         pred = self.pos + self.vel
         guess = None
@@ -820,7 +838,7 @@ class MarkerTracker:
             r = 3.0 * L + 2 * float(np.abs(self.vel).max()) + 20
             roi = (int(pred[0] - r), int(pred[1] - r), int(2 * r), int(2 * r))
             try:
-                c = self._acquire_plus(g8, roi)
+                c = self._acquire_plus(eight(), roi)
             except AmbiguousMarkerError:
                 c = None
             if c is not None:
