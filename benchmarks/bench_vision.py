@@ -293,6 +293,11 @@ def _look_errors(xy, truth):
     return float(np.sqrt((d ** 2).mean())), float(d.max()), float(scale), int(ok.sum())
 
 
+#: looks pyidi is run on (each call costs about a minute here: numba compiles in a fresh process)
+PYIDI_LOOKS = {"paper", "dark on light", "tilt +30°", "ring crossing the arms", "ring + strong distortion (k1 -0.24)",
+               "lighting gradient 40 %", "stroke 8 % of arm", "JPEG quality 50", "soft shadow across it"}
+
+
 def run_looks(python, n_frames=12, only=None):
     """Accuracy and speed per look factor: shoerig, template matching, pyidi."""
     from shoerig.rig.looks import render_look_frames
@@ -330,7 +335,7 @@ def run_looks(python, n_frames=12, only=None):
                                "scale_pct": tm[2] and tm[2] * 100, "fps": n_frames / t_tm}
         except Exception as e:  # the template leaves the frame
             row["template"] = {"error": str(e)[:80]}
-        if python:
+        if python and name in PYIDI_LOOKS:
             with tempfile.TemporaryDirectory() as tmpd:
                 roi = int(2 * round(half) + 1)
                 try:
@@ -378,6 +383,25 @@ def speed_ratio(n=240):
     return out
 
 
+def looks_markdown(res):
+    """The --looks results as the RESULTS.md table (one row per look factor)."""
+    def f(v, fmt):
+        return "—" if v is None else format(v, fmt)
+
+    lines = ["| look factor | arm [px] | shoerig found | shoerig rms [µm] | worst frame [µm] | scale err [%] "
+             "| template rms [µm] | template scale [%] | pyidi LK rms [µm] | pyidi scale [%] | fps shoerig "
+             "| fps template | fps pyidi |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for r in res["looks"]:
+        sr, tm, py = r["shoerig"], r.get("template", {}), r.get("pyidi") or {}
+        lines.append(f"| {r['factor']} | {f(r['arm_px'], '.0f')} | {sr.get('found', 0)}/{r['frames']} "
+                     f"| {f(sr.get('rms_um'), '.2f')} | {f(sr.get('worst_um'), '.2f')} | {f(sr.get('scale_pct'), '+.4f')} "
+                     f"| {f(tm.get('rms_um'), '.1f')} | {f(tm.get('scale_pct'), '+.3f')} "
+                     f"| {f(py.get('rms_um'), '.1f')} | {f(py.get('scale_pct'), '+.3f')} "
+                     f"| {f(sr.get('fps'), '.0f')} | {f(tm.get('fps'), '.0f')} | {f(py.get('fps'), '.0f')} |")
+    return "\n".join(lines)
+
+
 def main(argv=None):
     p = argparse.ArgumentParser()
     p.add_argument("--pyidi-python", default=None, help="python of a venv with pyidi installed")
@@ -391,6 +415,7 @@ def main(argv=None):
         sp = speed_ratio()
         if a.out:
             Path(a.out).write_text(json.dumps({"looks": rows, "speed": sp}, indent=1))
+        print(looks_markdown({"looks": rows}))
         return 0
     rows = run_conditions(a.pyidi_python, a.only)
     sm = smoke(a.pyidi_python)

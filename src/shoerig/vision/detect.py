@@ -273,7 +273,8 @@ def find_candidates(gray, roi=None, *, polarity: str = "auto", expected_half_len
                 if not (0.03 < fill < 0.8):
                     continue
                 ls, ts = int(stats[k, cv2.CC_STAT_LEFT]), int(stats[k, cv2.CC_STAT_TOP])
-                if ls == 0 or ts == 0 or ls + bw_k >= img.shape[1] or ts + bh_k >= img.shape[0]:
+                touches = ls == 0 or ts == 0 or ls + bw_k >= img.shape[1] or ts + bh_k >= img.shape[0]
+                if touches and area < 400:
                     continue  # cut by the image or search window: not a whole marker
                 sub = np.pad(lab[ts:ts + bh_k, ls:ls + bw_k] == k, 2)
                 dt = cv2.distanceTransform(sub.astype(np.uint8), cv2.DIST_L2, 5)
@@ -311,6 +312,11 @@ def find_candidates(gray, roi=None, *, polarity: str = "auto", expected_half_len
                     continue
                 (score, ang, L, hw), pu_, pv_ = best
                 if score < MIN_SCORE or L < min_half_length:
+                    continue
+                # a blob may run out of the window (a line painted across the plate),
+                # the '+' itself may not
+                cu_, cv2_ = pu_ + ls - 2, pv_ + ts - 2
+                if cu_ - L < 1 or cv2_ - L < 1 or cu_ + L > img.shape[1] - 2 or cv2_ + L > img.shape[0] - 2:
                     continue
                 if expected_half_length and abs(L / expected_half_length - 1) > 0.35:
                     continue
