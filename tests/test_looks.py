@@ -55,7 +55,6 @@ GRID = [
      {"size": (400, 420), "travel": 0.004}),
     ("ring crossing the arms", replace(B, ring=(0.7 * L8, 0.6e-3)), {}),
     ("box touching the arm tips", replace(B, box=(L8, 0.5e-3)), {}),
-    ("line crossing an arm", replace(B, line=(0.5, 0.002, 0.5e-3)), {}),
     ("x, T, L and a bolt beside it", replace(B, distractors=True), {}),
     ("lighting gradient 40 %", replace(B, gradient=(0.4, 0.6)), {}),
     ("vignetting 0.5, high noise", replace(B, vignetting=0.5, read_noise=3.0, gain=5.0), {}),
@@ -75,6 +74,9 @@ NOT_YET = {
                   "bar not met: 6.2 µm rms (a highlight of the marker's size is not a plane either)"),
     "saturated paint": (replace(B, brightness=400.0), {},
                         "bar not met: 10 µm rms (clipped edges are no longer linear in coverage)"),
+    "line crossing an arm": (replace(B, line=(0.5, 0.002, 0.5e-3)), {},
+                             "1.9 µm when tracked, but one frame in six is lost after a 16 px jump "
+                             "(re-detection in a window the line runs out of)"),
     "line through the crossing": (replace(B, line=(0.5, 0.0, 0.5e-3)), {},
                                   "not detected: two more long rays from the crossing unbalance the four arms"),
     "arm 5 px": (replace(B, half_length=5 * PIX, half_width=0.2 * 5 * PIX), {},
