@@ -142,7 +142,8 @@ def _robust_plane(a, b, g, rounds=1):
         except np.linalg.LinAlgError:
             p = np.array([np.median(gg), 0.0, 0.0])
         res = g - (p[0] + p[1] * a + p[2] * b)
-        sig = 1.4826 * float(np.median(np.abs(res[keep]))) + 1e-9
+        ar = np.abs(res[keep])
+        sig = 1.4826 * float(np.partition(ar, ar.size // 2)[ar.size // 2]) + 1e-9  # MAD (median by partition)
         new = np.abs(res) <= 3.0 * sig
         if np.array_equal(new, keep):
             break
@@ -366,7 +367,7 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
     ratio. Iterated until the centre moves less than 0.02 px; each iteration
     shrinks the error some 50-fold, so what is left is under 0.001 px.
     """
-    pix = math.sqrt(float(np.median(A)))
+    pix = math.sqrt(float(A.mean()))   # the pixel size near the marker (A varies smoothly)
     L, w = float(half_length), float(half_width)
     m = 2.5 * pix                       # band margin beyond the edge: edge blur and sampling
     m_end = min(2.0 * pix, 0.25 * L)    # keep off the arm ends
