@@ -74,8 +74,11 @@ NOT_YET = {
                   "bar not met: 6.2 µm rms (a highlight of the marker's size is not a plane either)"),
     "saturated paint": (replace(B, brightness=400.0), {},
                         "bar not met: 10 µm rms (clipped edges are no longer linear in coverage)"),
-    "line crossing it": (replace(B, line=(0.5, 0.002, 0.5e-3)), {},
-                         "not detected: the line makes the blob's arms unbalanced"),
+    "line crossing an arm": (replace(B, line=(0.5, 0.002, 0.5e-3)), {},
+                             "1.9 µm when tracked, but one frame in six is lost after a 16 px jump "
+                             "(re-detection in a window the line runs out of)"),
+    "line through the crossing": (replace(B, line=(0.5, 0.0, 0.5e-3)), {},
+                                  "not detected: two more long rays from the crossing unbalance the four arms"),
     "arm 5 px": (replace(B, half_length=5 * PIX, half_width=0.2 * 5 * PIX), {},
                  "not detected: below the detector's 4 px arm and 12 px box minimum"),
 }
@@ -110,8 +113,8 @@ def test_look_grid_not_yet(name):
 #: looser than the bar: 10 µm, twice the bar (the benchmark's worst in-envelope
 #: combination: 8 µm)
 RANDOM_TOL = 10e-6
-RANDOM_SEEDS = [0, 1, 3, 5, 6]
-RANDOM_KNOWN_BAD = {2: "thick ring and box: no blob is '+'-shaped enough", 4: "15 px arm, 1.7 px stroke: half lost"}
+RANDOM_SEEDS = [0, 1, 3, 4, 5, 6]
+RANDOM_KNOWN_BAD = {2: "ring crossing the arms and a box together, tilted 28°: not detected"}
 
 
 @pytest.mark.parametrize("seed", RANDOM_SEEDS + sorted(RANDOM_KNOWN_BAD))

@@ -273,7 +273,8 @@ def find_candidates(gray, roi=None, *, polarity: str = "auto", expected_half_len
                 if not (0.03 < fill < 0.8):
                     continue
                 ls, ts = int(stats[k, cv2.CC_STAT_LEFT]), int(stats[k, cv2.CC_STAT_TOP])
-                if ls == 0 or ts == 0 or ls + bw_k >= img.shape[1] or ts + bh_k >= img.shape[0]:
+                touches = ls == 0 or ts == 0 or ls + bw_k >= img.shape[1] or ts + bh_k >= img.shape[0]
+                if touches and area < 400:
                     continue  # cut by the image or search window: not a whole marker
                 sub = np.pad(lab[ts:ts + bh_k, ls:ls + bw_k] == k, 2)
                 dt = cv2.distanceTransform(sub.astype(np.uint8), cv2.DIST_L2, 5)
@@ -284,7 +285,12 @@ def find_candidates(gray, roi=None, *, polarity: str = "auto", expected_half_len
                 big, small = max(bw_k, bh_k), min(bw_k, bh_k)
                 # a '+' (bar half width up to 0.3 of the arm, DT √2·w at the crossing)
                 # spans ≥ 4.7 DT and, tilted by ≤ 45°, has a roughly square box
-                if big < 3.5 * dmax or small < 0.6 * big or area > 10 * dmax * big:
+                if big < 3.5 * dmax:
+                    continue
+                # (a '+' alone has a squarish box and little area for it; paint that
+                # touches it — a line across the plate — changes both: large blobs,
+                # which are few, go on to the ray test regardless)
+                if area < 400 and (small < 0.6 * big or area > 10 * dmax * big):
                     continue
                 peaks = (dt >= 0.75 * dmax) & (dt == cv2.dilate(dt, k3))
                 pv, pu = np.nonzero(peaks)
@@ -306,6 +312,11 @@ def find_candidates(gray, roi=None, *, polarity: str = "auto", expected_half_len
                     continue
                 (score, ang, L, hw), pu_, pv_ = best
                 if score < MIN_SCORE or L < min_half_length:
+                    continue
+                # a blob may run out of the window (a line painted across the plate),
+                # the '+' itself may not
+                cu_, cv2_ = pu_ + ls - 2, pv_ + ts - 2
+                if cu_ - L < 1 or cv2_ - L < 1 or cu_ + L > img.shape[1] - 2 or cv2_ + L > img.shape[0] - 2:
                     continue
                 if expected_half_length and abs(L / expected_half_length - 1) > 0.35:
                     continue

@@ -124,7 +124,7 @@ def _nearest_component(blur, x0, y0):
                            0.5 * min(bw_k, bh_k), 0.0, int(stats[best, cv2.CC_STAT_AREA]), 1.0)
 
 
-def _robust_plane(a, b, g, rounds=2):
+def _robust_plane(a, b, g, rounds=1):
     """Least-squares plane g ≈ p0 + p1·a + p2·b, outliers (> 3 σ, MAD) left out; (p, σ) or None."""
     keep = np.ones(g.size, bool)
     p, sig = None, 0.0
@@ -142,7 +142,8 @@ def _robust_plane(a, b, g, rounds=2):
         except np.linalg.LinAlgError:
             p = np.array([np.median(gg), 0.0, 0.0])
         res = g - (p[0] + p[1] * a + p[2] * b)
-        sig = 1.4826 * float(np.median(np.abs(res[keep]))) + 1e-9
+        ar = np.abs(res[keep])
+        sig = 1.4826 * float(np.partition(ar, ar.size // 2)[ar.size // 2]) + 1e-9  # MAD (median by partition)
         new = np.abs(res) <= 3.0 * sig
         if np.array_equal(new, keep):
             break
@@ -363,45 +364,60 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
     and the crossing of the two bars' lines is the centre. The centre
     moment is unbiased by the band's limits because the band is symmetric
     about the bar at convergence, and by the paint level because it is a
-    ratio. Iterated until the centre moves less than 10⁻⁴ px.
+    ratio. Iterated until the centre moves less than 0.02 px; each iteration
+    shrinks the error some 50-fold, so what is left is under 0.001 px.
     """
-    pix = math.sqrt(float(np.median(A)))
+    pix = math.sqrt(float(A.mean()))   # the pixel size near the marker (A varies smoothly)
     L, w = float(half_length), float(half_width)
     m = 2.5 * pix                       # band margin beyond the edge: edge blur and sampling
     m_end = min(2.0 * pix, 0.25 * L)    # keep off the arm ends
     jpad = 2.0 * pix  # and off the other bar at the crossing (its edge, tilted on the grid)
     cx, cy = centre
+    x0, y0 = cx, cy
+    # only the pixels that can matter: within the level ring of the '+', with room
+    # for the estimate to move by 3 px while it converges
+    c, s = math.cos(phi), math.sin(phi)
+    dx, dy = X - cx, Y - cy
+    aa, bb = np.abs(c * dx + s * dy), np.abs(-s * dx + c * dy)
+    mk = m + 7 * pix
+    keep = (aa <= L + mk) & (bb <= L + mk) & ((aa <= w + mk) | (bb <= w + mk))
+    X, Y, A, g = X[keep], Y[keep], A[keep], g[keep]
+    DX, DY = X - x0, Y - y0
     out = None
     for it in range(max_iter):
         c, s = math.cos(phi), math.sin(phi)
         dx, dy = X - cx, Y - cy
         a = c * dx + s * dy
         b = -s * dx + c * dy
-        d = _sdf_plus_m(a, b, L, w)
-        ring = (d >= m) & (d <= m + 4 * pix)
-        lo = _robust_plane(a[ring], b[ring], g[ring])
-        if lo is None:
-            return None
-        core = d <= -min(1.5 * pix, 0.5 * w)
-        hi = _robust_plane(a[core], b[core], g[core]) if core.sum() >= 12 else None
-        plo, sig = lo
-        if hi is None:
-            inner = d <= 0
-            if inner.sum() < 3:
+        if it == 0:  # the level planes, in plate coordinates about the first guess (they hardly move)
+            d = _sdf_plus_m(a, b, L, w)
+            ring = np.flatnonzero((d >= m) & (d <= m + 4 * pix))
+            ring = ring[::max(1, ring.size // 600)]   # a plane needs no more than some hundreds
+            lo = _robust_plane(DX[ring], DY[ring], g[ring])
+            if lo is None:
                 return None
-            ph = np.array([float(np.percentile(g[inner] - (plo[0] + plo[1] * a[inner] + plo[2] * b[inner]), 90))
-                           + plo[0], plo[1], plo[2]])
-        else:
-            ph = hi[0]
-        contrast = ph[0] - plo[0]
-        if contrast < max(3.0 * sig, 1e-6):
-            return None
-        lo_v = plo[0] + plo[1] * a + plo[2] * b
-        den = (ph[0] - plo[0]) + (ph[1] - plo[1]) * a + (ph[2] - plo[2]) * b
-        den = np.maximum(den, 0.2 * contrast)
+            core = np.flatnonzero(d <= -min(1.5 * pix, 0.5 * w))
+            core = core[::max(1, core.size // 600)]
+            hi = _robust_plane(DX[core], DY[core], g[core]) if core.size >= 12 else None
+            plo, sig = lo
+            if hi is None:
+                inner = d <= 0
+                if inner.sum() < 3:
+                    return None
+                res = g[inner] - (plo[0] + plo[1] * DX[inner] + plo[2] * DY[inner])
+                ph = np.array([float(np.percentile(res, 90)) + plo[0], plo[1], plo[2]])
+            else:
+                ph = hi[0]
+            contrast = ph[0] - plo[0]
+            if contrast < max(3.0 * sig, 1e-6):
+                return None
+            lo_v = plo[0] + plo[1] * DX + plo[2] * DY
+            den = (ph[0] - plo[0]) + (ph[1] - plo[1]) * DX + (ph[2] - plo[2]) * DY
+            den = np.maximum(den, 0.2 * contrast)
+            cov_all = np.clip((g - lo_v) / den, 0.0, 1.0)
         # clipped: pixels of plate or paint alone lose half their noise, and what
         # clipping adds is the same on both sides of a bar (no bias at convergence)
-        cov = np.clip((g - lo_v) / den, 0.0, 1.0)
+        cov = cov_all
         half = w + m
         in_h = np.abs(b) <= half
         in_v = np.abs(a) <= half
@@ -439,7 +455,10 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
         step = math.hypot(a_star, b_star)
         if step > 0.5 * L:
             return None  # wandered off: not this marker
-        if step < 1e-4 * pix:
+        # each iteration shrinks the error some 50-fold (measured: a 0.5 px step is
+        # followed by one of 0.01 px): after a step under 0.02 px what is left is
+        # under 0.001 px (0.2 µm at 0.22 mm/px)
+        if step < 0.02 * pix:
             break
     return out
 
@@ -489,6 +508,7 @@ class MarkerTracker:
         self.wm = None        # bar half width [m]
         self.width_ref = None
         self.plate_pos = None  # last centre in the plate frame [m]
+        self.plate_vel = (0.0, 0.0)  # its change over the last frame [m]
         self.X = plate_x
         self.Y = plate_y
         self.A = plate_area
@@ -740,7 +760,9 @@ class MarkerTracker:
         X = self.X[v0:v1, u0:u1].ravel()
         Y = self.Y[v0:v1, u0:u1].ravel()
         A = self.A[v0:v1, u0:u1].ravel()
-        g = gf[v0:v1, u0:u1].ravel()
+        g = gf[v0:v1, u0:u1].astype(np.float32).ravel()  # only the window: a frame's worth costs more
+        if self.invert:
+            g = self._top - g
         if centre_m is None:
             j = int(np.clip(round(u), 0, self.W - 1))
             i = int(np.clip(round(v), 0, self.H - 1))
@@ -752,16 +774,18 @@ class MarkerTracker:
                          jacobian=jac, zero=self._zero)
         if r is None:
             return None
-        # the crossing's pixel position: local affine map plate -> image near it
-        dx, dy = X - r["x"], Y - r["y"]
-        near = dx * dx + dy * dy <= (3 * pix) ** 2
-        if near.sum() < 3:
+        # the crossing's pixel position (for the next frame's window): the local
+        # Jacobian of the maps, twice (the first step lands within a pixel)
+        cu, cv_ = float(j), float(i)
+        for _ in range(2):
+            ii, jj = int(np.clip(round(cv_), 1, self.H - 2)), int(np.clip(round(cu), 1, self.W - 2))
+            J = 0.5 * np.array([[self.X[ii, jj + 1] - self.X[ii, jj - 1], self.X[ii + 1, jj] - self.X[ii - 1, jj]],
+                                [self.Y[ii, jj + 1] - self.Y[ii, jj - 1], self.Y[ii + 1, jj] - self.Y[ii - 1, jj]]])
+            du, dv = np.linalg.solve(J, [r["x"] - self.X[ii, jj], r["y"] - self.Y[ii, jj]])
+            cu, cv_ = jj + float(du), ii + float(dv)
+        if not (0 <= cu < self.W and 0 <= cv_ < self.H):
             return None
-        uu, vv = np.meshgrid(np.arange(u0, u1, dtype=float), np.arange(v0, v1, dtype=float))
-        M = np.column_stack([np.ones(near.sum()), dx[near], dy[near]])
-        cu = np.linalg.lstsq(M, uu.ravel()[near], rcond=None)[0][0]
-        cv_ = np.linalg.lstsq(M, vv.ravel()[near], rcond=None)[0][0]
-        return r, float(cu), float(cv_)
+        return r, cu, cv_
 
     def _update_plus(self, gray):
         if gray.ndim == 3:
@@ -769,15 +793,21 @@ class MarkerTracker:
         if gray.dtype == np.uint16:
             bits = max(8, int(gray.max()).bit_length())
             top = float(2**bits - 1)
-            gf = gray.astype(np.float32)
-            g8 = np.clip(np.rint(gf * (255.0 / top)), 0, 255).astype(np.uint8)
+            gf = gray
+            g8 = None  # made when a detection needs it
         else:
             top = 255.0
-            gf = gray.astype(np.float32)
+            gf = gray
             g8 = gray
         got = None
+
+        def eight():
+            if g8 is None:
+                return np.clip(np.rint(gray.astype(np.float32) * (255.0 / top)), 0, 255).astype(np.uint8)
+            return g8
+
         if self.cand is None or self.pos is None:
-            c = self._acquire_plus(g8, self.roi, self._expected_px(0.5 * self.W, 0.5 * self.H))
+            c = self._acquire_plus(eight(), self.roi, self._expected_px(0.5 * self.W, 0.5 * self.H))
             if c is None:
                 self.misses += 1
                 return None
@@ -795,19 +825,21 @@ class MarkerTracker:
             self.vel = np.zeros(2)
             self.plate_pos = None
         self._zero = 0.0
+        self._top = top
         if self.invert:
-            gf = top - gf
             self._zero = top
         pred = self.pos + self.vel
-        got = self._measure_at(gf, pred[0], pred[1],
-                               self.plate_pos if (self.misses == 0 and not np.any(self.vel)) else None)
+        guess = None
+        if self.misses == 0 and self.plate_pos is not None:  # predicted in the plate plane: sub-pixel
+            guess = (self.plate_pos[0] + self.plate_vel[0], self.plate_pos[1] + self.plate_vel[1])
+        got = self._measure_at(gf, pred[0], pred[1], guess)
         if got is None:
             # not where predicted: look again in a window, then everywhere
             L = self.cand.half_length
             r = 3.0 * L + 2 * float(np.abs(self.vel).max()) + 20
             roi = (int(pred[0] - r), int(pred[1] - r), int(2 * r), int(2 * r))
             try:
-                c = self._acquire_plus(g8, roi)
+                c = self._acquire_plus(eight(), roi)
             except AmbiguousMarkerError:
                 c = None
             if c is not None:
@@ -836,6 +868,10 @@ class MarkerTracker:
         new = np.array([cu, cv_])
         self.vel = new - self.pos if self.misses == 0 else np.zeros(2)
         self.pos = new
+        if self.misses == 0 and self.plate_pos is not None:
+            self.plate_vel = (r["x"] - self.plate_pos[0], r["y"] - self.plate_pos[1])
+        else:
+            self.plate_vel = (0.0, 0.0)
         self.plate_pos = (r["x"], r["y"])
         self.misses = 0
         return Measurement(float(r["x"]), float(r["y"]), cu, cv_, float(np.clip(q, 0.0, 1.0)))
