@@ -109,16 +109,6 @@ def track_video(video, cal: Calibration | None, *, timestamps=None, roi=None, pr
 MIN_QUALITY = 0.5
 
 
-def _fit_json(f, decay):
-    out = {"effects": list(f.effects), "parameters": {**f.params, **f.stderr,
-                                                      "equivalent_mass_kg": f.shoe.equivalent_mass,
-                                                      "threshold_force_N": f.shoe.threshold_force},
-           "rms_residual_mm": f.rms * 1e3, "decay_time_s": decay, "bic": f.bic,
-           "ljung_box_p": f.ljung_box_p, "load_change_time_s": f.t_change,
-           "start_deflection_mm": f.d_start * 1e3}
-    return out
-
-
 def identify_tracks(camp: Campaign, static_tracks: dict, dynamic_tracks: dict) -> dict:
     """``identification.json`` content from the tracks of a campaign's records.
 
@@ -129,116 +119,12 @@ def identify_tracks(camp: Campaign, static_tracks: dict, dynamic_tracks: dict) -
         record index -> TrackResult of each static record.
     dynamic_tracks : dict
         record name -> TrackResult of each dynamic record.
+
+    See :func:`shoerig.identify.records.identify_records`.
     """
-    from .identify.dynamic import identify_dynamic, published_model, stiffness_from_decays
-    from .identify.static import StaticPoint, identify_static
-    from .shoegear import Lever
+    from .identify.records import identify_records
 
-    lever = Lever(camp.rig.pivot_to_plate, camp.rig.pivot_to_spring)
-    pts = []
-    for rec in camp.static:
-        tr = static_tracks[rec.index]
-        ok = np.isfinite(tr.y) & (tr.quality >= MIN_QUALITY)
-        if ok.sum() < 1:
-            raise ShoerigInputError(f"{rec.video}: the marker was not found in any frame")
-        y = tr.y[ok]
-        pts.append(StaticPoint(rec.load, rec.direction, float(np.median(y)), float(np.std(y)), int(ok.sum())))
-    out = {"campaign": camp.name}
-    if not pts:
-        raise ShoerigInputError(f"{camp.folder}: no static records: the plate stiffness and the stop "
-                                "position come from them")
-    S = identify_static(pts, lever)
-    st = {"plate_stiffness_N_per_m": S.plate_stiffness, "plate_stiffness_N_per_m_stderr": S.plate_stiffness_stderr,
-          "spring_stiffness_N_per_m": S.spring_stiffness, "threshold_force_N": S.threshold_force,
-          "threshold_force_N_stderr": S.threshold_force_stderr, "friction_force_N": S.friction_force,
-          "friction_force_N_stderr": S.friction_force_stderr, "points": S.points,
-          "curvature": {"supported": S.cubic_supported, "f_test_p_value": S.cubic_p_value},
-          "table2": S.table, "stop_height_mm": S.stop_height * 1e3, "rms_residual_N": S.rms_residual,
-          "noise_force_N": S.noise_force, "stick_slip": S.stick_slip, "max_rest_force_N": S.max_rest_force}
-    if S.cubic_supported:
-        st["cubic_stiffness_N_per_m3"] = S.cubic_stiffness
-        st["cubic_stiffness_N_per_m3_stderr"] = S.cubic_stiffness_stderr
-    out["static"] = st
-    out["dynamic"] = []
-
-    def run_dynamic(k, F0):
-        res = []
-        for rec in camp.dynamic:
-            tr = dynamic_tracks[rec.name]
-            if not np.all(np.isfinite(tr.time)):
-                raise ShoerigInputError(f"{rec.video}: no frame times (a folder of frames needs a timestamps file)")
-            ok = np.isfinite(tr.y) & (tr.quality >= MIN_QUALITY)
-            d = S.stop_height - tr.y[ok]
-            try:
-                R = identify_dynamic(tr.time[ok], d, stiffness=k, threshold_force=F0,
-                                     load_before=rec.load_before, load_after=rec.load_after,
-                                     cubic_stiffness=S.cubic_stiffness, weighed_mass=camp.rig.moving_mass,
-                                     static_friction=S.friction_force,
-                                     static_rest_force=S.max_rest_force, static_stick_slip=S.stick_slip)
-            except ValueError as e:
-                raise ShoerigInputError(f"{rec.video}: {e}") from None
-            res.append((rec, tr, ok, d, R))
-        return res
-
-    runs = run_dynamic(S.plate_stiffness, S.threshold_force)
-    # stick-slip: the static points rest anywhere inside the friction band, so their
-    # slope is only as good as that scatter; two or more decay centres fix k exactly
-    from_decays = stiffness_from_decays([r[4] for r in runs], [r[0].load_after for r in runs], S)
-    if from_decays is not None:
-        k_dec, f0_dec = from_decays.stiffness, from_decays.threshold_force
-        st.update({"plate_stiffness_static_N_per_m": S.plate_stiffness,
-                   "plate_stiffness_static_N_per_m_stderr": S.plate_stiffness_stderr,
-                   "threshold_force_static_N": S.threshold_force,
-                   "plate_stiffness_N_per_m": k_dec, "plate_stiffness_N_per_m_stderr": from_decays.stiffness_stderr,
-                   "threshold_force_N": f0_dec, "threshold_force_N_stderr": from_decays.threshold_force_stderr,
-                   "spring_stiffness_N_per_m": float(lever.spring_stiffness(k_dec)),
-                   "stiffness_source": (f"the centres of {len(runs)} free decays (the static records show "
-                                        "stick-slip, so their slope is not used)"),
-                   "decay_centres_mm": [float(c * 1e3) for c in from_decays.centres]})
-        runs = run_dynamic(k_dec, f0_dec)
-    for rec, tr, ok, d, R in runs:
-        sel = _fit_json(R.selected, R.decay_time_selected)
-        if R.unexplained:
-            sel["effects"].append("unexplained")
-        floor = 0.5 * float(np.median(np.diff(tr.time)))
-        err_b = abs(R.decay_time_baseline - R.decay_time_measured)
-        err_s = max(abs(R.decay_time_selected - R.decay_time_measured), floor)
-        item = {
-            "name": rec.name,
-            "oscillation_frequency_Hz": R.oscillation_frequency,
-            "periods_s": R.periods,
-            "natural_frequency_Hz": R.natural_frequency,
-            "decay_time_s": R.decay_time_selected,
-            "decay_time_measured_s": R.decay_time_measured,
-            "equivalent_mass_kg": R.selected.shoe.equivalent_mass,
-            "weighed_mass_kg": camp.rig.moving_mass,
-            "rest_deflection_mm": R.rest_deflection * 1e3,
-            "load_change_time_s": R.t_change,
-            "noise_mm": R.noise * 1e3,
-            "baseline": dict(_fit_json(R.baseline, R.decay_time_baseline), model="linear_viscous"),
-            "selected": sel,
-            "gain": {"rms_residual_ratio": R.baseline.rms / R.selected.rms,
-                     "decay_time_error_ratio": err_b / err_s},
-            "diagnosis": R.diagnosis + (
-                f" The static records show stick-slip, so their slope ({S.plate_stiffness:.1f} N/m) is not "
-                f"trusted: the plate stiffness, {st['plate_stiffness_N_per_m']:.1f} N/m, comes from the centres of "
-                f"the {len(runs)} free decays." if from_decays is not None else ""),
-            "decrement": R.decrement,
-            "candidates": [{"effects": list(f.effects), "rms_residual_mm": f.rms * 1e3, "bic": f.bic}
-                           for f in sorted(R.candidates, key=lambda f: f.bic)],
-            "frames_used": int(ok.sum()),
-            "frames_lost": int((~ok).sum()),
-        }
-        if abs(lever.pivot_to_plate - 0.428) < 1e-6 and abs(lever.pivot_to_spring - 0.065) < 1e-6:
-            # the paper's own FEM shoegear (§5): 11300 N/m, 0.5 N·m·s/rad, simulated at 2.19 Hz
-            k_pub = lever.plate_stiffness(11300.0)
-            m_pub = k_pub / (2 * np.pi / 0.4575) ** 2
-            item["published"] = published_model(k_pub, m_pub, lever, tr.time[ok], d, R.t_change, R.selected.d_start,
-                                                rec.load_after, R.selected.shoe.threshold_force)
-            item["published"]["source"] = ("paper §5: spring 11300 N/m via the lever, rotational damping "
-                                           "0.5 N·m·s/rad, mass from its simulated 0.4575 s period")
-        out["dynamic"].append(item)
-    return out
+    return identify_records(camp, static_tracks, dynamic_tracks, min_quality=MIN_QUALITY)
 
 
 def identify_campaign(camp: Campaign, *, progress: bool = False):

@@ -1,0 +1,505 @@
+"""Output-error fitting of one effect set to a free-vibration record.
+
+Each candidate is fitted by least squares on the event-driven simulation of
+:mod:`shoerig.shoegear` (no smoothed sign function;
+:func:`~shoerig.shoegear.free_response`, compiled), the plate stiffness held
+at its static value (or the decay centres', see
+:func:`shoerig.identify.records.stiffness_from_decays`). Stiction is fitted
+by a discrete search over the reversal at which the plate stops (the
+residual is a step function of the break-away force, which the record bounds
+to an interval), or taken from the static records' stick-slip where the
+decay cannot show it. Starting values, bounds and ω scans live here too.
+
+A fit that cannot be made raises :class:`FitError` with its reason; the
+selection records it (``status: "failed"``) instead of dropping it.
+
+Units: SI (m, s, N, kg); ``_mm`` only in returned dictionaries.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from ..shoegear import (EFFECT_PARAMETER, EFFECTS, LoadProtocol, Shoegear, decay_time, free_response, simulate,
+                        spring_force)
+from .signal import ljung_box
+
+__all__ = ["FitResult", "FitError", "fit_candidate", "stiction_interval", "fit_trajectory"]
+
+# effect -> (contract parameter name, SI->output scale, lower, upper): from the one registry
+_PARAMS = {e: (p.key, p.scale, p.lower, p.upper) for e, p in EFFECT_PARAMETER.items()}
+
+
+@dataclass
+class FitResult:
+    """One candidate fitted to the record.
+
+    Attributes
+    ----------
+    effects : tuple of str
+    shoe : Shoegear
+        The fitted plate-equivalent model.
+    t_change : float
+        Fitted time of the load change [s].
+    params : dict
+        CONTRACT §3 parameter names -> values (SI, restitution [-]).
+    stderr : dict
+        Same names + ``_stderr`` [same units].
+    rms : float
+        RMS residual [m].
+    bic : float
+        Bayesian information criterion [-].
+    n_params : int
+    residual : ndarray
+        Data minus model at the frames [m].
+    ljung_box_p : float
+        p-value of the Ljung–Box test on the residual (20 lags) [-].
+    impacts : int
+        Stop impacts of the fitted model over the record.
+    energy_share : dict
+        Share of the dissipated energy per damping mechanism [-].
+    note : str
+        How an effect was established when not by this fit alone.
+    """
+
+    effects: tuple
+    shoe: Shoegear
+    t_change: float
+    d_start: float
+    params: dict
+    stderr: dict
+    rms: float
+    bic: float
+    n_params: int
+    residual: np.ndarray = field(repr=False, default=None)
+    ljung_box_p: float = 1.0
+    impacts: int = 0
+    energy_share: dict = field(default_factory=dict)
+    note: str = ""
+
+
+class FitError(ValueError):
+    """A candidate that could not be fitted; the message says why."""
+
+
+@dataclass
+class FailedFit:
+    """A candidate whose fit failed, kept for the candidate table.
+
+    Attributes
+    ----------
+    effects : tuple of str
+    reason : str
+        Why (the :class:`FitError` or solver message).
+    """
+
+    effects: tuple
+    reason: str
+    status: str = "failed"
+
+
+def _unpack(x, effects, base, fixed=None):
+    """Parameter vector -> (Shoegear, t_change).
+
+    ``fixed`` may hold ``stiction_force`` [N]: the break-away force is then not
+    in ``x`` (see :func:`_stiction_fits`).
+    """
+    fixed = fixed or {}
+    w, tc, dF = x[0], x[1], x[2]
+    kw = dict(equivalent_mass=base["k"] / w**2, stiffness=base["k"], threshold_force=base["F0"] + dF,
+              cubic_stiffness=base.get("k3", 0.0))
+    i = 3
+    fc = 0.0
+    for e in effects:
+        if e == "stiction" and "stiction_force" in fixed:
+            continue
+        v = x[i]
+        i += 1
+        if e == "stiction":
+            v = fc + v  # fitted as the excess over the sliding friction
+        elif e == "coulomb_friction":
+            fc = v
+        kw[EFFECT_PARAMETER[e].name] = v
+    if "stiction" in effects and "coulomb_friction" not in effects:
+        raise ValueError("stiction needs coulomb_friction")
+    if "stiction" in effects and "stiction_force" in fixed:
+        kw["stiction_force"] = max(float(fixed["stiction_force"]), fc)
+    return Shoegear(**kw), tc
+
+
+def _simulate_record(shoe, tc, d_start, load_after, t):
+    """Model deflection [m] at times t: at rest until tc, then free after the change.
+
+    :func:`shoerig.shoegear.free_response`: the event-driven simulation of
+    every effect, compiled (a 5 s record in well under a millisecond, error
+    ~1e-10 m). The output-error fit differentiates this by finite
+    differences, so the integration error must stay far below the parameter
+    steps' effect (~1e-5 of the swing): with LSODA at rtol 1e-8 or 1e-9 the fit
+    of a Coulomb + cubic record stopped in a false minimum (residual 2× the noise).
+    """
+    return free_response(shoe, load_after, tc, d_start, t)
+
+
+def stiction_interval(traj, shoe, load_after, d_start):
+    """The break-away forces [N] that stop a free decay where ``traj`` stops.
+
+    After a sudden change to a constant load the plate sticks at the first
+    velocity reversal whose net static force ``|P - F_s(d)|`` is within the
+    break-away force, so the model's stick happens for every break-away
+    force from ``max(|net| at the stick, Fc)`` up to (not including) the
+    ``|net|`` of the reversal before it (or of the release, if it stuck at
+    its first reversal). Between those, a free decay cannot tell break-away
+    forces apart. Returns ``(low, high)``; when the plate is still moving at
+    the end of ``traj``, ``low`` is ``Fc`` and ``high`` the ``|net|`` of its
+    last reversal (it went on there).
+    """
+    net0 = abs(load_after - float(spring_force(d_start, shoe)))
+    last = net0
+    for ev in traj.events:
+        if ev[1] == "reversal":
+            last = abs(ev[3])
+        elif ev[1] == "stick":
+            net = abs(load_after - float(spring_force(ev[2], shoe)))
+            return float(max(net, shoe.coulomb_friction)), float(last)
+    return float(shoe.coulomb_friction), float(last)
+
+
+def _stiction_fits(prev: FitResult, t, d, base, init, load_after, d_start, noise, n_try=3):
+    """Stiction added to a dry-friction fit, one fit per candidate stopping reversal.
+
+    The residual is a step function of the break-away force (it only decides
+    at which reversal the plate stops), so it is not fitted by gradients: for
+    each of the last ``n_try`` reversals before the dry-friction model's own
+    stop (those the record can show: a quarter period before its end), the
+    break-away force is held at the middle of the interval that stops the
+    plate there and the rest is fitted; the information criterion then
+    chooses among them and against no stiction at all.
+    """
+    shoe, tc = prev.shoe, prev.t_change
+    t_end = float(t[-1])
+    traj = simulate(shoe, LoadProtocol.constant(load_after), t_end, d0=d_start, t0=tc, rtol=1e-7, atol=1e-11)
+    quarter = 0.5 * math.pi * math.sqrt(shoe.equivalent_mass / shoe.stiffness)
+    nets = [abs(load_after - float(spring_force(d_start, shoe)))]
+    times = []
+    for ev in traj.events:
+        if ev[1] == "stick":
+            break
+        if ev[1] == "reversal" and ev[0] < t_end - quarter:
+            nets.append(abs(ev[3]))
+            times.append(ev[0])
+    effects = _ordered(prev.effects + ("stiction",))
+    out = []
+    for i in range(len(times), max(len(times) - n_try, 0), -1):
+        lo, hi = nets[i], nets[i - 1]
+        if not hi > lo > shoe.coulomb_friction:
+            continue
+        start = _start_from(prev, init, w=math.sqrt(shoe.stiffness / shoe.equivalent_mass), tc=tc,
+                            dF=shoe.threshold_force - base["F0"])
+        try:
+            out.append(fit_candidate(effects, t, d, base, start, load_after, d_start, noise,
+                                     fixed={"stiction_force": 0.5 * (lo + hi)}))
+        except (ValueError, RuntimeError):
+            continue
+    return out
+
+
+def fit_candidate(effects, t, d, base, init, load_after, d_start, noise, fixed=None) -> FitResult:
+    """Output-error least-squares fit of one effect set.
+
+    Parameters
+    ----------
+    effects : tuple of str
+    t, d : ndarray
+        Frame times [s] and deflections [m] (finite).
+    base : dict
+        ``k`` [N/m], ``F0`` [N] (static), optional ``k3`` [N/m^3].
+    init : dict
+        Starting values: ``w`` [rad/s], ``tc`` [s], and per effect.
+    load_after : float
+        Load after the change [N].
+    d_start : float
+        Rest deflection before the change [m].
+    noise : float
+        Frame noise [m] (floor of the residual scale).
+    fixed : dict, optional
+        ``stiction_force`` [N]: the break-away force held, not fitted. The
+        record constrains it only to an interval (between the net forces of
+        the last reversal and of the stick), where the residual is flat:
+        :func:`_stiction_fits` chooses the interval, and the result carries it
+        as ``stiction_force_N_interval``.
+    """
+    effects = tuple(effects)
+    fixed = fixed or {}
+    free = tuple(e for e in effects if not (e == "stiction" and "stiction_force" in fixed))
+    x0, lo, hi = _bounds(free, init, base)
+    failures = []
+
+    def resid(x, tt=t, dd=d):
+        try:
+            shoe, tc = _unpack(x, effects, base, fixed)
+            return _simulate_record(shoe, tc, d_start, load_after, tt) - dd
+        except (ValueError, RuntimeError) as e:
+            # a trial point the model cannot run: steer the optimiser away (recorded; a
+            # solution that cannot run raises FitError below)
+            failures.append(str(e))
+            return np.full(dd.shape, 1.0)
+
+    scale = np.maximum(np.abs(x0), 1e-3)
+    t_still = init.get("t_still")
+    if ("coulomb_friction" in effects and t_still is not None and t_still < t[-1] - 0.05
+            and np.count_nonzero(t <= t_still) > 3 * len(x0)):
+        # with dry friction the model stops at a reversal: one reversal early or late
+        # costs a whole half swing, a step the optimiser cannot climb. Fitted first
+        # while the record still moves, the stop then falls at the right reversal
+        win = t <= t_still
+        x0 = least_squares(resid, x0, bounds=(lo, hi), x_scale=scale, diff_step=1e-5, max_nfev=60, xtol=1e-9,
+                           ftol=1e-9, kwargs={"tt": t[win], "dd": d[win]}).x
+    # a flat direction (a friction term a record does not show) would otherwise
+    # keep the optimiser crawling: converged fits need 10–20 iterations
+    sol = least_squares(resid, x0, bounds=(lo, hi), x_scale=scale, diff_step=1e-5, max_nfev=80,
+                        xtol=1e-9, ftol=1e-9)
+    try:
+        shoe, tc = _unpack(sol.x, effects, base, fixed)
+        r = _simulate_record(shoe, tc, d_start, load_after, t) - d
+    except (ValueError, RuntimeError) as e:
+        raise FitError(f"the model at the solver's end point cannot be simulated: {e}") from None
+    if not np.all(np.isfinite(r)):
+        raise FitError("the fitted model's trajectory is not finite")
+    n = r.size
+    rss = float(r @ r)
+    p = len(x0) + (len(effects) - len(free))  # a held break-away force was chosen: it counts
+    bic = n * math.log(max(rss / n, 1e-30)) + p * math.log(n)
+    se = _stderr(sol.jac, rss, n, p)
+    params, stderr = {}, {}
+    for i, e in enumerate(free):
+        name = _PARAMS[e][0]
+        v = sol.x[3 + i]
+        if e == "stiction":
+            v = shoe.breakaway_force
+        params[name] = float(v)
+        stderr[name + "_stderr"] = float(se[3 + i])
+    impacts, share = _model_summary(shoe, tc, effects, fixed, params, stderr, t, load_after, d_start)
+    return FitResult(effects, shoe, float(tc), d_start, params, stderr, math.sqrt(rss / n), bic, p, -r,
+                     ljung_box(-r), impacts, share)
+
+
+def _bounds(free, init, base):
+    """Start vector and bounds: ``[ω, t_change, ΔF0]`` then one per free effect (SI)."""
+    w_meas = init.get("w_measured", init["w"])
+    x0 = [init["w"], init["tc"], init.get("dF", 0.0)]
+    # the oscillation frequency is measured to ~0.1 %: ω stays within -20/+25 %,
+    # and damping below 0.6 of critical (a record that oscillates is far below)
+    lo = [0.8 * w_meas, init["tc"] - 0.05, -20.0]
+    hi = [1.25 * w_meas, init["tc"] + 0.05, 20.0]
+    c_max = 0.6 * 2 * math.sqrt(base["k"] * base["k"] / w_meas**2)
+    for e in free:
+        _, _, a, b = _PARAMS[e]
+        if e == "viscous_damping":
+            b = c_max
+        x0.append(float(np.clip(init.get(e, 0.1), a, b)))
+        lo.append(a)
+        hi.append(b)
+    x0 = np.clip(np.array(x0, float), np.array(lo) + 1e-12, np.array(hi) - 1e-12)
+    return x0, lo, hi
+
+
+def _stderr(J, rss, n, p):
+    """Standard errors from the Jacobian at the solution (white-residual scale)."""
+    try:
+        s2 = rss / max(n - p, 1)
+        cov = s2 * np.linalg.pinv(J.T @ J)
+        return np.sqrt(np.abs(np.diag(cov)))
+    except (np.linalg.LinAlgError, ValueError):
+        return np.full(p, np.nan)
+
+
+def _model_summary(shoe, tc, effects, fixed, params, stderr, t, load_after, d_start):
+    """What the fitted model does over the record: stop impacts, and the share of the
+    dissipated energy that each damping mechanism takes [-]; a held break-away force's
+    interval [N] is added to ``params``/``stderr``."""
+    traj = simulate(shoe, LoadProtocol.constant(load_after), float(t[-1]), d0=d_start, t0=tc, rtol=1e-7,
+                    atol=1e-11)
+    if "stiction" in effects and "stiction_force" in fixed:
+        lo, hi = stiction_interval(traj, shoe, load_after, d_start)
+        params["stiction_force_N"] = shoe.breakaway_force
+        params["stiction_force_N_interval"] = [lo, hi]
+        # the record says only "between lo and hi": a uniform distribution's deviation
+        stderr["stiction_force_N_stderr"] = (hi - lo) / math.sqrt(12)
+    impacts = sum(1 for ev in traj.events if ev[1] == "impact")
+    if "end_stop" in effects:
+        params["stop_deflection_mm"] = shoe.stop_deflection * 1e3
+    tt = np.linspace(tc, float(t[-1]), 20001)
+    vv = np.abs(traj(tt)[1])
+    power = {"viscous_damping": shoe.viscous_damping * vv**2, "coulomb_friction": shoe.coulomb_friction * vv,
+             "quadratic_damping": shoe.quadratic_damping * vv**3}
+    work = {e: float(np.trapezoid(pw, tt)) for e, pw in power.items() if e in effects}
+    total = sum(work.values())
+    share = {e: (w / total if total > 0 else 0.0) for e, w in work.items()}
+    return impacts, share
+
+
+def _ordered(effects):
+    return tuple(e for e in EFFECTS if e in effects)
+
+
+def _starts(effects, init, dec, k):
+    """Starting points: the decrement estimates, and for viscous + dry friction
+    the two ends of their trade-off (all dry, mostly viscous)."""
+    yield init
+    if "viscous_damping" in effects and "coulomb_friction" in effects:
+        w = init["w"]
+        m = k / w**2
+        # the whole decrement as dry friction, or as viscous damping
+        yield dict(init, viscous_damping=0.02 * 2 * math.sqrt(k * m),
+                   coulomb_friction=max(dec.get("coulomb_N", 0.2), 0.05) * 1.5)
+        yield dict(init, viscous_damping=min(max(init["viscous_damping"], 0.05) * 3 + 0.5,
+                                             0.3 * 2 * math.sqrt(k * m)),
+                   coulomb_friction=0.3 * max(dec.get("coulomb_N", 0.2), 0.05))
+
+
+def _refit_job(args):
+    return _refit(*args)
+
+
+def _w_scan(eff, start, t, d, base, load_after, d_start, grid, n_best=2):
+    """The ``n_best`` deepest local minima of the residual over ω [rad/s] on ``grid``.
+
+    The other parameters are held at ``start``. With a cubic spring the fit's
+    basin in ω is narrow (±2 % on the drawn rigs) and the frequency the record
+    shows is not the small-oscillation one; each point costs one simulation
+    (well under a millisecond), a fit started in the wrong basin ~100.
+    """
+    cost = np.full(len(grid), np.inf)
+    for n, w in enumerate(grid):
+        x = [w, start["tc"], start.get("dF", 0.0)] + [float(start.get(e, 0.1)) for e in eff]
+        try:
+            shoe, tc = _unpack(np.array(x), eff, base)
+            r = _simulate_record(shoe, tc, d_start, load_after, t) - d
+        except (ValueError, RuntimeError):
+            continue
+        cost[n] = float(r @ r)
+    c = np.r_[np.inf, cost, np.inf]
+    minima = [n for n in range(len(grid)) if c[n + 1] <= c[n] and c[n + 1] <= c[n + 2] and np.isfinite(c[n + 1])]
+    minima.sort(key=lambda n: cost[n])
+    return [float(grid[n]) for n in minima[:n_best]]
+
+
+def _cubic_starts(eff3, start, t, d, base, load_after, d_start, kt, par, n_best=2):
+    """Starting values for a cubic-spring fit: ω scanned from 0.85 of the parent's
+    linear or the tangent frequency at rest (the lower) to 1.15 of the higher, the
+    cubic term at its starting value."""
+    w_lin = math.sqrt(par.shoe.stiffness / par.shoe.equivalent_mass)
+    w_tan = w_lin * math.sqrt(base["k"] / kt) if kt > 0 else w_lin
+    lo, hi = sorted((w_lin, w_tan))
+    ws = _w_scan(eff3, start, t, d, base, load_after, d_start, np.linspace(0.85 * lo, 1.15 * hi, 61), n_best)
+    return [dict(start, w=w) for w in ws] or [start]
+
+
+def _fit_job(args):
+    try:
+        return fit_candidate(*args)
+    except (ValueError, RuntimeError):
+        return None
+
+
+#: effects that dissipate energy: a decaying record needs at least one
+_DAMPING_LAWS = ("viscous_damping", "coulomb_friction", "quadratic_damping")
+
+
+def _map(func, jobs, workers):
+    """Map over independent fits, on ``workers`` local processes when more than one."""
+    if workers <= 1 or len(jobs) <= 1:
+        return [func(j) for j in jobs]
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=mp.get_context("fork")) as ex:
+        return list(ex.map(func, jobs))
+
+
+def _start_from(prev: FitResult, init, **overrides):
+    """Starting values: ``init`` with a previous fit's effect parameters (stiction as Fs − Fc)."""
+    start = dict(init, **overrides)
+    for e in prev.effects:
+        v = prev.params[_PARAMS[e][0]]
+        start[e] = v - prev.params.get("coulomb_friction_N", 0.0) if e == "stiction" else v
+    return start
+
+
+def _refit(prev: FitResult, effects, t, d, base, init, load_after, d_start, noise):
+    """Fit ``effects`` starting from a previous fit's solution."""
+    start = _start_from(prev, init, w=math.sqrt(prev.shoe.stiffness / prev.shoe.equivalent_mass),
+                        tc=prev.t_change, dF=prev.shoe.threshold_force - base["F0"])
+    fixed = None
+    if "stiction" in effects and "stiction_force_N_interval" in prev.params:
+        fixed = {"stiction_force": prev.params["stiction_force_N"]}
+    try:
+        return fit_candidate(effects, t, d, base, start, load_after, d_start, noise, fixed)
+    except (ValueError, RuntimeError):
+        return None
+
+
+def _dense_decay(shoe, tc, d_start, load_after, t_end):
+    """Decay time [s] and final rest [m] of a model, on a dense trajectory."""
+    horizon = max(t_end, tc + 30.0)
+    traj = simulate(shoe, LoadProtocol.constant(load_after), horizon, d0=d_start, t0=tc, rtol=1e-8,
+                    atol=1e-12)
+    tt = np.arange(tc, horizon, 1e-3)
+    dd = traj(tt)[0]
+    d_final = traj.final_state[0]
+    return decay_time(tt, dd, tc, d_final), d_final
+
+
+def _stiction_from_static(fit: FitResult, rest_force, load_after, t_end, scatter: bool):
+    """Stiction named from the static records' stick-slip, bounded by the decay.
+
+    Called when the static records scatter inside the friction band far
+    beyond their noise (``scatter``; stick-slip: with sliding friction alone
+    a slowly approached plate rests at the band's edge), or rest beyond the
+    sliding friction's band. The plate rested there with
+    net forces up to ``rest_force`` [N] (a lower bound, less two standard
+    errors of the line it is measured from): the break-away force is at least
+    that and at least the sliding friction. The free decay (fitted by ``fit``,
+    a dry-friction model) stopped at a reversal, so it is below the net force
+    of the reversal before. If the bounds agree, the model with stiction is
+    ``fit`` with the break-away force at the middle of the interval (the
+    decay, hence the residual, is the same). Else None.
+    """
+    fc = fit.params["coulomb_friction_N"]
+    traj = simulate(fit.shoe, LoadProtocol.constant(load_after), t_end, d0=fit.d_start, t0=fit.t_change,
+                    rtol=1e-7, atol=1e-11)
+    lo_dyn, hi = stiction_interval(traj, fit.shoe, load_after, fit.d_start)
+    lo = max(rest_force, lo_dyn)
+    if not hi > lo:
+        return None
+    fs = 0.5 * (lo + hi)
+    params = dict(fit.params, stiction_force_N=fs, stiction_force_N_interval=[lo, hi])
+    stderr = dict(fit.stderr, stiction_force_N_stderr=(hi - lo) / math.sqrt(12))
+    note = ("The free decay alone cannot show this break-away force (the plate stops at the same reversal "
+            "without it); the static records do"
+            + (": they scatter inside the friction band far beyond their noise, where with sliding friction "
+               "alone a slowly loaded plate rests at the band's edge (stick-slip). " if scatter else ". ")
+            + (f"The plate rested there with net forces of at least {rest_force:.3f} N, beyond the {fc:.3f} N of "
+               "sliding friction; " if rest_force > fc else "")
+            + f"the decay bounds the break-away force below {hi:.3f} N.")
+    return replace(fit, effects=_ordered(fit.effects + ("stiction",)), params=params, stderr=stderr,
+                   shoe=replace(fit.shoe, stiction_force=fs), note=note)
+
+
+def fit_trajectory(fit: dict, static: dict, load_after: float, t):
+    """A fitted model's deflection [m] at times t [s], from its ``identification.json`` entry.
+
+    ``fit`` is a ``baseline`` or ``selected`` entry (parameters, load-change
+    time, start deflection), ``static`` the ``static`` section (stiffness,
+    cubic term). Before the load change the plate rests at the start deflection.
+    """
+    base = Shoegear(equivalent_mass=1.0, stiffness=float(static["plate_stiffness_N_per_m"]),
+                    threshold_force=float(static["threshold_force_N"]),
+                    cubic_stiffness=float(static.get("cubic_stiffness_N_per_m3", 0.0)))
+    shoe = Shoegear.from_dict(fit["parameters"], base=base)
+    return _simulate_record(shoe, float(fit["load_change_time_s"]), float(fit["start_deflection_mm"]) * 1e-3,
+                            float(load_after), np.asarray(t, float))

@@ -1,0 +1,277 @@
+"""Campaign-level identification: every record of a campaign together.
+
+The static points from the static tracks, the decay-centre stiffness where the
+static records stick-slip (:func:`stiffness_from_decays`), every dynamic
+record identified with it, and the paper's published model where the
+campaign says it is the paper's rig. :func:`identify_records` returns the
+``identification.json`` content (CONTRACT §3).
+
+Units: SI inside; ``_mm`` only in the returned dictionaries.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ShoerigInputError
+from ..shoegear import Lever, Shoegear
+from .fitting import _dense_decay, _simulate_record
+from .selection import identify_dynamic
+from .static import StaticPoint, identify_static
+
+__all__ = ["DecayStiffness", "stiffness_from_decays", "published_model", "identify_records", "fit_json"]
+
+
+
+@dataclass
+class DecayStiffness:
+    """Plate stiffness and threshold from decay centres (:func:`stiffness_from_decays`).
+
+    Attributes
+    ----------
+    stiffness, stiffness_stderr : float
+        ``k`` [N/m].
+    threshold_force, threshold_force_stderr : float
+        ``F0`` [N].
+    centres : ndarray
+        Each record's centre, where the spring balances its load [m].
+    """
+
+    stiffness: float
+    stiffness_stderr: float
+    threshold_force: float
+    threshold_force_stderr: float
+    centres: np.ndarray
+
+
+def stiffness_from_decays(results, loads_after, static, min_span=2.0):
+    """Plate stiffness [N/m] and threshold [N] from the centres of two or more free decays.
+
+    A decay oscillates about the position where the spring balances the
+    load after the change, ``F0 + k d = P`` (dry friction shifts each half
+    swing's centre by ``±Fc/k`` symmetrically; the fitted model places the
+    centre to the frame noise). Two records at different loads therefore fix
+    ``k`` exactly, where static records with stiction cannot (they rest
+    anywhere inside the friction band). A straight line through the centres
+    by weighted least squares, each centre known to ~noise / √frames.
+
+    Parameters
+    ----------
+    results : sequence of DynamicResult
+    loads_after : sequence of float
+        Their loads after the change [N].
+    static : StaticResult
+        Used only when it shows stick-slip and no curvature (a linear spring);
+        otherwise its slope stands and this returns None.
+    min_span : float
+        Loads must span at least this [N] (else None).
+
+    Returns
+    -------
+    DecayStiffness or None
+    """
+    P = np.asarray(loads_after, float)
+    if not static.stick_slip or static.cubic_supported or len(results) < 2 or np.ptp(P) < min_span:
+        return None
+    if any(r.selected.shoe.cubic_stiffness != 0.0 for r in results):
+        return None
+    centres = np.array([(p - r.selected.shoe.threshold_force) / r.selected.shoe.stiffness
+                        for r, p in zip(results, P)])
+    A = np.column_stack([np.ones_like(centres), centres])
+    (F0, k), *_ = np.linalg.lstsq(A, P, rcond=None)
+    if not k > 0:
+        return None
+    # a centre's error as a load error k·σ on its point
+    sig = np.array([k * r.noise / math.sqrt(max(r.selected.residual.size, 1)) for r in results])
+    cov = np.linalg.pinv(A.T @ (A / sig[:, None] ** 2))
+    return DecayStiffness(float(k), float(math.sqrt(cov[1, 1])), float(F0), float(math.sqrt(cov[0, 0])), centres)
+
+
+def published_model(stiffness, mass, lever, t, d, t_change, d_start, load_after, threshold_force):
+    """The paper's FEM shoegear (0.5 N·m·s/rad viscous, §5) run on this record.
+
+    The rotational damping becomes ``c = 0.5 / a²`` at the plate.
+    """
+    c = 0.5 / lever.pivot_to_plate**2
+    shoe = Shoegear(mass, stiffness, threshold_force, viscous_damping=c)
+    model = _simulate_record(shoe, t_change, d_start, load_after, t)
+    td, _ = _dense_decay(shoe, t_change, d_start, load_after, float(t[-1]))
+    return {"viscous_damping_N_s_per_m": c, "equivalent_mass_kg": mass,
+            "rms_residual_mm": float(np.sqrt(np.mean((model - d) ** 2)) * 1e3), "decay_time_s": td}
+
+
+def fit_json(f, decay) -> dict:
+    """A fit's ``baseline``/``selected`` entry (CONTRACT §3): parameters SI, residual [mm], decay [s]."""
+    out = {"effects": list(f.effects), "parameters": {**f.params, **f.stderr,
+                                                      "equivalent_mass_kg": f.shoe.equivalent_mass,
+                                                      "threshold_force_N": f.shoe.threshold_force},
+           "rms_residual_mm": f.rms * 1e3, "decay_time_s": decay, "bic": f.bic,
+           "ljung_box_p": f.ljung_box_p, "load_change_time_s": f.t_change,
+           "start_deflection_mm": f.d_start * 1e3}
+    return out
+
+
+def static_points(camp, static_tracks: dict, min_quality: float = 0.5):
+    """One :class:`StaticPoint` per static record: the median height [m] of its good frames."""
+    pts = []
+    for rec in camp.static:
+        tr = static_tracks[rec.index]
+        ok = np.isfinite(tr.y) & (tr.quality >= min_quality)
+        if ok.sum() < 1:
+            raise ShoerigInputError(f"{rec.video}: the marker was not found in any frame")
+        y = tr.y[ok]
+        pts.append(StaticPoint(rec.load, rec.direction, float(np.median(y)), float(np.std(y)), int(ok.sum())))
+    if not pts:
+        raise ShoerigInputError(f"{camp.folder}: no static records: the plate stiffness and the stop "
+                                "position come from them")
+    return pts
+
+
+def static_json(S) -> dict:
+    """The ``static`` section of ``identification.json`` from a StaticResult."""
+    st = {"plate_stiffness_N_per_m": S.plate_stiffness, "plate_stiffness_N_per_m_stderr": S.plate_stiffness_stderr,
+          "spring_stiffness_N_per_m": S.spring_stiffness, "threshold_force_N": S.threshold_force,
+          "threshold_force_N_stderr": S.threshold_force_stderr, "friction_force_N": S.friction_force,
+          "friction_force_N_stderr": S.friction_force_stderr, "points": S.points,
+          "curvature": {"supported": S.cubic_supported, "f_test_p_value": S.cubic_p_value},
+          "table2": S.table, "stop_height_mm": S.stop_height * 1e3, "rms_residual_N": S.rms_residual,
+          "noise_force_N": S.noise_force, "stick_slip": S.stick_slip, "max_rest_force_N": S.max_rest_force}
+    if S.cubic_supported:
+        st["cubic_stiffness_N_per_m3"] = S.cubic_stiffness
+        st["cubic_stiffness_N_per_m3_stderr"] = S.cubic_stiffness_stderr
+    return st
+
+
+def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: float = 0.5):
+    """Every dynamic record identified with plate stiffness ``k`` [N/m] and threshold ``F0`` [N].
+
+    Returns a list of ``(record, track, good-frame mask, deflection [m], DynamicResult)``.
+    """
+    res = []
+    for rec in camp.dynamic:
+        tr = dynamic_tracks[rec.name]
+        if not np.all(np.isfinite(tr.time)):
+            raise ShoerigInputError(f"{rec.video}: no frame times (a folder of frames needs a timestamps file)")
+        ok = np.isfinite(tr.y) & (tr.quality >= min_quality)
+        d = S.stop_height - tr.y[ok]
+        try:
+            R = identify_dynamic(tr.time[ok], d, stiffness=k, threshold_force=F0,
+                                 load_before=rec.load_before, load_after=rec.load_after,
+                                 cubic_stiffness=S.cubic_stiffness, weighed_mass=camp.rig.moving_mass,
+                                 static_friction=S.friction_force,
+                                 static_rest_force=S.max_rest_force, static_stick_slip=S.stick_slip)
+        except ValueError as e:
+            raise ShoerigInputError(f"{rec.video}: {e}") from None
+        res.append((rec, tr, ok, d, R))
+    return res
+
+
+def _decay_stiffness_json(st, S, lever, from_decays, n_runs):
+    """Replace the static stiffness in ``st`` by the decay centres' (keeping the static one beside)."""
+    k_dec = from_decays.stiffness
+    st.update({"plate_stiffness_static_N_per_m": S.plate_stiffness,
+               "plate_stiffness_static_N_per_m_stderr": S.plate_stiffness_stderr,
+               "threshold_force_static_N": S.threshold_force,
+               "plate_stiffness_N_per_m": k_dec, "plate_stiffness_N_per_m_stderr": from_decays.stiffness_stderr,
+               "threshold_force_N": from_decays.threshold_force,
+               "threshold_force_N_stderr": from_decays.threshold_force_stderr,
+               "spring_stiffness_N_per_m": float(lever.spring_stiffness(k_dec)),
+               "stiffness_source": (f"the centres of {n_runs} free decays (the static records show "
+                                    "stick-slip, so their slope is not used)"),
+               "decay_centres_mm": [float(c * 1e3) for c in from_decays.centres]})
+
+
+def record_json(camp, rec, tr, ok, d, R, note: str = "") -> dict:
+    """One ``dynamic`` entry of ``identification.json`` (CONTRACT §3)."""
+    sel = fit_json(R.selected, R.decay_time_selected)
+    if R.unexplained:
+        sel["effects"].append("unexplained")
+    floor = 0.5 * float(np.median(np.diff(tr.time)))
+    err_b = abs(R.decay_time_baseline - R.decay_time_measured)
+    err_s = max(abs(R.decay_time_selected - R.decay_time_measured), floor)
+    return {
+        "name": rec.name,
+        "oscillation_frequency_Hz": R.oscillation_frequency,
+        "periods_s": R.periods,
+        "natural_frequency_Hz": R.natural_frequency,
+        "decay_time_s": R.decay_time_selected,
+        "decay_time_measured_s": R.decay_time_measured,
+        "equivalent_mass_kg": R.selected.shoe.equivalent_mass,
+        "weighed_mass_kg": camp.rig.moving_mass,
+        "rest_deflection_mm": R.rest_deflection * 1e3,
+        "load_change_time_s": R.t_change,
+        "noise_mm": R.noise * 1e3,
+        "baseline": dict(fit_json(R.baseline, R.decay_time_baseline), model="linear_viscous"),
+        "selected": sel,
+        "gain": {"rms_residual_ratio": R.baseline.rms / R.selected.rms,
+                 "decay_time_error_ratio": err_b / err_s},
+        "diagnosis": R.diagnosis + note,
+        "decrement": R.decrement,
+        "candidates": [candidate_json(f) for f in sorted(R.candidates, key=_candidate_order)],
+        "frames_used": int(ok.sum()),
+        "frames_lost": int((~ok).sum()),
+    }
+
+
+def _candidate_order(f):
+    return (getattr(f, "status", "ok") == "failed", getattr(f, "bic", 0.0))
+
+
+def candidate_json(f) -> dict:
+    """A row of the candidate table: a fitted set, or a failed one with its reason."""
+    if getattr(f, "status", "ok") == "failed":
+        return {"effects": list(f.effects), "rms_residual_mm": None, "bic": None, "status": "failed",
+                "reason": f.reason}
+    return {"effects": list(f.effects), "rms_residual_mm": f.rms * 1e3, "bic": f.bic, "status": "fitted"}
+
+
+def paper_published(lever, tr, ok, d, R, rec) -> dict:
+    """The paper's own FEM shoegear (§5) on this record: 11300 N/m, 0.5 N·m·s/rad, simulated at 2.19 Hz."""
+    k_pub = lever.plate_stiffness(11300.0)
+    m_pub = k_pub / (2 * np.pi / 0.4575) ** 2
+    out = published_model(k_pub, m_pub, lever, tr.time[ok], d, R.t_change, R.selected.d_start,
+                          rec.load_after, R.selected.shoe.threshold_force)
+    out["source"] = ("paper §5: spring 11300 N/m via the lever, rotational damping "
+                     "0.5 N·m·s/rad, mass from its simulated 0.4575 s period")
+    return out
+
+
+def identify_records(camp, static_tracks: dict, dynamic_tracks: dict, *, min_quality: float = 0.5) -> dict:
+    """``identification.json`` content (CONTRACT §3) from the tracks of a campaign's records.
+
+    Parameters
+    ----------
+    camp : Campaign
+    static_tracks : dict
+        record index -> track (``y`` [mm, up], ``quality``) of each static record.
+    dynamic_tracks : dict
+        record name -> track (``time`` [s], ``y``, ``quality``) of each dynamic record.
+    min_quality : float
+        Frames with a lower tracking quality are left out [-].
+    """
+    lever = Lever(camp.rig.pivot_to_plate, camp.rig.pivot_to_spring)
+    pts = static_points(camp, static_tracks, min_quality)
+    S = identify_static(pts, lever)
+    st = static_json(S)
+    out = {"campaign": camp.name, "static": st, "dynamic": []}
+    runs = identify_dynamic_records(camp, dynamic_tracks, S, S.plate_stiffness, S.threshold_force, min_quality)
+    # stick-slip: the static points rest anywhere inside the friction band, so their
+    # slope is only as good as that scatter; two or more decay centres fix k exactly
+    from_decays = stiffness_from_decays([r[4] for r in runs], [r[0].load_after for r in runs], S)
+    note = ""
+    if from_decays is not None:
+        _decay_stiffness_json(st, S, lever, from_decays, len(runs))
+        runs = identify_dynamic_records(camp, dynamic_tracks, S, from_decays.stiffness, from_decays.threshold_force,
+                                        min_quality)
+        note = (f" The static records show stick-slip, so their slope ({S.plate_stiffness:.1f} N/m) is not "
+                f"trusted: the plate stiffness, {st['plate_stiffness_N_per_m']:.1f} N/m, comes from the centres of "
+                f"the {len(runs)} free decays.")
+    for rec, tr, ok, d, R in runs:
+        item = record_json(camp, rec, tr, ok, d, R, note)
+        if abs(lever.pivot_to_plate - 0.428) < 1e-6 and abs(lever.pivot_to_spring - 0.065) < 1e-6:
+            item["published"] = paper_published(lever, tr, ok, d, R, rec)
+        out["dynamic"].append(item)
+    return out
