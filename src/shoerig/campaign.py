@@ -71,38 +71,51 @@ class RigSpec:
 
 @dataclass(frozen=True)
 class StaticRecord:
-    """One ``[[static]]`` record: a load [N] approached from one direction."""
+    """One ``[[static]]`` record: a load [N] approached from one direction.
+
+    ``video`` or ``track`` (a CSV of ``frame, time_s, y_mm`` [, ``x_mm``] from a
+    laser sensor, an LVDT or another tracker) gives its positions; the other is None.
+    """
 
     load: float
     direction: str
-    video: Path
+    video: Path | None
     marker_roi_px: tuple | None = None
     index: int = 0
+    track: Path | None = None
 
 
 @dataclass(frozen=True)
 class DynamicRecord:
-    """One ``[[dynamic]]`` record: a sudden load change [N] and free vibration."""
+    """One ``[[dynamic]]`` record: a sudden load change [N] and free vibration (``video`` or ``track``)."""
 
     name: str
-    video: Path
+    video: Path | None
     load_before: float
     load_after: float
     timestamps: Path | None = None
     marker_roi_px: tuple | None = None
     index: int = 0
+    track: Path | None = None
 
 
 @dataclass(frozen=True)
 class Campaign:
-    """A validated campaign."""
+    """A validated campaign.
+
+    ``paper_rig`` is ``[campaign] paper_rig``: the campaign says it is the
+    paper's rig, so the identification compares with the paper's published
+    model (never because the lever's dimensions happen to match). ``camera`` is
+    None when every record gives a ``track`` instead of a video.
+    """
 
     name: str
     folder: Path
     rig: RigSpec
-    camera: CameraSpec
+    camera: CameraSpec | None
     static: tuple = field(default_factory=tuple)
     dynamic: tuple = field(default_factory=tuple)
+    paper_rig: bool = False
 
 
 # ------------------------------------------------------------------ checks
@@ -163,12 +176,12 @@ class _Ctx:
 
 
 _TOP = {"campaign", "rig", "camera", "static", "dynamic"}
-_CAMPAIGN = {"name"}
+_CAMPAIGN = {"name", "paper_rig"}
 _RIG = {"pivot_to_plate_mm", "pivot_to_spring_mm", "moving_mass_kg"}
 _CAMERA = {"calibration_images", "plane_image", "board", "marker_roi_px"}
 _BOARD = {"inner_corners", "square_mm"}
-_STATIC = {"load_N", "direction", "video", "marker_roi_px"}
-_DYNAMIC = {"name", "video", "load_before_N", "load_after_N", "timestamps", "marker_roi_px"}
+_STATIC = {"load_N", "direction", "video", "track", "marker_roi_px"}
+_DYNAMIC = {"name", "video", "track", "load_before_N", "load_after_N", "timestamps", "marker_roi_px"}
 
 
 def load_campaign(path) -> Campaign:
@@ -201,10 +214,13 @@ def load_campaign(path) -> Campaign:
     except OSError as e:
         raise CampaignError(f"{file}: cannot read: {e.strerror}") from None
     c = _Ctx(file, folder)
-    c.table(data, "(top level)", _TOP, ["campaign", "rig", "camera"])
+    c.table(data, "(top level)", _TOP, ["campaign", "rig"])
 
     c.table(data["campaign"], "[campaign]", _CAMPAIGN, ["name"])
     name = c.string(data["campaign"], "name", "[campaign].name")
+    paper_rig = data["campaign"].get("paper_rig", False)
+    if not isinstance(paper_rig, bool):
+        c.fail("[campaign].paper_rig", f"expected true or false, got {paper_rig!r}")
 
     r = data["rig"]
     c.table(r, "[rig]", _RIG, ["pivot_to_plate_mm", "pivot_to_spring_mm"])
@@ -213,7 +229,58 @@ def load_campaign(path) -> Campaign:
     mass = c.number(r, "moving_mass_kg", "[rig].moving_mass_kg", positive=True) if "moving_mass_kg" in r else None
     rig = RigSpec(a * 1e-3, b * 1e-3, mass)
 
-    cam = data["camera"]
+    camera = _camera(c, data["camera"], folder) if "camera" in data else None
+    statics = []
+    for i, s in enumerate(_records(c, data, "static")):
+        key = f"[[static]][{i}]"
+        c.table(s, key, _STATIC, ["load_N", "direction"])
+        load = c.number(s, "load_N", f"{key}.load_N", nonneg=True)
+        direction = s["direction"]
+        if direction not in DIRECTIONS:
+            c.fail(f"{key}.direction", f"expected 'loading' or 'unloading', got {direction!r}")
+        video, track = _source(c, s, key)
+        sroi = c.roi(s, "marker_roi_px", f"{key}.marker_roi_px") if "marker_roi_px" in s else None
+        statics.append(StaticRecord(load, direction, video, sroi, i, track))
+
+    dynamics = []
+    names = set()
+    for i, d in enumerate(_records(c, data, "dynamic")):
+        key = f"[[dynamic]][{i}]"
+        c.table(d, key, _DYNAMIC, ["name", "load_before_N", "load_after_N"])
+        nm = c.string(d, "name", f"{key}.name")
+        if nm in names:
+            c.fail(f"{key}.name", f"duplicate record name {nm!r}")
+        names.add(nm)
+        video, track = _source(c, d, key)
+        lb = c.number(d, "load_before_N", f"{key}.load_before_N", nonneg=True)
+        la = c.number(d, "load_after_N", f"{key}.load_after_N", nonneg=True)
+        if lb == la:
+            c.fail(f"{key}.load_after_N", "equals load_before_N: a dynamic record needs a load change")
+        ts = c.file_path(d["timestamps"], f"{key}.timestamps") if "timestamps" in d else None
+        droi = c.roi(d, "marker_roi_px", f"{key}.marker_roi_px") if "marker_roi_px" in d else None
+        if track is not None and ts is not None:
+            c.fail(f"{key}.timestamps", "a track CSV carries its own time_s column: give timestamps only with a video")
+        dynamics.append(DynamicRecord(nm, video, lb, la, ts, droi, i, track))
+
+    if not statics and not dynamics:
+        c.fail("(top level)", "no [[static]] or [[dynamic]] record: nothing to identify")
+    if camera is None and any(r.video is not None for r in statics + dynamics):
+        c.fail("(top level)", "missing key 'camera': records with a video need [camera] to calibrate it")
+    return Campaign(name, folder, rig, camera, tuple(statics), tuple(dynamics), paper_rig)
+
+
+def _source(c: _Ctx, rec, key):
+    """A record's ``video`` or ``track`` (exactly one of them) as absolute paths."""
+    has_v, has_t = "video" in rec, "track" in rec
+    if has_v == has_t:
+        c.fail(key, "give exactly one of 'video' and 'track'" if has_v else "missing key 'video' (or 'track')")
+    if has_v:
+        return c.file_path(rec["video"], f"{key}.video", folder_ok=True), None
+    return None, c.file_path(rec["track"], f"{key}.track")
+
+
+def _camera(c: _Ctx, cam, folder) -> CameraSpec:
+    """``[camera]``, validated."""
     c.table(cam, "[camera]", _CAMERA, ["calibration_images", "plane_image", "board"])
     ci = cam["calibration_images"]
     if isinstance(ci, str):
@@ -234,41 +301,9 @@ def load_campaign(path) -> Campaign:
         c.fail("[camera].board.inner_corners", f"expected two whole numbers >= 2, got {ic!r}")
     sq = c.number(bd, "square_mm", "[camera].board.square_mm", positive=True)
     roi = c.roi(cam, "marker_roi_px", "[camera].marker_roi_px") if "marker_roi_px" in cam else None
-    camera = CameraSpec(cal, plane, Board(tuple(ic), sq * 1e-3), roi)
+    return CameraSpec(cal, plane, Board(tuple(ic), sq * 1e-3), roi)
 
-    statics = []
-    for i, s in enumerate(_records(c, data, "static")):
-        key = f"[[static]][{i}]"
-        c.table(s, key, _STATIC, ["load_N", "direction", "video"])
-        load = c.number(s, "load_N", f"{key}.load_N", nonneg=True)
-        direction = s["direction"]
-        if direction not in DIRECTIONS:
-            c.fail(f"{key}.direction", f"expected 'loading' or 'unloading', got {direction!r}")
-        video = c.file_path(s["video"], f"{key}.video", folder_ok=True)
-        sroi = c.roi(s, "marker_roi_px", f"{key}.marker_roi_px") if "marker_roi_px" in s else None
-        statics.append(StaticRecord(load, direction, video, sroi, i))
 
-    dynamics = []
-    names = set()
-    for i, d in enumerate(_records(c, data, "dynamic")):
-        key = f"[[dynamic]][{i}]"
-        c.table(d, key, _DYNAMIC, ["name", "video", "load_before_N", "load_after_N"])
-        nm = c.string(d, "name", f"{key}.name")
-        if nm in names:
-            c.fail(f"{key}.name", f"duplicate record name {nm!r}")
-        names.add(nm)
-        video = c.file_path(d["video"], f"{key}.video", folder_ok=True)
-        lb = c.number(d, "load_before_N", f"{key}.load_before_N", nonneg=True)
-        la = c.number(d, "load_after_N", f"{key}.load_after_N", nonneg=True)
-        if lb == la:
-            c.fail(f"{key}.load_after_N", "equals load_before_N: a dynamic record needs a load change")
-        ts = c.file_path(d["timestamps"], f"{key}.timestamps") if "timestamps" in d else None
-        droi = c.roi(d, "marker_roi_px", f"{key}.marker_roi_px") if "marker_roi_px" in d else None
-        dynamics.append(DynamicRecord(nm, video, lb, la, ts, droi, i))
-
-    if not statics and not dynamics:
-        c.fail("(top level)", "no [[static]] or [[dynamic]] record: nothing to identify")
-    return Campaign(name, folder, rig, camera, tuple(statics), tuple(dynamics))
 
 
 def _records(c: _Ctx, data, key):

@@ -118,7 +118,8 @@ def cmd_identify(args) -> int:
     with atomic_dir(out / "tracks", overwrite=True) as tmp:
         for stem, tr in tracks.items():
             write_track_csv(tmp / f"{stem}.csv", tr.to_pandas())
-    write_json(out / "camera.json", calibration_to_json(cal))
+    if cal is not None:  # a campaign of track CSVs has no camera
+        write_json(out / "camera.json", calibration_to_json(cal))
     write_json(out / "identification.json", ident)
     st = ident["static"]
     print(f"wrote {out / 'identification.json'} in {time.perf_counter() - t0:.1f} s")

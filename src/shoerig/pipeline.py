@@ -127,8 +127,41 @@ def identify_tracks(camp: Campaign, static_tracks: dict, dynamic_tracks: dict) -
     return identify_records(camp, static_tracks, dynamic_tracks, min_quality=MIN_QUALITY)
 
 
+def read_track(path) -> TrackResult:
+    """A record's track from a CSV (CONTRACT §1 ``track``): columns ``frame, time_s, y_mm``
+    (``x_mm``, ``quality`` optional) from a laser sensor, an LVDT or another tracker.
+
+    Positions are in the plate plane, up positive [mm]; empty cells are lost frames.
+    """
+    import pandas as pd
+
+    try:
+        df = pd.read_csv(path)
+    except (OSError, ValueError) as e:
+        raise ShoerigInputError(f"{path}: cannot read the track CSV: {e}") from None
+    missing = [c for c in ("frame", "time_s", "y_mm") if c not in df.columns]
+    if missing:
+        raise ShoerigInputError(f"{path}: missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)} "
+                                "(a track needs frame, time_s, y_mm)")
+    try:
+        y = df["y_mm"].to_numpy(float) * 1e-3
+        t = df["time_s"].to_numpy(float)
+        frame = df["frame"].to_numpy(float)
+        x = df["x_mm"].to_numpy(float) * 1e-3 if "x_mm" in df.columns else np.full(len(df), np.nan)
+        q = df["quality"].to_numpy(float) if "quality" in df.columns else np.where(np.isfinite(y), 1.0, 0.0)
+    except ValueError as e:
+        raise ShoerigInputError(f"{path}: a column is not numeric: {e}") from None
+    if len(df) < 1 or not np.all(np.isfinite(frame)) or np.any(np.diff(frame) <= 0):
+        raise ShoerigInputError(f"{path}: the frame column must increase from row to row")
+    nan = np.full(len(df), np.nan)
+    return TrackResult(frame.astype(int), t, x, y, np.where(np.isfinite(y), q, 0.0), nan, nan.copy())
+
+
 def identify_campaign(camp: Campaign, *, progress: bool = False):
     """Calibrate, track every record and identify (CONTRACT §2 ``identify``).
+
+    Records that give a ``track`` CSV instead of a video are read, not tracked;
+    the camera is calibrated only when some record has a video.
 
     Returns
     -------
@@ -136,21 +169,29 @@ def identify_campaign(camp: Campaign, *, progress: bool = False):
         ``identification.json`` content.
     tracks : dict
         file stem -> TrackResult of every record.
-    calibration : Calibration
+    calibration : Calibration or None
+        None when no record has a video.
     """
-    cal = calibrate_campaign(camp)
-    maps = cal.plate_maps()
+    videos = any(r.video is not None for r in (*camp.static, *camp.dynamic))
+    cal = calibrate_campaign(camp) if videos else None
+    maps = cal.plate_maps() if cal is not None else None
     static_tracks, dynamic_tracks, tracks = {}, {}, {}
     for rec in camp.static:
-        tr = track_video(rec.video, cal, roi=rec.marker_roi_px or camp.camera.marker_roi_px, progress=progress,
-                         maps=maps)
+        if rec.video is None:
+            tr = read_track(rec.track)
+        else:
+            tr = track_video(rec.video, cal, roi=rec.marker_roi_px or camp.camera.marker_roi_px, progress=progress,
+                             maps=maps)
         static_tracks[rec.index] = tr
-        tracks[Path(rec.video).stem] = tr
+        tracks[Path(rec.video or rec.track).stem] = tr
     for rec in camp.dynamic:
-        tr = track_video(rec.video, cal, timestamps=rec.timestamps,
-                         roi=rec.marker_roi_px or camp.camera.marker_roi_px, progress=progress, maps=maps)
+        if rec.video is None:
+            tr = read_track(rec.track)
+        else:
+            tr = track_video(rec.video, cal, timestamps=rec.timestamps,
+                             roi=rec.marker_roi_px or camp.camera.marker_roi_px, progress=progress, maps=maps)
         dynamic_tracks[rec.name] = tr
-        tracks[Path(rec.video).stem] = tr
+        tracks[Path(rec.video or rec.track).stem] = tr
     ident = identify_tracks(camp, static_tracks, dynamic_tracks)
     return ident, tracks, cal
 

@@ -82,6 +82,12 @@ class FitResult:
     note: str = ""
 
 
+#: RK4 steps per small-oscillation period in the fits' free response: the
+#: integration error (~1.6e-8 of the swing at 200) stays far below the
+#: effect of the finite-difference parameter steps (~1e-5 of the swing)
+STEPS_PER_PERIOD = 200
+
+
 class FitError(ValueError):
     """A candidate that could not be fitted; the message says why."""
 
@@ -141,7 +147,7 @@ def _simulate_record(shoe, tc, d_start, load_after, t):
     steps' effect (~1e-5 of the swing): with LSODA at rtol 1e-8 or 1e-9 the fit
     of a Coulomb + cubic record stopped in a false minimum (residual 2× the noise).
     """
-    return free_response(shoe, load_after, tc, d_start, t)
+    return free_response(shoe, load_after, tc, d_start, t, steps_per_period=STEPS_PER_PERIOD)
 
 
 def stiction_interval(traj, shoe, load_after, d_start):
@@ -317,23 +323,38 @@ def _stderr(J, rss, n, p):
         return np.full(p, np.nan)
 
 
+def free_response_impacts(shoe, load, t0, d0, t):
+    """:func:`shoerig.shoegear.free_response` at sorted times ``t`` [s], and its number of stop impacts."""
+    from .. import shoegear as sg
+    kern = sg._free_response_compiled or sg._free_response_kernel
+    out, impacts = kern(float(shoe.equivalent_mass), float(shoe.stiffness), float(shoe.cubic_stiffness),
+                        float(shoe.threshold_force), float(shoe.viscous_damping), float(shoe.quadratic_damping),
+                        float(shoe.coulomb_friction), float(shoe.breakaway_force), float(shoe.restitution),
+                        float(shoe.stop_deflection), float(load), float(t0), float(d0), 0.0,
+                        np.ascontiguousarray(t, float), float(STEPS_PER_PERIOD), sg._REST_SPEED)
+    return out, int(impacts)
+
+
 def _model_summary(shoe, tc, effects, fixed, params, stderr, t, load_after, d_start):
     """What the fitted model does over the record: stop impacts, and the share of the
     dissipated energy that each damping mechanism takes [-]; a held break-away force's
     interval [N] is added to ``params``/``stderr``."""
-    traj = simulate(shoe, LoadProtocol.constant(load_after), float(t[-1]), d0=d_start, t0=tc, rtol=1e-7,
-                    atol=1e-11)
     if "stiction" in effects and "stiction_force" in fixed:
+        traj = simulate(shoe, LoadProtocol.constant(load_after), float(t[-1]), d0=d_start, t0=tc, rtol=1e-7,
+                        atol=1e-11)
         lo, hi = stiction_interval(traj, shoe, load_after, d_start)
         params["stiction_force_N"] = shoe.breakaway_force
         params["stiction_force_N_interval"] = [lo, hi]
         # the record says only "between lo and hi": a uniform distribution's deviation
         stderr["stiction_force_N_stderr"] = (hi - lo) / math.sqrt(12)
-    impacts = sum(1 for ev in traj.events if ev[1] == "impact")
     if "end_stop" in effects:
         params["stop_deflection_mm"] = shoe.stop_deflection * 1e3
-    tt = np.linspace(tc, float(t[-1]), 20001)
-    vv = np.abs(traj(tt)[1])
+    # the compiled free response on a dense grid (0.5 ms): velocity by differences
+    tt = np.arange(tc, float(t[-1]), 5e-4)
+    if tt.size < 3:
+        return 0, {e: 0.0 for e in effects if e in ("viscous_damping", "coulomb_friction", "quadratic_damping")}
+    dd, impacts = free_response_impacts(shoe, load_after, tc, d_start, tt)
+    vv = np.abs(np.gradient(dd, tt))
     power = {"viscous_damping": shoe.viscous_damping * vv**2, "coulomb_friction": shoe.coulomb_friction * vv,
              "quadratic_damping": shoe.quadratic_damping * vv**3}
     work = {e: float(np.trapezoid(pw, tt)) for e, pw in power.items() if e in effects}

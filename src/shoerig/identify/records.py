@@ -19,7 +19,8 @@ import numpy as np
 from ..errors import ShoerigInputError
 from ..shoegear import Lever, Shoegear
 from .fitting import _dense_decay, _simulate_record
-from .selection import identify_dynamic
+from .selection import fit_record, record_result, select
+from .signal import locate_change, noise_level, oscillation_frequency
 from .static import StaticPoint, identify_static
 
 __all__ = ["DecayStiffness", "stiffness_from_decays", "published_model", "identify_records", "fit_json"]
@@ -148,25 +149,57 @@ def static_json(S) -> dict:
 def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: float = 0.5):
     """Every dynamic record identified with plate stiffness ``k`` [N/m] and threshold ``F0`` [N].
 
-    Returns a list of ``(record, track, good-frame mask, deflection [m], DynamicResult)``.
+    Every candidate set is fitted on every record (:func:`~.selection.fit_record`)
+    and the effect set is chosen jointly over all of them
+    (:func:`~.selection.select`: the shoe is the same in each record).
+
+    Returns a list of ``(record, track, good-frame mask, deflection [m], DynamicResult)``
+    and the :class:`~.selection.Selection`.
     """
-    res = []
+    data = []
     for rec in camp.dynamic:
         tr = dynamic_tracks[rec.name]
         if not np.all(np.isfinite(tr.time)):
-            raise ShoerigInputError(f"{rec.video}: no frame times (a folder of frames needs a timestamps file)")
+            raise ShoerigInputError(f"{_source(rec)}: no frame times (a folder of frames needs a timestamps file)")
         ok = np.isfinite(tr.y) & (tr.quality >= min_quality)
         d = S.stop_height - tr.y[ok]
+        t = tr.time[ok]
+        f, periods = (oscillation_frequency(t, d, locate_change(t, d, max(noise_level(d), 1e-7))[0])
+                      if ok.sum() >= 30 and np.ptp(d) > 0 else (float("nan"), []))
+        data.append((len(periods), rec, tr, ok, d))
+    # the records with the most cycles first: their frequency starts the short-lived ones'
+    order = sorted(range(len(data)), key=lambda i: -data[i][0])
+    prepared, w_hint = [None] * len(data), None
+    for i in order:
+        _, rec, tr, ok, d = data[i]
         try:
-            R = identify_dynamic(tr.time[ok], d, stiffness=k, threshold_force=F0,
-                                 load_before=rec.load_before, load_after=rec.load_after,
-                                 cubic_stiffness=S.cubic_stiffness, weighed_mass=camp.rig.moving_mass,
-                                 static_friction=S.friction_force,
-                                 static_rest_force=S.max_rest_force, static_stick_slip=S.stick_slip)
+            rf = fit_record(tr.time[ok], d, stiffness=k, threshold_force=F0, load_before=rec.load_before,
+                            load_after=rec.load_after, cubic_stiffness=S.cubic_stiffness, w_hint=w_hint)
         except ValueError as e:
-            raise ShoerigInputError(f"{rec.video}: {e}") from None
+            raise ShoerigInputError(f"{_source(rec)}: {e}") from None
+        if w_hint is None:
+            best = min((f for f in rf.fits.values() if getattr(f, "status", "fitted") == "fitted"),
+                       key=lambda f: f.rms)
+            w_hint = math.sqrt(best.shoe.stiffness / best.shoe.equivalent_mass)
+        prepared[i] = (rec, tr, ok, d, rf)
+    if not prepared:
+        return [], None
+    travel = max([p["deflection_mm"] * 1e-3 for p in S.points] + [float(np.max(p[3])) for p in prepared])
+    try:
+        sel = select([p[4] for p in prepared], travel)
+    except ValueError as e:
+        raise ShoerigInputError(f"{camp.folder}: {e}") from None
+    res = []
+    for rec, tr, ok, d, rf in prepared:
+        R = record_result(rf, sel, weighed_mass=camp.rig.moving_mass, static_friction=S.friction_force,
+                          static_rest_force=S.max_rest_force, static_stick_slip=S.stick_slip)
         res.append((rec, tr, ok, d, R))
-    return res
+    return res, sel
+
+
+def _source(rec):
+    """The file a record's track came from (its video, or its track CSV)."""
+    return getattr(rec, "video", None) or getattr(rec, "track", None)
 
 
 def _decay_stiffness_json(st, S, lever, from_decays, n_runs):
@@ -189,6 +222,8 @@ def record_json(camp, rec, tr, ok, d, R, note: str = "") -> dict:
     sel = fit_json(R.selected, R.decay_time_selected)
     if R.unexplained:
         sel["effects"].append("unexplained")
+    sel["negligible"] = [dict(x) for x in R.negligible]
+    sel["not_shown"] = list(R.not_shown)
     floor = 0.5 * float(np.median(np.diff(tr.time)))
     err_b = abs(R.decay_time_baseline - R.decay_time_measured)
     err_s = max(abs(R.decay_time_selected - R.decay_time_measured), floor)
@@ -210,22 +245,33 @@ def record_json(camp, rec, tr, ok, d, R, note: str = "") -> dict:
                  "decay_time_error_ratio": err_b / err_s},
         "diagnosis": R.diagnosis + note,
         "decrement": R.decrement,
-        "candidates": [candidate_json(f) for f in sorted(R.candidates, key=_candidate_order)],
+        "candidates": [candidate_json(f, R.criteria) for f in sorted(R.candidates, key=_candidate_order)],
         "frames_used": int(ok.sum()),
         "frames_lost": int((~ok).sum()),
+        "error_model": R.error.to_dict() if R.error is not None else None,
+        "residual": {"time_s": [float(x) for x in R.time], "residual_mm": [float(x) * 1e3 for x in R.selected.residual]}
+        if R.time is not None else None,
     }
 
 
 def _candidate_order(f):
-    return (getattr(f, "status", "ok") == "failed", getattr(f, "bic", 0.0))
+    st = getattr(f, "status", "fitted")
+    return ({"fitted": 0, "not_fitted": 1, "failed": 2}.get(st, 3), getattr(f, "bic", 0.0))
 
 
-def candidate_json(f) -> dict:
-    """A row of the candidate table: a fitted set, or a failed one with its reason."""
-    if getattr(f, "status", "ok") == "failed":
-        return {"effects": list(f.effects), "rms_residual_mm": None, "bic": None, "status": "failed",
-                "reason": f.reason}
-    return {"effects": list(f.effects), "rms_residual_mm": f.rms * 1e3, "bic": f.bic, "status": "fitted"}
+def candidate_json(f, criteria=None) -> dict:
+    """A row of the candidate table: a fitted set (with its ``bic_eff``), or a failed or
+    unfitted one with its reason."""
+    st = getattr(f, "status", "fitted")
+    if st != "fitted":
+        row = {"effects": list(f.effects), "rms_residual_mm": None, "bic": None, "status": st, "reason": f.reason}
+        if getattr(f, "stands_for", None) is not None:
+            row["stands_for"] = list(f.stands_for)
+        return row
+    row = {"effects": list(f.effects), "rms_residual_mm": f.rms * 1e3, "bic": f.bic, "status": "fitted"}
+    if criteria is not None and "+".join(f.effects) in criteria:
+        row["bic_eff"] = criteria["+".join(f.effects)]
+    return row
 
 
 def paper_published(lever, tr, ok, d, R, rec) -> dict:
@@ -257,21 +303,35 @@ def identify_records(camp, static_tracks: dict, dynamic_tracks: dict, *, min_qua
     S = identify_static(pts, lever)
     st = static_json(S)
     out = {"campaign": camp.name, "static": st, "dynamic": []}
-    runs = identify_dynamic_records(camp, dynamic_tracks, S, S.plate_stiffness, S.threshold_force, min_quality)
+    runs, sel = identify_dynamic_records(camp, dynamic_tracks, S, S.plate_stiffness, S.threshold_force,
+                                         min_quality)
     # stick-slip: the static points rest anywhere inside the friction band, so their
     # slope is only as good as that scatter; two or more decay centres fix k exactly
     from_decays = stiffness_from_decays([r[4] for r in runs], [r[0].load_after for r in runs], S)
     note = ""
     if from_decays is not None:
         _decay_stiffness_json(st, S, lever, from_decays, len(runs))
-        runs = identify_dynamic_records(camp, dynamic_tracks, S, from_decays.stiffness, from_decays.threshold_force,
-                                        min_quality)
+        runs, sel = identify_dynamic_records(camp, dynamic_tracks, S, from_decays.stiffness,
+                                             from_decays.threshold_force, min_quality)
         note = (f" The static records show stick-slip, so their slope ({S.plate_stiffness:.1f} N/m) is not "
                 f"trusted: the plate stiffness, {st['plate_stiffness_N_per_m']:.1f} N/m, comes from the centres of "
                 f"the {len(runs)} free decays.")
     for rec, tr, ok, d, R in runs:
         item = record_json(camp, rec, tr, ok, d, R, note)
-        if abs(lever.pivot_to_plate - 0.428) < 1e-6 and abs(lever.pivot_to_spring - 0.065) < 1e-6:
+        if getattr(camp, "paper_rig", False):  # the campaign says it is the paper's rig ([campaign] paper_rig)
             item["published"] = paper_published(lever, tr, ok, d, R, rec)
         out["dynamic"].append(item)
+    if sel is not None:
+        out["selection"] = selection_json(sel, runs)
     return out
+
+
+def selection_json(sel, runs) -> dict:
+    """The campaign-level ``selection`` section: the jointly named effects, the negligible ones
+    with their bounds, the criterion of every set available on all records."""
+    return {"effects": list(sel.effects),
+            "unexplained": [rec.name for rec, _, _, _, R in runs if R.unexplained],
+            "negligible": [dict(x) for x in sel.negligible],
+            "statistically_selected": list(sel.statistical),
+            "criterion": "sum over records of BIC on the effective sample size (n / correlation time)",
+            "bic_eff": dict(sorted(sel.criteria.items(), key=lambda kv: kv[1]))}

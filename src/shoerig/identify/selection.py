@@ -1,11 +1,26 @@
-"""Model selection: which effects the record asks for.
+"""Model selection: which effects the records ask for, searched over every combination.
 
-Every candidate effect set is fitted (:mod:`.fitting`), selected by the
-Bayesian information criterion, effects whose parameters are not significant
-dropped, and the residual's whiteness checked (Ljung–Box): structure left
-that no candidate removes is reported as ``unexplained``. The baseline is the
-published shoegear model: linear with viscous damping only, fitted to the
-same record.
+The candidates are *every* physically meaningful set of the five effects with
+or without viscous damping (:func:`effect_sets`: stiction needs Coulomb
+friction, and a decaying record needs at least one dissipative law — 44
+sets), not a list that mirrors any generator. A free response costs well
+under a millisecond, so every set is fitted on every record
+(:func:`fit_record`), from warm starts on the lattice: each set from the
+best-fitting of its subsets one effect smaller, a cubic spring from its
+linear parent after an ω scan, stiction by the discrete search on top of
+the best dry-friction fits. Sets a record cannot show are not fitted, with
+the reason (a stop the plate never comes near; stiction on a parent that
+already fits to the error level: their twin's fit stands for them).
+
+:func:`select` then chooses *jointly* over all records of a campaign (the
+shoe is the same in each): the sum over records of ``BIC_eff`` (on each
+record's effective sample size, :mod:`.significance`), every named effect
+significant in at least one record, nested sets preferred within
+``BIC_MARGIN``, and an effect named only if it also passes its practical
+threshold; smaller ones are reported as negligible with their bound. The
+best model's residual is ``unexplained`` when it keeps structure beyond the
+record's estimated error. The baseline is the published shoegear model:
+linear with viscous damping only, fitted to the same record.
 
 Units: SI (m, s, N, kg).
 """
@@ -13,29 +28,64 @@ Units: SI (m, s, N, kg).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..shoegear import decay_time, natural_frequency
+from ..shoegear import EFFECTS, decay_time, natural_frequency
 from .diagnosis import diagnose
-from .fitting import (_DAMPING_LAWS, FitResult, _cubic_starts, _dense_decay, _fit_job, _map, _ordered, _PARAMS,
-                      _refit, _refit_job, _start_from, _starts, _stiction_fits, _stiction_from_static, _w_scan,
-                      fit_candidate)
-from .signal import decrement_analysis, locate_change, noise_level, oscillation_frequency
+from .fitting import (FailedFit, FitResult, _cubic_starts, _dense_decay, _ordered, _start_from, _starts,
+                      _stiction_fits, _stiction_from_static, fit_candidate)
+from .signal import correlation_time, decrement_analysis, locate_change, noise_level, oscillation_frequency, \
+    still_scatter
+from .significance import (BIC_MARGIN, PRACTICAL, UNEXPLAINED_FACTOR, ErrorModel, criterion, param_significant,
+                           practical_measure, scale_stderr)
 
-__all__ = ["DynamicResult", "identify_dynamic", "CANDIDATES", "BIC_MARGIN", "MIN_ENERGY_SHARE"]
+__all__ = ["DynamicResult", "RecordFits", "Selection", "NotFitted", "effect_sets", "fit_record", "select",
+           "record_result", "identify_dynamic", "BIC_MARGIN", "DAMPING_LAWS"]
 
-#: ΔBIC by which a richer model must win to be preferred
-BIC_MARGIN = 10.0
-#: a damping mechanism that dissipates less than this share of the record's
-#: energy is not reported as present, however small its standard error
-MIN_ENERGY_SHARE = 0.01
+#: effects that dissipate energy: a decaying record needs at least one
+DAMPING_LAWS = ("viscous_damping", "coulomb_friction", "quadratic_damping")
+#: a record whose plate stays this far below the stop [m] cannot show it
+STOP_REACH = 1.5e-3
+#: the stiction search runs on this many of the best dry-friction fits
+STICTION_PARENTS = 3
+
+
+def effect_sets():
+    """Every physically meaningful effect set (CONTRACT §3 vocabulary), in EFFECTS order.
+
+    Friction none / Coulomb / Coulomb with stiction, times with or without each
+    of viscous damping, quadratic damping, a cubic spring and a stop with
+    restitution; at least one dissipative law (a record must decay): 44 sets.
+    """
+    out = []
+    for fr in ((), ("coulomb_friction",), ("coulomb_friction", "stiction")):
+        for mask in range(16):
+            eff = set(fr) | {e for b, e in enumerate(("viscous_damping", "quadratic_damping", "cubic_stiffness",
+                                                      "end_stop")) if mask >> b & 1}
+            if eff & set(DAMPING_LAWS):
+                out.append(tuple(e for e in EFFECTS if e in eff))
+    return out
+
+
+@dataclass
+class NotFitted:
+    """A candidate set not fitted on a record, and why.
+
+    ``stands_for`` is the set whose fit stands in for it (the record cannot
+    tell them apart), or None when the set is simply unavailable on it.
+    """
+
+    effects: tuple
+    reason: str
+    stands_for: tuple | None = None
+    status: str = "not_fitted"
 
 
 @dataclass
 class DynamicResult:
-    """Everything :func:`identify_dynamic` found (see CONTRACT §3 ``dynamic``)."""
+    """Everything the identification of one record found (see CONTRACT §3 ``dynamic``)."""
 
     oscillation_frequency: float
     periods: list
@@ -53,46 +103,11 @@ class DynamicResult:
     noise: float
     diagnosis: str = ""
     published: dict | None = None
-
-
-#: when the record shows a non-linear spring the two best get a cubic term too
-CANDIDATES = (
-    ("viscous_damping",),
-    ("coulomb_friction",),
-    ("viscous_damping", "coulomb_friction"),
-    ("coulomb_friction", "stiction"),
-    ("viscous_damping", "coulomb_friction", "stiction"),
-    ("quadratic_damping",),
-    ("viscous_damping", "quadratic_damping"),
-    ("viscous_damping", "end_stop"),
-    ("viscous_damping", "coulomb_friction", "end_stop"),
-)
-
-
-def _param_significant(fit: FitResult, e) -> bool:
-    """The effect's parameter is at least three standard errors from zero."""
-    if e == "end_stop":
-        return fit.impacts > 0  # any restitution, even 0, is a real stop, if the model meets it
-    if fit.energy_share.get(e, 1.0) < MIN_ENERGY_SHARE:
-        return False  # statistically there, physically nothing
-    name = _PARAMS[e][0]
-    v = fit.params[name]
-    se = fit.stderr.get(name + "_stderr", np.nan)
-    if e == "stiction":
-        fc = fit.params.get("coulomb_friction_N", 0.0)
-        if "stiction_force_N_interval" in fit.params:
-            # proved by the record: the plate stopped where the net force exceeded
-            # the sliding friction by more than three of its standard errors (and 1 %)
-            excess = fit.params["stiction_force_N_interval"][0] - fc
-            se_fc = fit.stderr.get("coulomb_friction_N_stderr", np.nan)
-            return bool(np.isfinite(se_fc) and excess > 3 * se_fc and excess > 0.01 * fc)
-        v = v - fc
-    return bool(np.isfinite(se) and abs(v) >= 3 * se and abs(v) > 1e-9)
-
-
-def _significant(fit: FitResult) -> bool:
-    """Every effect's parameter is at least three standard errors from zero."""
-    return all(_param_significant(fit, e) for e in fit.effects)
+    error: ErrorModel | None = None
+    negligible: list = field(default_factory=list)
+    not_shown: list = field(default_factory=list)
+    time: np.ndarray | None = field(default=None, repr=False)
+    criteria: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -112,8 +127,12 @@ class _Record:
     tc0: float
 
 
-def _analyse(t, d, stiffness, threshold_force, load_after, cubic_stiffness):
-    """Signal analysis of a record: noise, change, frequency, decrement, starting values."""
+def _analyse(t, d, stiffness, threshold_force, load_after, cubic_stiffness, w_hint=None):
+    """Signal analysis of a record: noise, change, frequency, decrement, starting values.
+
+    ``w_hint`` [rad/s]: the angular frequency another record of the same shoe
+    shows, used when this one has fewer than three complete cycles to measure.
+    """
     t = np.asarray(t, float)
     d = np.asarray(d, float)
     ok = np.isfinite(t) & np.isfinite(d)
@@ -126,9 +145,12 @@ def _analyse(t, d, stiffness, threshold_force, load_after, cubic_stiffness):
     if pre.sum() >= 10:  # at rest before the change: the frames' own scatter is the noise
         noise = max(float(np.std(d[pre])), 1e-7)
     f_osc, periods = oscillation_frequency(t, d, tc0)
-    if not np.isfinite(f_osc):
+    if w_hint is not None and (not np.isfinite(f_osc) or len(periods) < 3):
+        w0 = float(w_hint)
+    elif not np.isfinite(f_osc):
         raise ValueError("fewer than two oscillation cycles after the load change")
-    w0 = 2 * math.pi * f_osc
+    else:
+        w0 = 2 * math.pi * f_osc
     m0 = stiffness / w0**2
     dec = decrement_analysis(t, d, tc0, stiffness, m0)
     # when the record stops moving (5 noise levels, at least 20 µm, from where it ends)
@@ -147,153 +169,6 @@ def _analyse(t, d, stiffness, threshold_force, load_after, cubic_stiffness):
     return rec, f_osc, periods
 
 
-def _candidate_sets(rec: _Record, candidates, cubic_stiffness):
-    """The candidate sets the record can show, and whether a cubic spring may be tried."""
-    t, d, dec, tc0 = rec.t, rec.d, rec.dec, rec.tc0
-    reaches_stop = bool(np.min(d[t >= tc0]) < 1.5e-3)
-    # the costly (numerically integrated) candidates only where the record can show them
-    tv = dec.get("t_values", [0, 0, 0])
-    # significant, and not negligible: at the largest amplitude the quadratic
-    # term carries at least a tenth of the decrement
-    h_max = 0.5 * (float(np.max(d[t >= tc0])) - float(np.min(d[t >= tc0])))
-    total = abs(dec.get("a0", 0)) + abs(dec.get("a1", 0)) * h_max + abs(dec.get("a2", 0)) * h_max**2
-    may_quadratic = tv[2] > 3 and dec.get("a2", 0) * h_max**2 > 0.1 * total
-    may_cubic = (cubic_stiffness != 0.0 or (abs(dec.get("half_period_amplitude_t", 0)) > 4
-                                             and abs(dec.get("half_period_change", 0)) > 2e-3))
-    sets = []
-    for eff in candidates:
-        if "end_stop" in eff and not reaches_stop:
-            continue
-        if "quadratic_damping" in eff and not may_quadratic:
-            continue
-        if "cubic_stiffness" in eff and not may_cubic:
-            continue
-        sets.append(tuple(eff))
-    return list(dict.fromkeys(sets)), may_cubic
-
-
-def _fit_best(rec: _Record, eff, base, init):
-    """The best of a set's fits from its starting points (None if every start fails)."""
-    best_fit = None
-    for start in _starts(eff, init, rec.dec, rec.stiffness):
-        try:
-            f = fit_candidate(eff, rec.t, rec.d, base, start, rec.load_after, rec.d_start, rec.noise)
-        except (ValueError, RuntimeError):
-            continue
-        if best_fit is None or f.bic < best_fit.bic:
-            best_fit = f
-    return best_fit
-
-
-def _stage1(rec: _Record, sets, bx, init, stiction=True):
-    """The damping laws; stiction on top of its dry-friction parent, by the discrete search."""
-    t, d, noise = rec.t, rec.d, rec.noise
-    out = [f for f in (_fit_best(rec, e, bx, init) for e in sets if "cubic_stiffness" not in e and "stiction" not in e)
-           if f is not None]
-    for eff in sets if stiction else ():
-        if "stiction" in eff and "cubic_stiffness" not in eff:
-            parent = next((f for f in out if f.effects == tuple(x for x in eff if x != "stiction")), None)
-            # a parent that already fits to the noise leaves stiction nothing to explain
-            if parent is not None and parent.rms > 1.5 * noise:
-                tries = _stiction_fits(parent, t, d, bx, init, rec.load_after, rec.d_start, noise)
-                if tries:
-                    best_try = min(tries, key=lambda f: f.bic)
-                    out.append(best_try)
-                    # the try may have left the parent's local minimum (the stop moved,
-                    # the rest followed): the parent's effects again, from there
-                    if best_try.rms < parent.rms:
-                        again = _refit(best_try, parent.effects, t, d, bx, init, rec.load_after, rec.d_start,
-                                       noise)
-                        if again is not None and again.bic < parent.bic:
-                            out[out.index(parent)] = again
-    return out
-
-
-def _held_cubic_laws(rec: _Record, sets, cubic_stiffness, kt):
-    """The laws with the static cubic spring held: parents of stage 2 only (their
-    spring is not what their effects say, so they are not candidates)."""
-    w0 = rec.w0
-    base1 = dict(rec.base, k3=cubic_stiffness)
-    w_h = w0 * math.sqrt(rec.stiffness / kt) if kt > 0 else w0
-    lo_w, hi_w = sorted((w0, w_h))
-    ws = _w_scan(("coulomb_friction",), rec.init, rec.t, rec.d, base1, rec.load_after, rec.d_start,
-                 np.linspace(0.9 * lo_w, 1.1 * hi_w, 61), n_best=1)
-    init_h = dict(rec.init, w=ws[0] if ws else w_h)
-    return sorted(_stage1(rec, sets, base1, init_h, stiction=False), key=lambda f: f.bic)
-
-
-def _cubic_stage(rec: _Record, fits, held, static_cubic, kt, workers):
-    """Stage 2: a cubic spring added to the two best laws (in parallel), each started
-    from its law's solution and an ω scan; returns the new fits and the best one."""
-    t, d, base, init, noise = rec.t, rec.d, rec.base, rec.init, rec.noise
-    la, ds = rec.load_after, rec.d_start
-    fits.sort(key=lambda f: f.bic)
-    if static_cubic:
-        # free the held cubic term, from each of the two best held-cubic laws
-        jobs = [(par, _ordered(par.effects + ("cubic_stiffness",)), t, d, base, init, la, ds, noise)
-                for par in held[:2]]
-        cubic_fits = [g for g in _map(_refit_job, jobs, workers) if g is not None]
-    else:
-        parents = [f for f in fits if "stiction" not in f.effects][:2]
-        jobs = []
-        for par in parents:
-            eff3 = _ordered(par.effects + ("cubic_stiffness",))
-            start = _start_from(par, init, tc=par.t_change, dF=par.shoe.threshold_force - base["F0"])
-            for st in _cubic_starts(eff3, start, t, d, base, la, ds, kt, par):
-                jobs.append((eff3, t, d, base, st, la, ds, noise))
-        cubic_fits = [g for g in _map(_fit_job, jobs, workers) if g is not None]
-    current = min(cubic_fits, key=lambda g: g.bic) if cubic_fits else None
-    fits.extend(g for g in cubic_fits if g is not current)
-    return current
-
-
-def _eliminate(rec: _Record, fits, current, workers):
-    """Greedy backward elimination from the best cubic model: drop each other effect
-    in turn (keeping a damping law: the record decays), keep the best reduced fit,
-    repeat (at most 3 levels). A dry-friction term or a stop can mimic an
-    amplitude-dependent frequency, so the best law without the cubic term may hold
-    one effect too many."""
-    for _ in range(3):
-        if current is None:
-            break
-        fits.append(current)
-        subsets = [tuple(x for x in current.effects if x != e and not (e == "coulomb_friction"
-                                                                      and x == "stiction"))
-                   for e in current.effects if e != "cubic_stiffness"]
-        subsets = [eff for eff in subsets if set(eff) & set(_DAMPING_LAWS)]
-        jobs = [(current, eff, rec.t, rec.d, rec.base, rec.init, rec.load_after, rec.d_start, rec.noise)
-                for eff in subsets]
-        reduced = [g for g in _map(_refit_job, jobs, workers) if g is not None]
-        fits.extend(reduced)
-        if not reduced:
-            break
-        best_red = min(reduced, key=lambda g: g.bic)
-        if best_red.bic > current.bic + BIC_MARGIN:
-            break
-        current = best_red if len(best_red.effects) > 1 else None
-        if current is not None:
-            fits.pop()  # it is appended again at the top of the loop
-
-
-def _choose(fits):
-    """The admissible fit of lowest BIC, pruned while a nested model is within the margin."""
-    by_effects = {f.effects: f for f in fits}
-    admissible = [f for f in fits if f.effects == ("viscous_damping",) or _significant(f)]
-    admissible.sort(key=lambda f: f.bic)
-    best = admissible[0]
-    # nested pruning: drop an effect while the model without it is within the margin
-    changed = True
-    while changed and len(best.effects) > 1:
-        changed = False
-        for e in best.effects:
-            sub = by_effects.get(tuple(x for x in best.effects if x != e))
-            if e == "coulomb_friction" and "stiction" in best.effects:
-                continue
-            if sub is not None and sub.bic < best.bic + BIC_MARGIN:
-                best, changed = sub, True
-                break
-    return best
-
 
 def _static_stiction(rec: _Record, fits, best, static_rest_force, static_stick_slip):
     """Stiction named from the static records where the decay cannot show it."""
@@ -308,6 +183,7 @@ def _static_stiction(rec: _Record, fits, best, static_rest_force, static_stick_s
             fits.append(s_fit)
             best = s_fit
     return best
+
 
 
 def _result(rec: _Record, f_osc, periods, baseline, best, fits, unexplained):
@@ -330,57 +206,370 @@ def _result(rec: _Record, f_osc, periods, baseline, best, fits, unexplained):
         unexplained=unexplained, noise=rec.noise)
 
 
-def identify_dynamic(t, d, *, stiffness, threshold_force, load_before, load_after, cubic_stiffness=0.0,
-                     weighed_mass=None, static_friction=None, static_rest_force=None, static_stick_slip=False,
-                     candidates=CANDIDATES,
-                     workers: int | None = None) -> DynamicResult:
-    """Identify a free-vibration record (module docstring).
+def _fit_set(rec: _Record, eff, starts, fixed=None):
+    """The best fit of ``eff`` over ``starts``; a FailedFit with the reason if every start fails."""
+    best, reason = None, "no starting point"
+    for start in starts:
+        try:
+            f = fit_candidate(eff, rec.t, rec.d, rec.base, start, rec.load_after, rec.d_start, rec.noise, fixed)
+        except (ValueError, RuntimeError) as e:
+            reason = f"{type(e).__name__}: {e}"
+            continue
+        if best is None or f.bic < best.bic:
+            best = f
+    return best if best is not None else FailedFit(tuple(eff), reason)
+
+
+def _warm(rec: _Record, prev: FitResult, **extra):
+    """Starting values from a fitted neighbour on the lattice."""
+    return _start_from(prev, rec.init, w=math.sqrt(prev.shoe.stiffness / prev.shoe.equivalent_mass),
+                       tc=prev.t_change, dF=prev.shoe.threshold_force - rec.base["F0"], **extra)
+
+
+def _ok(f):
+    return isinstance(f, FitResult)
+
+
+def _fit_linear_laws(rec: _Record, sets, reaches_stop, fits):
+    """Level 1: every set without a cubic spring or stiction, smallest first, each warm-started
+    from the best-fitting of its fitted subsets one effect smaller."""
+    for eff in sorted((s for s in sets if "stiction" not in s and "cubic_stiffness" not in s), key=len):
+        if "end_stop" in eff and not reaches_stop:
+            twin = tuple(x for x in eff if x != "end_stop")
+            fits[eff] = NotFitted(eff, f"the plate stays more than {STOP_REACH * 1e3:g} mm below the stop: a stop "
+                                       "it does not meet has no effect on this record", twin)
+            continue
+        subs = [fits[s] for s in fits if len(s) == len(eff) - 1 and set(s) < set(eff) and _ok(fits[s])]
+        if len(eff) == 1 or eff == ("viscous_damping", "coulomb_friction"):
+            starts = list(_starts(eff, rec.init, rec.dec, rec.stiffness))
+        else:
+            starts = []
+        if subs:
+            starts.append(_warm(rec, min(subs, key=lambda f: f.rms)))
+        fits[eff] = _fit_set(rec, eff, starts or [rec.init])
+
+
+def _fit_cubic_springs(rec: _Record, sets, fits, cubic_stiffness, kt, shows_curvature):
+    """Level 2: a cubic spring added to every fitted linear law, started from the law's
+    solution after an ω scan (the fit's basin in ω is narrow with a cubic spring).
+
+    Only where the data can show a non-linear spring (``shows_curvature``: the static
+    records' F-test admits a cubic term, or the record's half period changes with its
+    amplitude, :func:`.signal.decrement_analysis`); else the cubic sets are recorded
+    as not fitted, with that reason.
+    """
+    parents = sorted((s for s in sets if "stiction" not in s and "cubic_stiffness" not in s), key=len)
+    ranked = sorted((fits[s] for s in parents if _ok(fits.get(s))), key=lambda f: f.bic)
+    top = {f.effects for f in ranked[:1]}
+    for s in parents:
+        eff3 = _ordered(s + ("cubic_stiffness",))
+        if eff3 not in sets:
+            continue
+        par = fits.get(s)
+        if not shows_curvature:
+            fits[eff3] = NotFitted(eff3, "neither the static records (F-test) nor this record's half periods "
+                                         "(against amplitude) show a non-linear spring")
+            continue
+        if isinstance(par, NotFitted):
+            fits[eff3] = NotFitted(eff3, par.reason, None if par.stands_for is None
+                                   else _ordered(par.stands_for + ("cubic_stiffness",)))
+            continue
+        if not _ok(par):
+            fits[eff3] = FailedFit(eff3, f"its linear parent {'+'.join(s)} failed")
+            continue
+        start = _warm(rec, par, cubic_stiffness=cubic_stiffness)
+        sts = _cubic_starts(eff3, start, rec.t, rec.d, rec.base, rec.load_after, rec.d_start, kt, par,
+                            n_best=2 if s in top else 1)
+        fits[eff3] = _fit_set(rec, eff3, sts)
+
+
+def _fit_stiction(rec: _Record, sets, fits, err_level):
+    """Level 3: stiction by the discrete search, on the best dry-friction fits."""
+    parents = [s for s in sets if "coulomb_friction" in s and "stiction" not in s]
+    ranked = sorted((s for s in parents if _ok(fits.get(s))), key=lambda s: fits[s].bic)
+    chosen = ranked[:STICTION_PARENTS]
+    for s in parents:
+        eff = _ordered(s + ("stiction",))
+        par = fits.get(s)
+        if isinstance(par, NotFitted):
+            fits[eff] = NotFitted(eff, par.reason, None if par.stands_for is None
+                                  else _ordered(par.stands_for + ("stiction",)))
+        elif not _ok(par):
+            fits[eff] = FailedFit(eff, f"its dry-friction parent {'+'.join(s)} failed")
+        elif par.rms <= 1.5 * err_level:
+            fits[eff] = NotFitted(eff, "its dry-friction parent already fits to the record's error level: the "
+                                       "record cannot show a break-away force", s)
+        elif s not in chosen:
+            fits[eff] = NotFitted(eff, f"the stiction search runs on the {STICTION_PARENTS} best dry-friction fits "
+                                       "of this record; this parent is not among them")
+        else:
+            try:
+                tries = _stiction_fits(par, rec.t, rec.d, rec.base, rec.init, rec.load_after, rec.d_start,
+                                       rec.noise)
+            except (ValueError, RuntimeError) as e:
+                fits[eff] = FailedFit(eff, f"the stiction search on {'+'.join(s)}: {type(e).__name__}: {e}")
+                continue
+            fits[eff] = (min(tries, key=lambda f: f.bic) if tries else
+                         NotFitted(eff, "no reversal of the parent's decay can stop the plate with a break-away "
+                                        "force above its sliding friction", s))
+
+
+def _complete_stiction(rec: _Record, sets, fits):
+    """Stiction sets the search did not reach, fitted from the best stiction fit's
+    neighbours: its subsets one and two effects smaller (the break-away force held
+    at the found value), so that the nested choice can drop what stiction made redundant."""
+    found = [f for s, f in fits.items() if "stiction" in s and _ok(f)]
+    if not found:
+        return
+    frontier = [min(found, key=lambda f: f.bic)]
+    for _ in range(2):
+        nxt = []
+        for par in frontier:
+            for e in par.effects:
+                if e in ("stiction", "coulomb_friction"):
+                    continue
+                sub = _drop(par.effects, e)
+                if sub not in sets or _ok(fits.get(sub)) or not set(sub) & set(DAMPING_LAWS):
+                    continue
+                if isinstance(fits.get(sub), NotFitted) and fits[sub].stands_for is not None:
+                    continue
+                fixed = {"stiction_force": par.shoe.breakaway_force} if "stiction_force_N_interval" in par.params \
+                    else None
+                f = _fit_set(rec, sub, [_warm(rec, par)], fixed)
+                fits[sub] = f
+                if _ok(f):
+                    nxt.append(f)
+        frontier = nxt
+
+
+@dataclass
+class RecordFits:
+    """Every candidate fitted on one record, and the record's error model."""
+
+    rec: _Record
+    f_osc: float
+    periods: list
+    fits: dict
+    err: ErrorModel
+    load_step: float
+    reaches_stop: bool
+
+    def value(self, eff):
+        """``BIC_eff`` of set ``eff`` on this record, following stand-ins; None if unavailable."""
+        seen = set()
+        while eff not in seen:
+            seen.add(eff)
+            f = self.fits.get(eff)
+            if _ok(f):
+                return criterion(f, self.err)
+            if isinstance(f, NotFitted) and f.stands_for is not None:
+                eff = f.stands_for
+                continue
+            return None
+        return None
+
+    def fit(self, eff):
+        """The fit that stands for ``eff`` on this record (None if unavailable)."""
+        seen = set()
+        while eff not in seen:
+            seen.add(eff)
+            f = self.fits.get(eff)
+            if _ok(f):
+                return f
+            if isinstance(f, NotFitted) and f.stands_for is not None:
+                eff = f.stands_for
+                continue
+            return None
+        return None
+
+
+def fit_record(t, d, *, stiffness, threshold_force, load_before, load_after, cubic_stiffness=0.0,
+               sets=None, w_hint=None) -> RecordFits:
+    """Fit every candidate set to one free-vibration record (module docstring).
 
     Parameters
     ----------
     t, d : array_like
         Frame times [s] and plate deflections [m]; NaN frames are dropped.
     stiffness, threshold_force : float
-        Static plate stiffness [N/m] and threshold [N].
+        Plate stiffness [N/m] and threshold [N] (static, or the decay centres').
     load_before, load_after : float
         Loads before and after the change [N].
     cubic_stiffness : float
-        Static cubic term [N/m^3] if the static data support one.
-    weighed_mass : float, optional
-        ``[rig] moving_mass_kg`` [kg], for the diagnosis.
-    static_friction : float, optional
-        Friction from the static records [N], for the diagnosis.
-    static_rest_force : float, optional
-        The largest net force at which the plate rested in the static records,
-        less two standard errors (:attr:`StaticResult.max_rest_force`) [N]: a
-        lower bound of the break-away force.
-    static_stick_slip : bool
-        The static records scatter inside the friction band beyond their noise
-        (:attr:`StaticResult.stick_slip`): stiction is then named from them
-        where the decay cannot show it (:func:`_static_stiction`).
-    candidates : sequence of tuple
-        Effect sets to try.
-    workers : int, optional
-        Local processes for independent fits (default: up to 2 of the CPUs).
+        Static cubic term [N/m^3] (a starting value of the cubic fits) if the static data support one.
+    sets : sequence of tuple, optional
+        Candidate sets (default :func:`effect_sets`).
+    w_hint : float, optional
+        Angular frequency [rad/s] from another record of the campaign, for a record
+        too short-lived to measure its own (fewer than three cycles).
     """
-    if workers is None:
-        import os
-        workers = min(2, os.cpu_count() or 1)
-    rec, f_osc, periods = _analyse(t, d, stiffness, threshold_force, load_after, cubic_stiffness)
-    sets, may_cubic = _candidate_sets(rec, candidates, cubic_stiffness)
-    fits = _stage1(rec, sets, rec.base, rec.init)
-    static_cubic = cubic_stiffness != 0.0
-    # the measured frequency is the tangent stiffness's near the swing's centre, k + 3 k3 d²
+    rec, f_osc, periods = _analyse(t, d, stiffness, threshold_force, load_after, cubic_stiffness, w_hint)
+    sets = [tuple(s) for s in (sets or effect_sets())]
+    reaches_stop = bool(np.min(rec.d[rec.t >= rec.tc0]) < STOP_REACH)
     d_end = float(np.median(rec.d[rec.t >= rec.t[-1] - 0.5]))
-    kt = stiffness + 3 * cubic_stiffness * d_end**2
-    held = _held_cubic_laws(rec, sets, cubic_stiffness, kt) if static_cubic else []
-    if may_cubic:
-        current = _cubic_stage(rec, fits, held, static_cubic, kt, workers)
-        _eliminate(rec, fits, current, workers)
-    baseline = next(f for f in fits if f.effects == ("viscous_damping",))
-    best = _choose(fits)
+    kt = stiffness + 3 * cubic_stiffness * d_end**2  # the tangent stiffness near the swing's end
+    fits = {}
+    _fit_linear_laws(rec, sets, reaches_stop, fits)
+    dec = rec.dec
+    shows_curvature = bool(cubic_stiffness != 0.0 or (abs(dec.get("half_period_amplitude_t", 0)) > 4
+                                                       and abs(dec.get("half_period_change", 0)) > 2e-3))
+    _fit_cubic_springs(rec, sets, fits, cubic_stiffness, kt, shows_curvature)
+    ok = [f for f in fits.values() if _ok(f)]
+    if not ok:
+        raise ValueError("no candidate model could be fitted to the record: "
+                         + "; ".join(f"{'+'.join(f.effects)}: {f.reason}" for f in fits.values()))
+    still = still_scatter(rec.t, rec.d, rec.tc0, rec.init["t_still"])
+    level = max(noise_level(rec.d), still if np.isfinite(still) else 0.0, rec.noise)
+    _fit_stiction(rec, sets, fits, level)
+    _complete_stiction(rec, sets, fits)
+    # the error's correlation from the best-fitting candidate's residual (the closest to the error alone)
+    best = min((f for f in fits.values() if _ok(f)), key=lambda f: f.rms)
+    err = ErrorModel(frame=noise_level(rec.d), still=still, residual=best.rms,
+                     tau=correlation_time(best.residual), n=int(rec.t.size),
+                     frame_interval=float(np.median(np.diff(rec.t))))
+    for f in fits.values():
+        if _ok(f):
+            scale_stderr(f, err)
+    fits = {s: fits[s] for s in sets if s in fits}
+    return RecordFits(rec, f_osc, periods, fits, err, float(load_after - load_before), reaches_stop)
+
+
+@dataclass
+class Selection:
+    """The joint choice over a campaign's records.
+
+    Attributes
+    ----------
+    effects : tuple of str
+        The effects named.
+    negligible : list of dict
+        ``{effect, bound, threshold, measure}``: statistically present, practically not.
+    criteria : dict
+        ``"+".join(effects)`` -> summed ``BIC_eff`` of every available set [-].
+    statistical : tuple
+        The set chosen before the practical thresholds.
+    """
+
+    effects: tuple
+    negligible: list
+    criteria: dict
+    statistical: tuple
+
+
+def _joint(records, eff):
+    vals = [r.value(eff) for r in records]
+    return None if any(v is None for v in vals) else float(sum(vals))
+
+
+def _drop(eff, e):
+    """``eff`` without effect ``e`` (stiction goes with Coulomb friction)."""
+    return tuple(x for x in eff if x != e and not (e == "coulomb_friction" and x == "stiction"))
+
+
+def _admissible(records, eff):
+    """Every effect of ``eff`` significant on at least one record that can show it."""
+    for e in eff:
+        shown = [r.fit(eff) for r in records]
+        if not any(f is not None and e in f.effects and param_significant(f, e) for f in shown):
+            return False
+    return bool(set(eff) & set(DAMPING_LAWS))
+
+
+def _prune(records, best, crit):
+    """Drop an effect while the set without it is within ``BIC_MARGIN``."""
+    changed = True
+    while changed and len(best) > 1:
+        changed = False
+        for e in best:
+            sub = _drop(best, e)
+            if sub in crit and set(sub) & set(DAMPING_LAWS) and crit[sub] < crit[best] + BIC_MARGIN:
+                best, changed = sub, True
+                break
+    return best
+
+
+def _practical(records, best, crit, travel):
+    """Remove effects below their practical threshold (the smallest first); list them as negligible."""
+    negligible = []
+    while True:
+        worst = None
+        for e in best:
+            vals = [practical_measure(f, e, r.load_step, travel) for r in records
+                    if (f := r.fit(best)) is not None and e in f.effects]
+            if not vals:
+                continue
+            value, bound = max(v[0] for v in vals), max(v[1] for v in vals)
+            thr = PRACTICAL[e][0]
+            sub = _drop(best, e)
+            if value < thr and sub in crit and set(sub) & set(DAMPING_LAWS):
+                if worst is None or value / thr < worst[1] / thr:
+                    worst = (e, value, bound, sub)
+        if worst is None:
+            return best, negligible
+        e, value, bound, best = worst
+        negligible.append({"effect": e, "value": value, "bound": bound, "threshold": PRACTICAL[e][0],
+                           "measure": PRACTICAL[e][1]})
+
+
+def select(records, travel: float) -> Selection:
+    """Choose the effect set jointly over ``records`` (RecordFits); ``travel`` [m] is the
+    largest deflection measured (static and dynamic), for the cubic term's threshold."""
+    sets = list(dict.fromkeys(s for r in records for s in r.fits))
+    crit = {s: v for s in sets if (v := _joint(records, s)) is not None}
+    adm = [s for s in crit if _admissible(records, s) or s == ("viscous_damping",)]
+    if not adm:
+        raise ValueError("no candidate set is available on every record")
+    best = min(adm, key=lambda s: crit[s])
+    best = _prune(records, best, crit)
+    stat = best
+    best, negligible = _practical(records, best, crit, travel)
+    best = _prune(records, best, crit) if negligible else best
+    return Selection(best, negligible, {"+".join(s): v for s, v in crit.items()}, stat)
+
+
+def _unexplained(fit: FitResult, err: ErrorModel) -> bool:
+    """Structure beyond the record's own error: the residual is not white and its RMS
+    exceeds ``UNEXPLAINED_FACTOR`` times the error level (still frames, frame noise)."""
+    from .signal import ljung_box
+    return bool(fit.rms > UNEXPLAINED_FACTOR * err.level and ljung_box(fit.residual) < 1e-6)
+
+
+def record_result(rf: RecordFits, sel: Selection, *, weighed_mass=None, static_friction=None,
+                  static_rest_force=None, static_stick_slip=False) -> DynamicResult:
+    """The DynamicResult of one record for the jointly selected set."""
+    rec = rf.rec
+    best = rf.fit(sel.effects)
+    baseline = rf.fit(("viscous_damping",))
+    if baseline is None:
+        raise ValueError("the baseline (viscous damping only) could not be fitted: "
+                         + getattr(rf.fits.get(("viscous_damping",)), "reason", "unknown"))
+    fits = [f for f in rf.fits.values()]
     best = _static_stiction(rec, fits, best, static_rest_force, static_stick_slip)
-    unexplained = bool(best.ljung_box_p < 1e-6 and best.rms > 5 * rec.noise)
-    res = _result(rec, f_osc, periods, baseline, best, fits, unexplained)
-    res.diagnosis = diagnose(res, weighed_mass, static_friction, stiffness)
+    res = _result(rec, rf.f_osc, rf.periods, baseline, best, fits, _unexplained(best, rf.err))
+    res.error = rf.err
+    res.negligible = sel.negligible
+    res.not_shown = [e for e in sel.effects if e not in best.effects]
+    res.time = rec.t
+    res.criteria = {"+".join(s): v for s in rf.fits if (v := rf.value(s)) is not None}
+    res.diagnosis = diagnose(res, weighed_mass, static_friction, rec.stiffness)
     return res
+
+
+def identify_dynamic(t, d, *, stiffness, threshold_force, load_before, load_after, cubic_stiffness=0.0,
+                     weighed_mass=None, static_friction=None, static_rest_force=None, static_stick_slip=False,
+                     travel=None, sets=None, workers=None) -> DynamicResult:
+    """Identify one free-vibration record on its own (:func:`fit_record`, :func:`select`).
+
+    Parameters as :func:`fit_record`, plus ``weighed_mass`` [kg] and
+    ``static_friction`` [N] for the diagnosis, ``static_rest_force`` [N] and
+    ``static_stick_slip`` for stiction shown by the static records
+    (:func:`_static_stiction`), ``travel`` [m] for the cubic term's practical
+    threshold (default: the record's largest deflection). ``workers`` is
+    accepted for compatibility (the fits run in this process).
+    """
+    rf = fit_record(t, d, stiffness=stiffness, threshold_force=threshold_force, load_before=load_before,
+                    load_after=load_after, cubic_stiffness=cubic_stiffness, sets=sets)
+    travel = float(np.max(rf.rec.d)) if travel is None else travel
+    sel = select([rf], travel)
+    return record_result(rf, sel, weighed_mass=weighed_mass, static_friction=static_friction,
+                         static_rest_force=static_rest_force, static_stick_slip=static_stick_slip)

@@ -19,7 +19,8 @@ import math
 import numpy as np
 from scipy import stats
 
-__all__ = ["noise_level", "locate_change", "extrema", "oscillation_frequency", "decrement_analysis", "ljung_box"]
+__all__ = ["noise_level", "locate_change", "extrema", "oscillation_frequency", "decrement_analysis", "ljung_box",
+           "correlation_time", "still_scatter"]
 
 
 # --------------------------------------------------------------- signal bits
@@ -186,3 +187,40 @@ def ljung_box(r, lags=20):
     ac = np.array([float(r[:-k] @ r[k:]) / den for k in range(1, lags + 1)])
     q = n * (n + 2) * np.sum(ac**2 / (n - np.arange(1, lags + 1)))
     return float(stats.chi2.sf(q, lags))
+
+
+def correlation_time(r) -> float:
+    """Integrated autocorrelation time of a residual, in samples [-] (1 for white).
+
+    ``τ = 1 + 2 Σ ρ_k`` over the initial positive sequence of the sample
+    autocorrelation (Geyer's truncation: summed up to the first lag whose
+    correlation is not positive, at most a quarter of the record). The
+    variance of a mean over ``n`` correlated samples is ``τ`` times the white
+    one: the record carries ``n / τ`` independent samples.
+    """
+    r = np.asarray(r, float)
+    r = r - r.mean()
+    n = r.size
+    if n < 8:
+        return 1.0
+    f = np.fft.rfft(r, 2 * n)
+    ac = np.fft.irfft(f * np.conj(f))[:n]
+    if ac[0] <= 0:
+        return 1.0
+    rho = ac / ac[0]
+    tau = 1.0
+    for k in range(1, n // 4):
+        if rho[k] <= 0:
+            break
+        tau += 2 * rho[k]
+    return float(min(max(tau, 1.0), n / 5))
+
+
+def still_scatter(t, d, t_change, t_still) -> float:
+    """Scatter [m] of the frames where the plate is at rest: before the change and after it stopped.
+
+    Each still part about its own median, pooled; NaN when neither has 10 frames.
+    """
+    parts = [d[t < t_change - 0.02], d[t > t_still + 0.05]]
+    dev = np.concatenate([p - np.median(p) for p in parts if p.size >= 10] or [np.array([])])
+    return float(np.sqrt(np.mean(dev**2))) if dev.size >= 10 else float("nan")

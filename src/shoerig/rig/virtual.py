@@ -46,7 +46,7 @@ from .render import (Imaging, PlateRenderer, SceneGeometry, board_reflectance, d
                      sensor)
 
 __all__ = ["StaticTest", "DynamicTest", "RigConfig", "PRESETS", "preset", "draw_config",
-           "make_campaign", "static_protocol", "simulate_static", "simulate_dynamic"]
+           "make_campaign", "static_protocol", "simulate_static", "simulate_dynamic", "ALL_EFFECT_SETS"]
 
 
 @dataclass(frozen=True)
@@ -141,6 +141,10 @@ class RigConfig:
         Time held at the target before filming [s].
     seed : int
         Seed of every random choice in rendering (noise, poses, texture).
+    paper_rig : bool
+        The campaign is the paper's rig: ``campaign.toml`` says so
+        (``[campaign] paper_rig = true``), and the identification compares
+        with the paper's published model.
     """
 
     name: str
@@ -168,6 +172,7 @@ class RigConfig:
     approach: float = 1.0
     hold: float = 1.0
     seed: int = 0
+    paper_rig: bool = False
 
     def with_(self, **changes) -> "RigConfig":
         """A copy with some fields changed."""
@@ -198,6 +203,7 @@ def _paper_config(seed: int = 0) -> RigConfig:
         static_tests=tuple(StaticTest(p, d) for p in loads for d in ("loading", "unloading")),
         dynamic_tests=(DynamicTest("release_140_130", 140.0, 130.0, t_change=0.5, duration=5.0),),
         seed=seed,
+        paper_rig=True,
     )
 
 
@@ -232,20 +238,25 @@ def preset(name: str, seed: int = 0) -> RigConfig:
     return PRESETS[name](seed)
 
 
-#: Plausible effect sets for hidden random draws (every one dissipates energy)
-_RANDOM_SETS = (
-    ("viscous_damping",),
-    ("coulomb_friction",),
-    ("viscous_damping", "coulomb_friction"),
-    ("coulomb_friction", "stiction"),
-    ("viscous_damping", "end_stop"),
-    ("viscous_damping", "cubic_stiffness"),
-    ("viscous_damping", "quadratic_damping"),   # quadratic alone never settles: no real shoe lacks
-    ("coulomb_friction", "cubic_stiffness"),     # some material damping
-)
+def _all_sets():
+    """Every physically meaningful effect set: friction none / sliding / with stiction, times with or
+    without viscous damping, quadratic damping, a cubic spring and a stop with restitution; at least
+    one dissipative law (a shoe that does not settle is not a shoe): 44 sets."""
+    out = []
+    for fr in ((), ("coulomb_friction",), ("coulomb_friction", "stiction")):
+        for mask in range(16):
+            eff = set(fr) | {e for b, e in enumerate(("viscous_damping", "quadratic_damping", "cubic_stiffness",
+                                                      "end_stop")) if mask >> b & 1}
+            if eff & {"viscous_damping", "coulomb_friction", "quadratic_damping"}:
+                out.append(tuple(e for e in EFFECTS if e in eff))
+    return tuple(out)
 
 
-def draw_config(seed: int, effects=None, *, base: RigConfig | None = None) -> RigConfig:
+#: Effect sets of hidden random draws: all of them, drawn uniformly
+ALL_EFFECT_SETS = _all_sets()
+
+
+def draw_config(seed: int, effects=None, *, base: RigConfig | None = None, magnitudes=None) -> RigConfig:
     """A rig with random parameters and a random or given effect set.
 
     Parameters
@@ -255,17 +266,22 @@ def draw_config(seed: int, effects=None, *, base: RigConfig | None = None) -> Ri
     effects : sequence of str, optional
         Effects to include (CONTRACT §3 vocabulary). ``stiction`` brings
         ``coulomb_friction`` with it (break-away above sliding friction).
-        Default: one of a list of plausible sets, drawn from the seed.
+        Default: one of :data:`ALL_EFFECT_SETS`, drawn uniformly from the seed.
     base : RigConfig, optional
         Camera and protocol settings to start from (default: the paper's).
+    magnitudes : dict, optional
+        :class:`Shoegear` field -> value [SI] replacing the drawn one (e.g.
+        ``{"coulomb_friction": 0.05}`` for a draw near a detection threshold).
 
     Returns
     -------
     RigConfig
+        The protocol does not depend on the effects (:func:`_protocol`): the same
+        three records are filmed whatever the rig hides.
     """
     rng = np.random.default_rng(seed)
     if effects is None:
-        effects = _RANDOM_SETS[int(rng.integers(len(_RANDOM_SETS)))]
+        effects = ALL_EFFECT_SETS[int(rng.integers(len(ALL_EFFECT_SETS)))]
     effects = set(effects)
     unknown = effects - set(EFFECTS)
     if unknown:
@@ -281,51 +297,60 @@ def draw_config(seed: int, effects=None, *, base: RigConfig | None = None) -> Ri
     m = k / (2 * math.pi * fn) ** 2
     p = dict(equivalent_mass=m, stiffness=k, threshold_force=f0)
     ccrit = 2 * math.sqrt(k * m)
+    # every value is drawn whatever the set, so that the draws do not depend on it
+    drawn = {"viscous_damping": float(rng.uniform(0.02, 0.07)) * ccrit,
+             "coulomb_friction": float(rng.uniform(0.25, 0.8)),
+             "stiction_ratio": float(rng.uniform(1.6, 2.5)),
+             "quadratic_damping": float(rng.uniform(3.0, 9.0)),
+             # 8–20 % of the linear force at 80 mm hardening, or 5–10 % softening (a
+             # softer spring would peak below the unloading protocol's start load)
+             "cubic_frac": float(rng.uniform(0.08, 0.2)) if rng.random() < 0.5 else -float(rng.uniform(0.05, 0.1)),
+             "restitution": float(rng.uniform(0.3, 0.7))}
     if "viscous_damping" in effects:
-        p["viscous_damping"] = float(rng.uniform(0.02, 0.07)) * ccrit
+        p["viscous_damping"] = drawn["viscous_damping"]
     if "coulomb_friction" in effects:
-        p["coulomb_friction"] = float(rng.uniform(0.25, 0.8))
+        p["coulomb_friction"] = drawn["coulomb_friction"]
     if "stiction" in effects:
-        p["stiction_force"] = p["coulomb_friction"] * float(rng.uniform(1.6, 2.5))
+        p["stiction_force"] = p["coulomb_friction"] * drawn["stiction_ratio"]
     if "quadratic_damping" in effects:
-        p["quadratic_damping"] = float(rng.uniform(3.0, 9.0))
+        p["quadratic_damping"] = drawn["quadratic_damping"]
     if "cubic_stiffness" in effects:
-        # 8–20 % of the linear force at 80 mm hardening, or 5–10 % softening (a
-        # softer spring would peak below the unloading protocol's start load)
-        frac = float(rng.uniform(0.08, 0.2)) if rng.random() < 0.5 else -float(rng.uniform(0.05, 0.1))
-        p["cubic_stiffness"] = frac * k / 0.08**2
+        p["cubic_stiffness"] = drawn["cubic_frac"] * k / 0.08**2
     if "end_stop" in effects:
-        p["restitution"] = float(rng.uniform(0.3, 0.7))
+        p["restitution"] = drawn["restitution"]
+    p.update(magnitudes or {})
     shoe = Shoegear(**p)
-
-    # loads: two below the threshold, four above, up to about 75 mm
-    span = 0.075 * k
-    rel = np.array([-10.0, -1.0, 0.25, 0.5, 0.75, 1.0])
-    loads = tuple(float(np.round(f0 + (r if r < 0 else r * span), 1)) for r in rel)
-    before = loads[-1]
-    if "end_stop" in effects:
-        # a release large enough to throw the plate up against the cable stop
-        after = float(np.round(f0 + 0.3 * (before - f0), 1))
-    else:
-        after = float(np.round(f0 + 0.5 * (before - f0), 1))
-    dyn = (DynamicTest(f"release_{before:g}_{after:g}", before, after, t_change=0.5, duration=5.0),)
-    if "stiction" in effects:
-        # a rig engineer who sees stick-slip in the static records films a second release: the
-        # static slope is then only as good as the band's scatter, two decay centres fix k exactly
-        # (a sudden load increase, from a quarter to three quarters of the range: as large a
-        # swing as the first, and clear of the stop)
-        low = float(np.round(f0 + 0.25 * (before - f0), 1))
-        high = float(np.round(f0 + 0.75 * (before - f0), 1))
-        dyn += (DynamicTest(f"step_{low:g}_{high:g}", low, high, t_change=0.5, duration=5.0),)
+    loads = tuple(float(np.round(f0 + (r if r < 0 else r * 0.075 * k), 1))
+                  for r in (-10.0, -1.0, 0.25, 0.5, 0.75, 1.0))
     return base.with_(
         name=f"shoegear-random-{seed}",
         shoe=shoe,
         effects=effects,
         weighed_mass=round(float(rng.uniform(6.0, 10.0)), 3),
         static_tests=tuple(StaticTest(ld, d) for ld in loads for d in ("loading", "unloading")),
-        dynamic_tests=dyn,
+        dynamic_tests=_protocol(f0, loads[-1]),
         seed=seed,
+        paper_rig=False,  # a random rig is not the paper's, whatever its lever
     )
+
+
+def _protocol(f0, top, duration=5.0):
+    """The dynamic records of a random rig, the same whatever it hides [N, s].
+
+    A large release (from the top load to 30 % of the range above the threshold:
+    the upswing may or may not reach the cable stop), a small one (70 % to 55 %)
+    and a sudden load increase (25 % to 75 %, clear of the stop). Together they
+    fix k from their decay centres where the static records stick-slip, and each
+    effect is seen at several amplitudes.
+    """
+    r = top - f0
+
+    def at(x):
+        return float(np.round(f0 + x * r, 1))
+
+    return (DynamicTest(f"release_{top:g}_{at(0.3):g}", top, at(0.3), t_change=0.5, duration=duration),
+            DynamicTest(f"release_{at(0.7):g}_{at(0.55):g}", at(0.7), at(0.55), t_change=0.5, duration=duration),
+            DynamicTest(f"step_{at(0.25):g}_{at(0.75):g}", at(0.25), at(0.75), t_change=0.5, duration=duration))
 
 
 # ---------------------------------------------------------------- protocols
@@ -603,7 +628,7 @@ def make_campaign(cfg: RigConfig, out_dir, *, overwrite: bool = False, progress:
         bar.close()
 
         toml = {
-            "campaign": {"name": cfg.name},
+            "campaign": {"name": cfg.name, **({"paper_rig": True} if cfg.paper_rig else {})},
             "rig": {"pivot_to_plate_mm": cfg.lever.pivot_to_plate * 1e3,
                     "pivot_to_spring_mm": cfg.lever.pivot_to_spring * 1e3},
             "camera": {"calibration_images": cal_rel, "plane_image": "calibration/plane.png",

@@ -1,0 +1,173 @@
+"""Significance: is an effect there (against the record's own error), and does it matter?
+
+Statistical significance
+    Camera tracks are never white: the lens model's residual, JPEG blocks and
+    lighting give an error that is correlated over many frames. Each record's
+    error is therefore estimated from the data — its level from the still
+    parts (before the change, after the plate stopped) and the best fit's
+    residual, its correlation as the integrated autocorrelation time ``τ``
+    of the best-fitting candidate's residual (:func:`.signal.correlation_time`)
+    — and candidates are compared by the Bayesian information criterion on
+    the *effective* sample size ``n_eff = n / τ``:
+
+    .. math::  \\mathrm{BIC_{eff}} = n_\\mathrm{eff} \\ln(\\mathrm{RSS}/n) + p \\ln n_\\mathrm{eff}
+
+    (the log-likelihood of ``n`` samples carrying ``n_eff`` independent ones
+    is ``n_eff/n`` of the white one). Standard errors are the Jacobian's
+    scaled by ``√τ`` (a sandwich estimate for an AR-like error). For white
+    noise ``τ ≈ 1`` and this is the ordinary BIC.
+
+Practical significance
+    An effect that is statistically there is named only when it also matters
+    to a test engineer, by a threshold in physical terms (:data:`PRACTICAL`,
+    justified in ``docs_identify.md``); smaller ones are reported as
+    negligible with their bound.
+
+Units: SI (m, s, N).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .fitting import _PARAMS, FitResult
+
+__all__ = ["ErrorModel", "criterion", "scale_stderr", "PRACTICAL", "practical_measure", "param_significant", "BIC_MARGIN",
+           "UNEXPLAINED_FACTOR"]
+
+#: ΔBIC_eff by which a richer model must win to be preferred ("very strong"
+#: evidence on the Kass–Raftery scale)
+BIC_MARGIN = 10.0
+#: the best model's residual is "unexplained" when its RMS exceeds this many
+#: times the record's error level and it is not white
+UNEXPLAINED_FACTOR = 3.0
+
+#: practical thresholds: effect -> (threshold, what is compared)
+PRACTICAL = {
+    "coulomb_friction": (0.01, "sliding friction force / load step"),
+    "stiction": (0.01, "break-away force above the sliding friction / load step"),
+    "viscous_damping": (0.02, "share of the energy dissipated over the record"),
+    "quadratic_damping": (0.02, "share of the energy dissipated over the record"),
+    "cubic_stiffness": (0.005, "change of the spring force by the cubic term over the measured travel"),
+    "end_stop": (0.05, "restitution at the stop, if the plate meets it"),
+}
+
+
+@dataclass
+class ErrorModel:
+    """A record's measurement error as estimated from the record itself.
+
+    Attributes
+    ----------
+    frame : float
+        Frame-to-frame noise from second differences [m].
+    still : float
+        Scatter of the still frames (before the change, after the stop) [m]; NaN if none.
+    residual : float
+        RMS residual of the best-fitting candidate [m].
+    tau : float
+        Integrated autocorrelation time of that residual [samples].
+    n : int
+        Frames fitted.
+    frame_interval : float
+        Median frame interval [s].
+    """
+
+    frame: float
+    still: float
+    residual: float
+    tau: float
+    n: int
+    frame_interval: float
+
+    @property
+    def n_eff(self) -> float:
+        """Effective number of independent samples, ``n / τ``."""
+        return max(self.n / self.tau, 2.0)
+
+    @property
+    def level(self) -> float:
+        """The error level [m] a model that explains the record leaves: the larger of the still scatter
+        and the frame noise (the residual of a complete model is no smaller)."""
+        return max(self.frame, self.still if np.isfinite(self.still) else 0.0, 1e-7)
+
+    def to_dict(self) -> dict:
+        return {"frame_noise_mm": self.frame * 1e3,
+                "still_scatter_mm": self.still * 1e3 if np.isfinite(self.still) else None,
+                "best_residual_mm": self.residual * 1e3, "correlation_time_frames": self.tau,
+                "correlation_time_s": self.tau * self.frame_interval, "frames": self.n,
+                "effective_samples": self.n_eff,
+                "method": "BIC on the effective sample size n/tau (tau: integrated autocorrelation time "
+                          "of the best fit's residual); standard errors scaled by sqrt(tau)"}
+
+
+def criterion(fit: FitResult, err: ErrorModel) -> float:
+    """``BIC_eff`` of a fit on its record [-] (module docstring)."""
+    ne = err.n_eff
+    return ne * math.log(max(fit.rms**2, 1e-30)) + fit.n_params * math.log(ne)
+
+
+def scale_stderr(fit: FitResult, err: ErrorModel) -> None:
+    """Scale a fit's Jacobian standard errors by ``√τ`` in place (an interval's stays)."""
+    f = math.sqrt(err.tau)
+    for k in list(fit.stderr):
+        if k == "stiction_force_N_stderr" and "stiction_force_N_interval" in fit.params:
+            continue
+        fit.stderr[k] = fit.stderr[k] * f
+
+
+def param_significant(fit: FitResult, e) -> bool:
+    """The effect's parameter is at least three (correlation-scaled) standard errors from zero."""
+    if e == "end_stop":
+        return fit.impacts > 0
+    name = _PARAMS[e][0]
+    v = fit.params[name]
+    se = fit.stderr.get(name + "_stderr", np.nan)
+    if e == "stiction":
+        fc = fit.params.get("coulomb_friction_N", 0.0)
+        if "stiction_force_N_interval" in fit.params:
+            # proved by the record: the plate stopped where the net force exceeded
+            # the sliding friction by more than three of its standard errors (and 1 %)
+            excess = fit.params["stiction_force_N_interval"][0] - fc
+            se_fc = fit.stderr.get("coulomb_friction_N_stderr", np.nan)
+            return bool(np.isfinite(se_fc) and excess > 3 * se_fc and excess > 0.01 * fc)
+        v = v - fc
+    return bool(np.isfinite(se) and abs(v) >= 3 * se and abs(v) > 1e-9)
+
+
+def practical_measure(fit: FitResult, e, load_step: float, travel: float):
+    """How much effect ``e`` matters in ``fit``: ``(value, upper bound)`` in the terms of :data:`PRACTICAL`.
+
+    ``load_step`` is the record's load change [N], ``travel`` the largest
+    deflection measured in the campaign [m]. Bounds add two standard errors.
+    """
+    p, se = fit.params, fit.stderr
+    step = max(abs(load_step), 1e-9)
+    if e == "coulomb_friction":
+        v = p["coulomb_friction_N"]
+        return v / step, (v + 2 * _se(se, "coulomb_friction_N")) / step
+    if e == "stiction":
+        fc = p.get("coulomb_friction_N", 0.0)
+        lo, hi = p.get("stiction_force_N_interval", (p["stiction_force_N"],) * 2)
+        return (lo - fc) / step, (hi - fc) / step
+    if e in ("viscous_damping", "quadratic_damping"):
+        v = fit.energy_share.get(e, 0.0)
+        return v, v
+    if e == "cubic_stiffness":
+        k = fit.shoe.stiffness
+        k3 = p["cubic_stiffness_N_per_m3"]
+        return abs(k3) * travel**2 / k, (abs(k3) + 2 * _se(se, "cubic_stiffness_N_per_m3")) * travel**2 / k
+    if e == "end_stop":
+        if fit.impacts == 0:
+            return 0.0, 0.0
+        v = p["restitution"]
+        return v, v + 2 * _se(se, "restitution")
+    raise KeyError(e)
+
+
+def _se(se, name):
+    v = se.get(name + "_stderr", 0.0)
+    return float(v) if np.isfinite(v) else 0.0
