@@ -1,17 +1,24 @@
-"""Benchmark: identification accuracy and time (issue #4).
+"""Benchmark: naming, false positives, parameter errors, detectability and time (issue #12).
 
-Part 1, noise-free tracks: for each effect set and seed, the virtual rig's
-true plate positions plus 1 µm white noise (the tracker's error on the paper
-campaign is 0.9 µm RMS) are identified; the errors against truth and the
-identification time (tracking excluded) are tabulated.
+Part 1, confusion over every effect set: for each of the 44 physically
+meaningful sets (drawn as the virtual rig draws them) and each seed, the rig's
+three records (large release, small release, upward step) and 12 static
+records, as tracks with a realistic *correlated* camera error (AR(1) 0.6 µm at
+0.9 per frame, 0.5 µm drift, 0.6 µm position-dependent lens residual, 0.25 µm
+quantisation, 1e-4 scale error shared by the campaign:
+tests/_synthetic_tracks.py), identified jointly as ``shoerig identify`` does
+(:func:`shoerig.identify.records.identify_records`).
 
-Part 2, the paper preset through the whole video pipeline (render, calibrate,
-track, identify): the published-model discrepancy and the gain.
+Part 2, detectability: each effect's magnitude scanned on a rig with viscous
+damping (Coulomb friction for the viscous scan), at the paper's noise.
 
-Run by hand:
+Part 3, through video (render, calibrate, track, identify): the ``paper``
+preset and a few uniform random draws, with the time tracking included.
 
-    python benchmarks/bench_identify.py [--seeds 1 2 3]
-    python benchmarks/bench_identify.py --stiction-seeds 1 25 --out benchmarks/results_stiction.json
+Run by hand (1 process; a part at a time if you like):
+
+    python benchmarks/bench_identify.py --confusion 5 --out benchmarks/results_identify.json
+    python benchmarks/bench_identify.py --detectability --video 3 --out benchmarks/results_identify_video.json
 """
 
 from __future__ import annotations
@@ -26,172 +33,165 @@ from pathlib import Path
 
 import numpy as np
 
-from shoerig.campaign import load_campaign
-from shoerig.identify.dynamic import identify_dynamic, stiffness_from_decays
-from shoerig.identify.static import StaticPoint, identify_static
-from shoerig.pipeline import calibrate_campaign, identify_tracks, track_video
-from shoerig.rig.virtual import draw_config, make_campaign, preset, simulate_dynamic, simulate_static
-from shoerig.shoegear import decay_time
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-SETS = [("viscous_damping",), ("coulomb_friction",), ("viscous_damping", "coulomb_friction"),
-        ("coulomb_friction", "stiction"), ("viscous_damping", "quadratic_damping"),
-        ("viscous_damping", "cubic_stiffness"), ("coulomb_friction", "cubic_stiffness"),
-        ("viscous_damping", "end_stop")]
+from _synthetic_tracks import campaign_tracks, expected_effects  # noqa: E402
+
+from shoerig.identify.records import identify_records  # noqa: E402
+from shoerig.rig.virtual import ALL_EFFECT_SETS, DynamicTest, draw_config  # noqa: E402
+from shoerig.shoegear import EFFECTS  # noqa: E402
+
+DURATIONS = (5.0, 4.0, 4.0)
 
 
-def _static_points(cfg, rng):
-    """The rig's static records as 20 frames of true height plus 1 µm noise each."""
-    pts = []
-    for st in cfg.static_tests:
-        _, _, d = simulate_static(cfg, st, np.arange(20) / cfg.fps)
-        y = -(d + rng.normal(0, 1e-6, d.shape))
-        pts.append(StaticPoint(st.load, st.direction, float(np.mean(y)), float(np.std(y)), 20))
-    return pts
+def _row(cfg, out, truth, seconds, exp=None):
+    s = cfg.shoe
+    sel = out["selection"]
+    exp = expected_effects(cfg, truth) if exp is None else exp
+    named = tuple(sel["effects"])
+    d0 = out["dynamic"][0]
+    d_rest = d0["rest_deflection_mm"] * 1e-3
+    fn = math.sqrt((s.stiffness + 3 * s.cubic_stiffness * d_rest**2) / s.equivalent_mass) / (2 * math.pi)
+    p = d0["selected"]["parameters"]
+    return {"seed": cfg.seed, "effects": "+".join(cfg.effects), "expected": "+".join(exp), "named": "+".join(named),
+            "ok": named == tuple(exp),
+            "false_positives": [e for e in named if e not in exp],
+            "missed": [e for e in exp if e not in named],
+            "negligible": [(n["effect"], n["value"], n["bound"]) for n in sel["negligible"]],
+            "unexplained": sel["unexplained"],
+            "k_err_%": 100 * (out["static"]["plate_stiffness_N_per_m"] / s.stiffness - 1),
+            "fn_err_%": 100 * (d0["natural_frequency_Hz"] / fn - 1),
+            "Fc_err_%": 100 * (p["coulomb_friction_N"] / s.coulomb_friction - 1)
+            if "coulomb_friction_N" in p and s.coulomb_friction > 0 else None,
+            "c_err_%": 100 * (p["viscous_damping_N_s_per_m"] / s.viscous_damping - 1)
+            if "viscous_damping_N_s_per_m" in p and s.viscous_damping > 0 else None,
+            "seconds": seconds}
 
 
-def noise_free(seeds):
-    rows = []
-    for seed in seeds:
-        for eff in SETS:
+def confusion(n_seeds, out_rows, level=1.0):
+    for j, eff in enumerate(ALL_EFFECT_SETS):
+        for i in range(n_seeds):
+            seed = 1000 + 37 * j + i
             cfg = draw_config(seed, eff)
-            rng = np.random.RandomState(seed)
-            pts = _static_points(cfg, rng)
-            test = cfg.dynamic_tests[0]
-            traj, _ = simulate_dynamic(cfg, test)
-            long, _ = simulate_dynamic(cfg, test, extra=60.0)
-            records = []
-            for tst in cfg.dynamic_tests:  # two releases where stiction is drawn
-                tr_, _ = simulate_dynamic(cfg, tst)
-                tt_ = np.arange(int(tst.duration * cfg.fps)) / cfg.fps
-                records.append((tst, tt_, tr_(tt_)[0] + rng.normal(0, 1e-6, tt_.shape)))
+            camp, st, dy, truth = campaign_tracks(cfg, seed, level=level, durations=DURATIONS)
             t0 = time.perf_counter()
-            S = identify_static(pts, cfg.lever)
-            k_use, f0_use = S.plate_stiffness, S.threshold_force
-
-            def ident(k_, f0_):
-                return [identify_dynamic(tt_, dd_, stiffness=k_, threshold_force=f0_, load_before=tst.load_before,
-                                         load_after=tst.load_after, cubic_stiffness=S.cubic_stiffness,
-                                         static_rest_force=S.max_rest_force, static_stick_slip=S.stick_slip)
-                        for tst, tt_, dd_ in records]
-            Rs = ident(k_use, f0_use)
-            # as shoerig identify does (pipeline.identify_tracks)
-            dec = stiffness_from_decays(Rs, [tst.load_after for tst, _, _ in records], S)
-            if dec is not None:
-                k_use, f0_use = dec.stiffness, dec.threshold_force
-                Rs = ident(k_use, f0_use)
-            R = Rs[0]
-            dt = time.perf_counter() - t0
-            s = cfg.shoe
-            fn = math.sqrt((s.stiffness + 3 * s.cubic_stiffness * R.rest_deflection**2) / s.equivalent_mass) / (2 * math.pi)
-            tt = np.arange(0, test.duration + 60, 1e-3)
-            td = decay_time(tt, long(tt)[0], test.t_change, long.final_state[0])
-            p = R.selected.params
-            row = {"seed": seed, "effects": "+".join(cfg.effects), "named": "+".join(R.selected.effects),
-                   "ok": tuple(R.selected.effects) == cfg.effects,
-                   "k_err_%": 100 * (k_use / s.stiffness - 1),
-                   "k_from": "decay centres" if k_use != S.plate_stiffness else "static",
-                   "records": len(records),
-                   "fn_err_%": 100 * (R.natural_frequency / fn - 1),
-                   "Fc_err_%": 100 * (p["coulomb_friction_N"] / s.coulomb_friction - 1) if "coulomb_friction_N" in p else None,
-                   "c_err_%": 100 * (p["viscous_damping_N_s_per_m"] / s.viscous_damping - 1)
-                   if "viscous_damping_N_s_per_m" in p else None,
-                   "decay_err_s": R.decay_time_selected - td if np.isfinite(td) else None,
-                   "seconds": dt}
-            rows.append(row)
+            try:
+                out = identify_records(camp, st, dy)
+                row = _row(cfg, out, truth, time.perf_counter() - t0)
+            except Exception as e:  # a failure is a result here: counted, not hidden
+                row = {"seed": seed, "effects": "+".join(cfg.effects), "expected": "+".join(expected_effects(cfg, truth)),
+                       "named": "", "ok": False, "false_positives": [], "missed": list(expected_effects(cfg, truth)),
+                       "negligible": [], "unexplained": [], "k_err_%": None, "fn_err_%": None, "Fc_err_%": None,
+                       "c_err_%": None, "seconds": time.perf_counter() - t0, "error": f"{type(e).__name__}: {e}"}
+            out_rows.append(row)
             print(json.dumps(row), flush=True)
-    return rows
 
 
-def stiction_sweep(seeds):
-    """Stiction over many seeds: naming, the break-away interval, the static slope's error in sigmas."""
-    rows = []
-    for seed in seeds:
-        cfg = draw_config(seed, ["stiction"])
-        rng = np.random.RandomState(seed)
-        pts = _static_points(cfg, rng)
-        S = identify_static(pts, cfg.lever)
-        Rs = []
-        for test in cfg.dynamic_tests:  # the rig films two releases when stiction is drawn
-            traj, _ = simulate_dynamic(cfg, test)
-            t = np.arange(int(round(test.duration * cfg.fps))) / cfg.fps
-            d = traj(t)[0] + rng.normal(0, 1e-6, t.shape)
-            Rs.append(identify_dynamic(t, d, stiffness=S.plate_stiffness, threshold_force=S.threshold_force,
-                                       load_before=test.load_before, load_after=test.load_after,
-                                       cubic_stiffness=S.cubic_stiffness, static_rest_force=S.max_rest_force,
-                                       static_stick_slip=S.stick_slip))
-        R = Rs[0]
-        dec = stiffness_from_decays(Rs, [t.load_after for t in cfg.dynamic_tests], S)
-        s = cfg.shoe
-        iv = R.selected.params.get("stiction_force_N_interval")
-        row = {"seed": seed, "named": all(tuple(r.selected.effects) == cfg.effects for r in Rs),
-               "interval": iv, "breakaway_N": s.breakaway_force,
-               "interval_holds_truth": bool(iv is not None and iv[0] <= s.breakaway_force <= iv[1]),
-               "k_err_%": 100 * (S.plate_stiffness / s.stiffness - 1),
-               "k_err_sigmas": (S.plate_stiffness - s.stiffness) / S.plate_stiffness_stderr,
-               "stick_slip": S.stick_slip,
-               "k_decays_err_%": None if dec is None else 100 * (dec.stiffness / s.stiffness - 1),
-               "F0_decays_err_N": None if dec is None else dec.threshold_force - s.threshold_force}
-        rows.append(row)
+#: detectability scans: effect -> (base set, Shoegear field, magnitudes [SI])
+SCANS = {
+    "coulomb_friction": (("viscous_damping", "coulomb_friction"), "coulomb_friction", [0.01, 0.03, 0.06, 0.1, 0.2]),
+    "viscous_damping": (("viscous_damping", "coulomb_friction"), "viscous_damping", [0.01, 0.03, 0.1, 0.3, 1.0]),
+    "quadratic_damping": (("viscous_damping", "quadratic_damping"), "quadratic_damping", [0.1, 0.3, 1.0, 3.0]),
+    "cubic_stiffness": (("viscous_damping", "cubic_stiffness"), "cubic_stiffness", [3.0, 10.0, 30.0, 100.0, 300.0]),
+    "stiction": (("coulomb_friction", "stiction"), "stiction_force", [1.05, 1.2, 1.5, 2.0]),  # x Fc
+    "end_stop": (("viscous_damping", "end_stop"), "restitution", [0.02, 0.05, 0.1, 0.2]),
+}
+
+
+def detectability(out_rows, seeds=(501, 502)):
+    for effect, (eff, field, mags) in SCANS.items():
+        for seed in seeds:
+            for m in mags:
+                cfg0 = draw_config(seed, eff)
+                v = m * cfg0.shoe.coulomb_friction if effect == "stiction" else m
+                cfg = draw_config(seed, eff, magnitudes={field: v})
+                camp, st, dy, truth = campaign_tracks(cfg, seed, durations=DURATIONS)
+                t0 = time.perf_counter()
+                out = identify_records(camp, st, dy)
+                row = _row(cfg, out, truth, time.perf_counter() - t0)
+                row.update(scan=effect, magnitude=v, named_effect=effect in row["named"].split("+"))
+                out_rows.append(row)
+                print(json.dumps(row), flush=True)
+
+
+def video(n_draws, out_rows, look=None):
+    """Through the whole chain; the rig's records shortened to 4/3/3 s to bound the rendering."""
+    from shoerig.campaign import load_campaign
+    from shoerig.pipeline import identify_campaign
+    from shoerig.rig.virtual import make_campaign, preset
+
+    cfgs = [preset("paper")] + [draw_config(700 + i) for i in range(n_draws)]
+    for cfg in cfgs:
+        if not cfg.paper_rig:
+            cfg = cfg.with_(dynamic_tests=tuple(DynamicTest(t.name, t.load_before, t.load_after, t_change=0.5,
+                                                            duration=dur)
+                                                for t, dur in zip(cfg.dynamic_tests, (4.0, 3.0, 3.0))))
+        if look is not None:
+            cfg = cfg.with_(look=look)
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            truth = make_campaign(cfg, Path(tmp) / "c", progress=False)
+            t_render = time.perf_counter() - t0
+            camp = load_campaign(Path(tmp) / "c")
+            t0 = time.perf_counter()
+            ident, _, _ = identify_campaign(camp)
+            dt = time.perf_counter() - t0
+        exp = list(cfg.effects)
+        if "end_stop" in exp and not any(r["impacts"] for r in truth["dynamic"]):
+            exp.remove("end_stop")
+        row = _row(cfg, ident, truth["dynamic"], dt, exp=tuple(exp))
+        row.update(video=True, render_seconds=t_render, paper_rig=cfg.paper_rig,
+                   published="published" in ident["dynamic"][0])
+        out_rows.append(row)
         print(json.dumps(row), flush=True)
-    print(json.dumps({"named": sum(r["named"] for r in rows), "interval": sum(r["interval_holds_truth"] for r in rows),
-                      "within_2_sigma": sum(abs(r["k_err_sigmas"]) < 2 for r in rows),
-                      "within_3_sigma": sum(abs(r["k_err_sigmas"]) < 3 for r in rows),
-                      "k_decays_within_0.5%": sum(r["k_decays_err_%"] is not None and abs(r["k_decays_err_%"]) < 0.5
-                                                  for r in rows),
-                      "k_decays_max_abs_err_%": max((abs(r["k_decays_err_%"]) for r in rows
-                                                     if r["k_decays_err_%"] is not None), default=None),
-                      "of": len(rows)}))
-    return rows
 
 
-def paper_video():
-    cfg = preset("paper")
-    with tempfile.TemporaryDirectory() as tmp:
-        truth = make_campaign(cfg, Path(tmp) / "c", progress=False)
-        camp = load_campaign(Path(tmp) / "c")
-        cal = calibrate_campaign(camp)
-        maps = cal.plate_maps()
-        st = {r.index: track_video(r.video, cal, maps=maps) for r in camp.static}
-        dy = {r.name: track_video(r.video, cal, maps=maps) for r in camp.dynamic}
-        t0 = time.perf_counter()
-        ident = identify_tracks(camp, st, dy)
-        dt = time.perf_counter() - t0
-    d = ident["dynamic"][0]
-    out = {"identification_seconds_tracking_excluded": dt,
-           "truth": {"k": truth["shoegear"]["plate_stiffness_N_per_m"], "Fc": truth["shoegear"]["friction_force_N"],
-                     "c": truth["parameters"]["viscous_damping_N_s_per_m"],
-                     "fn": truth["dynamic"][0]["natural_frequency_Hz"], "decay": truth["dynamic"][0]["decay_time_s"],
-                     "m": truth["shoegear"]["equivalent_mass_kg"]},
-           "static": {k: ident["static"][k] for k in ("plate_stiffness_N_per_m", "spring_stiffness_N_per_m",
-                                                      "threshold_force_N", "friction_force_N")},
-           "table2": ident["static"]["table2"],
-           "dynamic": {k: d[k] for k in ("oscillation_frequency_Hz", "periods_s", "natural_frequency_Hz",
-                                         "decay_time_s", "decay_time_measured_s", "equivalent_mass_kg", "gain")},
-           "baseline": {k: d["baseline"][k] for k in ("rms_residual_mm", "decay_time_s")} |
-                       {"c": d["baseline"]["parameters"]["viscous_damping_N_s_per_m"]},
-           "selected": {"effects": d["selected"]["effects"], "rms_residual_mm": d["selected"]["rms_residual_mm"],
-                        "parameters": d["selected"]["parameters"]},
-           "published": d.get("published"), "diagnosis": d["diagnosis"]}
-    print(json.dumps(out, indent=1))
+def summary(rows):
+    """Named exactly, false positives per effect (over the campaigns without it), worst errors, time."""
+    out = {"campaigns": len(rows), "named_exactly": sum(r["ok"] for r in rows)}
+    fp = {}
+    for e in EFFECTS:
+        without = [r for r in rows if e not in r["expected"].split("+")]
+        fp[e] = {"false_positives": sum(e in r["false_positives"] for r in without), "of": len(without)}
+    out["false_positives"] = fp
+    out["missed"] = {e: sum(e in r["missed"] for r in rows) for e in EFFECTS}
+    for key in ("k_err_%", "fn_err_%", "Fc_err_%", "c_err_%"):
+        vals = [abs(r[key]) for r in rows if r[key] is not None]
+        out[f"max_abs_{key}"] = max(vals) if vals else None
+        out[f"median_abs_{key}"] = float(np.median(vals)) if vals else None
+    out["seconds_mean"] = float(np.mean([r["seconds"] for r in rows]))
+    out["seconds_max"] = float(np.max([r["seconds"] for r in rows]))
+    out["unexplained_campaigns"] = sum(bool(r["unexplained"]) for r in rows)
     return out
 
 
 def main(argv=None):
     p = argparse.ArgumentParser()
-    p.add_argument("--seeds", type=int, nargs="*", default=[1, 2, 3])
+    p.add_argument("--confusion", type=int, default=0, metavar="SEEDS", help="seeds per effect set")
+    p.add_argument("--detectability", action="store_true")
+    p.add_argument("--video", type=int, default=-1, metavar="DRAWS",
+                   help="the paper preset and DRAWS random draws through video")
     p.add_argument("--out", default=None)
-    p.add_argument("--stiction-seeds", type=int, nargs=2, metavar=("FIRST", "LAST"), default=None,
-                   help="only the stiction sweep over seeds FIRST..LAST")
     a = p.parse_args(argv)
-    if a.stiction_seeds:
-        rows = stiction_sweep(range(a.stiction_seeds[0], a.stiction_seeds[1] + 1))
-        if a.out:
-            Path(a.out).write_text(json.dumps({"stiction": rows}, indent=1))
-        return 0
-    rows = noise_free(a.seeds)
-    paper = paper_video()
+    res = {}
+    if a.confusion:
+        rows = []
+        confusion(a.confusion, rows)
+        res["confusion"] = rows
+        res["confusion_summary"] = summary(rows)
+        print(json.dumps(res["confusion_summary"], indent=1), flush=True)
+    if a.detectability:
+        rows = []
+        detectability(rows)
+        res["detectability"] = rows
+    if a.video >= 0:
+        rows = []
+        video(a.video, rows)
+        res["video"] = rows
+        res["video_summary"] = summary(rows)
+        print(json.dumps(res["video_summary"], indent=1), flush=True)
     if a.out:
-        Path(a.out).write_text(json.dumps({"noise_free": rows, "paper_video": paper}, indent=1))
+        Path(a.out).write_text(json.dumps(res, indent=1))
     return 0
 
 

@@ -54,9 +54,17 @@ def diagnose(res, weighed_mass, static_friction, k) -> str:
             f"{b.rms / s.rms:.1f}-fold to {s.rms * 1e3:.4f} mm and predicts settling in {res.decay_time_selected:.2f} s.")
     if s.note:
         parts.append(s.note)
+    for n in getattr(res, "negligible", []) or []:
+        parts.append(f"{n['effect'].replace('_', ' ').capitalize()} is statistically there but negligible: "
+                     f"{n['measure']} {n['value']:.4g} (at most {n['bound']:.4g}) against a threshold of "
+                     f"{n['threshold']:g}; not named.")
+    err = getattr(res, "error", None)
     if res.unexplained:
-        parts.append("Structure remains in the residual that no candidate removes (Ljung–Box p < 1e-6): "
-                     "reported as 'unexplained'.")
+        level = f" {err.level * 1e6:.2f} µm" if err is not None else ""
+        parts.append(f"The best model leaves {s.rms * 1e6:.2f} µm RMS, more than three times the record's own "
+                     f"error level{level} (the still frames' scatter and the frame noise), and its residual is not "
+                     "white (Ljung–Box p < 1e-6): structure no candidate removes, reported as 'unexplained' (the "
+                     "residual is in the result).")
     m = s.shoe.equivalent_mass
     if weighed_mass:
         f_rigid = math.sqrt(k / weighed_mass) / (2 * math.pi)

@@ -187,7 +187,7 @@ def _stiction_fits(prev: FitResult, t, d, base, init, load_after, d_start, noise
     """
     shoe, tc = prev.shoe, prev.t_change
     t_end = float(t[-1])
-    traj = simulate(shoe, LoadProtocol.constant(load_after), t_end, d0=d_start, t0=tc, rtol=1e-7, atol=1e-11)
+    traj = dense_events(shoe, load_after, tc, d_start, t_end)
     quarter = 0.5 * math.pi * math.sqrt(shoe.equivalent_mass / shoe.stiffness)
     nets = [abs(load_after - float(spring_force(d_start, shoe)))]
     times = []
@@ -306,6 +306,11 @@ def _bounds(free, init, base):
         _, _, a, b = _PARAMS[e]
         if e == "viscous_damping":
             b = c_max
+        elif e == "cubic_stiffness":
+            # a spring law that stays a spring over a shoe's travel (< 0.1 m): the tangent
+            # stiffness k + 3 k3 d² stays positive and below ~13 k (the registry's ±1e7 N/m³
+            # would let a fit wander where one free response costs a thousand steps a period)
+            a, b = max(a, -30.0 * base["k"]), min(b, 400.0 * base["k"])
         x0.append(float(np.clip(init.get(e, 0.1), a, b)))
         lo.append(a)
         hi.append(b)
@@ -335,13 +340,49 @@ def free_response_impacts(shoe, load, t0, d0, t):
     return out, int(impacts)
 
 
+@dataclass
+class _DenseEvents:
+    """Reversals and the stick of a free response, from the compiled model on a dense grid.
+
+    ``events`` as :func:`shoerig.shoegear.simulate`'s: ``(t, "reversal", d, net)``,
+    ``(t, "stick", d, 0.0)``, ``(t, "impact", d, 0.0)`` [s, m, N]. A fraction of the
+    cost of the event-driven DOP853 run, which may chatter for seconds on a stop.
+    """
+
+    events: list
+
+
+def dense_events(shoe, load, t0, d0, t_end, dt=2e-4) -> _DenseEvents:
+    """:class:`_DenseEvents` of the plate released at ``t0`` [s] from ``d0`` [m] under ``load`` [N]."""
+    tt = np.arange(t0, t_end + dt, dt)
+    if tt.size < 4:
+        return _DenseEvents([])
+    dd, _ = free_response_impacts(shoe, load, t0, d0, tt)
+    v = np.diff(dd)
+    ev = []
+    still = np.abs(v) < 1e-13
+    # the first sample from which the plate never moves again
+    moving = np.flatnonzero(~still)
+    i_stick = int(moving[-1]) + 1 if moving.size else 0
+    sign = np.sign(v)
+    for i in range(1, min(i_stick, v.size)):
+        if sign[i] != 0 and sign[i - 1] != 0 and sign[i] != sign[i - 1]:
+            d = float(dd[i])
+            if d <= shoe.stop_deflection + 1e-9:
+                ev.append((float(tt[i]), "impact", d, 0.0))
+            else:
+                ev.append((float(tt[i]), "reversal", d, float(load - spring_force(d, shoe))))
+    if i_stick < v.size:
+        ev.append((float(tt[i_stick]), "stick", float(dd[i_stick]), 0.0))
+    return _DenseEvents(ev)
+
+
 def _model_summary(shoe, tc, effects, fixed, params, stderr, t, load_after, d_start):
     """What the fitted model does over the record: stop impacts, and the share of the
     dissipated energy that each damping mechanism takes [-]; a held break-away force's
     interval [N] is added to ``params``/``stderr``."""
     if "stiction" in effects and "stiction_force" in fixed:
-        traj = simulate(shoe, LoadProtocol.constant(load_after), float(t[-1]), d0=d_start, t0=tc, rtol=1e-7,
-                        atol=1e-11)
+        traj = dense_events(shoe, load_after, tc, d_start, float(t[-1]))
         lo, hi = stiction_interval(traj, shoe, load_after, d_start)
         params["stiction_force_N"] = shoe.breakaway_force
         params["stiction_force_N_interval"] = [lo, hi]
@@ -467,11 +508,11 @@ def _refit(prev: FitResult, effects, t, d, base, init, load_after, d_start, nois
 def _dense_decay(shoe, tc, d_start, load_after, t_end):
     """Decay time [s] and final rest [m] of a model, on a dense trajectory."""
     horizon = max(t_end, tc + 30.0)
-    traj = simulate(shoe, LoadProtocol.constant(load_after), horizon, d0=d_start, t0=tc, rtol=1e-8,
-                    atol=1e-12)
+    # the compiled free response at 400 steps a period (~1e-9 of the swing): the
+    # event-driven DOP853 run can chatter for seconds on a stop
     tt = np.arange(tc, horizon, 1e-3)
-    dd = traj(tt)[0]
-    d_final = traj.final_state[0]
+    dd = free_response(shoe, load_after, tc, d_start, tt)
+    d_final = float(dd[-1])
     return decay_time(tt, dd, tc, d_final), d_final
 
 
@@ -491,8 +532,7 @@ def _stiction_from_static(fit: FitResult, rest_force, load_after, t_end, scatter
     decay, hence the residual, is the same). Else None.
     """
     fc = fit.params["coulomb_friction_N"]
-    traj = simulate(fit.shoe, LoadProtocol.constant(load_after), t_end, d0=fit.d_start, t0=fit.t_change,
-                    rtol=1e-7, atol=1e-11)
+    traj = dense_events(fit.shoe, load_after, fit.t_change, fit.d_start, t_end)
     lo_dyn, hi = stiction_interval(traj, fit.shoe, load_after, fit.d_start)
     lo = max(rest_force, lo_dyn)
     if not hi > lo:

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ShoerigInputError
-from ..shoegear import Lever, Shoegear
+from ..shoegear import EFFECTS, Lever, Shoegear
 from .fitting import _dense_decay, _simulate_record
 from .selection import fit_record, record_result, select
 from .signal import locate_change, noise_level, oscillation_frequency
@@ -194,6 +194,10 @@ def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: 
         R = record_result(rf, sel, weighed_mass=camp.rig.moving_mass, static_friction=S.friction_force,
                           static_rest_force=S.max_rest_force, static_stick_slip=S.stick_slip)
         res.append((rec, tr, ok, d, R))
+    # stiction the static records show (stick-slip) where the decays cannot: named for the campaign
+    # when the records' decays bound it (:func:`~.selection._static_stiction`)
+    if any("stiction" in r[4].selected.effects for r in res) and "stiction" not in sel.effects:
+        sel.effects = tuple(e for e in EFFECTS if e in set(sel.effects) | {"stiction"})
     return res, sel
 
 

@@ -1,0 +1,110 @@
+"""The selection over every effect set, against the real (correlated) error, on tracks it was not built around.
+
+The campaigns here are the virtual rig's true plate positions with a
+realistic *correlated* camera error (AR(1), drift, lens residual,
+quantisation, scale: tests/_synthetic_tracks.py), identified jointly over the
+rig's three records by :func:`shoerig.identify.records.identify_records`, as
+``shoerig identify`` does. The effect sets are drawn uniformly from all 44
+combinations by seeds the analysis never sees.
+"""
+
+import json
+
+import numpy as np
+import pytest
+
+from _synthetic_tracks import campaign_tracks, expected_effects
+from shoerig.identify.records import identify_records
+from shoerig.identify.selection import effect_sets, fit_record
+from shoerig.identify.significance import PRACTICAL
+from shoerig.rig.virtual import ALL_EFFECT_SETS, draw_config, simulate_dynamic
+
+DURATIONS = (4.0, 3.0, 3.0)  # [s] of the three records (shortened: the test budget)
+
+
+def _identify(cfg, seed, level=1.0):
+    camp, st, dy, truth = campaign_tracks(cfg, seed, level=level, durations=DURATIONS)
+    return identify_records(camp, st, dy), truth
+
+
+def test_every_physically_meaningful_set_is_a_candidate():
+    sets = effect_sets()
+    assert len(sets) == len(set(sets)) == 44
+    # the identification's enumeration and the rig's (written independently) are the same sets
+    assert set(sets) == set(ALL_EFFECT_SETS)
+    for s in sets:
+        assert "stiction" not in s or "coulomb_friction" in s
+        assert set(s) & {"viscous_damping", "coulomb_friction", "quadratic_damping"}
+    assert set(PRACTICAL) == {e for s in sets for e in s}
+
+
+def test_the_search_reaches_every_set():
+    # one record that shows everything (it meets the stop; its static curvature is given): every
+    # one of the 44 sets is fitted, or stands for a fitted one it cannot be told from, or carries
+    # the reason it was not fitted; and the stiction sets the search did not start from are
+    # reached from the best stiction fit's neighbours
+    cfg = draw_config(4, ("viscous_damping", "coulomb_friction", "stiction", "end_stop", "cubic_stiffness"))
+    test = cfg.dynamic_tests[0]
+    traj, _ = simulate_dynamic(cfg, test)
+    t = np.arange(int(3.0 * cfg.fps)) / cfg.fps
+    d = traj(t)[0] + np.random.default_rng(0).normal(0, 1e-6, t.shape)
+    rf = fit_record(t, d, stiffness=cfg.shoe.stiffness, threshold_force=cfg.shoe.threshold_force,
+                    load_before=test.load_before, load_after=test.load_after,
+                    cubic_stiffness=cfg.shoe.cubic_stiffness)
+    assert rf.reaches_stop
+    assert set(rf.fits) == set(effect_sets())
+    for s, f in rf.fits.items():
+        assert f.status in ("fitted", "not_fitted", "failed"), s
+        if f.status != "fitted":
+            assert f.reason, s
+    fitted = {s for s, f in rf.fits.items() if f.status == "fitted"}
+    assert len(fitted) >= 30
+    assert rf.value(cfg.effects) is not None  # the truth is reached
+
+
+@pytest.mark.parametrize("seed", [101, 102, 103, 104, 105, 106])
+def test_hidden_effect_set_drawn_from_all_combinations_is_named(seed):
+    cfg = draw_config(seed)  # uniform over the 44 sets
+    out, truth = _identify(cfg, seed)
+    sel = out["selection"]
+    exp = expected_effects(cfg, truth)
+    negligible = {n["effect"] for n in sel["negligible"]}
+    named = set(sel["effects"])
+    # never a wrong name; an effect present may only be missing when reported negligible
+    assert named <= set(exp), (cfg.effects, sel)
+    assert set(exp) - named <= negligible, (cfg.effects, sel)
+    for rec in out["dynamic"]:
+        assert rec["selected"]["effects"] == [e for e in sel["effects"] if e not in rec["selected"]["not_shown"]] \
+            + (["unexplained"] if rec["name"] in sel["unexplained"] else [])
+
+
+@pytest.mark.parametrize("seed", [201, 202, 203])
+def test_pure_viscous_draws_name_nothing_else_and_are_not_unexplained(seed):
+    cfg = draw_config(seed, ("viscous_damping",))
+    out, _ = _identify(cfg, seed)
+    assert out["selection"]["effects"] == ["viscous_damping"]
+    assert out["selection"]["unexplained"] == []  # on correlated camera error: never "unexplained"
+    for rec in out["dynamic"]:
+        assert rec["error_model"]["correlation_time_frames"] > 1.5  # the error is correlated, and seen to be
+        assert len(rec["residual"]["residual_mm"]) == rec["frames_used"]
+    json.dumps(out)  # the result serialises as it is
+
+
+@pytest.mark.parametrize("effect, magnitude", [
+    ("coulomb_friction", 0.02),      # [N]: about 0.1-0.2 % of the load steps: negligible or absent, never named
+    ("coulomb_friction", 0.6),       # [N]: far above the 1 % threshold: named
+    ("cubic_stiffness", 12.0),       # [N/m^3]: 0.03 % over 75 mm travel (issue #12's case): not named
+])
+def test_magnitudes_near_the_practical_threshold(effect, magnitude):
+    cfg = draw_config(301, ("viscous_damping", effect), magnitudes={effect: magnitude})
+    out, truth = _identify(cfg, 301)
+    sel = out["selection"]
+    step = min(abs(t.load_after - t.load_before) for t in cfg.dynamic_tests)
+    big = effect == "coulomb_friction" and magnitude > 0.05 * step
+    assert set(sel["effects"]) <= {"viscous_damping", effect}
+    if big:
+        assert effect in sel["effects"]
+    else:
+        assert effect not in sel["effects"]
+        for n in sel["negligible"]:
+            assert n["bound"] >= n["value"] and n["threshold"] == PRACTICAL[n["effect"]][0]
