@@ -1,6 +1,6 @@
 """Benchmark: naming, false positives, parameter errors, detectability and time (issue #12).
 
-Part 1, confusion over every effect set: for each of the 44 physically
+Part 1, confusion over every effect set: for each of the 40 physically
 meaningful sets (drawn as the virtual rig draws them) and each seed, the rig's
 three records (large release, small release, upward step) and 12 static
 records, as tracks with a realistic *correlated* camera error (AR(1) 0.6 µm at

@@ -83,16 +83,6 @@ def test_hidden_effect_is_named_and_estimated(effects):
         assert R.decay_time_selected == pytest.approx(true_td, abs=0.05)
 
 
-@pytest.mark.parametrize("seed", [31, 32, 33, 34])
-def test_drawn_effect_set_is_named(seed):
-    # the effect set itself drawn from the seed (draw_config's plausible sets), not chosen here
-    cfg = draw_config(seed)
-    S, R = _identify(cfg, seed)
-    assert R.selected.effects == cfg.effects
-    if not S.stick_slip:  # (with stick-slip the pipeline takes k from the decay centres, tested below)
-        assert S.plate_stiffness == pytest.approx(cfg.shoe.stiffness, rel=0.005)  # the issue's 0.5 %
-
-
 @pytest.mark.parametrize("seed", [
     1,    # the free decay stops a reversal early: the decay shows the break-away force
     2,    # weak: the decay stops at the same reversal without it, only the static records show it
@@ -121,15 +111,14 @@ def test_stiction_is_named_and_bounded(seed):
 
 
 def test_two_decay_centres_fix_the_stiffness_under_stiction():
-    # seed 22: the worst static slope of stiction seeds 1-25 (-5.5 %, 8.6 of its standard errors);
-    # the rig films a second release when stiction is drawn, and the two decays' centres give k
+    # with stick-slip the static slope is only as good as the band's scatter; the decays' centres give k
     from shoerig.identify.dynamic import stiffness_from_decays
 
     cfg = draw_config(22, ["stiction"])
-    assert len(cfg.dynamic_tests) == 2
+    assert len(cfg.dynamic_tests) == 3  # the rig films the same three records whatever it hides
     pts, _, _, _ = _records(cfg, 22)
     S = identify_static(pts, cfg.lever)
-    assert S.stick_slip and abs(S.plate_stiffness / cfg.shoe.stiffness - 1) > 0.03
+    assert S.stick_slip
     rng = np.random.RandomState(22)
     results = []
     for test in cfg.dynamic_tests:

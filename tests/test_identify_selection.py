@@ -4,7 +4,7 @@ The campaigns here are the virtual rig's true plate positions with a
 realistic *correlated* camera error (AR(1), drift, lens residual,
 quantisation, scale: tests/_synthetic_tracks.py), identified jointly over the
 rig's three records by :func:`shoerig.identify.records.identify_records`, as
-``shoerig identify`` does. The effect sets are drawn uniformly from all 44
+``shoerig identify`` does. The effect sets are drawn uniformly from all 40
 combinations by seeds the analysis never sees.
 """
 
@@ -29,18 +29,18 @@ def _identify(cfg, seed, level=1.0):
 
 def test_every_physically_meaningful_set_is_a_candidate():
     sets = effect_sets()
-    assert len(sets) == len(set(sets)) == 44
+    assert len(sets) == len(set(sets)) == 40
     # the identification's enumeration and the rig's (written independently) are the same sets
     assert set(sets) == set(ALL_EFFECT_SETS)
     for s in sets:
         assert "stiction" not in s or "coulomb_friction" in s
-        assert set(s) & {"viscous_damping", "coulomb_friction", "quadratic_damping"}
+        assert set(s) & {"viscous_damping", "coulomb_friction"}
     assert set(PRACTICAL) == {e for s in sets for e in s}
 
 
 def test_the_search_reaches_every_set():
     # one record that shows everything (it meets the stop; its static curvature is given): every
-    # one of the 44 sets is fitted, or stands for a fitted one it cannot be told from, or carries
+    # one of the 40 sets is fitted, or stands for a fitted one it cannot be told from, or carries
     # the reason it was not fitted; and the stiction sets the search did not start from are
     # reached from the best stiction fit's neighbours
     cfg = draw_config(4, ("viscous_damping", "coulomb_friction", "stiction", "end_stop", "cubic_stiffness"))
@@ -64,7 +64,7 @@ def test_the_search_reaches_every_set():
 
 @pytest.mark.parametrize("seed", [101, 102, 103, 104, 105, 106])
 def test_hidden_effect_set_drawn_from_all_combinations_is_named(seed):
-    cfg = draw_config(seed)  # uniform over the 44 sets
+    cfg = draw_config(seed)  # uniform over the 40 sets
     out, truth = _identify(cfg, seed)
     sel = out["selection"]
     exp = expected_effects(cfg, truth)

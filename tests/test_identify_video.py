@@ -1,6 +1,6 @@
 """Identification through the whole chain: virtual rig -> renderer -> video -> tracker -> identify.
 
-The effect sets are drawn uniformly from all 44 combinations by seeds the
+The effect sets are drawn uniformly from all 40 combinations by seeds the
 analysis cannot see, and filmed with the rig's fixed protocol (a large
 release, a small one, an upward step; shortened here). The pipeline must
 name exactly what the records can show — or report an effect present as

@@ -64,6 +64,8 @@ class FitResult:
         Share of the dissipated energy per damping mechanism [-].
     note : str
         How an effect was established when not by this fit alone.
+    status : str
+        ``"fitted"`` (a :class:`FailedFit` says ``"failed"``).
     """
 
     effects: tuple
@@ -80,6 +82,7 @@ class FitResult:
     impacts: int = 0
     energy_share: dict = field(default_factory=dict)
     note: str = ""
+    status: str = "fitted"
 
 
 #: RK4 steps per small-oscillation period in the fits' free response: the

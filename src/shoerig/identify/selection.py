@@ -2,7 +2,7 @@
 
 The candidates are *every* physically meaningful set of the five effects with
 or without viscous damping (:func:`effect_sets`: stiction needs Coulomb
-friction, and a decaying record needs at least one dissipative law — 44
+friction, and a record must come to rest: viscous damping or Coulomb friction, quadratic drag alone never stops it — 40
 sets), not a list that mirrors any generator. A free response costs well
 under a millisecond, so every set is fitted on every record
 (:func:`fit_record`), from warm starts on the lattice: each set from the
@@ -57,14 +57,15 @@ def effect_sets():
 
     Friction none / Coulomb / Coulomb with stiction, times with or without each
     of viscous damping, quadratic damping, a cubic spring and a stop with
-    restitution; at least one dissipative law (a record must decay): 44 sets.
+    restitution; viscous damping or Coulomb friction (quadratic drag alone never brings the plate to rest, its amplitude falls as 1/t): 40 sets.
     """
     out = []
     for fr in ((), ("coulomb_friction",), ("coulomb_friction", "stiction")):
         for mask in range(16):
             eff = set(fr) | {e for b, e in enumerate(("viscous_damping", "quadratic_damping", "cubic_stiffness",
                                                       "end_stop")) if mask >> b & 1}
-            if eff & set(DAMPING_LAWS):
+            # quadratic drag alone never brings the plate to rest (the amplitude falls as 1/t)
+            if eff & {"viscous_damping", "coulomb_friction"}:
                 out.append(tuple(e for e in EFFECTS if e in eff))
     return out
 

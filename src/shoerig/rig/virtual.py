@@ -241,13 +241,14 @@ def preset(name: str, seed: int = 0) -> RigConfig:
 def _all_sets():
     """Every physically meaningful effect set: friction none / sliding / with stiction, times with or
     without viscous damping, quadratic damping, a cubic spring and a stop with restitution; at least
-    one dissipative law (a shoe that does not settle is not a shoe): 44 sets."""
+    viscous damping or sliding friction (quadratic drag alone never brings the plate to rest: a shoe that does not settle is not a shoe): 40 sets."""
     out = []
     for fr in ((), ("coulomb_friction",), ("coulomb_friction", "stiction")):
         for mask in range(16):
             eff = set(fr) | {e for b, e in enumerate(("viscous_damping", "quadratic_damping", "cubic_stiffness",
                                                       "end_stop")) if mask >> b & 1}
-            if eff & {"viscous_damping", "coulomb_friction", "quadratic_damping"}:
+            # quadratic drag alone never brings the plate to rest (the amplitude falls as 1/t)
+            if eff & {"viscous_damping", "coulomb_friction"}:
                 out.append(tuple(e for e in EFFECTS if e in eff))
     return tuple(out)
 
