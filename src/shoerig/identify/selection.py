@@ -284,6 +284,24 @@ def _fit_cubic_springs(rec: _Record, sets, fits, cubic_stiffness, kt, shows_curv
         fits[eff3] = _fit_set(rec, eff3, sts)
 
 
+def _backward_pass(rec: _Record, fits):
+    """Refit every set whose fit a superset one effect larger beats by more than 10 % in RMS,
+    from that superset's solution (its extra effect dropped): a warm start from below can
+    leave a set in a local minimum (a dry-friction model stopping at the wrong reversal)
+    that its superset, with the extra parameter near zero, does not have."""
+    for eff in sorted((s for s in fits if "stiction" not in s and _ok(fits[s])), key=len, reverse=True):
+        cur = fits[eff]
+        sups = [fits[s] for s in fits if len(s) == len(eff) + 1 and set(eff) < set(s) and "stiction" not in s
+                and _ok(fits[s])]
+        if not sups:
+            continue
+        sup = min(sups, key=lambda f: f.rms)
+        if sup.rms < 0.9 * cur.rms:
+            f = _fit_set(rec, eff, [_warm(rec, sup)])
+            if _ok(f) and f.rms < cur.rms:
+                fits[eff] = f
+
+
 def _fit_stiction(rec: _Record, sets, fits, err_level):
     """Level 3: stiction by the discrete search, on the best dry-friction fits."""
     parents = [s for s in sets if "coulomb_friction" in s and "stiction" not in s]
@@ -415,6 +433,7 @@ def fit_record(t, d, *, stiffness, threshold_force, load_before, load_after, cub
     shows_curvature = bool(cubic_stiffness != 0.0 or (abs(dec.get("half_period_amplitude_t", 0)) > 4
                                                        and abs(dec.get("half_period_change", 0)) > 2e-3))
     _fit_cubic_springs(rec, sets, fits, cubic_stiffness, kt, shows_curvature)
+    _backward_pass(rec, fits)
     ok = [f for f in fits.values() if _ok(f)]
     if not ok:
         raise ValueError("no candidate model could be fitted to the record: "
