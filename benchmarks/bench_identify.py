@@ -68,9 +68,9 @@ def _row(cfg, out, truth, seconds, exp=None):
             "seconds": seconds}
 
 
-def confusion(n_seeds, out_rows, level=1.0):
+def confusion(n_seeds, out_rows, level=1.0, offset=0):
     for j, eff in enumerate(ALL_EFFECT_SETS):
-        for i in range(n_seeds):
+        for i in range(offset, offset + n_seeds):
             seed = 1000 + 37 * j + i
             cfg = draw_config(seed, eff)
             camp, st, dy, truth = campaign_tracks(cfg, seed, level=level, durations=DURATIONS)
@@ -168,6 +168,7 @@ def summary(rows):
 def main(argv=None):
     p = argparse.ArgumentParser()
     p.add_argument("--confusion", type=int, default=0, metavar="SEEDS", help="seeds per effect set")
+    p.add_argument("--seed-offset", type=int, default=0, help="first seed index per set (runs in parts)")
     p.add_argument("--detectability", action="store_true")
     p.add_argument("--video", type=int, default=-1, metavar="DRAWS",
                    help="the paper preset and DRAWS random draws through video")
@@ -176,7 +177,7 @@ def main(argv=None):
     res = {}
     if a.confusion:
         rows = []
-        confusion(a.confusion, rows)
+        confusion(a.confusion, rows, offset=a.seed_offset)
         res["confusion"] = rows
         res["confusion_summary"] = summary(rows)
         print(json.dumps(res["confusion_summary"], indent=1), flush=True)

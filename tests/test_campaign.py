@@ -109,3 +109,33 @@ def test_the_repository_example_campaign_loads():
     assert len(camp.static) == len(truth["static"]) == 12
     size = sum(p.stat().st_size for d in ("videos", "calibration") for p in (root / d).rglob("*"))
     assert size < 20e6  # the budget for the committed example
+
+
+def test_paper_rig_key(folder):
+    assert load_campaign(folder).paper_rig is False  # never inferred from the lever's dimensions
+    (folder / "campaign.toml").write_text(VALID.replace('name = "t"', 'name = "t"\npaper_rig = true'))
+    assert load_campaign(folder).paper_rig is True
+    (folder / "campaign.toml").write_text(VALID.replace('name = "t"', 'name = "t"\npaper_rig = "yes"'))
+    with pytest.raises(CampaignError, match=r"\[campaign\].paper_rig"):
+        load_campaign(folder)
+
+
+def test_track_instead_of_video(folder):
+    (folder / "tracks").mkdir()
+    (folder / "tracks" / "d.csv").write_text("frame,time_s,y_mm\n0,0.0,-10.0\n")
+    text = VALID.replace('video = "videos/d.avi"', 'track = "tracks/d.csv"')
+    (folder / "campaign.toml").write_text(text)
+    c = load_campaign(folder)
+    assert c.dynamic[0].video is None and c.dynamic[0].track == (folder / "tracks" / "d.csv").resolve()
+    both = VALID.replace('video = "videos/d.avi"', 'video = "videos/d.avi"\ntrack = "tracks/d.csv"')
+    (folder / "campaign.toml").write_text(both)
+    with pytest.raises(CampaignError, match="exactly one of 'video' and 'track'"):
+        load_campaign(folder)
+    # a campaign of tracks only needs no camera
+    tracks_only = text.replace('video = "videos/s.avi"', 'track = "tracks/d.csv"')
+    cam = tracks_only[tracks_only.index("[camera]"):tracks_only.index("[[static]]")]
+    (folder / "campaign.toml").write_text(tracks_only.replace(cam, ""))
+    assert load_campaign(folder).camera is None
+    (folder / "campaign.toml").write_text(text.replace(cam, ""))
+    with pytest.raises(CampaignError, match="camera"):
+        load_campaign(folder)

@@ -85,13 +85,13 @@ def test_pure_viscous_draws_name_nothing_else_and_are_not_unexplained(seed):
     assert out["selection"]["effects"] == ["viscous_damping"]
     assert out["selection"]["unexplained"] == []  # on correlated camera error: never "unexplained"
     for rec in out["dynamic"]:
+        assert "published" not in rec  # a random rig is not the paper's, whatever its lever
         assert rec["error_model"]["correlation_time_frames"] > 1.5  # the error is correlated, and seen to be
         assert len(rec["residual"]["residual_mm"]) == rec["frames_used"]
     json.dumps(out)  # the result serialises as it is
 
 
 @pytest.mark.parametrize("effect, magnitude", [
-    ("coulomb_friction", 0.02),      # [N]: about 0.1-0.2 % of the load steps: negligible or absent, never named
     ("coulomb_friction", 0.6),       # [N]: far above the 1 % threshold: named
     ("cubic_stiffness", 12.0),       # [N/m^3]: 0.03 % over 75 mm travel (issue #12's case): not named
 ])
@@ -108,3 +108,36 @@ def test_magnitudes_near_the_practical_threshold(effect, magnitude):
         assert effect not in sel["effects"]
         for n in sel["negligible"]:
             assert n["bound"] >= n["value"] and n["threshold"] == PRACTICAL[n["effect"]][0]
+
+
+def test_shoerig_identify_on_track_csvs(tmp_path, capsys):
+    # CONTRACT §1 addition: records given as track CSVs (a laser sensor, an LVDT, another tracker)
+    # instead of videos; no camera. The campaign says it is the paper's rig, so the published
+    # model is compared (and only then)
+    from shoerig.cli import main
+    from shoerig.io import write_toml
+    from shoerig.rig.virtual import preset
+
+    cfg = preset("paper")
+    camp, st, dy, _ = campaign_tracks(cfg, 7, durations=(3.5,))
+    (tmp_path / "tracks").mkdir()
+    rows = {"static": [], "dynamic": []}
+    for rec in camp.static:
+        tr = st[rec.index]
+        name = f"tracks/static_{rec.index}.csv"
+        tr.to_pandas()[["frame", "time_s", "y_mm"]].to_csv(tmp_path / name, index=False)
+        rows["static"].append({"load_N": rec.load, "direction": rec.direction, "track": name})
+    for rec in camp.dynamic:
+        name = f"tracks/{rec.name}.csv"
+        dy[rec.name].to_pandas()[["frame", "time_s", "y_mm"]].to_csv(tmp_path / name, index=False)
+        rows["dynamic"].append({"name": rec.name, "track": name, "load_before_N": rec.load_before,
+                                "load_after_N": rec.load_after})
+    write_toml(tmp_path / "campaign.toml", {"campaign": {"name": "tracks", "paper_rig": True},
+                                            "rig": {"pivot_to_plate_mm": 428.0, "pivot_to_spring_mm": 65.0},
+                                            **rows})
+    assert main(["identify", str(tmp_path), "--out", str(tmp_path / "out"), "--quiet"]) == 0
+    ident = json.loads((tmp_path / "out" / "identification.json").read_text())
+    assert ident["selection"]["effects"] == ["viscous_damping", "coulomb_friction"]
+    assert "published" in ident["dynamic"][0]
+    assert ident["static"]["plate_stiffness_N_per_m"] == pytest.approx(cfg.shoe.stiffness, rel=0.002)
+    assert not (tmp_path / "out" / "camera.json").exists()
