@@ -39,6 +39,8 @@ class DecayStiffness:
         ``F0`` [N].
     centres : ndarray
         Each record's centre, where the spring balances its load [m].
+    cubic_stiffness : float or None
+        ``k3`` [N/m³] when the law through the centres is cubic (then a start of the refits).
     """
 
     stiffness: float
@@ -46,6 +48,7 @@ class DecayStiffness:
     threshold_force: float
     threshold_force_stderr: float
     centres: np.ndarray
+    cubic_stiffness: float | None = None
 
 
 def stiffness_from_decays(results, loads_after, static, min_span=2.0):
@@ -75,10 +78,10 @@ def stiffness_from_decays(results, loads_after, static, min_span=2.0):
     DecayStiffness or None
     """
     P = np.asarray(loads_after, float)
-    if not static.stick_slip or static.cubic_supported or len(results) < 2 or np.ptp(P) < min_span:
+    if not static.stick_slip or len(results) < 2 or np.ptp(P) < min_span:
         return None
-    if any(r.selected.shoe.cubic_stiffness != 0.0 for r in results):
-        return None
+    if static.cubic_supported or any(r.selected.shoe.cubic_stiffness != 0.0 for r in results):
+        return _cubic_from_decays(results, P)
     centres = np.array([(p - r.selected.shoe.threshold_force) / r.selected.shoe.stiffness
                         for r, p in zip(results, P)])
     A = np.column_stack([np.ones_like(centres), centres])
@@ -89,6 +92,32 @@ def stiffness_from_decays(results, loads_after, static, min_span=2.0):
     sig = np.array([k * r.noise / math.sqrt(max(r.selected.residual.size, 1)) for r in results])
     cov = np.linalg.pinv(A.T @ (A / sig[:, None] ** 2))
     return DecayStiffness(float(k), float(math.sqrt(cov[1, 1])), float(F0), float(math.sqrt(cov[0, 0])), centres)
+
+
+def _cubic_from_decays(results, P):
+    """The spring law ``P = F0 + k c + k3 c³`` through three or more decay centres (a cubic spring
+    with stick-slip: the static curvature is as poor as the static slope). Each record's centre
+    solves its own fitted law at its load. None with fewer than three records."""
+    if len(results) < 3:
+        return None
+    from scipy.optimize import brentq
+    centres = []
+    for r, p in zip(results, P):
+        sh = r.selected.shoe
+        f = lambda c, sh=sh, p=p: sh.threshold_force + sh.stiffness * c + sh.cubic_stiffness * c**3 - p  # noqa: E731
+        try:
+            centres.append(brentq(f, -0.05, 0.2))
+        except ValueError:
+            return None
+    c = np.array(centres)
+    A = np.column_stack([np.ones_like(c), c, c**3])
+    (F0, k, k3), *_ = np.linalg.lstsq(A, P, rcond=None)
+    if not k > 0:
+        return None
+    sig = np.array([k * r.noise / math.sqrt(max(r.selected.residual.size, 1)) for r in results])
+    cov = np.linalg.pinv(A.T @ (A / sig[:, None] ** 2))
+    return DecayStiffness(float(k), float(math.sqrt(cov[1, 1])), float(F0), float(math.sqrt(cov[0, 0])), c,
+                          float(k3))
 
 
 def published_model(stiffness, mass, lever, t, d, t_change, d_start, load_after, threshold_force):
@@ -146,7 +175,7 @@ def static_json(S) -> dict:
     return st
 
 
-def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: float = 0.5):
+def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: float = 0.5, k3=None):
     """Every dynamic record identified with plate stiffness ``k`` [N/m] and threshold ``F0`` [N].
 
     Every candidate set is fitted on every record (:func:`~.selection.fit_record`)
@@ -174,7 +203,8 @@ def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: 
         _, rec, tr, ok, d = data[i]
         try:
             rf = fit_record(tr.time[ok], d, stiffness=k, threshold_force=F0, load_before=rec.load_before,
-                            load_after=rec.load_after, cubic_stiffness=S.cubic_stiffness, w_hint=w_hint)
+                            load_after=rec.load_after,
+                            cubic_stiffness=S.cubic_stiffness if k3 is None else k3, w_hint=w_hint)
         except ValueError as e:
             raise ShoerigInputError(f"{_source(rec)}: {e}") from None
         if w_hint is None:
@@ -219,6 +249,9 @@ def _decay_stiffness_json(st, S, lever, from_decays, n_runs):
                "stiffness_source": (f"the centres of {n_runs} free decays (the static records show "
                                     "stick-slip, so their slope is not used)"),
                "decay_centres_mm": [float(c * 1e3) for c in from_decays.centres]})
+    if from_decays.cubic_stiffness is not None:
+        st["cubic_stiffness_static_N_per_m3"] = S.cubic_stiffness
+        st["cubic_stiffness_N_per_m3"] = from_decays.cubic_stiffness
 
 
 def record_json(camp, rec, tr, ok, d, R, note: str = "") -> dict:
@@ -316,7 +349,8 @@ def identify_records(camp, static_tracks: dict, dynamic_tracks: dict, *, min_qua
     if from_decays is not None:
         _decay_stiffness_json(st, S, lever, from_decays, len(runs))
         runs, sel = identify_dynamic_records(camp, dynamic_tracks, S, from_decays.stiffness,
-                                             from_decays.threshold_force, min_quality)
+                                             from_decays.threshold_force, min_quality,
+                                             k3=from_decays.cubic_stiffness)
         note = (f" The static records show stick-slip, so their slope ({S.plate_stiffness:.1f} N/m) is not "
                 f"trusted: the plate stiffness, {st['plate_stiffness_N_per_m']:.1f} N/m, comes from the centres of "
                 f"the {len(runs)} free decays.")
