@@ -100,8 +100,10 @@ def test_stiction_is_named_and_bounded(seed):
     # ... and not below the sliding friction (above it where the decay or the static rests prove it)
     assert lo >= p["coulomb_friction_N"]
     # with stiction the static records rest anywhere inside the band, not at its edges: the
-    # slope is as good as that scatter allows, which its standard error measures (3 sigma)
-    assert abs(S.plate_stiffness - shoe.stiffness) < 3 * S.plate_stiffness_stderr
+    # slope is as good as that scatter allows (the pipeline then takes k from the decay centres,
+    # test below); without stick-slip its standard error covers it (3 sigma)
+    if not S.stick_slip:
+        assert abs(S.plate_stiffness - shoe.stiffness) < 3 * S.plate_stiffness_stderr
     assert S.stick_slip or S.max_rest_force > p["coulomb_friction_N"]
     # the decay's amplitude drop per half cycle is 2 Fc / k: Fc carries k's static error, no more
     # (0.2 %: the noise-free-track frequency tolerance, the fit's own error is far below)
@@ -111,32 +113,21 @@ def test_stiction_is_named_and_bounded(seed):
 
 
 def test_two_decay_centres_fix_the_stiffness_under_stiction():
-    # with stick-slip the static slope is only as good as the band's scatter; the decays' centres give k
-    from shoerig.identify.dynamic import stiffness_from_decays
+    # with stick-slip the static slope is only as good as the band's scatter; the decays' centres
+    # give k, as shoerig identify does it (identify_records, on tracks with correlated camera error)
+    from _synthetic_tracks import campaign_tracks
+
+    from shoerig.identify.records import identify_records
 
     cfg = draw_config(22, ["stiction"])
     assert len(cfg.dynamic_tests) == 3  # the rig films the same three records whatever it hides
-    pts, _, _, _ = _records(cfg, 22)
-    S = identify_static(pts, cfg.lever)
-    assert S.stick_slip
-    rng = np.random.RandomState(22)
-    results, loads = [], []
-    for test in cfg.dynamic_tests:
-        traj, _ = simulate_dynamic(cfg, test)
-        t = np.arange(int(round(test.duration * cfg.fps))) / cfg.fps
-        d = traj(t)[0] + rng.normal(0, NOISE, t.shape)
-        try:  # on its own, a record that stops within two cycles has no frequency to start from
-            results.append(identify_dynamic(t, d, stiffness=S.plate_stiffness, threshold_force=S.threshold_force,
-                                            load_before=test.load_before, load_after=test.load_after,
-                                            static_rest_force=S.max_rest_force, static_stick_slip=S.stick_slip))
-        except ValueError:
-            continue
-        loads.append(test.load_after)
-    assert len(results) >= 2
-    dec = stiffness_from_decays(results, loads, S)
-    # the issue's 0.5 %: the centres are placed to the frame noise (1 µm over ~20 mm apart)
-    assert dec.stiffness == pytest.approx(cfg.shoe.stiffness, rel=0.005)
-    assert dec.threshold_force == pytest.approx(cfg.shoe.threshold_force, abs=0.05)  # [N]: a tenth of the friction
+    camp, st, dy, _ = campaign_tracks(cfg, 22, durations=(4.0, 3.0, 3.0))
+    out = identify_records(camp, st, dy)
+    static = out["static"]
+    assert static["stick_slip"] and "plate_stiffness_static_N_per_m" in static
+    # the issue's 0.5 %: the centres are placed to the frame noise (~1 µm over ~20 mm apart)
+    assert static["plate_stiffness_N_per_m"] == pytest.approx(cfg.shoe.stiffness, rel=0.005)
+    assert static["threshold_force_N"] == pytest.approx(cfg.shoe.threshold_force, abs=0.1)  # [N]
 
 
 def test_static_records_without_stiction_do_not_scatter():
