@@ -19,7 +19,7 @@ import numpy as np
 from ..errors import ShoerigInputError
 from ..shoegear import EFFECTS, Lever, Shoegear
 from .fitting import _dense_decay, _simulate_record
-from .selection import fit_record, record_result, select
+from .selection import cross_starts, fit_record, record_result, select
 from .signal import locate_change, noise_level, oscillation_frequency
 from .static import StaticPoint, identify_static
 
@@ -214,6 +214,7 @@ def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: 
         prepared[i] = (rec, tr, ok, d, rf)
     if not prepared:
         return [], None
+    cross_starts([p[4] for p in prepared])  # the same shoe: a hard record starts where an easy one converged
     travel = max([p["deflection_mm"] * 1e-3 for p in S.points] + [float(np.max(p[3])) for p in prepared])
     try:
         sel = select([p[4] for p in prepared], travel)

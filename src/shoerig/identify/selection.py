@@ -454,6 +454,59 @@ def fit_record(t, d, *, stiffness, threshold_force, load_before, load_after, cub
     return RecordFits(rec, f_osc, periods, fits, err, float(load_after - load_before), reaches_stop)
 
 
+def cross_starts(records) -> int:
+    """Refit, on each record, the sets it fits poorly from another record's good fit of them.
+
+    The shoe is the same in every record: where a set (or the fit standing for it) explains
+    another record to its error level but leaves more than three times this record's error
+    level here, this record's fit is restarted from the other's parameters (its own load
+    change time and threshold offset kept). A hard record (one impact on the stop, a stop
+    within a cycle) then starts where an easy one converged. Updates ``records`` in place;
+    returns the number of fits improved. Stiction sets (a held break-away force) are left.
+    """
+    improved = 0
+    for r in records:
+        level = max(r.err.level, r.rec.noise)
+        for eff, f in list(r.fits.items()):
+            if "stiction" in eff or not _ok(f) or f.rms <= 3 * level:
+                continue
+            donors = []
+            for o in records:
+                if o is r:
+                    continue
+                g = o.fit(eff) or o.fit(tuple(x for x in eff if x != "end_stop"))
+                if g is not None and g.rms <= 1.5 * max(o.err.level, o.rec.noise):
+                    donors.append(g)
+            if not donors:
+                continue
+            g = min(donors, key=lambda x: x.rms)
+            start = _start_from(g, r.rec.init, w=math.sqrt(g.shoe.stiffness / g.shoe.equivalent_mass),
+                                tc=f.t_change, dF=f.shoe.threshold_force - r.rec.base["F0"])
+            new = _fit_set(r.rec, eff, [start])
+            if _ok(new) and new.rms < f.rms:
+                scale_stderr(new, r.err)
+                r.fits[eff] = new
+                improved += 1
+        _update_error(r)
+    return improved
+
+
+def _update_error(r: RecordFits) -> None:
+    """Re-estimate a record's correlation time from its (possibly improved) best fit, and rescale
+    its fits' standard errors to it."""
+    best = min((f for f in r.fits.values() if _ok(f)), key=lambda f: f.rms)
+    tau = correlation_time(best.residual)
+    if tau == r.err.tau:
+        return
+    ratio = math.sqrt(tau / r.err.tau)
+    for f in r.fits.values():
+        if _ok(f):
+            for k in f.stderr:
+                if not (k == "stiction_force_N_stderr" and "stiction_force_N_interval" in f.params):
+                    f.stderr[k] *= ratio
+    r.err = ErrorModel(r.err.frame, r.err.still, best.rms, tau, r.err.n, r.err.frame_interval)
+
+
 @dataclass
 class Selection:
     """The joint choice over a campaign's records.
