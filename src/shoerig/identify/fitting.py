@@ -24,8 +24,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.optimize import least_squares
 
-from ..shoegear import (EFFECT_PARAMETER, EFFECTS, LoadProtocol, Shoegear, decay_time, free_response, simulate,
-                        spring_force)
+from ..shoegear import EFFECT_PARAMETER, EFFECTS, Shoegear, decay_time, free_response, spring_force
 from .signal import ljung_box
 
 __all__ = ["FitResult", "FitError", "fit_candidate", "stiction_interval", "fit_trajectory"]
