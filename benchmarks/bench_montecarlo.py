@@ -30,7 +30,7 @@ from shoerig.campaign import load_campaign
 from shoerig.pipeline import identify_campaign
 from shoerig.sim.montecarlo import monte_carlo, uncertain_parameters
 from shoerig.sim.scenario import load_scenario, shoegear_from_identification
-from shoerig.sim.sweep import pass_statistics, refine_sweep, run_pass, run_sweep
+from shoerig.sim.sweep import refine_sweep, run_pass, run_sweep
 
 
 def _cpu():

@@ -45,7 +45,7 @@ import numpy as np
 
 from shoerig.sim.passage import Profile, simulate_pass
 from shoerig.sim.scenario import RailSpec, load_scenario
-from shoerig.sim.sweep import _mesh, pass_statistics, recommend_speed, run_pass, run_sweep
+from shoerig.sim.sweep import _mesh, recommend_speed, run_pass, run_sweep
 
 KC = [5e4, 1e5, 1e6, 1e7, 1e8, 1e9]
 #: contact damping ratio of the convergence study: restitution 0.45 of the plate on the rail

@@ -595,7 +595,8 @@ def write_identification(out, ident) -> Path:
     with atomic_dir(out / "tracks", overwrite=True) as tmp:
         for stem, df in ident.tracks.items():
             write_track_csv(tmp / f"{stem}.csv", df)
-    write_json(out / "camera.json", ident.camera)
+    if ident.camera:  # a campaign of track CSVs has no camera
+        write_json(out / "camera.json", ident.camera)
     write_json(out / "identification.json", ident.to_json())
     return out / "identification.json"
 
@@ -733,3 +734,13 @@ def read_toml(path, error=ShoerigInputError) -> dict:
         raise error(f"{path}: not valid TOML: {e}") from None
     except OSError as e:
         raise error(f"{path}: cannot read: {e.strerror}") from None
+
+
+def read_csv(path, what: str = "CSV"):
+    """A CSV file as a DataFrame; unreadable or malformed → an input error naming the file."""
+    import pandas as pd
+
+    try:
+        return pd.read_csv(path)
+    except (OSError, ValueError) as e:
+        raise ShoerigInputError(f"{path}: cannot read the {what}: {e}") from None

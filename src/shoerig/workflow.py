@@ -71,12 +71,10 @@ def _hash(obj) -> str:
 
 def campaign_fingerprint(camp: Campaign) -> str:
     """Contents of campaign.toml, and size + modification time of every file it names."""
-    files = [*camp.camera.calibration_images, camp.camera.plane_image]
-    for r in camp.static:
-        files.append(r.video)
-    for r in camp.dynamic:
-        files.append(r.video)
-        if r.timestamps:
+    files = [*camp.camera.calibration_images, camp.camera.plane_image] if camp.camera is not None else []
+    for r in (*camp.static, *camp.dynamic):
+        files.append(r.video if r.video is not None else r.track)
+        if getattr(r, "timestamps", None):
             files.append(r.timestamps)
     return _hash({"toml": file_digest(Path(camp.folder) / "campaign.toml"),
                   "files": file_signatures(files, camp.folder), "version": __version__})
@@ -243,12 +241,12 @@ def build_report(run: Runner, camp: Campaign, ident: Identification, sims: list,
             if pap:
                 row["paper_simulated_mm"], row["paper_difference_mm"] = pap
     figs = {}
-    tracks = {rec.name: ident.tracks[Path(rec.video).stem] for rec in camp.dynamic}
+    tracks = {rec.name: ident.tracks[Path(rec.video or rec.track).stem] for rec in camp.dynamic}
     if camp.dynamic:
         rec = camp.dynamic[0]
         tr = tracks[rec.name]
-        img = read_first_frame(rec.video)
-        ok = tr.dropna(subset=["u_px"])
+        img = read_first_frame(rec.video) if rec.video is not None else None
+        ok = tr.dropna(subset=["u_px"]) if "u_px" in tr else tr.iloc[:0]
         if img is not None and not ok.empty and int(ok.frame.iloc[0]) == 0:
             figs["marker"] = F.marker_frame(img, float(ok.u_px.iloc[0]), float(ok.v_px.iloc[0]),
                                             f"{Path(rec.video).name}, frame 0")

@@ -1,0 +1,648 @@
+"""Model selection: which effects the records ask for, searched over every combination.
+
+The candidates are *every* physically meaningful set of the five effects with
+or without viscous damping (:func:`effect_sets`: stiction needs Coulomb
+friction, and a record must come to rest: viscous damping or Coulomb friction, quadratic drag alone never stops it — 40
+sets), not a list that mirrors any generator. A free response costs well
+under a millisecond, so every set is fitted on every record
+(:func:`fit_record`), from warm starts on the lattice: each set from the
+best-fitting of its subsets one effect smaller, a cubic spring from its
+linear parent after an ω scan, stiction by the discrete search on top of
+the best dry-friction fits. Sets a record cannot show are not fitted, with
+the reason (a stop the plate never comes near; stiction on a parent that
+already fits to the error level: their twin's fit stands for them).
+
+:func:`select` then chooses *jointly* over all records of a campaign (the
+shoe is the same in each): the sum over records of ``BIC_eff`` (on each
+record's effective sample size, :mod:`.significance`), every named effect
+significant in at least one record, nested sets preferred within
+``BIC_MARGIN``, and an effect named only if it also passes its practical
+threshold; smaller ones are reported as negligible with their bound. The
+best model's residual is ``unexplained`` when it keeps structure beyond the
+record's estimated error. The baseline is the published shoegear model:
+linear with viscous damping only, fitted to the same record.
+
+Units: SI (m, s, N, kg).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..shoegear import EFFECTS, decay_time, natural_frequency
+from .diagnosis import diagnose
+from .fitting import (FailedFit, FitResult, _cubic_starts, _dense_decay, _ordered, _start_from, _starts,
+                      _stiction_fits, _stiction_from_static, fit_candidate)
+from .signal import correlation_time, decrement_analysis, locate_change, noise_level, oscillation_frequency, \
+    still_scatter
+from .significance import (BIC_MARGIN, PRACTICAL, UNEXPLAINED_FACTOR, ErrorModel, criterion, param_significant,
+                           practical_measure, scale_stderr)
+
+__all__ = ["DynamicResult", "RecordFits", "Selection", "NotFitted", "effect_sets", "fit_record", "select",
+           "record_result", "identify_dynamic", "BIC_MARGIN", "DAMPING_LAWS"]
+
+#: effects that dissipate energy: a decaying record needs at least one
+DAMPING_LAWS = ("viscous_damping", "coulomb_friction", "quadratic_damping")
+#: a record whose plate stays this far below the stop [m] cannot show it
+STOP_REACH = 1.5e-3
+#: the stiction search runs on this many of the best dry-friction fits
+STICTION_PARENTS = 3
+
+
+def effect_sets():
+    """Every physically meaningful effect set (CONTRACT §3 vocabulary), in EFFECTS order.
+
+    Friction none / Coulomb / Coulomb with stiction, times with or without each
+    of viscous damping, quadratic damping, a cubic spring and a stop with
+    restitution; viscous damping or Coulomb friction (quadratic drag alone never brings the plate to rest, its amplitude falls as 1/t): 40 sets.
+    """
+    out = []
+    for fr in ((), ("coulomb_friction",), ("coulomb_friction", "stiction")):
+        for mask in range(16):
+            eff = set(fr) | {e for b, e in enumerate(("viscous_damping", "quadratic_damping", "cubic_stiffness",
+                                                      "end_stop")) if mask >> b & 1}
+            # quadratic drag alone never brings the plate to rest (the amplitude falls as 1/t)
+            if eff & {"viscous_damping", "coulomb_friction"}:
+                out.append(tuple(e for e in EFFECTS if e in eff))
+    return out
+
+
+@dataclass
+class NotFitted:
+    """A candidate set not fitted on a record, and why.
+
+    ``stands_for`` is the set whose fit stands in for it (the record cannot
+    tell them apart), or None when the set is simply unavailable on it.
+    """
+
+    effects: tuple
+    reason: str
+    stands_for: tuple | None = None
+    status: str = "not_fitted"
+
+
+@dataclass
+class DynamicResult:
+    """Everything the identification of one record found (see CONTRACT §3 ``dynamic``)."""
+
+    oscillation_frequency: float
+    periods: list
+    t_change: float
+    baseline: FitResult
+    selected: FitResult
+    candidates: list
+    decrement: dict
+    decay_time_measured: float
+    decay_time_baseline: float
+    decay_time_selected: float
+    natural_frequency: float
+    rest_deflection: float
+    unexplained: bool
+    noise: float
+    diagnosis: str = ""
+    published: dict | None = None
+    error: ErrorModel | None = None
+    negligible: list = field(default_factory=list)
+    not_shown: list = field(default_factory=list)
+    time: np.ndarray | None = field(default=None, repr=False)
+    criteria: dict = field(default_factory=dict)
+
+
+@dataclass
+class _Record:
+    """One record under identification: its samples and what the signal analysis found."""
+
+    t: np.ndarray
+    d: np.ndarray
+    load_after: float
+    d_start: float
+    noise: float
+    stiffness: float
+    dec: dict
+    init: dict
+    base: dict
+    w0: float
+    tc0: float
+
+
+def _analyse(t, d, stiffness, threshold_force, load_after, cubic_stiffness, w_hint=None):
+    """Signal analysis of a record: noise, change, frequency, decrement, starting values.
+
+    ``w_hint`` [rad/s]: the angular frequency another record of the same shoe
+    shows, used when this one has fewer than three complete cycles to measure.
+    """
+    t = np.asarray(t, float)
+    d = np.asarray(d, float)
+    ok = np.isfinite(t) & np.isfinite(d)
+    t, d = t[ok], d[ok]
+    if t.size < 30:
+        raise ValueError(f"only {t.size} usable frames: too few for a free-vibration record")
+    noise = max(noise_level(d), 1e-7)
+    tc0, d_start = locate_change(t, d, noise)
+    pre = t < tc0 - 0.02
+    if pre.sum() >= 10:  # at rest before the change: the frames' own scatter is the noise
+        noise = max(float(np.std(d[pre])), 1e-7)
+    f_osc, periods = oscillation_frequency(t, d, tc0)
+    if w_hint is not None and (not np.isfinite(f_osc) or len(periods) < 3):
+        w0 = float(w_hint)
+    elif not np.isfinite(f_osc):
+        raise ValueError("fewer than two oscillation cycles after the load change")
+    else:
+        w0 = 2 * math.pi * f_osc
+    m0 = stiffness / w0**2
+    dec = decrement_analysis(t, d, tc0, stiffness, m0)
+    # when the record stops moving (5 noise levels, at least 20 µm, from where it ends)
+    tail = float(np.median(d[t >= t[-1] - 0.3]))
+    moving = np.flatnonzero(np.abs(d - tail) > max(5 * noise, 20e-6))
+    t_still = float(t[moving[-1]]) if moving.size else float(t[-1])
+    init = {"w": w0, "w_measured": w0, "tc": tc0, "t_still": t_still,
+            "viscous_damping": max(2 * dec.get("zeta", 0.02) * math.sqrt(stiffness * m0), 0.05),
+            "coulomb_friction": max(dec.get("coulomb_N", 0.2), 0.05),
+            "stiction": 0.2,
+            "quadratic_damping": max(dec.get("quadratic", 1.0), 0.5),
+            "cubic_stiffness": cubic_stiffness,
+            "end_stop": 0.5}
+    base = {"k": stiffness, "F0": threshold_force, "k3": 0.0}  # cubic: only as a fitted effect
+    rec = _Record(t, d, load_after, d_start, noise, stiffness, dec, init, base, w0, tc0)
+    return rec, f_osc, periods
+
+
+
+def _static_stiction(rec: _Record, fits, best, static_rest_force, static_stick_slip):
+    """Stiction named from the static records where the decay cannot show it."""
+    if (static_rest_force is not None and "coulomb_friction" in best.effects and "stiction" not in best.effects
+            and "cubic_stiffness" not in best.effects):
+        from .static import STICK_SLIP_MIN
+        fc, se = best.params["coulomb_friction_N"], best.stderr.get("coulomb_friction_N_stderr", np.inf)
+        beyond = static_rest_force - fc > max(STICK_SLIP_MIN, 0.01 * fc, 3 * se)
+        s_fit = (_stiction_from_static(best, static_rest_force, rec.load_after, float(rec.t[-1]), static_stick_slip)
+                 if static_stick_slip or beyond else None)
+        if s_fit is not None:
+            fits.append(s_fit)
+            best = s_fit
+    return best
+
+
+
+def _result(rec: _Record, f_osc, periods, baseline, best, fits, unexplained):
+    """Decay times (measured, baseline, selected) and the natural frequency: the DynamicResult."""
+    t, d = rec.t, rec.d
+    t_end = float(t[-1])
+    td_base, _ = _dense_decay(baseline.shoe, baseline.t_change, rec.d_start, rec.load_after, t_end)
+    td_sel, d_rest = _dense_decay(best.shoe, best.t_change, rec.d_start, rec.load_after, t_end)
+    # measured: on the record itself, lightly smoothed (5 frames)
+    k5 = np.ones(5) / 5
+    ds = np.convolve(d, k5, mode="same")
+    ds[:2], ds[-2:] = d[:2], d[-2:]
+    d_final_meas = float(np.median(d[t >= t_end - 0.3]))
+    td_meas = decay_time(t, ds, best.t_change, d_final_meas)
+    return DynamicResult(
+        oscillation_frequency=f_osc, periods=periods, t_change=best.t_change, baseline=baseline,
+        selected=best, candidates=fits, decrement=rec.dec, decay_time_measured=td_meas,
+        decay_time_baseline=td_base, decay_time_selected=td_sel,
+        natural_frequency=natural_frequency(best.shoe, d_rest), rest_deflection=d_rest,
+        unexplained=unexplained, noise=rec.noise)
+
+
+def _fit_set(rec: _Record, eff, starts, fixed=None):
+    """The best fit of ``eff`` over ``starts``; a FailedFit with the reason if every start fails."""
+    best, reason = None, "no starting point"
+    for start in starts:
+        try:
+            f = fit_candidate(eff, rec.t, rec.d, rec.base, start, rec.load_after, rec.d_start, rec.noise, fixed)
+        except (ValueError, RuntimeError) as e:
+            reason = f"{type(e).__name__}: {e}"
+            continue
+        if best is None or f.bic < best.bic:
+            best = f
+    return best if best is not None else FailedFit(tuple(eff), reason)
+
+
+def _warm(rec: _Record, prev: FitResult, **extra):
+    """Starting values from a fitted neighbour on the lattice."""
+    return _start_from(prev, rec.init, w=math.sqrt(prev.shoe.stiffness / prev.shoe.equivalent_mass),
+                       tc=prev.t_change, dF=prev.shoe.threshold_force - rec.base["F0"], **extra)
+
+
+def _ok(f):
+    return isinstance(f, FitResult)
+
+
+def _fit_linear_laws(rec: _Record, sets, reaches_stop, fits):
+    """Level 1: every set without a cubic spring or stiction, smallest first, each warm-started
+    from the best-fitting of its fitted subsets one effect smaller."""
+    for eff in sorted((s for s in sets if "stiction" not in s and "cubic_stiffness" not in s), key=len):
+        if "end_stop" in eff and not reaches_stop:
+            twin = tuple(x for x in eff if x != "end_stop")
+            fits[eff] = NotFitted(eff, f"the plate stays more than {STOP_REACH * 1e3:g} mm below the stop: a stop "
+                                       "it does not meet has no effect on this record", twin)
+            continue
+        subs = [fits[s] for s in fits if len(s) == len(eff) - 1 and set(s) < set(eff) and _ok(fits[s])]
+        if len(eff) == 1 or eff == ("viscous_damping", "coulomb_friction"):
+            starts = list(_starts(eff, rec.init, rec.dec, rec.stiffness))
+        else:
+            starts = []
+        if subs:
+            starts.append(_warm(rec, min(subs, key=lambda f: f.rms)))
+        fits[eff] = _fit_set(rec, eff, starts or [rec.init])
+
+
+def _fit_cubic_springs(rec: _Record, sets, fits, cubic_stiffness, kt, shows_curvature):
+    """Level 2: a cubic spring added to every fitted linear law, started from the law's
+    solution after an ω scan (the fit's basin in ω is narrow with a cubic spring).
+
+    Only where the data can show a non-linear spring (``shows_curvature``: the static
+    records' F-test admits a cubic term, or the record's half period changes with its
+    amplitude, :func:`.signal.decrement_analysis`); else the cubic sets are recorded
+    as not fitted, with that reason.
+    """
+    parents = sorted((s for s in sets if "stiction" not in s and "cubic_stiffness" not in s), key=len)
+    ranked = sorted((fits[s] for s in parents if _ok(fits.get(s))), key=lambda f: f.bic)
+    top = {f.effects for f in ranked[:1]}
+    for s in parents:
+        eff3 = _ordered(s + ("cubic_stiffness",))
+        if eff3 not in sets:
+            continue
+        par = fits.get(s)
+        if not shows_curvature:
+            fits[eff3] = NotFitted(eff3, "neither the static records (F-test) nor this record's half periods "
+                                         "(against amplitude) show a non-linear spring")
+            continue
+        if isinstance(par, NotFitted):
+            fits[eff3] = NotFitted(eff3, par.reason, None if par.stands_for is None
+                                   else _ordered(par.stands_for + ("cubic_stiffness",)))
+            continue
+        if not _ok(par):
+            fits[eff3] = FailedFit(eff3, f"its linear parent {'+'.join(s)} failed")
+            continue
+        start = _warm(rec, par, cubic_stiffness=cubic_stiffness)
+        sts = _cubic_starts(eff3, start, rec.t, rec.d, rec.base, rec.load_after, rec.d_start, kt, par,
+                            n_best=2 if s in top else 1)
+        fits[eff3] = _fit_set(rec, eff3, sts)
+
+
+def _backward_pass(rec: _Record, fits):
+    """Refit every set whose fit a superset one effect larger beats by more than 10 % in RMS,
+    from that superset's solution (its extra effect dropped): a warm start from below can
+    leave a set in a local minimum (a dry-friction model stopping at the wrong reversal)
+    that its superset, with the extra parameter near zero, does not have."""
+    for eff in sorted((s for s in fits if "stiction" not in s and _ok(fits[s])), key=len, reverse=True):
+        cur = fits[eff]
+        sups = [fits[s] for s in fits if len(s) == len(eff) + 1 and set(eff) < set(s) and "stiction" not in s
+                and _ok(fits[s])]
+        if not sups:
+            continue
+        sup = min(sups, key=lambda f: f.rms)
+        if sup.rms < 0.9 * cur.rms:
+            f = _fit_set(rec, eff, [_warm(rec, sup)])
+            if _ok(f) and f.rms < cur.rms:
+                fits[eff] = f
+
+
+def _fit_stiction(rec: _Record, sets, fits, err_level):
+    """Level 3: stiction by the discrete search, on the best dry-friction fits."""
+    parents = [s for s in sets if "coulomb_friction" in s and "stiction" not in s]
+    ranked = sorted((s for s in parents if _ok(fits.get(s))), key=lambda s: fits[s].bic)
+    chosen = ranked[:STICTION_PARENTS]
+    for s in parents:
+        eff = _ordered(s + ("stiction",))
+        par = fits.get(s)
+        if isinstance(par, NotFitted):
+            fits[eff] = NotFitted(eff, par.reason, None if par.stands_for is None
+                                  else _ordered(par.stands_for + ("stiction",)))
+        elif not _ok(par):
+            fits[eff] = FailedFit(eff, f"its dry-friction parent {'+'.join(s)} failed")
+        elif par.rms <= 1.5 * err_level:
+            fits[eff] = NotFitted(eff, "its dry-friction parent already fits to the record's error level: the "
+                                       "record cannot show a break-away force", s)
+        elif s not in chosen:
+            fits[eff] = NotFitted(eff, f"the stiction search runs on the {STICTION_PARENTS} best dry-friction fits "
+                                       "of this record; this parent is not among them")
+        else:
+            try:
+                tries = _stiction_fits(par, rec.t, rec.d, rec.base, rec.init, rec.load_after, rec.d_start,
+                                       rec.noise)
+            except (ValueError, RuntimeError) as e:
+                fits[eff] = FailedFit(eff, f"the stiction search on {'+'.join(s)}: {type(e).__name__}: {e}")
+                continue
+            fits[eff] = (min(tries, key=lambda f: f.bic) if tries else
+                         NotFitted(eff, "no reversal of the parent's decay can stop the plate with a break-away "
+                                        "force above its sliding friction", s))
+
+
+def _complete_stiction(rec: _Record, sets, fits):
+    """Stiction sets the search did not reach, fitted from the best stiction fit's
+    neighbours: its subsets one and two effects smaller (the break-away force held
+    at the found value), so that the nested choice can drop what stiction made redundant."""
+    found = [f for s, f in fits.items() if "stiction" in s and _ok(f)]
+    if not found:
+        return
+    frontier = [min(found, key=lambda f: f.bic)]
+    for _ in range(2):
+        nxt = []
+        for par in frontier:
+            for e in par.effects:
+                if e in ("stiction", "coulomb_friction"):
+                    continue
+                sub = _drop(par.effects, e)
+                if sub not in sets or _ok(fits.get(sub)) or not set(sub) & set(DAMPING_LAWS):
+                    continue
+                if isinstance(fits.get(sub), NotFitted) and fits[sub].stands_for is not None:
+                    continue
+                fixed = {"stiction_force": par.shoe.breakaway_force} if "stiction_force_N_interval" in par.params \
+                    else None
+                f = _fit_set(rec, sub, [_warm(rec, par)], fixed)
+                fits[sub] = f
+                if _ok(f):
+                    nxt.append(f)
+        frontier = nxt
+
+
+@dataclass
+class RecordFits:
+    """Every candidate fitted on one record, and the record's error model."""
+
+    rec: _Record
+    f_osc: float
+    periods: list
+    fits: dict
+    err: ErrorModel
+    load_step: float
+    reaches_stop: bool
+
+    def value(self, eff):
+        """``BIC_eff`` of set ``eff`` on this record, following stand-ins; None if unavailable."""
+        seen = set()
+        while eff not in seen:
+            seen.add(eff)
+            f = self.fits.get(eff)
+            if _ok(f):
+                return criterion(f, self.err)
+            if isinstance(f, NotFitted) and f.stands_for is not None:
+                eff = f.stands_for
+                continue
+            return None
+        return None
+
+    def fit(self, eff):
+        """The fit that stands for ``eff`` on this record (None if unavailable)."""
+        seen = set()
+        while eff not in seen:
+            seen.add(eff)
+            f = self.fits.get(eff)
+            if _ok(f):
+                return f
+            if isinstance(f, NotFitted) and f.stands_for is not None:
+                eff = f.stands_for
+                continue
+            return None
+        return None
+
+
+def fit_record(t, d, *, stiffness, threshold_force, load_before, load_after, cubic_stiffness=0.0,
+               sets=None, w_hint=None) -> RecordFits:
+    """Fit every candidate set to one free-vibration record (module docstring).
+
+    Parameters
+    ----------
+    t, d : array_like
+        Frame times [s] and plate deflections [m]; NaN frames are dropped.
+    stiffness, threshold_force : float
+        Plate stiffness [N/m] and threshold [N] (static, or the decay centres').
+    load_before, load_after : float
+        Loads before and after the change [N].
+    cubic_stiffness : float
+        Static cubic term [N/m^3] (a starting value of the cubic fits) if the static data support one.
+    sets : sequence of tuple, optional
+        Candidate sets (default :func:`effect_sets`).
+    w_hint : float, optional
+        Angular frequency [rad/s] from another record of the campaign, for a record
+        too short-lived to measure its own (fewer than three cycles).
+    """
+    rec, f_osc, periods = _analyse(t, d, stiffness, threshold_force, load_after, cubic_stiffness, w_hint)
+    sets = [tuple(s) for s in (sets or effect_sets())]
+    reaches_stop = bool(np.min(rec.d[rec.t >= rec.tc0]) < STOP_REACH)
+    d_end = float(np.median(rec.d[rec.t >= rec.t[-1] - 0.5]))
+    kt = stiffness + 3 * cubic_stiffness * d_end**2  # the tangent stiffness near the swing's end
+    fits = {}
+    _fit_linear_laws(rec, sets, reaches_stop, fits)
+    dec = rec.dec
+    shows_curvature = bool(cubic_stiffness != 0.0 or (abs(dec.get("half_period_amplitude_t", 0)) > 4
+                                                       and abs(dec.get("half_period_change", 0)) > 2e-3))
+    _fit_cubic_springs(rec, sets, fits, cubic_stiffness, kt, shows_curvature)
+    _backward_pass(rec, fits)
+    ok = [f for f in fits.values() if _ok(f)]
+    if not ok:
+        raise ValueError("no candidate model could be fitted to the record: "
+                         + "; ".join(f"{'+'.join(f.effects)}: {f.reason}" for f in fits.values()))
+    still = still_scatter(rec.t, rec.d, rec.tc0, rec.init["t_still"])
+    level = max(noise_level(rec.d), still if np.isfinite(still) else 0.0, rec.noise)
+    _fit_stiction(rec, sets, fits, level)
+    _complete_stiction(rec, sets, fits)
+    # the error's correlation from the best-fitting candidate's residual (the closest to the error alone)
+    best = min((f for f in fits.values() if _ok(f)), key=lambda f: f.rms)
+    err = ErrorModel(frame=noise_level(rec.d), still=still, residual=best.rms,
+                     tau=correlation_time(best.residual), n=int(rec.t.size),
+                     frame_interval=float(np.median(np.diff(rec.t))))
+    for f in fits.values():
+        if _ok(f):
+            scale_stderr(f, err)
+    fits = {s: fits[s] for s in sets if s in fits}
+    return RecordFits(rec, f_osc, periods, fits, err, float(load_after - load_before), reaches_stop)
+
+
+def cross_starts(records) -> int:
+    """Refit, on each record, the sets it fits poorly from another record's good fit of them.
+
+    The shoe is the same in every record: where a set (or the fit standing for it) explains
+    another record to its error level but leaves more than three times this record's error
+    level here, this record's fit is restarted from the other's parameters (its own load
+    change time and threshold offset kept). A hard record (one impact on the stop, a stop
+    within a cycle) then starts where an easy one converged. Updates ``records`` in place;
+    returns the number of fits improved. Stiction sets (a held break-away force) are left.
+    """
+    improved = 0
+    for r in records:
+        level = max(r.err.level, r.rec.noise)
+        for eff, f in list(r.fits.items()):
+            if "stiction" in eff or not _ok(f) or f.rms <= 3 * level:
+                continue
+            donors = []
+            for o in records:
+                if o is r:
+                    continue
+                g = o.fit(eff) or o.fit(tuple(x for x in eff if x != "end_stop"))
+                if g is not None and g.rms <= 1.5 * max(o.err.level, o.rec.noise):
+                    donors.append(g)
+            if not donors:
+                continue
+            g = min(donors, key=lambda x: x.rms)
+            start = _start_from(g, r.rec.init, w=math.sqrt(g.shoe.stiffness / g.shoe.equivalent_mass),
+                                tc=f.t_change, dF=f.shoe.threshold_force - r.rec.base["F0"])
+            new = _fit_set(r.rec, eff, [start])
+            if _ok(new) and new.rms < f.rms:
+                scale_stderr(new, r.err)
+                r.fits[eff] = new
+                improved += 1
+        _update_error(r)
+    return improved
+
+
+def _update_error(r: RecordFits) -> None:
+    """Re-estimate a record's correlation time from its (possibly improved) best fit, and rescale
+    its fits' standard errors to it."""
+    best = min((f for f in r.fits.values() if _ok(f)), key=lambda f: f.rms)
+    tau = correlation_time(best.residual)
+    if tau == r.err.tau:
+        return
+    ratio = math.sqrt(tau / r.err.tau)
+    for f in r.fits.values():
+        if _ok(f):
+            for k in f.stderr:
+                if not (k == "stiction_force_N_stderr" and "stiction_force_N_interval" in f.params):
+                    f.stderr[k] *= ratio
+    r.err = ErrorModel(r.err.frame, r.err.still, best.rms, tau, r.err.n, r.err.frame_interval)
+
+
+@dataclass
+class Selection:
+    """The joint choice over a campaign's records.
+
+    Attributes
+    ----------
+    effects : tuple of str
+        The effects named.
+    negligible : list of dict
+        ``{effect, bound, threshold, measure}``: statistically present, practically not.
+    criteria : dict
+        ``"+".join(effects)`` -> summed ``BIC_eff`` of every available set [-].
+    statistical : tuple
+        The set chosen before the practical thresholds.
+    """
+
+    effects: tuple
+    negligible: list
+    criteria: dict
+    statistical: tuple
+
+
+def _joint(records, eff):
+    vals = [r.value(eff) for r in records]
+    return None if any(v is None for v in vals) else float(sum(vals))
+
+
+def _drop(eff, e):
+    """``eff`` without effect ``e`` (stiction goes with Coulomb friction)."""
+    return tuple(x for x in eff if x != e and not (e == "coulomb_friction" and x == "stiction"))
+
+
+def _admissible(records, eff):
+    """Every effect of ``eff`` significant on at least one record that can show it."""
+    for e in eff:
+        shown = [r.fit(eff) for r in records]
+        if not any(f is not None and e in f.effects and param_significant(f, e) for f in shown):
+            return False
+    return bool(set(eff) & set(DAMPING_LAWS))
+
+
+def _prune(records, best, crit):
+    """Drop an effect while the set without it is within ``BIC_MARGIN``."""
+    changed = True
+    while changed and len(best) > 1:
+        changed = False
+        for e in best:
+            sub = _drop(best, e)
+            if sub in crit and set(sub) & set(DAMPING_LAWS) and crit[sub] < crit[best] + BIC_MARGIN:
+                best, changed = sub, True
+                break
+    return best
+
+
+def _practical(records, best, crit, travel):
+    """Remove effects below their practical threshold (the smallest first); list them as negligible."""
+    negligible = []
+    while True:
+        worst = None
+        for e in best:
+            vals = [practical_measure(f, e, r.load_step, travel) for r in records
+                    if (f := r.fit(best)) is not None and e in f.effects]
+            if not vals:
+                continue
+            value, bound = max(v[0] for v in vals), max(v[1] for v in vals)
+            thr = PRACTICAL[e][0]
+            sub = _drop(best, e)
+            if value < thr and sub in crit and set(sub) & set(DAMPING_LAWS):
+                if worst is None or value / thr < worst[1] / thr:
+                    worst = (e, value, bound, sub)
+        if worst is None:
+            return best, negligible
+        e, value, bound, best = worst
+        negligible.append({"effect": e, "value": value, "bound": bound, "threshold": PRACTICAL[e][0],
+                           "measure": PRACTICAL[e][1]})
+
+
+def select(records, travel: float) -> Selection:
+    """Choose the effect set jointly over ``records`` (RecordFits); ``travel`` [m] is the
+    largest deflection measured (static and dynamic), for the cubic term's threshold."""
+    sets = list(dict.fromkeys(s for r in records for s in r.fits))
+    crit = {s: v for s in sets if (v := _joint(records, s)) is not None}
+    adm = [s for s in crit if _admissible(records, s) or s == ("viscous_damping",)]
+    if not adm:
+        raise ValueError("no candidate set is available on every record")
+    best = min(adm, key=lambda s: crit[s])
+    best = _prune(records, best, crit)
+    stat = best
+    best, negligible = _practical(records, best, crit, travel)
+    best = _prune(records, best, crit) if negligible else best
+    return Selection(best, negligible, {"+".join(s): v for s, v in crit.items()}, stat)
+
+
+def _unexplained(fit: FitResult, err: ErrorModel) -> bool:
+    """Structure beyond the record's own error: the residual is not white and its RMS
+    exceeds ``UNEXPLAINED_FACTOR`` times the error level (still frames, frame noise)."""
+    from .signal import ljung_box
+    return bool(fit.rms > UNEXPLAINED_FACTOR * err.level and ljung_box(fit.residual) < 1e-6)
+
+
+def record_result(rf: RecordFits, sel: Selection, *, weighed_mass=None, static_friction=None,
+                  static_rest_force=None, static_stick_slip=False) -> DynamicResult:
+    """The DynamicResult of one record for the jointly selected set."""
+    rec = rf.rec
+    best = rf.fit(sel.effects)
+    baseline = rf.fit(("viscous_damping",))
+    if baseline is None:
+        raise ValueError("the baseline (viscous damping only) could not be fitted: "
+                         + getattr(rf.fits.get(("viscous_damping",)), "reason", "unknown"))
+    fits = [f for f in rf.fits.values()]
+    best = _static_stiction(rec, fits, best, static_rest_force, static_stick_slip)
+    res = _result(rec, rf.f_osc, rf.periods, baseline, best, fits, _unexplained(best, rf.err))
+    res.error = rf.err
+    res.negligible = sel.negligible
+    res.not_shown = [e for e in sel.effects if e not in best.effects]
+    res.time = rec.t
+    res.criteria = {"+".join(s): v for s in rf.fits if (v := rf.value(s)) is not None}
+    res.diagnosis = diagnose(res, weighed_mass, static_friction, rec.stiffness)
+    return res
+
+
+def identify_dynamic(t, d, *, stiffness, threshold_force, load_before, load_after, cubic_stiffness=0.0,
+                     weighed_mass=None, static_friction=None, static_rest_force=None, static_stick_slip=False,
+                     travel=None, sets=None, workers=None) -> DynamicResult:
+    """Identify one free-vibration record on its own (:func:`fit_record`, :func:`select`).
+
+    Parameters as :func:`fit_record`, plus ``weighed_mass`` [kg] and
+    ``static_friction`` [N] for the diagnosis, ``static_rest_force`` [N] and
+    ``static_stick_slip`` for stiction shown by the static records
+    (:func:`_static_stiction`), ``travel`` [m] for the cubic term's practical
+    threshold (default: the record's largest deflection). ``workers`` is
+    accepted for compatibility (the fits run in this process).
+    """
+    rf = fit_record(t, d, stiffness=stiffness, threshold_force=threshold_force, load_before=load_before,
+                    load_after=load_after, cubic_stiffness=cubic_stiffness, sets=sets)
+    travel = float(np.max(rf.rec.d)) if travel is None else travel
+    sel = select([rf], travel)
+    return record_result(rf, sel, weighed_mass=weighed_mass, static_friction=static_friction,
+                         static_rest_force=static_rest_force, static_stick_slip=static_stick_slip)
