@@ -263,6 +263,11 @@ def build_report(run: Runner, camp: Campaign, ident: Identification, sims: list,
             if "start_deflection_mm" in dd[key]:
                 curves.append((label, fit_trajectory(dd[key], st, rec.load_after, t) * 1e3))
         figs[f"decay_{i}"] = F.free_decay(t, d, curves, dd["load_change_time_s"])
+        res = dd.get("residual")
+        if res:
+            figs[f"residual_{i}"] = F.residual(res["time_s"], res["residual_mm"],
+                                               (dd.get("error_model") or {}).get("frame_noise_mm"),
+                                               "unexplained" in dd["selected"]["effects"])
     if recs:
         figs["displacement"] = F.displacement(recs)
     paper_pts = sorted(P.DEFLECTION_MEASURED_MM.items()) if paper else None

@@ -272,3 +272,23 @@ def sobol_bars(indices):
 
 
 __all__ += ["margin_against_speed", "limit_distribution", "sobol_bars"]
+
+
+def residual(t, r_mm, noise_mm=None, unexplained=False):
+    """The selected model's residual [µm] against time [s], with the frame noise band."""
+    t = np.asarray(t, float)
+    r = np.asarray(r_mm, float) * 1e3
+    fig, ax = plt.subplots(figsize=(9, 2.6))
+    ax.plot(t, r, lw=0.7, color=RED if unexplained else BLUE)
+    if noise_mm:
+        ax.axhspan(-noise_mm * 1e3, noise_mm * 1e3, color=GREY, alpha=0.2, lw=0, label="± frame noise")
+        ax.legend(fontsize=7)
+    ax.axhline(0.0, color="k", lw=0.6)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("residual [µm]")
+    ax.grid(alpha=0.3)
+    ax.set_title("selected model's residual" + (" — structure left: unexplained" if unexplained else ""), fontsize=10)
+    return _png(fig)
+
+
+__all__ += ["residual"]

@@ -264,9 +264,30 @@ def _diagnosis_section(r: dict) -> str:
         out.append(f"<p><b>{html.escape(dd['name'])}.</b> {html.escape(dd['diagnosis'])}</p>")
         out.append(f"<p>Gain of the selected model: residual ratio <b>{dd['gain']['rms_residual_ratio']:.1f}</b>, "
                    f"decay-time error ratio <b>{dd['gain']['decay_time_error_ratio']:.1f}</b>.</p>")
-        cands = dd.get("candidates", [])[:8]
-        out.append(_table(["candidate effects", "RMS residual [mm]", "BIC"],
-                          [[", ".join(c["effects"]), _f(c["rms_residual_mm"], ".4f"), _f(c["bic"], ".0f")] for c in cands]))
+        em = dd.get("error_model")
+        if em:
+            out.append(f"<p class='note'>Measurement error estimated from the record: frame noise "
+                       f"{_f(em.get('frame_noise_mm', 0) * 1e3, '.2f')} µm, best model's residual "
+                       f"{_f(em.get('best_residual_mm', 0) * 1e3, '.2f')} µm, correlated over "
+                       f"{_f(em.get('correlation_time_frames'), '.1f')} frames: {_f(em.get('effective_samples'), '.0f')} "
+                       f"effective samples of {em.get('frames')}. {html.escape(em.get('method', ''))}.</p>")
+        neg = dd["selected"].get("negligible") or []
+        if neg:
+            out.append("<p>Present but negligible (below the practical threshold, not named):</p>")
+            out.append(_table(["effect", "estimate", "bound", "threshold", "measure"], [
+                [html.escape(str(n.get("effect"))), _f(n.get("value"), ".4g"), _f(n.get("bound"), ".4g"),
+                 _f(n.get("threshold"), ".4g"), html.escape(str(n.get("measure", "")))] for n in neg]))
+        out.append(_img(figs.get(f"residual_{dyn.index(dd)}"), "residual of the selected model"))
+        cands = dd.get("candidates", [])
+        fitted = [c for c in cands if c.get("status", "fitted") == "fitted"][:10]
+        other = [c for c in cands if c.get("status", "fitted") != "fitted"]
+        out.append(_table(["candidate effects", "status", "RMS residual [mm]", "BIC (effective n)", "reason"],
+                          [[html.escape(", ".join(c["effects"]) or "none"), html.escape(c.get("status", "fitted")),
+                            _f(c.get("rms_residual_mm"), ".4f"), _f(c.get("bic_eff", c.get("bic")), ".1f"),
+                            html.escape(c.get("reason", ""))] for c in fitted + other]))
+        if other:
+            out.append(f"<p class='note'>{len(other)} candidate set(s) not fitted or failed, each with its reason "
+                       "(above); none is dropped silently.</p>")
     out.append("</section>")
     return "\n".join(out)
 
