@@ -116,7 +116,7 @@ def track_video(video, cal: Calibration | None, *, timestamps=None, roi=None, pr
 
 # ------------------------------------------------------------ identification
 #: frames with a lower tracking quality are left out of the identification
-MIN_QUALITY = 0.5
+from .identify.records import MIN_QUALITY  # noqa: E402  (one place: the identification's own threshold)
 
 
 def identify_tracks(camp: Campaign, static_tracks: dict, dynamic_tracks: dict) -> dict:

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .shoegear import Shoegear
+from .shoegear import EFFECT_PARAMETER, Shoegear
 
 __all__ = ["Provenance", "Identification", "Simulation", "MonteCarlo"]
 
@@ -165,9 +165,8 @@ class Identification:
         rows += [("natural frequency", "Hz", tdyn.get("natural_frequency_Hz"), d0["natural_frequency_Hz"]),
                  ("decay time", "s", tdyn.get("decay_time_s"), d0["decay_time_s"])]
         effects = set(tr.get("effects", []))
-        for key, eff in (("viscous_damping_N_s_per_m", "viscous_damping"), ("coulomb_friction_N", "coulomb_friction"),
-                         ("stiction_force_N", "stiction"), ("quadratic_damping_N_s2_per_m2", "quadratic_damping"),
-                         ("cubic_stiffness_N_per_m3", "cubic_stiffness"), ("restitution", "end_stop")):
+        for eff, par in EFFECT_PARAMETER.items():  # each effect's fitted parameter, from the registry
+            key = par.key
             if eff in effects or key in sel:
                 ident = sel.get(key, st.get(key) if key == "cubic_stiffness_N_per_m3" else None)
                 truth = tp.get(key) if eff in effects else 0.0

@@ -51,6 +51,9 @@ class DecayStiffness:
     cubic_stiffness: float | None = None
 
 
+#: frames with a lower tracking quality [0, 1] are left out of the identification
+MIN_QUALITY = 0.5
+
 def stiffness_from_decays(results, loads_after, static, min_span=2.0):
     """Plate stiffness [N/m] and threshold [N] from the centres of two or more free decays.
 
@@ -144,7 +147,7 @@ def fit_json(f, decay) -> dict:
     return out
 
 
-def static_points(camp, static_tracks: dict, min_quality: float = 0.5):
+def static_points(camp, static_tracks: dict, min_quality: float = MIN_QUALITY):
     """One :class:`StaticPoint` per static record: the median height [m] of its good frames."""
     pts = []
     for rec in camp.static:
@@ -323,7 +326,7 @@ def paper_published(lever, tr, ok, d, R, rec) -> dict:
     return out
 
 
-def identify_records(camp, static_tracks: dict, dynamic_tracks: dict, *, min_quality: float = 0.5) -> dict:
+def identify_records(camp, static_tracks: dict, dynamic_tracks: dict, *, min_quality: float = MIN_QUALITY) -> dict:
     """``identification.json`` content (CONTRACT §3) from the tracks of a campaign's records.
 
     Parameters

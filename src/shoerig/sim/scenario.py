@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import copy
 import math
-import tomllib
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -680,11 +679,9 @@ def load_scenario(path) -> Scenario:
         p = preset_path(str(path))
     if not p.is_file():
         raise ScenarioError(f"{path}: no such scenario file")
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise ScenarioError(f"{p.name}: not valid TOML: {e}") from None
-    return scenario_from_dict(data, p.name)
+    from ..io import read_toml
+
+    return scenario_from_dict(read_toml(p, ScenarioError), p.name)
 
 
 def shoegear_from_identification(ident: dict, base: Shoegear | None = None, which: str = "selected",
