@@ -80,8 +80,7 @@ def first_call(cache_dir=None):
 
 def _engine_job(args):
     scn, kmh, engine = args
-    s = scn.shoe
-    res = simulate_pass(_mesh(scn), kmh / 3.6, shoe=s.shoegear(), nominal_force=s.nominal_contact_force,
+    res = simulate_pass(_mesh(scn), kmh / 3.6, shoe=scn.shoegear(), nominal_force=scn.nominal_contact_force,
                         profile=scn.rail.profile_model(), **scn.run.contact_kwargs(), time_step=scn.run.time_step,
                         output_points=scn.run.output_points, rail_damping=scn.rail.rayleigh_damping, engine=engine)
     return kmh, res.contact_force

@@ -181,8 +181,7 @@ def _paper_pass(kmh, engine):
     from shoerig.sim.scenario import load_scenario
     from shoerig.sim.sweep import _mesh
     scn = load_scenario("paper")
-    s = scn.shoe
-    return simulate_pass(_mesh(scn), kmh / 3.6, shoe=s.shoegear(), nominal_force=s.nominal_contact_force,
+    return simulate_pass(_mesh(scn), kmh / 3.6, shoe=scn.shoegear(), nominal_force=scn.nominal_contact_force,
                          profile=scn.rail.profile_model(), contact_stiffness=scn.run.contact_stiffness,
                          time_step=scn.run.time_step, output_points=scn.run.output_points,
                          rail_damping=scn.rail.rayleigh_damping, engine=engine)
