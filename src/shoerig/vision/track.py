@@ -124,24 +124,34 @@ def _nearest_component(blur, x0, y0):
                            0.5 * min(bw_k, bh_k), 0.0, int(stats[best, cv2.CC_STAT_AREA]), 1.0)
 
 
+def _median(x):
+    """``np.median`` of a 1-D array by partition (the same value, without its overhead)."""
+    n = x.size
+    h = n // 2
+    if n % 2:
+        return np.partition(x, h)[h]
+    q = np.partition(x, (h - 1, h))
+    return 0.5 * (q[h - 1] + q[h])
+
+
 def _robust_plane(a, b, g, rounds=1):
     """Least-squares plane g ≈ p0 + p1·a + p2·b, outliers (> 3 σ, MAD) left out; (p, σ) or None."""
     keep = np.ones(g.size, bool)
+    V = np.stack((np.ones_like(a), a, b))
     p, sig = None, 0.0
     for _ in range(rounds + 1):
         n = int(keep.sum())
         if n < 6:
             return None if p is None else (p, sig)
-        aa, bb, gg = a[keep], b[keep], g[keep]
-        M = np.array([[n, aa.sum(), bb.sum()],
-                      [aa.sum(), (aa * aa).sum(), (aa * bb).sum()],
-                      [bb.sum(), (aa * bb).sum(), (bb * bb).sum()]])
-        r = np.array([gg.sum(), (aa * gg).sum(), (bb * gg).sum()])
+        Vk = V[:, keep]
+        gg = g[keep]
+        M = Vk @ Vk.T          # the normal equations in two products (not nine sums)
+        r = Vk @ gg
         try:
             p = np.linalg.solve(M, r)
         except np.linalg.LinAlgError:
-            p = np.array([np.median(gg), 0.0, 0.0])
-        res = g - (p[0] + p[1] * a + p[2] * b)
+            p = np.array([_median(gg), 0.0, 0.0])
+        res = g - p @ V
         ar = np.abs(res[keep])
         sig = 1.4826 * float(np.partition(ar, ar.size // 2)[ar.size // 2]) + 1e-9  # MAD (median by partition)
         new = np.abs(res) <= 3.0 * sig
@@ -228,7 +238,7 @@ def _local_levels(k, n, g, area, lo_v, hi_v, w, pix, sig, zero):
     ratio = (lo - zero) / np.where(np.abs(lo0 - zero) > 1e-9, lo0 - zero, 1.0)
     ratio = np.where(np.abs(lo0 - zero) > 0.1 * np.abs(hi0 - lo0), ratio, 1.0)
     hi = zero + (hi0 - zero) * ratio
-    den = np.maximum(hi - lo, 0.2 * np.median(hi_v - lo_v))
+    den = np.maximum(hi - lo, 0.2 * _median(hi_v - lo_v))
     return np.clip((g - lo) / den, 0.0, 1.0)
 
 
@@ -262,11 +272,11 @@ def _bar_line(t, n, cov, area, lo_t, hi_t, width_ref, pix, half, ext, levels=Non
     # empty, and leaving a bin out cuts the bar along the grid's staircase)
     S0 = np.bincount(k, cov * area)
     N = np.bincount(k, area)
-    ok = N > 0.3 * np.median(N[N > 0])
+    ok = N > 0.3 * _median(N[N > 0])
     if ok.sum() < 2:
         return None
     Wk = np.where(ok, S0 / np.where(ok, N, 1.0), 0.0)  # mean coverage of the bin's band
-    ref = width_ref if width_ref is not None else float(np.median(Wk[ok]))
+    ref = width_ref if width_ref is not None else float(_median(Wk[ok]))
     if ref <= 0:
         return None
     # a bin where other paint (a ring, a line, a box), an occluder or a shadow's
@@ -279,7 +289,7 @@ def _bar_line(t, n, cov, area, lo_t, hi_t, width_ref, pix, half, ext, levels=Non
     # neighbours' near halves falls to 0 linearly in t (a hard cut would follow
     # the pixel grid's staircase)
     acc = good.astype(float)
-    acc = np.minimum(acc, np.minimum(np.r_[1.0, acc[:-1]], np.r_[acc[1:], 1.0]) + 0.5)
+    acc = np.minimum(acc, np.minimum(np.concatenate(([1.0], acc[:-1])), np.concatenate((acc[1:], [1.0]))) + 0.5)
     tpos = (t / blen) - np.floor(t.min() / blen) - 0.5
     om = om * np.interp(tpos, np.arange(acc.size), np.clip(acc, 0.0, 1.0))
     co = cov * om
@@ -300,7 +310,7 @@ def _bar_line(t, n, cov, area, lo_t, hi_t, width_ref, pix, half, ext, levels=Non
         return None
     n0 = (r0 * s2 - r1 * s1) / det
     slope = (s0 * r1 - s1 * r0) / det
-    return n0, slope, float(S0[good].sum()), float(np.median(Wk[good])), int(good.sum()), total
+    return n0, slope, float(S0[good].sum()), float(_median(Wk[good])), int(good.sum()), total
 
 
 def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=None, jacobian=None,
@@ -757,10 +767,12 @@ class MarkerTracker:
         u1, v1 = int(min(self.W, math.ceil(u + R) + 1)), int(min(self.H, math.ceil(v + R) + 1))
         if u1 - u0 < 8 or v1 - v0 < 8:
             return None
-        X = self.X[v0:v1, u0:u1].ravel()
-        Y = self.Y[v0:v1, u0:u1].ravel()
-        A = self.A[v0:v1, u0:u1].ravel()
-        g = gf[v0:v1, u0:u1].astype(np.float32).ravel()  # only the window: a frame's worth costs more
+        # 2-D views of the window: measure_plus keeps only the pixels near the '+'
+        # (copying the whole window first costs more than the measurement)
+        X = self.X[v0:v1, u0:u1]
+        Y = self.Y[v0:v1, u0:u1]
+        A = self.A[v0:v1, u0:u1]
+        g = gf[v0:v1, u0:u1].astype(np.float32)  # only the window: a frame's worth costs more
         if self.invert:
             g = self._top - g
         if centre_m is None:
