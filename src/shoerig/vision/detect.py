@@ -123,19 +123,34 @@ def _sdf_plus(x, y, L, w):
 
 
 def _runs(mask, cu, cv, rmax, step=1):
-    """Run length [px] inside ``mask`` from (cu, cv) along every ``step``-th ray of :data:`_RAY_ANGLES`."""
+    """Run length [px] inside ``mask`` from (cu, cv) along every ``step``-th ray of :data:`_RAY_ANGLES`.
+
+    The rays are sampled every 0.7 px out to ``rmax``, in blocks of growing
+    length: a ray is done at its first sample outside the paint (most rays
+    leave the paint within an arm's length, long before ``rmax``, the image's
+    diagonal).
+    """
     h, w = mask.shape
-    r = np.arange(0.0, rmax, 0.7)
-    uu = np.rint(cu + np.outer(_COS[::step], r)).astype(np.intp)
-    vv = np.rint(cv - np.outer(_SIN[::step], r)).astype(np.intp)
-    inside = (uu >= 0) & (uu < w) & (vv >= 0) & (vv < h)
-    vals = np.zeros(uu.shape, bool)
-    vals[inside] = mask[vv[inside], uu[inside]]
-    # first sample outside the paint along each ray
-    out = ~vals
-    out[:, -1] = True
-    first = np.argmax(out, axis=1)
-    return r[first]
+    r_all = np.arange(0.0, rmax, 0.7)
+    cs, sn = _COS[::step], _SIN[::step]
+    res = np.full(cs.size, r_all[-1])   # never outside: the last sample
+    todo = np.arange(cs.size)
+    start, blk = 0, 48
+    while todo.size and start < r_all.size:
+        r = r_all[start:start + blk]
+        uu = np.rint(cu + np.outer(cs[todo], r)).astype(np.intp)
+        vv = np.rint(cv - np.outer(sn[todo], r)).astype(np.intp)
+        inside = (uu >= 0) & (uu < w) & (vv >= 0) & (vv < h)
+        vals = np.zeros(uu.shape, bool)
+        vals[inside] = mask[vv[inside], uu[inside]]
+        out = ~vals
+        hit = out.any(axis=1)
+        # first sample outside the paint along each ray that left it in this block
+        res[todo[hit]] = r[np.argmax(out[hit], axis=1)]
+        todo = todo[~hit]
+        start += blk
+        blk *= 2
+    return res
 
 
 def _fit_plus(mask, cu, cv, dt_val):

@@ -124,6 +124,33 @@ def _nearest_component(blur, x0, y0):
                            0.5 * min(bw_k, bh_k), 0.0, int(stats[best, cv2.CC_STAT_AREA]), 1.0)
 
 
+_HEAP_SET = False
+
+
+def _keep_heap():
+    """Keep freed memory in the process heap while tracking (glibc only; once per process).
+
+    glibc returns freed memory at the top of the heap above 128 kB to the
+    system at once, and lowers its mmap threshold as it goes; a frame's
+    measurement makes and frees temporaries of some tens of kB, so each frame
+    page-faults them in again (measured: one line of six array operations on a
+    12 k-pixel window 260 µs instead of 28 µs). Raising both thresholds keeps
+    that memory for the next frame.
+    """
+    global _HEAP_SET
+    if _HEAP_SET:
+        return
+    _HEAP_SET = True
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None)
+        libc.mallopt(-1, 256 << 20)   # M_TRIM_THRESHOLD
+        libc.mallopt(-3, 32 << 20)    # M_MMAP_THRESHOLD
+    except (OSError, AttributeError, TypeError):  # not glibc: nothing to do
+        pass
+
+
 def _median(x):
     """``np.median`` of a 1-D array by partition (the same value, without its overhead)."""
     n = x.size
@@ -255,11 +282,12 @@ def _bar_line(t, n, cov, area, lo_t, hi_t, width_ref, pix, half, ext, levels=Non
     # one smooth bump over the whole usable arm: a window that ends anywhere
     # inside the bar cuts it along the pixel grid's staircase (longer on one side)
     ramp = 0.5 * (hi_t - lo_t)
-    om = _taper(t, lo_t, hi_t, ramp) * area
-    sel = (np.abs(t) >= lo_t) & (np.abs(t) <= hi_t)
+    at = np.abs(t)
+    sel = (at >= lo_t) & (at <= hi_t)
     if sel.sum() < 8:
         return None
-    t, n, cov, om, area = t[sel], n[sel], cov[sel], om[sel], area[sel]
+    t, n, cov, area = t[sel], n[sel], cov[sel], area[sel]
+    om = _taper(t, lo_t, hi_t, ramp) * area
     # bins along the bar, a few pixels long, to find where other paint touches it
     blen = max(pix, min(3.0 * pix, 0.5 * (hi_t - lo_t)))
     k = np.floor(t / blen).astype(np.intp)
@@ -467,7 +495,8 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
             return None  # wandered off: not this marker
         # each iteration shrinks the error some 50-fold (measured: a 0.5 px step is
         # followed by one of 0.01 px): after a step under 0.02 px what is left is
-        # under 0.001 px (0.2 µm at 0.22 mm/px)
+        # under 0.001 px (0.2 µm at 0.22 mm/px). (Stopping at 0.05 px saves 0.2
+        # iterations a frame but costs up to 0.4 µm rms on noisy or textured looks.)
         if step < 0.02 * pix:
             break
     return out
@@ -519,6 +548,11 @@ class MarkerTracker:
         self.width_ref = None
         self.plate_pos = None  # last centre in the plate frame [m]
         self.plate_vel = (0.0, 0.0)  # its change over the last frame [m]
+        # the change of that change, and how well each predictor (constant
+        # velocity, constant acceleration) did lately [m^2]: the better one
+        # predicts (smooth motion: acceleration; jitter: velocity)
+        self.plate_acc = None
+        self.pred_err = [0.0, math.inf]
         self.X = plate_x
         self.Y = plate_y
         self.A = plate_area
@@ -844,6 +878,8 @@ class MarkerTracker:
         guess = None
         if self.misses == 0 and self.plate_pos is not None:  # predicted in the plate plane: sub-pixel
             guess = (self.plate_pos[0] + self.plate_vel[0], self.plate_pos[1] + self.plate_vel[1])
+            if self.plate_acc is not None and self.pred_err[1] < self.pred_err[0]:
+                guess = (guess[0] + self.plate_acc[0], guess[1] + self.plate_acc[1])
         got = self._measure_at(gf, pred[0], pred[1], guess)
         if got is None:
             # not where predicted: look again in a window, then everywhere
@@ -881,9 +917,19 @@ class MarkerTracker:
         self.vel = new - self.pos if self.misses == 0 else np.zeros(2)
         self.pos = new
         if self.misses == 0 and self.plate_pos is not None:
-            self.plate_vel = (r["x"] - self.plate_pos[0], r["y"] - self.plate_pos[1])
+            vel = (r["x"] - self.plate_pos[0], r["y"] - self.plate_pos[1])
+            acc = (vel[0] - self.plate_vel[0], vel[1] - self.plate_vel[1])
+            if self.plate_acc is not None:  # each predictor's error on this frame, smoothed
+                ev = acc[0] ** 2 + acc[1] ** 2
+                ea = (acc[0] - self.plate_acc[0]) ** 2 + (acc[1] - self.plate_acc[1]) ** 2
+                self.pred_err = [0.7 * self.pred_err[0] + 0.3 * ev,
+                                 0.7 * min(self.pred_err[1], 1.0) + 0.3 * ea]
+            self.plate_acc = acc if self.plate_vel != (0.0, 0.0) else None
+            self.plate_vel = vel
         else:
             self.plate_vel = (0.0, 0.0)
+            self.plate_acc = None
+            self.pred_err = [0.0, math.inf]
         self.plate_pos = (r["x"], r["y"])
         self.misses = 0
         return Measurement(float(r["x"]), float(r["y"]), cu, cv_, float(np.clip(q, 0.0, 1.0)))
@@ -959,6 +1005,7 @@ def track_frames(frames, plate_maps, *, times=None, roi=None, first_search=10, p
     """
     if shape == "any" and polarity == "auto":
         polarity = "bright"
+    _keep_heap()
     tr = MarkerTracker(*plate_maps, roi=roi, shape=shape, polarity=polarity, half_length=half_length,
                        half_width=half_width)
     rows = []
