@@ -364,21 +364,26 @@ def speed_ratio(n=240):
         with FrameWriter(video, 100.0, (800, 600), "mjpg", 85) as w:
             for f in frames:
                 w.write(f)
-        ratios = []
+        ratios, cpu = [], []
         for _ in range(3):  # the machine is shared: best of three of each
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             cap = cv2.VideoCapture(str(video))
             while cap.read()[0]:
                 pass
-            t_dec = time.perf_counter() - t0
-            t0 = time.perf_counter()
+            t_dec, c_dec = time.perf_counter() - t0, time.process_time() - c0
+            t0, c0 = time.perf_counter(), time.process_time()
             res = track_video(video, None, maps=maps)
-            t_tr = time.perf_counter() - t0
+            t_tr, c_tr = time.perf_counter() - t0, time.process_time() - c0
             ratios.append((t_tr / t_dec, t_dec, t_tr))
+            # CPU time of the whole process: tracking's includes its decoding thread
+            cpu.append((c_tr / c_dec, c_dec, c_tr))
         r = min(ratios)
+        rc = min(cpu)
         sr = _look_errors(np.column_stack([res.x, res.y]), truth)
         out = {"frames": n, "track_over_decode": r[0], "decode_s": r[1], "track_s": r[2],
-               "all_ratios": [x[0] for x in ratios], "rms_um": sr[0] * 1e6, "worst_um": sr[1] * 1e6}
+               "all_ratios": [x[0] for x in ratios], "cpu_track_over_decode": rc[0], "cpu_decode_s": rc[1],
+               "cpu_track_s": rc[2], "all_cpu_ratios": [x[0] for x in cpu],
+               "rms_um": sr[0] * 1e6, "worst_um": sr[1] * 1e6}
     print(json.dumps(out), flush=True)
     return out
 
@@ -408,8 +413,15 @@ def main(argv=None):
     p.add_argument("--only", default=None, help="run the conditions whose name contains this")
     p.add_argument("--looks", action="store_true",
                    help="accuracy per scene look factor (issue #11) and the track/decode ratio instead")
+    p.add_argument("--speed", action="store_true",
+                   help="only the track/decode ratio (wall and CPU) on a 240-frame 800x600 MJPG record")
     p.add_argument("--out", default=None, help="write the results as JSON here")
     a = p.parse_args(argv)
+    if a.speed:
+        sp = speed_ratio()
+        if a.out:
+            Path(a.out).write_text(json.dumps({"speed": sp}, indent=1))
+        return 0
     if a.looks:
         rows = run_looks(a.pyidi_python, only=a.only)
         sp = speed_ratio()

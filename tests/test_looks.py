@@ -62,6 +62,9 @@ GRID = [
     ("textured plate", replace(B, plate_texture=0.05, plate_noise=0.04), {}),
     ("ring + strong distortion (k1 -0.24)", replace(B, ring=(0.7 * L8, 0.6e-3)),
      {"focal": 600.0, "distance": 0.1333, "dist": (-0.24, 0, 0, 0, 0), "offset_px": (90, -60)}),
+    # a 16 px jump before any velocity is known: followed by cross-correlation of the
+    # last frame's neighbourhood, not by re-detection (which the line defeats); 3.1 µm
+    ("line crossing an arm", replace(B, line=(0.5, 0.002, 0.5e-3)), {}),
 ]
 
 #: factors where the bar is not met yet: measured numbers (benchmarks/RESULTS.md)
@@ -74,9 +77,6 @@ NOT_YET = {
                   "bar not met: 6.2 µm rms (a highlight of the marker's size is not a plane either)"),
     "saturated paint": (replace(B, brightness=400.0), {},
                         "bar not met: 10 µm rms (clipped edges are no longer linear in coverage)"),
-    "line crossing an arm": (replace(B, line=(0.5, 0.002, 0.5e-3)), {},
-                             "1.9 µm when tracked, but one frame in six is lost after a 16 px jump "
-                             "(re-detection in a window the line runs out of)"),
     "line through the crossing": (replace(B, line=(0.5, 0.0, 0.5e-3)), {},
                                   "not detected: two more long rays from the crossing unbalance the four arms"),
     "arm 5 px": (replace(B, half_length=5 * PIX, half_width=0.2 * 5 * PIX), {},

@@ -553,6 +553,7 @@ class MarkerTracker:
         # predicts (smooth motion: acceleration; jitter: velocity)
         self.plate_acc = None
         self.pred_err = [0.0, math.inf]
+        self.patch = None  # the marker's neighbourhood in the last frame measured (float32) and its centre [px]
         self.X = plate_x
         self.Y = plate_y
         self.A = plate_area
@@ -833,6 +834,31 @@ class MarkerTracker:
             return None
         return r, cu, cv_
 
+    def _keep_patch(self, gf, u, v):
+        """Keep the marker's neighbourhood (arm + stroke + 4 px around (u, v)) for :meth:`_follow_patch`."""
+        R = int(math.ceil(self.cand.half_length + self.cand.half_width + 4))
+        iu, iv = int(round(u)), int(round(v))
+        if iu - R < 0 or iv - R < 0 or iu + R + 1 > self.W or iv + R + 1 > self.H:
+            self.patch = None
+            return
+        self.patch = (gf[iv - R:iv + R + 1, iu - R:iu + R + 1].astype(np.float32), iu, iv)
+
+    def _follow_patch(self, gf, pred):
+        """Where the kept neighbourhood matches best within ±(2 arms + 2 motions) of ``pred``; (u, v) or None."""
+        tpl, iu, iv = self.patch
+        R = tpl.shape[0] // 2
+        S = int(math.ceil(2 * self.cand.half_length + 2 * float(np.abs(self.vel).max()) + 4))
+        pu, pv = int(round(pred[0])), int(round(pred[1]))
+        u0, v0 = max(0, pu - R - S), max(0, pv - R - S)
+        u1, v1 = min(self.W, pu + R + S + 1), min(self.H, pv + R + S + 1)
+        if u1 - u0 <= tpl.shape[1] or v1 - v0 <= tpl.shape[0]:
+            return None
+        sc = cv2.matchTemplate(gf[v0:v1, u0:u1].astype(np.float32), tpl, cv2.TM_CCOEFF_NORMED)
+        _, best, _, (bu, bv) = cv2.minMaxLoc(sc)
+        if best < 0.5:
+            return None
+        return u0 + bu + R, v0 + bv + R
+
     def _update_plus(self, gray):
         if gray.ndim == 3:
             gray = cv2.cvtColor(gray, cv2.COLOR_BGR2GRAY)
@@ -881,6 +907,13 @@ class MarkerTracker:
             if self.plate_acc is not None and self.pred_err[1] < self.pred_err[0]:
                 guess = (guess[0] + self.plate_acc[0], guess[1] + self.plate_acc[1])
         got = self._measure_at(gf, pred[0], pred[1], guess)
+        if got is None and self.patch is not None:
+            # not where predicted (a jump, the first frames with no velocity yet):
+            # where the last frame's neighbourhood of the marker went, by normalized
+            # cross-correlation (other paint on the plate moves with it and helps)
+            at = self._follow_patch(gf, pred)
+            if at is not None:
+                got = self._measure_at(gf, at[0], at[1])
         if got is None:
             # not where predicted: look again in a window, then everywhere
             L = self.cand.half_length
@@ -898,6 +931,7 @@ class MarkerTracker:
                 self.vel = np.zeros(2)
             return None
         r, cu, cv_ = got
+        self._keep_patch(gf, cu, cv_)
         if self.width_ref is None:
             self.width_ref = r["width"]
             self.wm = r["half_width"]
