@@ -163,12 +163,16 @@ def _median(x):
 
 def _robust_plane(a, b, g, rounds=1):
     """Least-squares plane g ≈ p0 + p1·a + p2·b, outliers (> 3 σ, MAD) left out; (p, σ) or None."""
+    return _robust_fit(np.stack((np.ones_like(a), a, b)), g, rounds)
+
+
+def _robust_fit(V, g, rounds=1):
+    """Least squares g ≈ p·V (V: one row per term, the first 1), outliers (> 3 σ, MAD) left out; (p, σ) or None."""
     keep = np.ones(g.size, bool)
-    V = np.stack((np.ones_like(a), a, b))
     p, sig = None, 0.0
     for _ in range(rounds + 1):
         n = int(keep.sum())
-        if n < 6:
+        if n < 2 * V.shape[0]:
             return None if p is None else (p, sig)
         Vk = V[:, keep]
         gg = g[keep]
@@ -177,7 +181,8 @@ def _robust_plane(a, b, g, rounds=1):
         try:
             p = np.linalg.solve(M, r)
         except np.linalg.LinAlgError:
-            p = np.array([_median(gg), 0.0, 0.0])
+            p = np.zeros(V.shape[0])
+            p[0] = _median(gg)
         res = g - p @ V
         ar = np.abs(res[keep])
         sig = 1.4826 * float(np.partition(ar, ar.size // 2)[ar.size // 2]) + 1e-9  # MAD (median by partition)
@@ -295,7 +300,6 @@ def _bar_line(t, n, cov, area, lo_t, hi_t, width_ref, pix, half, ext, levels=Non
     if levels is not None:
         g, lo_v, hi_v, w, sig, zero = levels
         cov = _local_levels(k, n, g[sel], area, lo_v[sel], hi_v[sel], w, pix, sig, zero)
-    co = cov * om
     # the bins' paint width, unweighted (the taper would make the end bins look
     # empty, and leaving a bin out cuts the bar along the grid's staircase)
     S0 = np.bincount(k, cov * area)
@@ -320,9 +324,7 @@ def _bar_line(t, n, cov, area, lo_t, hi_t, width_ref, pix, half, ext, levels=Non
     acc = np.minimum(acc, np.minimum(np.concatenate(([1.0], acc[:-1])), np.concatenate((acc[1:], [1.0]))) + 0.5)
     tpos = (t / blen) - np.floor(t.min() / blen) - 0.5
     om = om * np.interp(tpos, np.arange(acc.size), np.clip(acc, 0.0, 1.0))
-    co = cov * om
-    use = om > 0
-    t, n, co, om = t[use], n[use], co[use], om[use]
+    co = cov * om   # (pixels of weight 0 add nothing below: no need to leave them out)
     # the offset of the bar at t from its two edges: (upper − lower)/2, each edge
     # the integral of coverage on its side; a pixel straddling the axis is split
     # in proportion (exact for area-sampled pixels, unlike the first moment
@@ -331,8 +333,9 @@ def _bar_line(t, n, cov, area, lo_t, hi_t, width_ref, pix, half, ext, levels=Non
     # bar along the pixel grid's staircase, longer on one side than the other.
     side = 2.0 * _split_fraction(n, ext) - 1.0
     y = co * side * half
-    s0, s1, s2 = om.sum(), (om * t).sum(), (om * t * t).sum()
-    r0, r1 = y.sum(), (y * t).sum()
+    omt = om * t
+    s0, s1, s2 = om.sum(), omt.sum(), omt @ t
+    r0, r1 = y.sum(), y @ t
     det = s0 * s2 - s1 * s1
     if det <= 1e-12 * s0 * s2:
         return None
@@ -431,26 +434,30 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
             d = _sdf_plus_m(a, b, L, w)
             ring = np.flatnonzero((d >= m) & (d <= m + 4 * pix))
             ring = ring[::max(1, ring.size // 600)]   # a plane needs no more than some hundreds
-            lo = _robust_plane(DX[ring], DY[ring], g[ring])
+            # (a quadratic surface instead, in the marker's axes: the highlight
+            # 6.4 -> 5.3 µm, the shadow unchanged, a crossing ring 3.3 -> 3.9 µm)
+            V = np.stack((np.ones_like(DX), DX, DY))
+            lo = _robust_fit(V[:, ring], g[ring])
             if lo is None:
                 return None
             core = np.flatnonzero(d <= -min(1.5 * pix, 0.5 * w))
             core = core[::max(1, core.size // 600)]
-            hi = _robust_plane(DX[core], DY[core], g[core]) if core.size >= 12 else None
+            hi = _robust_fit(V[:, core], g[core]) if core.size >= 4 * V.shape[0] else None
             plo, sig = lo
+            lo_v = plo @ V
             if hi is None:
                 inner = d <= 0
                 if inner.sum() < 3:
                     return None
-                res = g[inner] - (plo[0] + plo[1] * DX[inner] + plo[2] * DY[inner])
-                ph = np.array([float(np.percentile(res, 90)) + plo[0], plo[1], plo[2]])
+                res = g[inner] - lo_v[inner]
+                ph = plo.copy()
+                ph[0] += float(np.percentile(res, 90))
             else:
                 ph = hi[0]
             contrast = ph[0] - plo[0]
             if contrast < max(3.0 * sig, 1e-6):
                 return None
-            lo_v = plo[0] + plo[1] * DX + plo[2] * DY
-            den = (ph[0] - plo[0]) + (ph[1] - plo[1]) * DX + (ph[2] - plo[2]) * DY
+            den = (ph - plo) @ V
             den = np.maximum(den, 0.2 * contrast)
             cov_all = np.clip((g - lo_v) / den, 0.0, 1.0)
         # clipped: pixels of plate or paint alone lose half their noise, and what
@@ -468,9 +475,11 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
             nh = np.abs(np.array([-s, c]) @ jacobian)    # d(b)/d(u, v)
             nv = np.abs(np.array([c, s]) @ jacobian)     # d(a)/d(u, v)
             ext_h, ext_v = (float(nh[0]), float(nh[1])), (float(nv[0]), float(nv[1]))
-        hi_v = lo_v + den
-        lv_h = (g[in_h], lo_v[in_h], hi_v[in_h], w, sig, zero) if local_levels else None
-        lv_v = (g[in_v], lo_v[in_v], hi_v[in_v], w, sig, zero) if local_levels else None
+        lv_h = lv_v = None
+        if local_levels:
+            hi_v = lo_v + den
+            lv_h = (g[in_h], lo_v[in_h], hi_v[in_h], w, sig, zero)
+            lv_v = (g[in_v], lo_v[in_v], hi_v[in_v], w, sig, zero)
         hb = _bar_line(a[in_h], b[in_h], cov[in_h], A[in_h], w + jpad, L - m_end, ref_h, pix, half, ext_h, lv_h)
         vb = _bar_line(b[in_v], a[in_v], cov[in_v], A[in_v], w + jpad, L - m_end, ref_v, pix, half, ext_v, lv_v)
         if hb is None or vb is None:
