@@ -820,12 +820,11 @@ class MarkerTracker:
         if self.invert:
             g = self._top - g
         if centre_m is None:
-            j = int(np.clip(round(u), 0, self.W - 1))
-            i = int(np.clip(round(v), 0, self.H - 1))
+            j = min(max(int(round(u)), 0), self.W - 1)
+            i = min(max(int(round(v)), 0), self.H - 1)
             centre_m = (float(self.X[i, j]), float(self.Y[i, j]))
-        i, j = int(np.clip(round(v), 1, self.H - 2)), int(np.clip(round(u), 1, self.W - 2))
-        jac = 0.5 * np.array([[self.X[i, j + 1] - self.X[i, j - 1], self.X[i + 1, j] - self.X[i - 1, j]],
-                              [self.Y[i, j + 1] - self.Y[i, j - 1], self.Y[i + 1, j] - self.Y[i - 1, j]]])
+        i, j = min(max(int(round(v)), 1), self.H - 2), min(max(int(round(u)), 1), self.W - 2)
+        jac = np.array(self._jacobian(i, j)).reshape(2, 2)
         r = measure_plus(g, X, Y, A, centre_m, self.phi, self.Lm, self.wm, width_ref=self.width_ref,
                          jacobian=jac, zero=self._zero)
         if r is None:
@@ -834,14 +833,22 @@ class MarkerTracker:
         # Jacobian of the maps, twice (the first step lands within a pixel)
         cu, cv_ = float(j), float(i)
         for _ in range(2):
-            ii, jj = int(np.clip(round(cv_), 1, self.H - 2)), int(np.clip(round(cu), 1, self.W - 2))
-            J = 0.5 * np.array([[self.X[ii, jj + 1] - self.X[ii, jj - 1], self.X[ii + 1, jj] - self.X[ii - 1, jj]],
-                                [self.Y[ii, jj + 1] - self.Y[ii, jj - 1], self.Y[ii + 1, jj] - self.Y[ii - 1, jj]]])
-            du, dv = np.linalg.solve(J, [r["x"] - self.X[ii, jj], r["y"] - self.Y[ii, jj]])
-            cu, cv_ = jj + float(du), ii + float(dv)
+            ii, jj = min(max(int(round(cv_)), 1), self.H - 2), min(max(int(round(cu)), 1), self.W - 2)
+            a, b, c, d = self._jacobian(ii, jj)
+            ex, ey = r["x"] - float(self.X[ii, jj]), r["y"] - float(self.Y[ii, jj])
+            det = a * d - b * c
+            if det == 0.0:
+                return None
+            cu, cv_ = jj + (d * ex - b * ey) / det, ii + (a * ey - c * ex) / det
         if not (0 <= cu < self.W and 0 <= cv_ < self.H):
             return None
         return r, cu, cv_
+
+    def _jacobian(self, i, j):
+        """``d(x, y)/d(u, v)`` of the maps at pixel (row i, column j) by central differences, row-major [m/px]."""
+        X, Y = self.X, self.Y
+        return (0.5 * float(X[i, j + 1] - X[i, j - 1]), 0.5 * float(X[i + 1, j] - X[i - 1, j]),
+                0.5 * float(Y[i, j + 1] - Y[i, j - 1]), 0.5 * float(Y[i + 1, j] - Y[i - 1, j]))
 
     def _keep_patch(self, gf, u, v):
         """Keep the marker's neighbourhood (arm + stroke + 4 px around (u, v)) for :meth:`_follow_patch`."""
