@@ -70,13 +70,16 @@ GRID = [
 #: factors where the bar is not met yet: measured numbers (benchmarks/RESULTS.md)
 NOT_YET = {
     "soft shadow across it": (replace(B, shadow=(0.5, 0.3, 0.001, 0.003)), {},
-                              "bar not met: 36 µm rms, 0.5 % scale (levels are planes; a shadow edge is not)"),
+                              "bar not met: 37 µm rms, 0.5 % scale (levels are planes; a shadow edge is not; "
+                              "per-bin levels reach 11 µm but cost the paper and ring looks, RESULTS.md)"),
     "contrast 10 DN at 2 DN noise": (replace(B, marker_value=0.2 + 10 / 245, read_noise=2.0, gain=1e6), {},
                                      "bar not met: 20 µm rms, noise-limited (the band's plate pixels add noise)"),
     "highlight": (replace(B, highlight=(0.4, L8, 0.3 * L8, 0.2 * L8)), {},
-                  "bar not met: 6.2 µm rms (a highlight of the marker's size is not a plane either)"),
+                  "bar not met: 6.4 µm rms, 0.08 % (a highlight of the marker's size is not a plane "
+                  "either; quadratic levels: 5.3 µm)"),
     "saturated paint": (replace(B, brightness=400.0), {},
-                        "bar not met: 10 µm rms (clipped edges are no longer linear in coverage)"),
+                        "bar not met: 10.9 µm rms, the same with no noise (per-frame errors up to 16 µm "
+                        "follow the edges' sub-pixel phase: a clipped edge pixel reads min(k·c, 1), not c)"),
     "line through the crossing": (replace(B, line=(0.5, 0.0, 0.5e-3)), {},
                                   "not detected: two more long rays from the crossing unbalance the four arms"),
     "arm 5 px": (replace(B, half_length=5 * PIX, half_width=0.2 * 5 * PIX), {},
