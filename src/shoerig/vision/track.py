@@ -124,24 +124,66 @@ def _nearest_component(blur, x0, y0):
                            0.5 * min(bw_k, bh_k), 0.0, int(stats[best, cv2.CC_STAT_AREA]), 1.0)
 
 
+_HEAP_SET = False
+
+
+def _keep_heap():
+    """Keep freed memory in the process heap while tracking (glibc only; once per process).
+
+    glibc returns freed memory at the top of the heap above 128 kB to the
+    system at once, and lowers its mmap threshold as it goes; a frame's
+    measurement makes and frees temporaries of some tens of kB, so each frame
+    page-faults them in again (measured: one line of six array operations on a
+    12 k-pixel window 260 µs instead of 28 µs). Raising both thresholds keeps
+    that memory for the next frame.
+    """
+    global _HEAP_SET
+    if _HEAP_SET:
+        return
+    _HEAP_SET = True
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None)
+        libc.mallopt(-1, 256 << 20)   # M_TRIM_THRESHOLD
+        libc.mallopt(-3, 32 << 20)    # M_MMAP_THRESHOLD
+    except (OSError, AttributeError, TypeError):  # not glibc: nothing to do
+        pass
+
+
+def _median(x):
+    """``np.median`` of a 1-D array by partition (the same value, without its overhead)."""
+    n = x.size
+    h = n // 2
+    if n % 2:
+        return np.partition(x, h)[h]
+    q = np.partition(x, (h - 1, h))
+    return 0.5 * (q[h - 1] + q[h])
+
+
 def _robust_plane(a, b, g, rounds=1):
     """Least-squares plane g ≈ p0 + p1·a + p2·b, outliers (> 3 σ, MAD) left out; (p, σ) or None."""
+    return _robust_fit(np.stack((np.ones_like(a), a, b)), g, rounds)
+
+
+def _robust_fit(V, g, rounds=1):
+    """Least squares g ≈ p·V (V: one row per term, the first 1), outliers (> 3 σ, MAD) left out; (p, σ) or None."""
     keep = np.ones(g.size, bool)
     p, sig = None, 0.0
     for _ in range(rounds + 1):
         n = int(keep.sum())
-        if n < 6:
+        if n < 2 * V.shape[0]:
             return None if p is None else (p, sig)
-        aa, bb, gg = a[keep], b[keep], g[keep]
-        M = np.array([[n, aa.sum(), bb.sum()],
-                      [aa.sum(), (aa * aa).sum(), (aa * bb).sum()],
-                      [bb.sum(), (aa * bb).sum(), (bb * bb).sum()]])
-        r = np.array([gg.sum(), (aa * gg).sum(), (bb * gg).sum()])
+        Vk = V[:, keep]
+        gg = g[keep]
+        M = Vk @ Vk.T          # the normal equations in two products (not nine sums)
+        r = Vk @ gg
         try:
             p = np.linalg.solve(M, r)
         except np.linalg.LinAlgError:
-            p = np.array([np.median(gg), 0.0, 0.0])
-        res = g - (p[0] + p[1] * a + p[2] * b)
+            p = np.zeros(V.shape[0])
+            p[0] = _median(gg)
+        res = g - p @ V
         ar = np.abs(res[keep])
         sig = 1.4826 * float(np.partition(ar, ar.size // 2)[ar.size // 2]) + 1e-9  # MAD (median by partition)
         new = np.abs(res) <= 3.0 * sig
@@ -228,7 +270,7 @@ def _local_levels(k, n, g, area, lo_v, hi_v, w, pix, sig, zero):
     ratio = (lo - zero) / np.where(np.abs(lo0 - zero) > 1e-9, lo0 - zero, 1.0)
     ratio = np.where(np.abs(lo0 - zero) > 0.1 * np.abs(hi0 - lo0), ratio, 1.0)
     hi = zero + (hi0 - zero) * ratio
-    den = np.maximum(hi - lo, 0.2 * np.median(hi_v - lo_v))
+    den = np.maximum(hi - lo, 0.2 * _median(hi_v - lo_v))
     return np.clip((g - lo) / den, 0.0, 1.0)
 
 
@@ -245,11 +287,12 @@ def _bar_line(t, n, cov, area, lo_t, hi_t, width_ref, pix, half, ext, levels=Non
     # one smooth bump over the whole usable arm: a window that ends anywhere
     # inside the bar cuts it along the pixel grid's staircase (longer on one side)
     ramp = 0.5 * (hi_t - lo_t)
-    om = _taper(t, lo_t, hi_t, ramp) * area
-    sel = (np.abs(t) >= lo_t) & (np.abs(t) <= hi_t)
+    at = np.abs(t)
+    sel = (at >= lo_t) & (at <= hi_t)
     if sel.sum() < 8:
         return None
-    t, n, cov, om, area = t[sel], n[sel], cov[sel], om[sel], area[sel]
+    t, n, cov, area = t[sel], n[sel], cov[sel], area[sel]
+    om = _taper(t, lo_t, hi_t, ramp) * area
     # bins along the bar, a few pixels long, to find where other paint touches it
     blen = max(pix, min(3.0 * pix, 0.5 * (hi_t - lo_t)))
     k = np.floor(t / blen).astype(np.intp)
@@ -257,16 +300,15 @@ def _bar_line(t, n, cov, area, lo_t, hi_t, width_ref, pix, half, ext, levels=Non
     if levels is not None:
         g, lo_v, hi_v, w, sig, zero = levels
         cov = _local_levels(k, n, g[sel], area, lo_v[sel], hi_v[sel], w, pix, sig, zero)
-    co = cov * om
     # the bins' paint width, unweighted (the taper would make the end bins look
     # empty, and leaving a bin out cuts the bar along the grid's staircase)
     S0 = np.bincount(k, cov * area)
     N = np.bincount(k, area)
-    ok = N > 0.3 * np.median(N[N > 0])
+    ok = N > 0.3 * _median(N[N > 0])
     if ok.sum() < 2:
         return None
     Wk = np.where(ok, S0 / np.where(ok, N, 1.0), 0.0)  # mean coverage of the bin's band
-    ref = width_ref if width_ref is not None else float(np.median(Wk[ok]))
+    ref = width_ref if width_ref is not None else float(_median(Wk[ok]))
     if ref <= 0:
         return None
     # a bin where other paint (a ring, a line, a box), an occluder or a shadow's
@@ -279,12 +321,10 @@ def _bar_line(t, n, cov, area, lo_t, hi_t, width_ref, pix, half, ext, levels=Non
     # neighbours' near halves falls to 0 linearly in t (a hard cut would follow
     # the pixel grid's staircase)
     acc = good.astype(float)
-    acc = np.minimum(acc, np.minimum(np.r_[1.0, acc[:-1]], np.r_[acc[1:], 1.0]) + 0.5)
+    acc = np.minimum(acc, np.minimum(np.concatenate(([1.0], acc[:-1])), np.concatenate((acc[1:], [1.0]))) + 0.5)
     tpos = (t / blen) - np.floor(t.min() / blen) - 0.5
     om = om * np.interp(tpos, np.arange(acc.size), np.clip(acc, 0.0, 1.0))
-    co = cov * om
-    use = om > 0
-    t, n, co, om = t[use], n[use], co[use], om[use]
+    co = cov * om   # (pixels of weight 0 add nothing below: no need to leave them out)
     # the offset of the bar at t from its two edges: (upper − lower)/2, each edge
     # the integral of coverage on its side; a pixel straddling the axis is split
     # in proportion (exact for area-sampled pixels, unlike the first moment
@@ -293,14 +333,15 @@ def _bar_line(t, n, cov, area, lo_t, hi_t, width_ref, pix, half, ext, levels=Non
     # bar along the pixel grid's staircase, longer on one side than the other.
     side = 2.0 * _split_fraction(n, ext) - 1.0
     y = co * side * half
-    s0, s1, s2 = om.sum(), (om * t).sum(), (om * t * t).sum()
-    r0, r1 = y.sum(), (y * t).sum()
+    omt = om * t
+    s0, s1, s2 = om.sum(), omt.sum(), omt @ t
+    r0, r1 = y.sum(), y @ t
     det = s0 * s2 - s1 * s1
     if det <= 1e-12 * s0 * s2:
         return None
     n0 = (r0 * s2 - r1 * s1) / det
     slope = (s0 * r1 - s1 * r0) / det
-    return n0, slope, float(S0[good].sum()), float(np.median(Wk[good])), int(good.sum()), total
+    return n0, slope, float(S0[good].sum()), float(_median(Wk[good])), int(good.sum()), total
 
 
 def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=None, jacobian=None,
@@ -393,26 +434,30 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
             d = _sdf_plus_m(a, b, L, w)
             ring = np.flatnonzero((d >= m) & (d <= m + 4 * pix))
             ring = ring[::max(1, ring.size // 600)]   # a plane needs no more than some hundreds
-            lo = _robust_plane(DX[ring], DY[ring], g[ring])
+            # (a quadratic surface instead, in the marker's axes: the highlight
+            # 6.4 -> 5.3 µm, the shadow unchanged, a crossing ring 3.3 -> 3.9 µm)
+            V = np.stack((np.ones_like(DX), DX, DY))
+            lo = _robust_fit(V[:, ring], g[ring])
             if lo is None:
                 return None
             core = np.flatnonzero(d <= -min(1.5 * pix, 0.5 * w))
             core = core[::max(1, core.size // 600)]
-            hi = _robust_plane(DX[core], DY[core], g[core]) if core.size >= 12 else None
+            hi = _robust_fit(V[:, core], g[core]) if core.size >= 4 * V.shape[0] else None
             plo, sig = lo
+            lo_v = plo @ V
             if hi is None:
                 inner = d <= 0
                 if inner.sum() < 3:
                     return None
-                res = g[inner] - (plo[0] + plo[1] * DX[inner] + plo[2] * DY[inner])
-                ph = np.array([float(np.percentile(res, 90)) + plo[0], plo[1], plo[2]])
+                res = g[inner] - lo_v[inner]
+                ph = plo.copy()
+                ph[0] += float(np.percentile(res, 90))
             else:
                 ph = hi[0]
             contrast = ph[0] - plo[0]
             if contrast < max(3.0 * sig, 1e-6):
                 return None
-            lo_v = plo[0] + plo[1] * DX + plo[2] * DY
-            den = (ph[0] - plo[0]) + (ph[1] - plo[1]) * DX + (ph[2] - plo[2]) * DY
+            den = (ph - plo) @ V
             den = np.maximum(den, 0.2 * contrast)
             cov_all = np.clip((g - lo_v) / den, 0.0, 1.0)
         # clipped: pixels of plate or paint alone lose half their noise, and what
@@ -430,9 +475,11 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
             nh = np.abs(np.array([-s, c]) @ jacobian)    # d(b)/d(u, v)
             nv = np.abs(np.array([c, s]) @ jacobian)     # d(a)/d(u, v)
             ext_h, ext_v = (float(nh[0]), float(nh[1])), (float(nv[0]), float(nv[1]))
-        hi_v = lo_v + den
-        lv_h = (g[in_h], lo_v[in_h], hi_v[in_h], w, sig, zero) if local_levels else None
-        lv_v = (g[in_v], lo_v[in_v], hi_v[in_v], w, sig, zero) if local_levels else None
+        lv_h = lv_v = None
+        if local_levels:
+            hi_v = lo_v + den
+            lv_h = (g[in_h], lo_v[in_h], hi_v[in_h], w, sig, zero)
+            lv_v = (g[in_v], lo_v[in_v], hi_v[in_v], w, sig, zero)
         hb = _bar_line(a[in_h], b[in_h], cov[in_h], A[in_h], w + jpad, L - m_end, ref_h, pix, half, ext_h, lv_h)
         vb = _bar_line(b[in_v], a[in_v], cov[in_v], A[in_v], w + jpad, L - m_end, ref_v, pix, half, ext_v, lv_v)
         if hb is None or vb is None:
@@ -457,7 +504,8 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
             return None  # wandered off: not this marker
         # each iteration shrinks the error some 50-fold (measured: a 0.5 px step is
         # followed by one of 0.01 px): after a step under 0.02 px what is left is
-        # under 0.001 px (0.2 µm at 0.22 mm/px)
+        # under 0.001 px (0.2 µm at 0.22 mm/px). (Stopping at 0.05 px saves 0.2
+        # iterations a frame but costs up to 0.4 µm rms on noisy or textured looks.)
         if step < 0.02 * pix:
             break
     return out
@@ -509,6 +557,12 @@ class MarkerTracker:
         self.width_ref = None
         self.plate_pos = None  # last centre in the plate frame [m]
         self.plate_vel = (0.0, 0.0)  # its change over the last frame [m]
+        # the change of that change, and how well each predictor (constant
+        # velocity, constant acceleration) did lately [m^2]: the better one
+        # predicts (smooth motion: acceleration; jitter: velocity)
+        self.plate_acc = None
+        self.pred_err = [0.0, math.inf]
+        self.patch = None  # the marker's neighbourhood in the last frame measured (float32) and its centre [px]
         self.X = plate_x
         self.Y = plate_y
         self.A = plate_area
@@ -757,19 +811,20 @@ class MarkerTracker:
         u1, v1 = int(min(self.W, math.ceil(u + R) + 1)), int(min(self.H, math.ceil(v + R) + 1))
         if u1 - u0 < 8 or v1 - v0 < 8:
             return None
-        X = self.X[v0:v1, u0:u1].ravel()
-        Y = self.Y[v0:v1, u0:u1].ravel()
-        A = self.A[v0:v1, u0:u1].ravel()
-        g = gf[v0:v1, u0:u1].astype(np.float32).ravel()  # only the window: a frame's worth costs more
+        # 2-D views of the window: measure_plus keeps only the pixels near the '+'
+        # (copying the whole window first costs more than the measurement)
+        X = self.X[v0:v1, u0:u1]
+        Y = self.Y[v0:v1, u0:u1]
+        A = self.A[v0:v1, u0:u1]
+        g = gf[v0:v1, u0:u1].astype(np.float32)  # only the window: a frame's worth costs more
         if self.invert:
             g = self._top - g
         if centre_m is None:
-            j = int(np.clip(round(u), 0, self.W - 1))
-            i = int(np.clip(round(v), 0, self.H - 1))
+            j = min(max(int(round(u)), 0), self.W - 1)
+            i = min(max(int(round(v)), 0), self.H - 1)
             centre_m = (float(self.X[i, j]), float(self.Y[i, j]))
-        i, j = int(np.clip(round(v), 1, self.H - 2)), int(np.clip(round(u), 1, self.W - 2))
-        jac = 0.5 * np.array([[self.X[i, j + 1] - self.X[i, j - 1], self.X[i + 1, j] - self.X[i - 1, j]],
-                              [self.Y[i, j + 1] - self.Y[i, j - 1], self.Y[i + 1, j] - self.Y[i - 1, j]]])
+        i, j = min(max(int(round(v)), 1), self.H - 2), min(max(int(round(u)), 1), self.W - 2)
+        jac = np.array(self._jacobian(i, j)).reshape(2, 2)
         r = measure_plus(g, X, Y, A, centre_m, self.phi, self.Lm, self.wm, width_ref=self.width_ref,
                          jacobian=jac, zero=self._zero)
         if r is None:
@@ -778,14 +833,47 @@ class MarkerTracker:
         # Jacobian of the maps, twice (the first step lands within a pixel)
         cu, cv_ = float(j), float(i)
         for _ in range(2):
-            ii, jj = int(np.clip(round(cv_), 1, self.H - 2)), int(np.clip(round(cu), 1, self.W - 2))
-            J = 0.5 * np.array([[self.X[ii, jj + 1] - self.X[ii, jj - 1], self.X[ii + 1, jj] - self.X[ii - 1, jj]],
-                                [self.Y[ii, jj + 1] - self.Y[ii, jj - 1], self.Y[ii + 1, jj] - self.Y[ii - 1, jj]]])
-            du, dv = np.linalg.solve(J, [r["x"] - self.X[ii, jj], r["y"] - self.Y[ii, jj]])
-            cu, cv_ = jj + float(du), ii + float(dv)
+            ii, jj = min(max(int(round(cv_)), 1), self.H - 2), min(max(int(round(cu)), 1), self.W - 2)
+            a, b, c, d = self._jacobian(ii, jj)
+            ex, ey = r["x"] - float(self.X[ii, jj]), r["y"] - float(self.Y[ii, jj])
+            det = a * d - b * c
+            if det == 0.0:
+                return None
+            cu, cv_ = jj + (d * ex - b * ey) / det, ii + (a * ey - c * ex) / det
         if not (0 <= cu < self.W and 0 <= cv_ < self.H):
             return None
         return r, cu, cv_
+
+    def _jacobian(self, i, j):
+        """``d(x, y)/d(u, v)`` of the maps at pixel (row i, column j) by central differences, row-major [m/px]."""
+        X, Y = self.X, self.Y
+        return (0.5 * float(X[i, j + 1] - X[i, j - 1]), 0.5 * float(X[i + 1, j] - X[i - 1, j]),
+                0.5 * float(Y[i, j + 1] - Y[i, j - 1]), 0.5 * float(Y[i + 1, j] - Y[i - 1, j]))
+
+    def _keep_patch(self, gf, u, v):
+        """Keep the marker's neighbourhood (arm + stroke + 4 px around (u, v)) for :meth:`_follow_patch`."""
+        R = int(math.ceil(self.cand.half_length + self.cand.half_width + 4))
+        iu, iv = int(round(u)), int(round(v))
+        if iu - R < 0 or iv - R < 0 or iu + R + 1 > self.W or iv + R + 1 > self.H:
+            self.patch = None
+            return
+        self.patch = (gf[iv - R:iv + R + 1, iu - R:iu + R + 1].astype(np.float32), iu, iv)
+
+    def _follow_patch(self, gf, pred):
+        """Where the kept neighbourhood matches best within ±(2 arms + 2 motions) of ``pred``; (u, v) or None."""
+        tpl, iu, iv = self.patch
+        R = tpl.shape[0] // 2
+        S = int(math.ceil(2 * self.cand.half_length + 2 * float(np.abs(self.vel).max()) + 4))
+        pu, pv = int(round(pred[0])), int(round(pred[1]))
+        u0, v0 = max(0, pu - R - S), max(0, pv - R - S)
+        u1, v1 = min(self.W, pu + R + S + 1), min(self.H, pv + R + S + 1)
+        if u1 - u0 <= tpl.shape[1] or v1 - v0 <= tpl.shape[0]:
+            return None
+        sc = cv2.matchTemplate(gf[v0:v1, u0:u1].astype(np.float32), tpl, cv2.TM_CCOEFF_NORMED)
+        _, best, _, (bu, bv) = cv2.minMaxLoc(sc)
+        if best < 0.5:
+            return None
+        return u0 + bu + R, v0 + bv + R
 
     def _update_plus(self, gray):
         if gray.ndim == 3:
@@ -832,7 +920,16 @@ class MarkerTracker:
         guess = None
         if self.misses == 0 and self.plate_pos is not None:  # predicted in the plate plane: sub-pixel
             guess = (self.plate_pos[0] + self.plate_vel[0], self.plate_pos[1] + self.plate_vel[1])
+            if self.plate_acc is not None and self.pred_err[1] < self.pred_err[0]:
+                guess = (guess[0] + self.plate_acc[0], guess[1] + self.plate_acc[1])
         got = self._measure_at(gf, pred[0], pred[1], guess)
+        if got is None and self.patch is not None:
+            # not where predicted (a jump, the first frames with no velocity yet):
+            # where the last frame's neighbourhood of the marker went, by normalized
+            # cross-correlation (other paint on the plate moves with it and helps)
+            at = self._follow_patch(gf, pred)
+            if at is not None:
+                got = self._measure_at(gf, at[0], at[1])
         if got is None:
             # not where predicted: look again in a window, then everywhere
             L = self.cand.half_length
@@ -850,6 +947,7 @@ class MarkerTracker:
                 self.vel = np.zeros(2)
             return None
         r, cu, cv_ = got
+        self._keep_patch(gf, cu, cv_)
         if self.width_ref is None:
             self.width_ref = r["width"]
             self.wm = r["half_width"]
@@ -869,9 +967,19 @@ class MarkerTracker:
         self.vel = new - self.pos if self.misses == 0 else np.zeros(2)
         self.pos = new
         if self.misses == 0 and self.plate_pos is not None:
-            self.plate_vel = (r["x"] - self.plate_pos[0], r["y"] - self.plate_pos[1])
+            vel = (r["x"] - self.plate_pos[0], r["y"] - self.plate_pos[1])
+            acc = (vel[0] - self.plate_vel[0], vel[1] - self.plate_vel[1])
+            if self.plate_acc is not None:  # each predictor's error on this frame, smoothed
+                ev = acc[0] ** 2 + acc[1] ** 2
+                ea = (acc[0] - self.plate_acc[0]) ** 2 + (acc[1] - self.plate_acc[1]) ** 2
+                self.pred_err = [0.7 * self.pred_err[0] + 0.3 * ev,
+                                 0.7 * min(self.pred_err[1], 1.0) + 0.3 * ea]
+            self.plate_acc = acc if self.plate_vel != (0.0, 0.0) else None
+            self.plate_vel = vel
         else:
             self.plate_vel = (0.0, 0.0)
+            self.plate_acc = None
+            self.pred_err = [0.0, math.inf]
         self.plate_pos = (r["x"], r["y"])
         self.misses = 0
         return Measurement(float(r["x"]), float(r["y"]), cu, cv_, float(np.clip(q, 0.0, 1.0)))
@@ -947,6 +1055,7 @@ def track_frames(frames, plate_maps, *, times=None, roi=None, first_search=10, p
     """
     if shape == "any" and polarity == "auto":
         polarity = "bright"
+    _keep_heap()
     tr = MarkerTracker(*plate_maps, roi=roi, shape=shape, polarity=polarity, half_length=half_length,
                        half_width=half_width)
     rows = []
