@@ -408,6 +408,9 @@ def looks_markdown(res):
 
 
 def main(argv=None):
+    from shoerig.vision.track import keep_heap
+
+    keep_heap()  # as the command line does (shoerig.cli.main)
     p = argparse.ArgumentParser()
     p.add_argument("--pyidi-python", default=None, help="python of a venv with pyidi installed")
     p.add_argument("--only", default=None, help="run the conditions whose name contains this")

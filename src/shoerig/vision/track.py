@@ -127,8 +127,11 @@ def _nearest_component(blur, x0, y0):
 _HEAP_SET = False
 
 
-def _keep_heap():
+def keep_heap():
     """Keep freed memory in the process heap while tracking (glibc only; once per process).
+
+    A process-wide setting, so no library function makes it: the command
+    line does (``shoerig.cli.main``); a script may call it.
 
     glibc returns freed memory at the top of the heap above 128 kB to the
     system at once, and lowers its mmap threshold as it goes; a frame's
@@ -1055,7 +1058,6 @@ def track_frames(frames, plate_maps, *, times=None, roi=None, first_search=10, p
     """
     if shape == "any" and polarity == "auto":
         polarity = "bright"
-    _keep_heap()
     tr = MarkerTracker(*plate_maps, roi=roi, shape=shape, polarity=polarity, half_length=half_length,
                        half_width=half_width)
     rows = []
