@@ -1,6 +1,7 @@
 """`shoerig run` end to end on a small virtual campaign: the report, its verdict, reuse, interruption."""
 
 import json
+import math
 import re
 from pathlib import Path
 
@@ -93,7 +94,8 @@ def test_recommended_speed_and_interval_are_consistent_with_the_sweep(finished_r
     # unless the refinement found a failing band the grid skipped
     lim = sim["speed_limit_kmh"]
     if lim is not None:
-        assert f"Recommended maximum speed: <b>{lim:g} km/h</b>" in html
+        # the headline rounds the refined limit down to whole km/h (a limit a driver can keep)
+        assert f"Recommended maximum speed: <b>{math.floor(lim + 1e-9):d} km/h</b>" in html
         assert sim["first_failing_speed_kmh"] is None or lim < sim["first_failing_speed_kmh"]
         assert [b for b in sim["pass_bands_kmh"] if b[0] <= lim <= b[1]], "the limit lies in a pass band"
     assert "robust limit <b>" in html and "median" in html

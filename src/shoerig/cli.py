@@ -178,15 +178,25 @@ def _print_summary(res, path):
               f"selected {', '.join(d['selected']['effects'])} {d['selected']['decay_time_s']:.2f} s "
               f"({d['gain']['rms_residual_ratio']:.0f}x smaller residual)")
     for sim in res["sims"]:
-        rec = sim.recommended_speed_kmh
-        print(f"  rail:    {sim.label}: recommended {'none' if rec is None else f'{rec:g} km/h'}"
-              + (f" (at {sim.data['first_failing_speed_kmh']:g} km/h {sim.data['failure']})"
-                 if sim.data["first_failing_speed_kmh"] else ""))
+        d = sim.data
+        lim = d.get("speed_limit_kmh", d["recommended_speed_kmh"])
+        low = d.get("lowest_failing_speed_kmh", d["first_failing_speed_kmh"])
+        bands = ", ".join(f"{a:.1f}-{b:.1f}" for a, b in d.get("pass_bands_kmh", []))
+        why = f": {d['failure']}" if d.get("failure") and low == d["first_failing_speed_kmh"] else ""
+        print(f"  rail:    {sim.label}: limit {'none' if lim is None else f'{lim:.1f} km/h'}"
+              + (f" (lowest failing speed {low:.1f} km/h{why})" if low is not None else "")
+              + (f"; pass bands {bands} km/h" if bands else ""))
     mc = res["montecarlo"]
     if mc:
-        mc = mc.data
-        print(f"  speed limit: {mc['recommended_speed_kmh']:g} km/h, {mc['level'] * 100:.0f} % interval "
-              f"{mc['interval_kmh'][0]:g}-{mc['interval_kmh'][1]:g} km/h over {mc['draws']} draws")
+        m = mc.data
+        if "speed_limit_median_kmh" in m:
+            lo, hi = m["speed_limit_interval_kmh"]
+            print(f"  speed limit over the stated assumptions ({m['draws']} draws): median "
+                  f"{m['speed_limit_median_kmh']:.1f} km/h, {m['level'] * 100:.0f} % interval {lo:.1f}-{hi:.1f} km/h; "
+                  f"robust limit {m['robust_speed_limit_kmh']:g} km/h")
+        else:
+            print(f"  speed limit: {m['recommended_speed_kmh']:g} km/h, {m['level'] * 100:.0f} % interval "
+                  f"{m['interval_kmh'][0]:g}-{m['interval_kmh'][1]:g} km/h over {m['draws']} draws")
     print(f"  report: {path}")
 
 

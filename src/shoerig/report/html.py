@@ -113,11 +113,11 @@ def _verdict(sim: dict, mc: dict | None):
     low = sim.get("lowest_failing_speed_kmh", sim["first_failing_speed_kmh"])
     if lim is None:
         return (f"No speed meets the criterion: at {_f(low, 'g')} km/h {_f(sim.get('failure'))}.", "verdict bad")
-    text = f"Recommended maximum speed: <b>{lim:g} km/h</b>"
+    text = f"Recommended maximum speed: <b>{math.floor(lim + 1e-9):d} km/h</b>"
     if "speed_limit_kmh" in sim:
-        bands = ", ".join(f"{a:g}–{b:g}" for a, b in sim.get("pass_bands_kmh", []))
-        text += (f" (refined to {sim.get('refine_tolerance_kmh', 1):g} km/h; lowest failing speed "
-                 f"{_f(low, 'g')} km/h; pass bands {bands or 'none'} km/h)")
+        bands = ", ".join(f"{a:.1f}–{b:.1f}" for a, b in sim.get("pass_bands_kmh", []))
+        text += (f" (the limit, refined to {sim.get('refine_tolerance_kmh', 1):g} km/h: {lim:.1f} km/h, rounded down; "
+                 f"lowest failing speed {_f(low, '.1f')} km/h; pass bands {bands or 'none'} km/h)")
     if mc and "sobol" in mc:
         lo, hi = mc["speed_limit_interval_kmh"]
         text += (f". Over the stated assumptions and the identification's errors ({mc['draws']} draws): median "
@@ -128,8 +128,9 @@ def _verdict(sim: dict, mc: dict | None):
         lo, hi = mc["interval_kmh"]
         text += (f" — {mc['level'] * 100:.0f} % interval over the identification's uncertainty "
                  f"<b>{lo:g}–{hi:g} km/h</b> ({mc['draws']} Monte Carlo draws)")
-    if sim.get("failure") and low is not None:
-        text += f". At {low:g} km/h: {html.escape(sim['failure'])}."
+    if sim.get("failure") and sim["first_failing_speed_kmh"] is not None:
+        text += (f". The sweep's first failing speed, {sim['first_failing_speed_kmh']:g} km/h: "
+                 f"{html.escape(sim['failure'])}.")
     return text, "verdict"
 
 
