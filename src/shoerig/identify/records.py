@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import paper as P
+
 from ..errors import ShoerigInputError
 from ..shoegear import EFFECTS, Lever, Shoegear
 from .fitting import _dense_decay, _simulate_record
@@ -128,7 +130,7 @@ def published_model(stiffness, mass, lever, t, d, t_change, d_start, load_after,
 
     The rotational damping becomes ``c = 0.5 / a²`` at the plate.
     """
-    c = 0.5 / lever.pivot_to_plate**2
+    c = P.ROTATIONAL_DAMPING_N_M_S_PER_RAD / lever.pivot_to_plate**2
     shoe = Shoegear(mass, stiffness, threshold_force, viscous_damping=c)
     model = _simulate_record(shoe, t_change, d_start, load_after, t)
     td, _ = _dense_decay(shoe, t_change, d_start, load_after, float(t[-1]))
@@ -178,7 +180,7 @@ def static_json(S) -> dict:
     return st
 
 
-def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: float = 0.5, k3=None):
+def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: float = MIN_QUALITY, k3=None):
     """Every dynamic record identified with plate stiffness ``k`` [N/m] and threshold ``F0`` [N].
 
     Every candidate set is fitted on every record (:func:`~.selection.fit_record`)
@@ -317,8 +319,8 @@ def candidate_json(f, criteria=None) -> dict:
 
 def paper_published(lever, tr, ok, d, R, rec) -> dict:
     """The paper's own FEM shoegear (§5) on this record: 11300 N/m, 0.5 N·m·s/rad, simulated at 2.19 Hz."""
-    k_pub = lever.plate_stiffness(11300.0)
-    m_pub = k_pub / (2 * np.pi / 0.4575) ** 2
+    k_pub = lever.plate_stiffness(P.SPRING_STIFFNESS_N_PER_M)
+    m_pub = k_pub / (2 * np.pi / P.PUBLISHED_PERIOD_S) ** 2
     out = published_model(k_pub, m_pub, lever, tr.time[ok], d, R.t_change, R.selected.d_start,
                           rec.load_after, R.selected.shoe.threshold_force)
     out["source"] = ("paper §5: spring 11300 N/m via the lever, rotational damping "

@@ -37,6 +37,7 @@ import cv2
 import numpy as np
 
 from .. import __version__
+from .. import paper as P
 from ..errors import ParameterError, ShoerigInputError
 from ..io import VideoSink, atomic_dir, to_jsonable, write_image, write_json, write_timestamps, write_toml
 from ..shoegear import (EFFECTS, PARAMETERS, Lever, LoadProtocol, Shoegear, decay_time, natural_frequency,
@@ -185,8 +186,8 @@ class RigConfig:
 # ------------------------------------------------------------------ presets
 def _paper_shoe() -> Shoegear:
     lever = Lever()
-    k = lever.plate_stiffness(11300.0)              # 260.6 N/m (paper §5, Table 2)
-    f = 1.0 / np.mean([0.474, 0.470, 0.472])        # measured period -> 2.12 Hz
+    k = lever.plate_stiffness(P.SPRING_STIFFNESS_N_PER_M)   # 260.6 N/m (paper §5, Table 2)
+    f = 1.0 / np.mean(P.PERIODS_S)                         # measured periods -> 2.12 Hz
     m = k / (2 * math.pi * f) ** 2                  # 1.47 kg: what k and f imply
     # dry friction in the pivot sets the decay (paper: "nonlinear friction ...
     # is neglected"); with a trace of air damping it settles below 1 mm in
@@ -202,7 +203,7 @@ def _paper_config(seed: int = 0) -> RigConfig:
         lever=Lever(),
         shoe=_paper_shoe(),
         effects=("viscous_damping", "coulomb_friction"),
-        weighed_mass=8.914,
+        weighed_mass=P.WEIGHED_MASS_KG,
         static_tests=tuple(StaticTest(p, d) for p in loads for d in ("loading", "unloading")),
         dynamic_tests=(DynamicTest("release_140_130", 140.0, 130.0, t_change=0.5, duration=5.0),),
         seed=seed,

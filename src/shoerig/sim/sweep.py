@@ -23,6 +23,7 @@ from ..errors import ParameterError
 from ..shoegear import Shoegear
 from .fem import build_rail
 from .modal import ModalSystem, simulate_modal
+from .. import paper as _paper
 from .passage import PassResult, Profile, simulate_pass, warm_up, working_deflection
 from .scenario import Scenario, ScenarioError
 
@@ -47,15 +48,8 @@ CRITERION = {
     "sigma_factor": 3.0,
 }
 
-#: What the paper reports of its speed study (§8, Figs. 25–29; REFERENCE_VALUES.md).
-PAPER_SWEEP = {
-    "contact_force_mean_N": "about 134 N, rising with speed",
-    "contact_force_std_N": "grows sharply from 120 km/h, 117 N at 140 km/h",
-    "loss_of_contact_count": {"120": 1, "140": 9},
-    "plate_acceleration_max_m_s2": "approaches 200 m/s² at 140 km/h, about twice the 120 km/h value",
-    "rail_acceleration_max_m_s2": "at 140 km/h about twice that at 120 km/h",
-    "recommended_speed_kmh": 120,
-}
+#: What the paper reports of its speed study (§8, Figs. 25–29; REFERENCE_VALUES.md): the one copy in paper.py.
+PAPER_SWEEP = _paper.SWEEP
 
 #: Where the shoe at rest on a rigid rail would still press the surface: the
 #: rise leaves it at least this much deflection [m]; elsewhere (beyond the
