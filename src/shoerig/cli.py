@@ -193,7 +193,7 @@ def _print_summary(res, path):
             lo, hi = m["speed_limit_interval_kmh"]
             print(f"  speed limit over the stated assumptions ({m['draws']} draws): median "
                   f"{m['speed_limit_median_kmh']:.1f} km/h, {m['level'] * 100:.0f} % interval {lo:.1f}-{hi:.1f} km/h; "
-                  f"robust limit {m['robust_speed_limit_kmh']:g} km/h")
+                  f"robust limit {m['robust_speed_limit_kmh']:.1f} km/h")
         else:
             print(f"  speed limit: {m['recommended_speed_kmh']:g} km/h, {m['level'] * 100:.0f} % interval "
                   f"{m['interval_kmh'][0]:g}-{m['interval_kmh'][1]:g} km/h over {m['draws']} draws")

@@ -122,8 +122,8 @@ def _verdict(sim: dict, mc: dict | None):
         lo, hi = mc["speed_limit_interval_kmh"]
         text += (f". Over the stated assumptions and the identification's errors ({mc['draws']} draws): median "
                  f"<b>{_f(mc['speed_limit_median_kmh'], '.0f')} km/h</b>, {mc['level'] * 100:.0f} % interval "
-                 f"<b>{_f(lo, '.0f')}–{_f(hi, '.0f')} km/h</b>; robust limit <b>{_f(mc['robust_speed_limit_kmh'], 'g')} "
-                 f"km/h</b> (the lowest speed that fails anywhere in the ranges: {_f(mc['robust_limit_kmh'], 'g')} km/h)")
+                 f"<b>{_f(lo, '.0f')}–{_f(hi, '.0f')} km/h</b>; robust limit <b>{_f(mc['robust_speed_limit_kmh'], '.1f')} "
+                 f"km/h</b> (the lowest speed that fails anywhere in the ranges: {_f(mc['robust_limit_kmh'], '.1f')} km/h)")
     elif mc:
         lo, hi = mc["interval_kmh"]
         text += (f" — {mc['level'] * 100:.0f} % interval over the identification's uncertainty "
@@ -342,7 +342,7 @@ def _speed_limit_section(r: dict) -> str:
                    f"{st_['speed_range_kmh'][0]:g} and {st_['speed_range_kmh'][1]:g} km/h. Limit: median "
                    f"<b>{_f(mc['speed_limit_median_kmh'], '.1f')} km/h</b>, {mc['level'] * 100:.0f} % interval "
                    f"<b>{_f(mc['speed_limit_interval_kmh'][0], '.1f')}–{_f(mc['speed_limit_interval_kmh'][1], '.1f')} "
-                   f"km/h</b>; robust limit <b>{_f(mc['robust_speed_limit_kmh'], 'g')} km/h</b>; "
+                   f"km/h</b>; robust limit <b>{_f(mc['robust_speed_limit_kmh'], '.1f')} km/h</b>; "
                    f"{mc['draws_with_no_passing_speed']} draws with no passing speed. Executor: "
                    f"{html.escape(mc.get('executor', 'local processes'))}.</p>")
         out.append(_img(figs.get("limit_distribution"), "distribution of the speed limit"))
