@@ -314,7 +314,8 @@ def _simulation_section(r: dict) -> str:
                  "pass" if x.passes_criterion else "<b>fail</b>"] for x in df.itertuples()]
         out.append(_table(["km/h", "mean [N]", "std [N]", "min [N]", "max [N]", "losses", "loss time [ms]",
                            "plate acc [m/s²]", "rail acc [m/s²]", "ramp losses in/out", "criterion"], rows, left=0))
-        out.append(f"<p>Recommended: <b>{_f(sim['recommended_speed_kmh'], 'g')} km/h</b>"
+        out.append(f"<p>On the sweep's grid: <b>{_f(sim['recommended_speed_kmh'], 'g')} km/h</b> passes with every lower "
+                   f"grid speed"
                    + (f"; first failure at {sim['first_failing_speed_kmh']:g} km/h ({html.escape(sim['failure'])})"
                       if sim["first_failing_speed_kmh"] is not None else "") + ".</p>")
     out.append("</section>")
@@ -329,9 +330,9 @@ def _speed_limit_section(r: dict) -> str:
     if "pass_bands_kmh" in sel_sim:
         out.append(f"<p>Criterion margin on a fine grid and every pass band's edges bisected to "
                    f"{sel_sim.get('refine_tolerance_kmh', 1):g} km/h: pass bands "
-                   f"{', '.join(f'{a:g}–{b:g}' for a, b in sel_sim['pass_bands_kmh']) or 'none'} km/h; limit "
-                   f"<b>{_f(sel_sim['speed_limit_kmh'], 'g')} km/h</b>, lowest failing speed "
-                   f"{_f(sel_sim['lowest_failing_speed_kmh'], 'g')} km/h.</p>")
+                   f"{', '.join(f'{a:.1f}–{b:.1f}' for a, b in sel_sim['pass_bands_kmh']) or 'none'} km/h; limit "
+                   f"<b>{_f(sel_sim['speed_limit_kmh'], '.1f')} km/h</b>, lowest failing speed "
+                   f"{_f(sel_sim['lowest_failing_speed_kmh'], '.1f')} km/h.</p>")
     if r.get("working_height"):
         out.append(f"<p class='note'>{html.escape(r['working_height'])}</p>")
     if mc and "sobol" in mc:
