@@ -75,33 +75,8 @@ def _errors(y_mm, truth_mm):
 
 
 def _template_track(video, u0, v0, half):
-    """OpenCV template matching with a parabolic sub-pixel peak; returns (u, v) arrays [px]."""
-    half = int(round(half))
-    us, vs = [], []
-    tpl = None
-    pos = np.array([u0, v0])
-    for g in FrameSource(video):
-        if tpl is None:
-            ui, vi = int(round(u0)), int(round(v0))
-            tpl = g[vi - half:vi + half + 1, ui - half:ui + half + 1].copy()
-            off = np.array([u0 - ui, v0 - vi])  # template centre's sub-pixel offset
-        R = half + 60
-        ui, vi = int(round(pos[0])), int(round(pos[1]))
-        x0, y0 = max(0, ui - R), max(0, vi - R)
-        win = g[y0:min(g.shape[0], vi + R + 1), x0:min(g.shape[1], ui + R + 1)]
-        res = cv2.matchTemplate(win, tpl, cv2.TM_CCOEFF_NORMED)
-        _, _, _, (mx, my) = cv2.minMaxLoc(res)
-
-        def para(a, b, c):
-            den = a - 2 * b + c
-            return 0.0 if den == 0 else 0.5 * (a - c) / den
-
-        dx = para(res[my, mx - 1], res[my, mx], res[my, mx + 1]) if 0 < mx < res.shape[1] - 1 else 0.0
-        dy = para(res[my - 1, mx], res[my, mx], res[my + 1, mx]) if 0 < my < res.shape[0] - 1 else 0.0
-        pos = np.array([x0 + mx + dx + half, y0 + my + dy + half]) + off
-        us.append(pos[0])
-        vs.append(pos[1])
-    return np.array(us), np.array(vs)
+    """OpenCV template matching with a parabolic sub-pixel peak on a video (decoded as it goes); (u, v) [px]."""
+    return _template_frames(FrameSource(video), u0, v0, half)
 
 
 def _pyidi(python, frames, points, roi, tmp, int_order=3):
@@ -254,25 +229,28 @@ def _to_plate(maps, u, v):
 
 
 def _template_frames(frames, u0, v0, half):
-    """Template matching (as :func:`_template_track`) on frames in memory."""
+    """Template matching on an iterable of frames: the template is cut from the first frame at (u0, v0),
+    each frame searched within 60 px of the last position, the peak refined by a parabola; (u, v) [px]."""
     half = int(round(half))
-    ui, vi = int(round(u0)), int(round(v0))
-    tpl = frames[0][vi - half:vi + half + 1, ui - half:ui + half + 1].copy()
-    off = np.array([u0 - ui, v0 - vi])
-    pos = np.array([u0, v0])
     us, vs = [], []
+    tpl = None
+    pos = np.array([u0, v0])
+
+    def para(a, b, c):
+        den = a - 2 * b + c
+        return 0.0 if den == 0 else 0.5 * (a - c) / den
+
     for g in frames:
+        if tpl is None:
+            ui, vi = int(round(u0)), int(round(v0))
+            tpl = g[vi - half:vi + half + 1, ui - half:ui + half + 1].copy()
+            off = np.array([u0 - ui, v0 - vi])  # template centre's sub-pixel offset
         R = half + 60
         ui, vi = int(round(pos[0])), int(round(pos[1]))
         x0, y0 = max(0, ui - R), max(0, vi - R)
         win = g[y0:min(g.shape[0], vi + R + 1), x0:min(g.shape[1], ui + R + 1)]
         res = cv2.matchTemplate(win, tpl, cv2.TM_CCOEFF_NORMED)
         _, _, _, (mx, my) = cv2.minMaxLoc(res)
-
-        def para(a, b, c):
-            den = a - 2 * b + c
-            return 0.0 if den == 0 else 0.5 * (a - c) / den
-
         dx = para(res[my, mx - 1], res[my, mx], res[my, mx + 1]) if 0 < mx < res.shape[1] - 1 else 0.0
         dy = para(res[my - 1, mx], res[my, mx], res[my + 1, mx]) if 0 < my < res.shape[0] - 1 else 0.0
         pos = np.array([x0 + mx + dx + half, y0 + my + dy + half]) + off

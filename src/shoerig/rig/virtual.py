@@ -257,7 +257,9 @@ def _all_sets():
     return tuple(out)
 
 
-#: Effect sets of hidden random draws: all of them, drawn uniformly
+#: Effect sets of hidden random draws: all of them, drawn uniformly. Enumerated here on purpose apart
+#: from ``identify.selection.effect_sets`` (the generator and the analysis share no list; a test checks
+#: that the two enumerations agree, so neither can drift into mirroring the other).
 ALL_EFFECT_SETS = _all_sets()
 
 

@@ -561,38 +561,10 @@ def _simulate_python(mesh: RailMesh, speed: float, *, shoe: Shoegear | None = No
     """The reference stepper (pure Python, ``engine="python"``): one point, undamped penalty.
 
     Kept as it was before the compiled loop (issue #13) so that the compiled
-    engine can be checked against it; see :func:`simulate_pass` for the
-    parameters.
-
-    Parameters
-    ----------
-    mesh : RailMesh
-        Rail from :func:`shoerig.sim.fem.build_rail`.
-    speed : float
-        v [m/s], > 0.
-    shoe : Shoegear
-        Plate-equivalent shoegear; required unless ``constant_force``.
-    nominal_force : float
-        N [N]: the contact force of the shoe at rest on a rigid flat rail,
-        or the moving force itself with ``constant_force``.
-    constant_force : bool
-        Move a constant force ``nominal_force`` instead of a shoe (Frýba's case).
-    profile : Profile
-        Contact-surface rise; None is a flat rail.
-    contact_stiffness : float
-        k_c [N/m], > 0.
-    time_step : float
-        Largest step h [s]; the pass is cut into equal steps no longer than it.
-    output_points : sequence of float
-        Rail positions [m] where displacement and acceleration are recorded.
-    rail_damping : (alpha, beta)
-        Rayleigh damping C = αM + βK of the rail [1/s, s].
-    x_start, x_end : float
-        Contact-point path [m]; default the whole rail.
-    solver : {"sparse", "dense"}
-        "sparse" factorises the effective stiffness once; "dense" is the
-        straightforward reference that solves the dense system every step
-        (same results, for the benchmark).
+    engine can be checked against it; the parameters are those of
+    :func:`simulate_pass` with the same names and units, plus ``solver``:
+    ``"sparse"`` factorises the effective stiffness once, ``"dense"`` solves
+    the dense system every step (same results, for the benchmark).
     """
     L = float(mesh.nodes[-1])
     x0 = float(mesh.nodes[0]) if x_start is None else float(x_start)
