@@ -212,3 +212,26 @@ def test_compiled_engine_matches_the_python_stepper_with_friction_stop_and_rail_
     # round-off only (the friction decision could flip on a tie: it does not)
     assert np.max(np.abs(a.contact_force - b.contact_force)) < 1e-6
     assert np.max(np.abs(a.rail_acc - b.rail_acc)) < 1e-6
+
+
+def test_whole_steps_reuse_the_factorised_rail_exactly():
+    # the Monte Carlo's walks: steps of exactly h at every speed, the path ending within one step
+    # after x_end, and the cached operators giving bit-for-bit what a fresh factorisation gives
+    from shoerig.sim import passage
+
+    rail = build_rail(23.2, EI, RHOA, [0.8, 4.4, 9.2, 14.0, 18.8, 22.4], 1e4, element_length=0.2)
+    shoe = Shoegear(1.47, 260.6, 120.0, viscous_damping=2.73)
+    prof = Profile(np.array([0, 3, 20.2, 23.2]), np.array([60, 0, 0, 60]) * 1e-3)
+    kw = dict(shoe=shoe, profile=prof, time_step=2e-4, x_end=9.0, rail_damping=(0.4, 5e-5),
+              contact_damping_ratio=0.1, whole_steps=True)
+    runs = {}
+    for v in (11.1, 30.0, 11.1):
+        r = simulate_pass(rail, v, **kw)
+        assert np.all(np.diff(r.t) == pytest.approx(2e-4, rel=1e-12))   # h itself, not a shortened one
+        assert 9.0 <= r.x[-1] < 9.0 + v * 2e-4 + 1e-9                     # at most one step beyond x_end
+        assert passage._OPERATORS[0].h == 2e-4                             # one entry, at this h
+        runs.setdefault(v, []).append(r.contact_force)
+    passage._OPERATORS.clear()
+    fresh = simulate_pass(rail, 11.1, **kw).contact_force
+    assert np.array_equal(runs[11.1][0], runs[11.1][1])    # a cache hit: the same numbers
+    assert np.array_equal(runs[11.1][0], fresh)            # and the same as a fresh factorisation

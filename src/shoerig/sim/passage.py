@@ -296,7 +296,8 @@ def simulate_pass(mesh: RailMesh, speed: float, *, shoe: Shoegear | None = None,
                   x_start: float | None = None, x_end: float | None = None,
                   solver: str = "sparse", engine: str | None = None, contact_damping_ratio: float = 0.0,
                   contact_points: int = 1, point_spacing: float = PLATE_LENGTH,
-                  steps_per_contact_period: float = CONTACT_STEPS_PER_PERIOD) -> PassResult:
+                  steps_per_contact_period: float = CONTACT_STEPS_PER_PERIOD,
+                  whole_steps: bool = False) -> PassResult:
     """Pass a shoe (or a constant force) along the rail at constant speed.
 
     Parameters
@@ -353,6 +354,13 @@ def simulate_pass(mesh: RailMesh, speed: float, *, shoe: Shoegear | None = None,
         Distance between the two points [m] (default :data:`PLATE_LENGTH`).
     steps_per_contact_period : float
         Steps per plate-on-contact period (0 turns the automatic step off).
+    whole_steps : bool
+        Take steps of exactly the largest step h and end the path at
+        ``x_end`` or up to one step ``v h`` beyond it (never beyond the
+        rail), instead of shortening h so that the path ends at ``x_end``.
+        Passes at several speeds then share one h, so the factorised rail
+        operators are reused (a one-entry cache keyed by the mesh, h and
+        the rail damping): the Monte Carlo's walks use it.
 
     Notes
     -----
@@ -393,6 +401,15 @@ def simulate_pass(mesh: RailMesh, speed: float, *, shoe: Shoegear | None = None,
     kw = dict(shoe=shoe, nominal_force=nominal_force, constant_force=constant_force, profile=profile,
               contact_stiffness=contact_stiffness, time_step=h_max, output_points=output_points,
               rail_damping=rail_damping, x_start=x_start, x_end=x_end)
+    if whole_steps:
+        L = float(mesh.nodes[-1])
+        x0 = float(mesh.nodes[0]) if x_start is None else float(x_start)
+        x1 = L if x_end is None else float(x_end)
+        n = max(1, int(math.ceil((x1 - x0) / (speed * h_max) - 1e-9)))
+        if x0 + n * speed * h_max <= L:
+            kw["x_end"] = x0 + n * speed * h_max
+        else:
+            whole_steps = False
     if engine == "python":
         if contact_damping_ratio or contact_points != 1:
             raise ParameterError("the Python reference stepper has one undamped contact point: "
@@ -400,7 +417,7 @@ def simulate_pass(mesh: RailMesh, speed: float, *, shoe: Shoegear | None = None,
         return _simulate_python(mesh, speed, solver=solver, **kw)
     return _simulate_compiled(mesh, speed, damping_ratio=float(contact_damping_ratio),
                               points=1 if constant_force else int(contact_points),
-                              spacing=float(point_spacing), **kw)
+                              spacing=float(point_spacing), whole_steps=whole_steps, **kw)
 
 
 def warm_up() -> None:
@@ -439,7 +456,8 @@ def _hermite_rows(nodes, gmap, xq):
 
 
 def _simulate_compiled(mesh, speed, *, shoe, nominal_force, constant_force, profile, contact_stiffness,
-                       time_step, output_points, rail_damping, x_start, x_end, damping_ratio, points, spacing):
+                       time_step, output_points, rail_damping, x_start, x_end, damping_ratio, points, spacing,
+                       whole_steps=False):
     """The pass with the compiled time loop (see :func:`simulate_pass`)."""
     L = float(mesh.nodes[-1])
     x0 = float(mesh.nodes[0]) if x_start is None else float(x_start)
@@ -450,27 +468,14 @@ def _simulate_compiled(mesh, speed, *, shoe, nominal_force, constant_force, prof
     v = float(speed)
     n = max(1, int(math.ceil((x1 - x0) / v / time_step - 1e-9)))
     h = (x1 - x0) / v / n
+    if whole_steps:     # the path is a whole number of steps h (up to round-off): take h itself
+        h = float(time_step)
 
     nodes = mesh.nodes
-    ndof_all = 2 * len(nodes)
-    gmap = np.full(ndof_all, -1)
-    gmap[mesh.free] = np.arange(len(mesh.free))
-    nf = len(mesh.free)
-    K, M = mesh.K.tocsc(), mesh.M.tocsc()
-    alpha, beta_r = rail_damping
-    C = alpha * M + beta_r * K
-    c0, c1 = 4.0 / h**2, 2.0 / h
-    Keff = (K + c0 * M + c1 * C).tocsc()
-    kb = _banded_upper(Keff, nf).shape[0] - 1
-    cb = cholesky_banded(_banded_upper(Keff, nf, kb))
-    cbT = np.ascontiguousarray(cb.T)
-    # K_eff⁻¹ (symmetric) once, when small: a unit load's response is then 4 columns, not a solve per step
-    Kinv = cho_solve_banded((cb, False), np.eye(nf)) if nf <= _INVERSE_DOFS else np.zeros((0, nf))
-    MbT = np.ascontiguousarray(_banded_upper(M, nf, kb).T)
-    damped = bool(alpha or beta_r)
-    CbT = np.ascontiguousarray(_banded_upper(C, nf, kb).T) if damped else np.zeros((1, kb + 1))
-    wdofs = gmap[0::2]
-    wdofs = wdofs[wdofs >= 0].astype(np.int64)
+    op = _rail_operators(mesh, h, rail_damping)
+    h, gmap, nf, damped = op.h, op.gmap, op.nf, op.damped
+    c1 = 2.0 / h
+    wdofs = op.wdofs
     pts = np.asarray(output_points, float)
     if pts.size:
         OW, _, OIDX = _hermite_rows(nodes, gmap, pts)
@@ -509,7 +514,7 @@ def _simulate_compiled(mesh, speed, *, shoe, nominal_force, constant_force, prof
         cj = np.full(points, contact_damping(kc, m, damping_ratio) / points)
 
     # initial state: at rest, in static equilibrium at x0 (friction-free; the rail's static flexibility)
-    Ks = spla.splu(K)
+    Ks = op.static
     Y0 = np.zeros((points, nf))
     for j in range(points):
         unit = np.zeros(nf)
@@ -540,9 +545,65 @@ def _simulate_compiled(mesh, speed, *, shoe, nominal_force, constant_force, prof
     u0 = fpts @ Y0
     kern = _pass_compiled or _pass_kernel
     F, D, V, Acc, amax, U, AO, FP = kern(
-        h, v, *_substitution_factors(cbT), Kinv, MbT, CbT, damped, W, dW, IDX, base, slope, OW, OIDX, wdofs, bool(constant_force), P,
+        h, v, *op.factors, op.Kinv, op.MbT, op.CbT, damped, W, dW, IDX, base, slope, OW, OIDX, wdofs, bool(constant_force), P,
         m, f0, k, k3, cv, cq, kst, cst, d_stop, fh, fc, kcj, cj, u0, fpts.copy(), float(d))
     return PassResult(t, xs, F, D, V, Acc, U, AO, amax, pts, v, h, dw, FP, offs)
+
+
+@dataclass(frozen=True)
+class _RailOperators:
+    """What a pass needs of the rail at one step h: factorised once, shared by passes at any speed."""
+
+    mesh: object
+    h: float
+    rail_damping: tuple
+    gmap: np.ndarray
+    nf: int
+    factors: tuple          # _substitution_factors of the banded Cholesky factor of K + c0 M + c1 C
+    Kinv: np.ndarray        # K_eff⁻¹ when small (else shape (0, nf))
+    MbT: np.ndarray
+    CbT: np.ndarray
+    damped: bool
+    wdofs: np.ndarray
+    static: object          # splu(K): the rail's static flexibility for the initial state
+
+
+_OPERATORS: list = []
+
+
+def _rail_operators(mesh, h, rail_damping) -> _RailOperators:
+    """The rail's factorised Newmark operators at step h [s] (one-entry cache: mesh identity, h, damping).
+
+    A cache hit returns exactly what a fresh computation would: the key is
+    the mesh object itself (held by the cache), the step and the Rayleigh
+    coefficients, all compared exactly.
+    """
+    key = (float(h), tuple(float(x) for x in rail_damping))
+    if _OPERATORS and _OPERATORS[0].mesh is mesh and (_OPERATORS[0].h, _OPERATORS[0].rail_damping) == key:
+        return _OPERATORS[0]
+    nodes = mesh.nodes
+    gmap = np.full(2 * len(nodes), -1)
+    gmap[mesh.free] = np.arange(len(mesh.free))
+    nf = len(mesh.free)
+    K, M = mesh.K.tocsc(), mesh.M.tocsc()
+    alpha, beta_r = key[1]
+    C = alpha * M + beta_r * K
+    c0, c1 = 4.0 / h**2, 2.0 / h
+    Keff = (K + c0 * M + c1 * C).tocsc()
+    kb = _banded_upper(Keff, nf).shape[0] - 1
+    cb = cholesky_banded(_banded_upper(Keff, nf, kb))
+    cbT = np.ascontiguousarray(cb.T)
+    # K_eff⁻¹ (symmetric) once, when small: a unit load's response is then 4 columns, not a solve per step
+    Kinv = cho_solve_banded((cb, False), np.eye(nf)) if nf <= _INVERSE_DOFS else np.zeros((0, nf))
+    MbT = np.ascontiguousarray(_banded_upper(M, nf, kb).T)
+    damped = bool(alpha or beta_r)
+    CbT = np.ascontiguousarray(_banded_upper(C, nf, kb).T) if damped else np.zeros((1, kb + 1))
+    wdofs = gmap[0::2]
+    wdofs = wdofs[wdofs >= 0].astype(np.int64)
+    op = _RailOperators(mesh, key[0], key[1], gmap, nf, _substitution_factors(cbT), Kinv, MbT, CbT, damped,
+                        wdofs, spla.splu(K))
+    _OPERATORS[:] = [op]
+    return op
 
 
 #: Largest rail (free DOFs) for which the compiled engine keeps K_eff⁻¹ (8·n² bytes: 50 MB).

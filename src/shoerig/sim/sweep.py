@@ -57,20 +57,32 @@ PAPER_SWEEP = _paper.SWEEP
 _CONTACT_MARGIN = 2e-3
 
 
+_MESHES: dict = {}
+
+
 def _mesh(scn: Scenario):
+    """The scenario's rail mesh; the last one is kept, so passes of one rail at several speeds share it
+    (and with it the factorised operators, :func:`~shoerig.sim.passage.simulate_pass` ``whole_steps``)."""
     r = scn.rail
-    return build_rail(r.length, r.bending_stiffness, r.mass_per_length, r.supports, r.support_stiffness,
-                      element_length=scn.run.element_length)
+    key = (r.length, r.bending_stiffness, r.mass_per_length, tuple(r.supports), r.support_stiffness,
+           scn.run.element_length)
+    if key not in _MESHES:
+        _MESHES.clear()
+        _MESHES[key] = build_rail(r.length, r.bending_stiffness, r.mass_per_length, r.supports,
+                                  r.support_stiffness, element_length=scn.run.element_length)
+    return _MESHES[key]
 
 
 def run_pass(scn: Scenario, speed_kmh: float, *, solver: str = "sparse", shoe: Shoegear | None = None,
              judged_only: bool = False) -> PassResult:
     """One pass at a speed [km/h]: FEM with penalty contact, or the modal model (``[run] method``).
 
-    ``judged_only`` stops the pass at the end of the flat section: the exit
-    ramp cannot change what happened before it (the criterion's statistics
-    are the same to the resampling of the steps), and it is 13 % of the
-    paper rail. The Monte Carlo uses it; ``sweep.csv`` keeps whole passes.
+    ``judged_only`` stops the pass at the end of the flat section (or up to
+    one step after it, so that every speed takes steps of exactly the time
+    step and the factorised rail is reused): the exit ramp cannot change
+    what happened before it (the criterion's statistics are the same to the
+    resampling of the steps), and it is 13 % of the paper rail. The Monte
+    Carlo uses it; ``sweep.csv`` keeps whole passes.
     """
     v = float(speed_kmh) / 3.6
     shoe = shoe or scn.shoegear()
@@ -85,7 +97,7 @@ def run_pass(scn: Scenario, speed_kmh: float, *, solver: str = "sparse", shoe: S
                          constant_force=(scn.shoe_model == "constant_force"), profile=prof,
                          **scn.run.contact_kwargs(), time_step=scn.run.time_step,
                          output_points=scn.run.output_points, rail_damping=scn.rail.rayleigh_damping,
-                         solver=solver, x_end=x_end)
+                         solver=solver, x_end=x_end, whole_steps=judged_only)
 
 
 def _modal_pass(scn: Scenario, v: float, shoe: Shoegear | None) -> PassResult:
