@@ -118,3 +118,23 @@ def test_nothing_uncertain_and_an_unreachable_scheduler_are_clear_errors(monkeyp
     monkeypatch.setattr(mcmod, "CONNECT_TIMEOUT", "1s")
     with pytest.raises(ShoerigInputError, match="cannot reach the Dask scheduler"):
         run_many(abs, [1, 2], scheduler="tcp://127.0.0.1:9")
+
+
+def test_draws_element_length_is_the_uncertainty_tables():
+    # [uncertainty] element_length_m sets the draws' mesh (the sweep keeps [run]'s); on this small rail the
+    # draws' limits at 0.15 m and at [run]'s 0.3 m are the same (the walk is 20 km/h coarse; measured: equal)
+    d = copy.deepcopy(SCENARIO)
+    d["uncertainty"]["rail"] = {"ramp_gradient": {"uniform": [0.01, 0.04], "reason": "test"}}
+    a = monte_carlo(scenario_from_dict(copy.deepcopy(d)), n=6, workers=1)
+    d["uncertainty"]["element_length_m"] = 0.15
+    scn = scenario_from_dict(d)
+    assert scn.uncertainty.element_length == 0.15 and scn.run.element_length == 0.3
+    b = monte_carlo(scn, n=6, workers=1)
+    from shoerig.sim import sweep
+    assert [k[-1] for k in sweep._MESHES] == [0.15]   # the draws' passes (this process) used the 0.15 m mesh
+    assert (a["settings"]["element_length_m"], b["settings"]["element_length_m"]) == (0.3, 0.15)
+    assert [s["speed_limit_kmh"] for s in a["samples"]] == [s["speed_limit_kmh"] for s in b["samples"]]
+    assert a["steps"] == b["steps"]              # the same time steps: only the mesh differs
+    d["uncertainty"]["element_length_m"] = 3.0
+    with pytest.raises(ShoerigInputError, match="element_length_m"):
+        scenario_from_dict(d)

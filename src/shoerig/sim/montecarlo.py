@@ -186,7 +186,7 @@ def sobol_indices(problem: dict, y, seed: int = 0) -> list:
 
 
 def evaluate_draw(scn: Scenario, values=(), speeds=(), tolerance_kmh: float = 2.0, time_step: float | None = None,
-                  floor_kmh: float | None = None):
+                  floor_kmh: float | None = None, element_length: float | None = None):
     """The lowest failing speed of one drawn scenario.
 
     Parameters
@@ -203,6 +203,8 @@ def evaluate_draw(scn: Scenario, values=(), speeds=(), tolerance_kmh: float = 2.
         The passes' time step [s] (None: the scenario's).
     floor_kmh : float
         Tried only when the lowest grid speed fails [km/h].
+    element_length : float
+        The rail's element length [m] (None: the scenario's).
 
     Returns
     -------
@@ -211,7 +213,8 @@ def evaluate_draw(scn: Scenario, values=(), speeds=(), tolerance_kmh: float = 2.
         ``passes`` (number of passes) and ``steps`` (time steps in all).
     """
     s = apply_inputs(scn, dict(values)) if values else scn
-    s = replace(s, run=replace(s.run, output_points=(), time_step=time_step or s.run.time_step))
+    s = replace(s, run=replace(s.run, output_points=(), time_step=time_step or s.run.time_step,
+                               element_length=element_length or s.run.element_length))
     prof = s.rail.profile_model()
     steps = 0
 
@@ -350,9 +353,9 @@ def monte_carlo(scn: Scenario, shoe: Shoegear | None = None, params=(), *, n: in
     v0 = max(float(lo), float(min(scn.run.speeds_kmh)))
     grid = phase_grid(v0, float(hi), unc.walk_step_kmh) if v0 < hi else [float(hi)]
     floor = float(lo) if lo < grid[0] else None
-    tol, dt = unc.limit_tolerance_kmh, unc.time_step
-    jobs = [(scn, (), grid, tol, dt, floor)] + [(scn, tuple(zip(inputs, map(float, row))), grid, tol, dt, floor)
-                                                for row in vals]
+    tol, dt, le = unc.limit_tolerance_kmh, unc.time_step, unc.element_length
+    jobs = [(scn, (), grid, tol, dt, floor, le)] + [(scn, tuple(zip(inputs, map(float, row))), grid, tol, dt, floor, le)
+                                                    for row in vals]
     res = run_many(_evaluate_job, jobs, workers=workers, scheduler=scheduler, progress=progress,
                    desc="Monte Carlo")
     sweep = sorted(float(v) for v in scn.run.speeds_kmh)
@@ -379,6 +382,7 @@ def monte_carlo(scn: Scenario, shoe: Shoegear | None = None, params=(), *, n: in
         "sampler": {"method": SAMPLER, "base_samples": N, "factors": len(groups), "evaluations": len(mc),
                     "seed": seed},
         "settings": {"limit_tolerance_kmh": tol, "time_step_s": dt or scn.run.time_step,
+                     "element_length_m": le or scn.run.element_length,
                      "speed_range_kmh": [lo, hi], "grid_kmh": grid, "floor_kmh": floor,
                      "passes": "each stops at the end of the flat section"},
         "nominal": {**{k: nominal[k] for k in ("recommended_speed_kmh", "first_failing_speed_kmh",

@@ -229,6 +229,8 @@ class UncertaintySpec:
     walk_step_kmh : float
         Each draw walks upward from the sweep's lowest speed on a grid
         uniform in 1/v, this fine there [km/h] (:func:`shoerig.sim.sweep.phase_grid`).
+    element_length : float or None
+        The draws' rail element length [m] (None: ``[run] element_length_m``).
     """
 
     inputs: tuple = ()
@@ -237,11 +239,13 @@ class UncertaintySpec:
     speed_range_kmh: tuple | None = None
     base_samples: int | None = None
     walk_step_kmh: float = 2.0
+    element_length: float | None = None
 
     def to_dict(self) -> dict:
         return {"limit_tolerance_kmh": self.limit_tolerance_kmh, "time_step_s": self.time_step,
                 "speed_range_kmh": None if self.speed_range_kmh is None else list(self.speed_range_kmh),
                 "base_samples": self.base_samples, "walk_step_kmh": self.walk_step_kmh,
+                "element_length_m": self.element_length,
                 "inputs": [{"name": i.name, "distribution": i.distribution, "parameters": list(i.parameters),
                             "relative": i.relative, "reason": i.reason} for i in self.inputs]}
 
@@ -314,7 +318,8 @@ _CONTACT = {"stiffness_N_per_m", "damping_ratio", "points", "point_spacing_m"}
 _RUN = {"speeds_kmh", "output_points_m", "method", "modes", "time_step_s", "element_length_m",
         "refine", "refine_tolerance_kmh", "margin_step_kmh"}
 #: [uncertainty]'s settings, and its sub-tables of inputs with the derived inputs each accepts
-_UNC = {"limit_tolerance_kmh", "time_step_s", "speed_range_kmh", "base_samples", "walk_step_kmh"}
+_UNC = {"limit_tolerance_kmh", "time_step_s", "speed_range_kmh", "base_samples", "walk_step_kmh",
+        "element_length_m"}
 _UNC_DERIVED = {"rail": {"ramp_gradient", "damping_ratio"}, "shoegear": {"working_height_offset_mm"},
                 "contact": set()}
 
@@ -517,6 +522,9 @@ def _uncertainty(rd: _Reader, table, scn: Scenario) -> UncertaintySpec:
     dt = rd.number(table, "time_step_s", "[uncertainty]", required=False, default=None, positive=True)
     if dt is not None and dt > 1e-3:
         rd.fail("[uncertainty].time_step_s", f"{dt} s is too long to resolve the contact (at most 1e-3 s)")
+    le = rd.number(table, "element_length_m", "[uncertainty]", required=False, default=None, positive=True)
+    if le is not None and le > scn.rail.length / 4:
+        rd.fail("[uncertainty].element_length_m", f"{le} m gives fewer than 4 elements on a {scn.rail.length} m rail")
     rng = rd.numbers(table, "speed_range_kmh", "[uncertainty]", required=False, default=None)
     if rng is not None and (len(rng) != 2 or not 0 < rng[0] < rng[1]):
         rd.fail("[uncertainty].speed_range_kmh", f"expected [lowest, highest] with 0 < lowest < highest, got {list(rng)}")
@@ -531,7 +539,7 @@ def _uncertainty(rd: _Reader, table, scn: Scenario) -> UncertaintySpec:
             rd.fail(where, f"expected a table, got {type(sub).__name__}")
         for key, spec in sub.items():
             inputs.append(_uncertain_input(rd, sec, key, spec, scn))
-    return UncertaintySpec(tuple(inputs), tol, dt, None if rng is None else tuple(rng), ns, walk)
+    return UncertaintySpec(tuple(inputs), tol, dt, None if rng is None else tuple(rng), ns, walk, le)
 
 
 def _uncertain_input(rd: _Reader, sec, key, spec, scn) -> UncertainInput:
