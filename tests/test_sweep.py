@@ -284,7 +284,11 @@ def test_uncertainty_table_is_read_and_its_draws_change_the_scenario(tmp_path):
     assert np.allclose(alpha / (2 * w) + beta * w / 2, 0.01, rtol=1e-12)  # the ratio at both band ends
     prof = s.rail.profile_model()
     assert prof.flat_section() == pytest.approx((3.25, 5.75))   # judged from where the 0.5 m curves end
-    assert np.all(np.abs(np.diff(np.diff(prof.rise) / np.diff(prof.x))) <= 0.03 / 32 + 1e-12)  # no kink left
+    xs = np.linspace(2.0, 7.0, 50001)
+    # no kink left: the slope changes by at most Δs dx / L = 0.03 x 1e-4 / 0.5 = 6e-6 between samples 0.1 mm apart
+    assert np.abs(np.diff(prof.slope(xs))).max() <= 6e-6 + 1e-12
+    # the slope is the rise's: central differences err by (Δs/L) dx / 4 = 1.5e-6 where a curve meets a line
+    assert np.abs(np.gradient(prof(xs), xs) - prof.slope(xs)).max() < 2e-6
     rel = apply_inputs(scn.with_shoe(replace(scn.shoe, viscous_damping=2.0), "x"),
                        {by["shoegear.viscous_damping_N_s_per_m"]: 1.5})
     assert rel.shoe.viscous_damping == pytest.approx(3.0)          # relative: 1.5 x the shoe's 2.0 N s/m
@@ -302,7 +306,7 @@ def test_uncertainty_table_is_read_and_its_draws_change_the_scenario(tmp_path):
     ("[uncertainty.shoegear]\nthreshold_force_N = { uniform = [110.0, 135.0] }",
      "[uncertainty.shoegear].threshold_force_N: at 135: "),
     ("[uncertainty.rail]\ntransition_length_m = { uniform = [0.0, 4.0] }",
-     "[uncertainty.rail].transition_length_m: at 4: [rail].transition_length_m: transition length 4.0 m exceeds"),
+     "[uncertainty.rail].transition_length_m: at 4: [rail].transition_length_m: profile: transitions of length 4.0 m overlap"),
     ("[uncertainty]\nbase_samples = 12", "[uncertainty].base_samples: expected a power of 2"),
     ("[uncertainty.run]\ntime_step_s = { uniform = [1e-4, 2e-4] }", "[uncertainty].run: unknown key"),
 ])

@@ -94,12 +94,19 @@ class Profile:
         slope change Δs spans ``R|Δs|/2`` either side of its breakpoint; the
         surface's curvature there is 1/R, so a plate riding it at speed v needs
         an acceleration v²/R, against a kink's impulse.
+    transition_length : float
+        Or: every transition spans this length [m], centred on its breakpoint
+        (``[rail] transition_length_m``; radius ``L/|Δs|``). At most one of
+        ``radius`` and ``transition_length`` is non-zero. Either way the
+        transition is the parabola tangent to both segments at its ends, so
+        the shoe's base meets no jump of slope (a kink gives it ``v Δs``).
     """
 
     x: np.ndarray = field(default_factory=lambda: np.array([0.0, 1.0]))
     rise: np.ndarray = field(default_factory=lambda: np.zeros(2))
     irregularity: tuple = ()
     radius: float = 0.0
+    transition_length: float = 0.0
 
     def __post_init__(self):
         x, r = np.asarray(self.x, float), np.asarray(self.rise, float)
@@ -107,20 +114,32 @@ class Profile:
             raise ParameterError("profile: needs two or more (x, rise) pairs with increasing x")
         object.__setattr__(self, "x", x)
         object.__setattr__(self, "rise", r)
-        if not (self.radius >= 0 and math.isfinite(self.radius)):
-            raise ParameterError(f"profile: transition radius must be finite and >= 0 [m], got {self.radius}")
-        half = self.radius * np.abs(np.diff(np.diff(r) / np.diff(x))) / 2   # half-length of each transition
+        for name in ("radius", "transition_length"):
+            val = getattr(self, name)
+            if not (val >= 0 and math.isfinite(val)):
+                raise ParameterError(f"profile: transition {name} must be finite and >= 0 [m], got {val}")
+        if self.radius and self.transition_length:
+            raise ParameterError("profile: give a transition radius or a transition length, not both")
+        half = self._half_lengths()
         if half.size and np.any(half[:-1] + half[1:] > np.diff(x)[1:-1] + 1e-12) or \
                 (half.size and (x[1] - half[0] < x[0] or x[-2] + half[-1] > x[-1])):
-            raise ParameterError(f"profile: transitions of radius {self.radius} m overlap or leave the profile")
+            what = (f"radius {self.radius} m" if self.radius else f"length {self.transition_length} m")
+            raise ParameterError(f"profile: transitions of {what} overlap or leave the profile "
+                                 f"(segments down to {np.diff(x).min():g} m)")
+
+    def _half_lengths(self):
+        """Half-length [m] of the transition at each interior breakpoint (0 where the slope does not change)."""
+        ds = np.abs(np.diff(np.diff(self.rise) / np.diff(self.x)))
+        if self.transition_length:
+            return np.where(ds > 0, self.transition_length / 2, 0.0)
+        return self.radius * ds / 2
 
     def _blends(self):
         """(breakpoint [m], slope change [-], half-length [m]) of each rounded breakpoint."""
-        if not self.radius:
+        if not (self.radius or self.transition_length):
             return ()
-        s = np.diff(self.rise) / np.diff(self.x)
-        ds = np.diff(s)
-        return tuple((xk, dk, self.radius * abs(dk) / 2) for xk, dk in zip(self.x[1:-1], ds) if dk != 0)
+        ds = np.diff(np.diff(self.rise) / np.diff(self.x))
+        return tuple((xk, dk, a) for xk, dk, a in zip(self.x[1:-1], ds, self._half_lengths()) if dk != 0)
 
     def __call__(self, x):
         """Rise [m] at positions x [m]."""

@@ -26,13 +26,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ShoerigInputError
+from ..errors import ParameterError, ShoerigInputError
 from ..shoegear import PARAMETERS, Shoegear, parameter, rest_deflection, spring_force
 from .passage import PLATE_LENGTH, Profile
 
 __all__ = ["ScenarioError", "RailSpec", "RunSpec", "Scenario", "UncertainInput", "UncertaintySpec",
            "load_scenario", "scenario_from_dict", "shoegear_from_identification", "preset_path",
-           "DEFAULT_SHOE", "rounded_profile", "RAIL_DAMPING_BAND_HZ"]
+           "DEFAULT_SHOE", "RAIL_DAMPING_BAND_HZ"]
 
 #: The shoe of a scenario whose ``[shoegear]`` table leaves a parameter out (the paper's, Table 2).
 DEFAULT_SHOE = Shoegear(equivalent_mass=1.47, stiffness=260.6, threshold_force=120.0)
@@ -41,9 +41,6 @@ DEFAULT_SHOE = Shoegear(equivalent_mass=1.47, stiffness=260.6, threshold_force=1
 #: frequencies [Hz] (and a little less between): the supports' bounce (~2 Hz) up to the
 #: contact and span modes (15–100 Hz).
 RAIL_DAMPING_BAND_HZ = (2.0, 100.0)
-
-#: Segments of the piecewise-linear parabola that rounds one kink of the profile.
-_ROUND_SEGMENTS = 32
 
 
 class ScenarioError(ShoerigInputError):
@@ -67,62 +64,7 @@ class RailSpec:
     def profile_model(self) -> Profile:
         pts = self.profile or ((0.0, 0.0), (self.length, 0.0))
         x, r = np.array(pts, float).T
-        if self.transition_length > 0:
-            x, r = rounded_profile(x, r, self.transition_length)
-        return Profile(x, r, tuple(self.irregularity))
-
-
-def rounded_profile(x, rise, length: float):
-    """Round every kink of a piecewise-linear profile with a parabolic vertical curve.
-
-    Parameters
-    ----------
-    x, rise : array_like
-        Breakpoints [m] (increasing) and the surface rise there [m].
-    length : float
-        Length of each transition curve, centred on its kink [m]; at most the
-        shortest segment, so that two curves never overlap.
-
-    Returns
-    -------
-    x, rise : ndarray
-        The rounded profile, sampled with 32 chords per curve (chord error
-        ``|Δs| length / 8192`` [m]: 0.1 µm for a 1:50 kink over 1 m).
-
-    Notes
-    -----
-    Over ``[x_k - L/2, x_k + L/2]`` the rise is
-    ``r_k + s_1 (x - x_k) + (s_2 - s_1)(x - x_k + L/2)^2 / (2L)``: tangent to
-    the incoming slope ``s_1`` and the outgoing slope ``s_2`` at its ends, so
-    the shoe's base meets no jump of slope (a kink gives it a velocity jump
-    ``v Δs``). The ends of a curve that meets the flat section lie exactly at
-    zero rise, so the flat section (where the rise is zero) starts where the
-    transition ends.
-    """
-    x, r = np.asarray(x, float), np.asarray(rise, float)
-    L = float(length)
-    if L <= 0 or x.size < 3:
-        return x, r
-    seg = np.diff(x)
-    if L > seg.min() + 1e-12:
-        raise ScenarioError(f"transition length {L} m exceeds the shortest profile segment ({seg.min():g} m)")
-    slope = np.diff(r) / seg
-    xs, rs = [x[0]], [r[0]]
-    for k in range(1, x.size - 1):
-        s1, s2 = slope[k - 1], slope[k]
-        if s1 == s2:
-            xs.append(x[k]), rs.append(r[k])
-            continue
-        u = np.linspace(-L / 2, L / 2, _ROUND_SEGMENTS + 1)
-        rr = r[k] + s1 * u + (s2 - s1) * (u + L / 2) ** 2 / (2 * L)
-        rr[0], rr[-1] = r[k] - s1 * L / 2, r[k] + s2 * L / 2   # exactly on the straight lines
-        for xx, zz in zip(x[k] + u, rr):
-            if xx > xs[-1] + 1e-12:
-                xs.append(xx), rs.append(zz)
-            else:                      # two curves meet at one point (L = segment length)
-                rs[-1] = zz
-    xs.append(x[-1]), rs.append(r[-1])
-    return np.array(xs), np.array(rs)
+        return Profile(x, r, tuple(self.irregularity), transition_length=self.transition_length)
 
 
 @dataclass(frozen=True)
@@ -423,7 +365,7 @@ def scenario_from_dict(data: dict, source: str = "scenario") -> Scenario:
     if tl > 0:
         try:
             rail.profile_model()
-        except ScenarioError as e:
+        except ParameterError as e:
             rd.fail("[rail].transition_length_m", str(e))
 
     s = data.get("shoegear", {})
