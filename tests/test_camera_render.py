@@ -125,3 +125,28 @@ def test_opencv_calibration_recovers_the_true_focal_length():
 def test_camera_model_rejects_bad_matrix():
     with pytest.raises(ValueError):
         CameraModel(np.eye(2), np.zeros(5), (10, 10))
+
+
+def test_shapes_evaluated_in_their_windows_equal_the_shapes_everywhere():
+    # the renderer evaluates the arm, the plate and the board only where they can cover a sample; the
+    # coverage beyond is exactly zero, so the result must equal evaluating the signed distances everywhere
+    from shoerig.rig import render as R
+
+    geom = SceneGeometry()
+    Y, X = (np.mgrid[0:500, 0:1400].astype(np.float32) * np.float32(1.2e-4)) - np.float32([[[0.03]], [[0.12]]])
+    fp = 1.2e-4
+    for cx, cy, phi in ((0.0, 0.0, 0.0), (0.004, -0.003, 0.25), (-0.01, 0.005, -0.3)):
+        alpha, val = R._moving_layer(X, Y, cx, cy, phi, geom, fp)
+        c, s = math.cos(phi), math.sin(phi)
+        u, w = c * (X - cx) + s * (Y - cy), -s * (X - cx) + c * (Y - cy)
+        hu, hw = geom.plate_half_size
+        a_arm = R._coverage(R._sdf_box(u + 0.5 * (R._ARM_VISIBLE + hu), w, 0.5 * (R._ARM_VISIBLE - hu) + 1e-3, 0.006), fp)
+        a_plate = R._coverage(R._sdf_box(u, w, hu, hw), fp)
+        a_mark = R._coverage(R._sdf_plus(u, w, geom.marker_half_length, geom.marker_half_width), fp)
+        pv = PLATE_VALUE + geom.plate_texture * np.sin(2 * math.pi * w / 0.0013) * np.sin(2 * math.pi * u / 0.011)
+        v = a_plate * pv + (1 - a_plate) * np.float32(0.40)
+        v = a_mark * MARKER_VALUE + (1 - a_mark) * v
+        assert np.array_equal(alpha, np.maximum(a_arm, a_plate)) and np.array_equal(val, v)
+    b = R.board_reflectance(X, Y - np.float32(0.02), (9, 6), 0.01, fp, np.float32(0.3))
+    cov = R._coverage(R._sdf_box(X - 0.04, Y - 0.045, 0.06, 0.045), fp)   # the board with its margin
+    assert np.all(b[cov == 0] == np.float32(0.3)) and np.all(b[cov == 1] != np.float32(0.3))

@@ -182,6 +182,19 @@ MARKER_VALUE = 0.88
 _ARM_VISIBLE = 0.10
 
 
+def _window(u, w, u_lo, u_hi, w_half):
+    """Row and column slices of the samples where ``u_lo < u < u_hi`` and ``|w| < w_half`` may hold.
+
+    (None when no sample does.) Shapes outside these bounds cover nothing, so
+    evaluating them only inside gives the same numbers as everywhere.
+    """
+    m = (u > u_lo) & (u < u_hi) & (np.abs(w) < w_half)
+    rows, cols = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
+    if rows.size == 0:
+        return None
+    return slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1)
+
+
 def _moving_layer(X, Y, cx, cy, phi, geom: SceneGeometry, fp, look=None, plate_tex=None):
     """Coverage and intensity of the arm, plate and marker at plane points.
 
@@ -189,31 +202,44 @@ def _moving_layer(X, Y, cx, cy, phi, geom: SceneGeometry, fp, look=None, plate_t
     arm is rotated by ``phi`` [rad] from its angle at the stop. ``look``
     (:class:`shoerig.rig.looks.Look`, None: the paper's) draws the marker
     and the paint near it; ``plate_tex`` is its random plate texture.
+
+    The arm and the plate (with its paint) are evaluated only inside their
+    own bounds plus two sample footprints: beyond them every coverage is
+    exactly zero, so the numbers are those of evaluating them everywhere.
     """
     c, s = math.cos(phi), math.sin(phi)
     dx, dy = X - cx, Y - cy
     u = c * dx + s * dy
     w = -s * dx + c * dy
     hu, hw = geom.plate_half_size
-    a_arm = _coverage(_sdf_box(u + 0.5 * (_ARM_VISIBLE + hu), w, 0.5 * (_ARM_VISIBLE - hu) + 1e-3, 0.006), fp)
-    a_plate = _coverage(_sdf_box(u, w, hu, hw), fp)
-    a_mark = _coverage(_sdf_plus(u, w, geom.marker_half_length, geom.marker_half_width), fp)
-    val = np.float32(0.40) * np.ones_like(u)
+    back = np.float32(0.40)
+    alpha = np.zeros(u.shape, dtype=u.dtype)
+    arm = _window(u, w, -_ARM_VISIBLE - 1e-3 - 2 * fp, -hu + 1e-3 + 2 * fp, 0.006 + 2 * fp)
+    if arm is not None:
+        ua, wa = u[arm], w[arm]
+        alpha[arm] = _coverage(_sdf_box(ua + 0.5 * (_ARM_VISIBLE + hu), wa, 0.5 * (_ARM_VISIBLE - hu) + 1e-3, 0.006), fp)
+    pw = _window(u, w, -hu - 2 * fp, hu + 2 * fp, hw + 2 * fp)
+    if pw is None:
+        return alpha, np.full(u.shape, back, dtype=u.dtype)
+    up, wp = u[pw], w[pw]
+    a_plate = _coverage(_sdf_box(up, wp, hu, hw), fp)
     if look is not None:
         from .looks import marker_layer
 
         pv = look.plate_value if look.plate_value is not None else PLATE_VALUE
-        plate_val = pv + look.plate_texture * np.sin(2 * math.pi * w / 0.0013) * np.sin(2 * math.pi * u / 0.011)
+        plate_val = pv + look.plate_texture * np.sin(2 * math.pi * wp / 0.0013) * np.sin(2 * math.pi * up / 0.011)
         if plate_tex is not None and look.plate_noise > 0:
-            plate_val = plate_val + look.plate_noise * plate_tex(u, w)
-        plate_val = marker_layer(u, w, look, geom, fp, plate_val)
-        val = a_plate * plate_val + (1 - a_plate) * val
-        alpha = np.maximum(a_arm, a_plate)
-        return alpha, val
-    plate_val = PLATE_VALUE + geom.plate_texture * np.sin(2 * math.pi * w / 0.0013) * np.sin(2 * math.pi * u / 0.011)
-    val = a_plate * plate_val + (1 - a_plate) * val
-    val = a_mark * MARKER_VALUE + (1 - a_mark) * val
-    alpha = np.maximum(a_arm, a_plate)
+            plate_val = plate_val + look.plate_noise * plate_tex(up, wp)
+        plate_val = marker_layer(up, wp, look, geom, fp, plate_val)
+        vp = a_plate * plate_val + (1 - a_plate) * back
+    else:
+        a_mark = _coverage(_sdf_plus(up, wp, geom.marker_half_length, geom.marker_half_width), fp)
+        plate_val = PLATE_VALUE + geom.plate_texture * np.sin(2 * math.pi * wp / 0.0013) * np.sin(2 * math.pi * up / 0.011)
+        vp = a_plate * plate_val + (1 - a_plate) * back
+        vp = a_mark * MARKER_VALUE + (1 - a_mark) * vp
+    val = np.full(u.shape, back, dtype=np.result_type(vp, u))
+    val[pw] = vp
+    alpha[pw] = np.maximum(alpha[pw], a_plate)
     return alpha, val
 
 
@@ -447,6 +473,16 @@ def board_reflectance(X, Y, inner_corners, square, fp, background):
     footprint [m]; corner ``(i, j)`` is at ``(i·square, j·square)``.
     """
     nx, ny = inner_corners
+    cxm, cym = (nx - 1) / 2 * square, (ny - 1) / 2 * square
+    hx, hy = (nx + 3) / 2 * square, (ny + 3) / 2 * square
+    # the board covers nothing beyond its edge plus two footprints: evaluated only inside that window
+    m = 2 * float(np.max(fp))
+    win = _window(X - cxm, Y - cym, -hx - m, hx + m, hy + m)
+    if win is None:
+        return np.array(np.broadcast_to(background, np.shape(X)))
+    bg_all = np.broadcast_to(background, np.shape(X))
+    X, Y, bg = X[win], Y[win], bg_all[win]
+    fp = fp[win] if np.ndim(fp) else fp
     xs = X / square + 1.0  # squares start one square before the first corner
     ys = Y / square + 1.0
     wsq = fp / square
@@ -454,11 +490,13 @@ def board_reflectance(X, Y, inner_corners, square, fp, background):
     black, white = 0.06, 0.86
     val = 0.5 * (white + black) + 0.5 * (white - black) * checker
     # the checker area: (nx+1) x (ny+1) squares; then one white square of margin
-    cxm, cym = (nx - 1) / 2 * square, (ny - 1) / 2 * square
     a_check = _coverage(_sdf_box(X - cxm, Y - cym, (nx + 1) / 2 * square, (ny + 1) / 2 * square), fp)
-    a_board = _coverage(_sdf_box(X - cxm, Y - cym, (nx + 3) / 2 * square, (ny + 3) / 2 * square), fp)
+    a_board = _coverage(_sdf_box(X - cxm, Y - cym, hx, hy), fp)
     val = a_check * val + (1 - a_check) * 0.9
-    return a_board * val + (1 - a_board) * background
+    inside = a_board * val + (1 - a_board) * bg
+    out = np.array(bg_all, dtype=inside.dtype)
+    out[win] = inside
+    return out
 
 
 def render_board_image(cam: CameraModel, rvec, tvec, inner_corners, square, imaging: Imaging, rng,
