@@ -120,10 +120,14 @@ def _simulate_step(run: Runner, scn, sub: str, label: str, workers, progress) ->
     sim = simulate_scenario(scn, label=label, workers=workers, progress=progress, refine=None if not sub else False)
     write_simulation(folder, sim)
     res = sim.data
-    run.log(f"simulate ({label}): done in {res['wall_time_s']:.1f} s; recommended "
+    seconds = res["wall_time_s"] + res.get("refine_wall_time_s", 0.0)
+    refined = (f" (grid {res['wall_time_s']:.1f} s, refinement {res['refine_wall_time_s']:.1f} s: "
+               f"{res['refine_evaluations']} passes; limit {res['speed_limit_kmh']} km/h)"
+               if "refine_wall_time_s" in res else "")
+    run.log(f"simulate ({label}): done in {seconds:.1f} s{refined}; recommended "
             f"{res['recommended_speed_kmh']} km/h" + (f", first failure {res['first_failing_speed_kmh']} km/h: "
                                                       f"{res['failure']}" if res["first_failing_speed_kmh"] else ""))
-    run.finish(step, fp, outs, res["wall_time_s"])
+    run.finish(step, fp, outs, seconds)
     return sim
 
 
