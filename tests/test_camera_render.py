@@ -150,3 +150,17 @@ def test_shapes_evaluated_in_their_windows_equal_the_shapes_everywhere():
     b = R.board_reflectance(X, Y - np.float32(0.02), (9, 6), 0.01, fp, np.float32(0.3))
     cov = R._coverage(R._sdf_box(X - 0.04, Y - 0.045, 0.06, 0.045), fp)   # the board with its margin
     assert np.all(b[cov == 0] == np.float32(0.3)) and np.all(b[cov == 1] != np.float32(0.3))
+
+
+def test_downsample_is_the_mean_of_each_pixels_samples():
+    from shoerig.rig.render import downsample
+
+    rng = np.random.default_rng(4)
+    for S in (2, 3):
+        for dt in (np.float32, np.float64):
+            a = rng.random((6 * S, 10 * S)).astype(dt)
+            exact = a.astype(np.float64).reshape(6, S, 10, S).mean(axis=(1, 3))
+            d = downsample(a, S)
+            assert d.dtype == dt and d.shape == (6, 10)
+            # the mean of S² samples rounded once per addition: within a few units in the last place
+            assert np.abs(d - exact).max() <= 4 * np.finfo(dt).eps

@@ -243,22 +243,28 @@ def marker_layer(u, w, look: Look, geom, fp, plate_val):
     ndarray
         Reflectance [-].
     """
-    from .render import _coverage, _sdf_plus
+    from .render import _coverage, _sdf_plus, _window
 
     L = look.half_length if look.half_length is not None else geom.marker_half_length
     hw = look.half_width if look.half_width is not None else geom.marker_half_width
     mark = look.marker_value if look.marker_value is not None else 0.88
     other = look.other_paint if look.other_paint is not None else mark
-    val = plate_val
+    val = np.array(plate_val, dtype=np.result_type(plate_val, u))
+    m = 2 * fp   # beyond a shape's bounds plus m its coverage is exactly 0: each is painted only in its window
+
+    def paint(extent, coverage, value):
+        win = _window(u, w, -extent - m, extent + m, extent + m, spacing=fp)
+        if win is not None:
+            a = coverage(u[win], w[win])
+            val[win] = a * value + (1 - a) * val[win]
+
     if look.ring is not None:
         R, t = look.ring
-        a = _coverage(np.abs(np.hypot(u, w) - R) - t, fp)
-        val = a * other + (1 - a) * val
+        paint(R + t, lambda uu, ww: _coverage(np.abs(np.hypot(uu, ww) - R) - t, fp), other)
     if look.box is not None:
         B, t = look.box
-        a = _coverage(np.abs(_sdf_box(u, w, B, B)) - t, fp)
-        val = a * other + (1 - a) * val
-    if look.line is not None:
+        paint(B + t, lambda uu, ww: _coverage(np.abs(_sdf_box(uu, ww, B, B)) - t, fp), other)
+    if look.line is not None:   # across the whole plate
         ang, off, t = look.line
         d = -math.sin(ang) * u + math.cos(ang) * w - off
         a = _coverage(np.abs(d) - t, fp)
@@ -281,8 +287,8 @@ def marker_layer(u, w, look: Look, geom, fp, plate_val):
         slot = _coverage(_sdf_plus(ub, w, 0.4 * L, 0.08 * L), fp)
         val = slot * 0.2 + (1 - slot) * val
     c, s = math.cos(look.tilt), math.sin(look.tilt)
-    a = _coverage(_sdf_plus(c * u + s * w, -s * u + c * w, L, hw), fp)
-    return a * mark + (1 - a) * val
+    paint(L + hw, lambda uu, ww: _coverage(_sdf_plus(c * uu + s * ww, -s * uu + c * ww, L, hw), fp), mark)
+    return val
 
 
 #: static backgrounds already made, by camera, pose and seed (they do not depend on the look)

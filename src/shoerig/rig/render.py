@@ -182,12 +182,26 @@ MARKER_VALUE = 0.88
 _ARM_VISIBLE = 0.10
 
 
-def _window(u, w, u_lo, u_hi, w_half):
+def _window(u, w, u_lo, u_hi, w_half, spacing=None):
     """Row and column slices of the samples where ``u_lo < u < u_hi`` and ``|w| < w_half`` may hold.
 
     (None when no sample does.) Shapes outside these bounds cover nothing, so
-    evaluating them only inside gives the same numbers as everywhere.
+    evaluating them only inside gives the same numbers as everywhere. With
+    the samples' ``spacing`` in the plane [m], the test runs on every 4th
+    sample with the bounds widened by 8 spacings (a sample's nearest tested
+    one is at most 2 rows and 2 columns away, under 3 spacings), and the
+    window found is widened by 4 samples: a superset, so the same numbers.
     """
+    S = 4
+    if spacing is not None and min(u.shape) > 8 * S:
+        e = 2 * S * spacing
+        us, ws = u[::S, ::S], w[::S, ::S]
+        m = (us > u_lo - e) & (us < u_hi + e) & (np.abs(ws) < w_half + e)
+        rows, cols = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
+        if rows.size == 0:
+            return None
+        return (slice(max(rows[0] * S - S, 0), min(rows[-1] * S + S + 1, u.shape[0])),
+                slice(max(cols[0] * S - S, 0), min(cols[-1] * S + S + 1, u.shape[1])))
     m = (u > u_lo) & (u < u_hi) & (np.abs(w) < w_half)
     rows, cols = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
     if rows.size == 0:
@@ -214,11 +228,11 @@ def _moving_layer(X, Y, cx, cy, phi, geom: SceneGeometry, fp, look=None, plate_t
     hu, hw = geom.plate_half_size
     back = np.float32(0.40)
     alpha = np.zeros(u.shape, dtype=u.dtype)
-    arm = _window(u, w, -_ARM_VISIBLE - 1e-3 - 2 * fp, -hu + 1e-3 + 2 * fp, 0.006 + 2 * fp)
+    arm = _window(u, w, -_ARM_VISIBLE - 1e-3 - 2 * fp, -hu + 1e-3 + 2 * fp, 0.006 + 2 * fp, spacing=fp)
     if arm is not None:
         ua, wa = u[arm], w[arm]
         alpha[arm] = _coverage(_sdf_box(ua + 0.5 * (_ARM_VISIBLE + hu), wa, 0.5 * (_ARM_VISIBLE - hu) + 1e-3, 0.006), fp)
-    pw = _window(u, w, -hu - 2 * fp, hu + 2 * fp, hw + 2 * fp)
+    pw = _window(u, w, -hu - 2 * fp, hu + 2 * fp, hw + 2 * fp, spacing=fp)
     if pw is None:
         return alpha, np.full(u.shape, back, dtype=u.dtype)
     up, wp = u[pw], w[pw]
@@ -246,7 +260,11 @@ def _moving_layer(X, Y, cx, cy, phi, geom: SceneGeometry, fp, look=None, plate_t
 def downsample(a, S):
     """Average ``S × S`` sub-pixel samples into pixels: (H·S, W·S) -> (H, W)."""
     h, w = a.shape[0] // S, a.shape[1] // S
-    return a.reshape(h, S, w, S).mean(axis=(1, 3))
+    b = a.reshape(h, S, w, S)
+    if S == 2 and np.issubdtype(a.dtype, np.floating):
+        # the same sums in the same order as numpy's mean over (1, 3), without its slow strided reduction
+        return ((b[:, 0, :, 0] + b[:, 0, :, 1]) + (b[:, 1, :, 0] + b[:, 1, :, 1])) / a.dtype.type(4)
+    return b.mean(axis=(1, 3))
 
 
 def vignette(size, amount):
@@ -477,7 +495,7 @@ def board_reflectance(X, Y, inner_corners, square, fp, background):
     hx, hy = (nx + 3) / 2 * square, (ny + 3) / 2 * square
     # the board covers nothing beyond its edge plus two footprints: evaluated only inside that window
     m = 2 * float(np.max(fp))
-    win = _window(X - cxm, Y - cym, -hx - m, hx + m, hy + m)
+    win = _window(X - cxm, Y - cym, -hx - m, hx + m, hy + m, spacing=m / 2)
     if win is None:
         return np.array(np.broadcast_to(background, np.shape(X)))
     bg_all = np.broadcast_to(background, np.shape(X))
