@@ -23,7 +23,7 @@ from ..shoegear import EFFECTS, Lever, Shoegear
 from .fitting import _dense_decay, _simulate_record
 from .selection import cross_starts, fit_record, record_result, select
 from .signal import locate_change, noise_level, oscillation_frequency
-from .static import StaticPoint, identify_static
+from .static import StaticPoint, against_law, identify_static
 
 __all__ = ["DecayStiffness", "stiffness_from_decays", "published_model", "identify_records", "fit_json"]
 
@@ -219,6 +219,7 @@ def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: 
         prepared[i] = (rec, tr, ok, d, rf)
     if not prepared:
         return [], None
+    _share_curvature(prepared, k, F0, w_hint)
     cross_starts([p[4] for p in prepared])  # the same shoe: a hard record starts where an easy one converged
     travel = max([p["deflection_mm"] * 1e-3 for p in S.points] + [float(np.max(p[3])) for p in prepared])
     try:
@@ -228,13 +229,39 @@ def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: 
     res = []
     for rec, tr, ok, d, rf in prepared:
         R = record_result(rf, sel, weighed_mass=camp.rig.moving_mass, static_friction=S.friction_force,
-                          static_rest_force=S.max_rest_force, static_stick_slip=S.stick_slip)
+                          static_rest_force=S.max_rest_force, static_stick_slip=S.stick_slip,
+                          static_law_cubic=S.cubic_supported)
         res.append((rec, tr, ok, d, R))
     # stiction the static records show (stick-slip) where the decays cannot: named for the campaign
     # when the records' decays bound it (:func:`~.selection._static_stiction`)
     if any("stiction" in r[4].selected.effects for r in res) and "stiction" not in sel.effects:
         sel.effects = tuple(e for e in EFFECTS if e in set(sel.effects) | {"stiction"})
     return res, sel
+
+
+def _share_curvature(prepared, k, F0, w_hint):
+    """A non-linear spring shown by one record is fitted on every record (the same spring).
+
+    A record that stops within a few cycles (stiction, strong friction) cannot show
+    its half periods changing with amplitude, and stick-slip static records hide the
+    curvature from the F-test; the cubic sets are then refitted on such records,
+    started from the cubic term of the record that showed it (the same base
+    stiffness ``k`` [N/m] and threshold ``F0`` [N] in every record). Updates
+    ``prepared`` in place.
+    """
+    showing = [p[4] for p in prepared if p[4].shows_curvature]
+    if not showing or len(showing) == len(prepared):
+        return
+    cubic = [f for rf in showing for s, f in rf.fits.items() if "cubic_stiffness" in s and getattr(f, "status", "") == "fitted"]
+    if not cubic:
+        return
+    k3 = min(cubic, key=lambda f: f.rms).shoe.cubic_stiffness
+    for i, (rec, tr, ok, d, rf) in enumerate(prepared):
+        if rf.shows_curvature:
+            continue
+        new = fit_record(tr.time[ok], d, stiffness=k, threshold_force=F0, load_before=rec.load_before,
+                         load_after=rec.load_after, cubic_stiffness=k3, w_hint=w_hint, curvature=True)
+        prepared[i] = (rec, tr, ok, d, new)
 
 
 def _source(rec):
@@ -354,7 +381,9 @@ def identify_records(camp, static_tracks: dict, dynamic_tracks: dict, *, min_qua
     note = ""
     if from_decays is not None:
         _decay_stiffness_json(st, S, lever, from_decays, len(runs))
-        runs, sel = identify_dynamic_records(camp, dynamic_tracks, S, from_decays.stiffness,
+        S_law = against_law(S, from_decays.stiffness, from_decays.threshold_force,
+                            from_decays.cubic_stiffness or 0.0)
+        runs, sel = identify_dynamic_records(camp, dynamic_tracks, S_law, from_decays.stiffness,
                                              from_decays.threshold_force, min_quality,
                                              k3=from_decays.cubic_stiffness)
         note = (f" The static records show stick-slip, so their slope ({S.plate_stiffness:.1f} N/m) is not "

@@ -171,10 +171,14 @@ def _analyse(t, d, stiffness, threshold_force, load_after, cubic_stiffness, w_hi
 
 
 
-def _static_stiction(rec: _Record, fits, best, static_rest_force, static_stick_slip):
-    """Stiction named from the static records where the decay cannot show it."""
+def _static_stiction(rec: _Record, fits, best, static_rest_force, static_stick_slip, static_law_cubic=False):
+    """Stiction named from the static records where the decay cannot show it.
+
+    The static rest forces are measured from a spring law: with a cubic spring only
+    when that law has its cubic term (``static_law_cubic``: the static F-test, or the
+    decays' law, :func:`.static.against_law`)."""
     if (static_rest_force is not None and "coulomb_friction" in best.effects and "stiction" not in best.effects
-            and "cubic_stiffness" not in best.effects):
+            and ("cubic_stiffness" not in best.effects or static_law_cubic)):
         from .static import STICK_SLIP_MIN
         fc, se = best.params["coulomb_friction_N"], best.stderr.get("coulomb_friction_N_stderr", np.inf)
         beyond = static_rest_force - fc > max(STICK_SLIP_MIN, 0.01 * fc, 3 * se)
@@ -372,6 +376,7 @@ class RecordFits:
     err: ErrorModel
     load_step: float
     reaches_stop: bool
+    shows_curvature: bool = False
 
     def value(self, eff):
         """``BIC_eff`` of set ``eff`` on this record, following stand-ins; None if unavailable."""
@@ -403,7 +408,7 @@ class RecordFits:
 
 
 def fit_record(t, d, *, stiffness, threshold_force, load_before, load_after, cubic_stiffness=0.0,
-               sets=None, w_hint=None) -> RecordFits:
+               sets=None, w_hint=None, curvature=None) -> RecordFits:
     """Fit every candidate set to one free-vibration record (module docstring).
 
     Parameters
@@ -421,6 +426,10 @@ def fit_record(t, d, *, stiffness, threshold_force, load_before, load_after, cub
     w_hint : float, optional
         Angular frequency [rad/s] from another record of the campaign, for a record
         too short-lived to measure its own (fewer than three cycles).
+    curvature : bool, optional
+        True: fit the cubic-spring sets whatever this record shows (another record of
+        the same shoe showed a non-linear spring). Default: decided by this record and
+        the static curvature (``cubic_stiffness``).
     """
     rec, f_osc, periods = _analyse(t, d, stiffness, threshold_force, load_after, cubic_stiffness, w_hint)
     sets = [tuple(s) for s in (sets or effect_sets())]
@@ -430,16 +439,21 @@ def fit_record(t, d, *, stiffness, threshold_force, load_before, load_after, cub
     fits = {}
     _fit_linear_laws(rec, sets, reaches_stop, fits)
     dec = rec.dec
-    shows_curvature = bool(cubic_stiffness != 0.0 or (abs(dec.get("half_period_amplitude_t", 0)) > 4
-                                                       and abs(dec.get("half_period_change", 0)) > 2e-3))
+    own = bool(cubic_stiffness != 0.0 or (abs(dec.get("half_period_amplitude_t", 0)) > 4
+                                           and abs(dec.get("half_period_change", 0)) > 2e-3))
+    still = still_scatter(rec.t, rec.d, rec.tc0, rec.init["t_still"])
+    level = max(noise_level(rec.d), still if np.isfinite(still) else 0.0, rec.noise)
+    linear = [f for f in fits.values() if _ok(f)]
+    # every linear law leaves the record unexplained (a record that stops within a few
+    # cycles cannot show its half periods changing): the spring law is what is tried next
+    own = own or bool(linear and min(f.rms for f in linear) > UNEXPLAINED_FACTOR * level)
+    shows_curvature = own or bool(curvature)
     _fit_cubic_springs(rec, sets, fits, cubic_stiffness, kt, shows_curvature)
     _backward_pass(rec, fits)
     ok = [f for f in fits.values() if _ok(f)]
     if not ok:
         raise ValueError("no candidate model could be fitted to the record: "
                          + "; ".join(f"{'+'.join(f.effects)}: {f.reason}" for f in fits.values()))
-    still = still_scatter(rec.t, rec.d, rec.tc0, rec.init["t_still"])
-    level = max(noise_level(rec.d), still if np.isfinite(still) else 0.0, rec.noise)
     _fit_stiction(rec, sets, fits, level)
     _complete_stiction(rec, sets, fits)
     # the error's correlation from the best-fitting candidate's residual (the closest to the error alone)
@@ -451,7 +465,8 @@ def fit_record(t, d, *, stiffness, threshold_force, load_before, load_after, cub
         if _ok(f):
             scale_stderr(f, err)
     fits = {s: fits[s] for s in sets if s in fits}
-    return RecordFits(rec, f_osc, periods, fits, err, float(load_after - load_before), reaches_stop)
+    return RecordFits(rec, f_osc, periods, fits, err, float(load_after - load_before), reaches_stop,
+                      shows_curvature)
 
 
 def cross_starts(records) -> int:
@@ -608,7 +623,7 @@ def _unexplained(fit: FitResult, err: ErrorModel) -> bool:
 
 
 def record_result(rf: RecordFits, sel: Selection, *, weighed_mass=None, static_friction=None,
-                  static_rest_force=None, static_stick_slip=False) -> DynamicResult:
+                  static_rest_force=None, static_stick_slip=False, static_law_cubic=False) -> DynamicResult:
     """The DynamicResult of one record for the jointly selected set."""
     rec = rf.rec
     best = rf.fit(sel.effects)
@@ -617,7 +632,7 @@ def record_result(rf: RecordFits, sel: Selection, *, weighed_mass=None, static_f
         raise ValueError("the baseline (viscous damping only) could not be fitted: "
                          + getattr(rf.fits.get(("viscous_damping",)), "reason", "unknown"))
     fits = [f for f in rf.fits.values()]
-    best = _static_stiction(rec, fits, best, static_rest_force, static_stick_slip)
+    best = _static_stiction(rec, fits, best, static_rest_force, static_stick_slip, static_law_cubic)
     res = _result(rec, rf.f_osc, rf.periods, baseline, best, fits, _unexplained(best, rf.err))
     res.error = rf.err
     res.negligible = sel.negligible

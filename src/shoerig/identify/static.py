@@ -23,6 +23,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import math
+
 import numpy as np
 from scipy import stats
 
@@ -234,3 +236,28 @@ def identify_static(points, lever) -> StaticResult:
                           "difference_mm": (model - meas) * 1e3,
                           "directions": sorted({points[i].direction for i in np.nonzero(sel)[0]})})
     return res
+
+
+def against_law(res: StaticResult, stiffness, threshold_force, cubic_stiffness=0.0) -> StaticResult:
+    """The static records' rest forces against another spring law (the decay records').
+
+    With stick-slip the static points scatter inside the friction band, so their
+    own fit's slope and curvature are poor and the net force at rest measured from
+    that fit is too; against a spring law fixed by the free decays
+    (``F0 + k d + k3 d³``: ``threshold_force`` [N], ``stiffness`` [N/m],
+    ``cubic_stiffness`` [N/m³]) each point's net force ``P - F_s(d)`` [N] is known
+    to its own scatter (tangent stiffness × height scatter / √frames). Returns a
+    copy with ``rest_forces``, ``rest_forces_stderr`` and ``cubic_supported``
+    (True when the law has a cubic term) replaced; the rest is unchanged.
+    """
+    from dataclasses import replace
+
+    pts = [p for p in res.points if p["deflection_mm"] * 1e-3 > ON_STOP]
+    d = np.array([p["deflection_mm"] * 1e-3 for p in pts])
+    P = np.array([p["load_N"] for p in pts])
+    kt = stiffness + 3 * cubic_stiffness * d**2
+    sc = np.array([max(p["scatter_mm"] * 1e-3, 1e-7) / math.sqrt(max(p["frames"], 1)) for p in pts])
+    return replace(res, rest_forces=P - (threshold_force + stiffness * d + cubic_stiffness * d**3),
+                   rest_forces_stderr=np.abs(kt) * sc,
+                   cubic_supported=bool(res.cubic_supported or cubic_stiffness != 0.0))
+
