@@ -21,6 +21,7 @@ from .. import paper as P
 from ..errors import ShoerigInputError
 from ..shoegear import EFFECTS, Lever, Shoegear
 from .fitting import _dense_decay, _simulate_record
+from .joint import JointRecord, joint_fit
 from .selection import cross_starts, fit_record, record_result, select
 from .signal import locate_change, noise_level, oscillation_frequency
 from .static import StaticPoint, against_law, identify_static
@@ -377,7 +378,12 @@ def identify_records(camp, static_tracks: dict, dynamic_tracks: dict, *, min_qua
                                          min_quality)
     # stick-slip: the static points rest anywhere inside the friction band, so their
     # slope is only as good as that scatter; two or more decay centres fix k exactly
-    from_decays = stiffness_from_decays([r[4] for r in runs], [r[0].load_after for r in runs], S)
+    joint = _joint(runs, sel, S)
+    from_decays = (DecayStiffness(joint.stiffness, joint.stiffness_stderr, joint.threshold_force,
+                                  joint.threshold_force_stderr, joint.centres,
+                                  joint.cubic_stiffness if "cubic_stiffness" in joint.effects else None)
+                   if joint is not None else
+                   stiffness_from_decays([r[4] for r in runs], [r[0].load_after for r in runs], S))
     note = ""
     if from_decays is not None:
         _decay_stiffness_json(st, S, lever, from_decays, len(runs))
@@ -396,7 +402,31 @@ def identify_records(camp, static_tracks: dict, dynamic_tracks: dict, *, min_qua
         out["dynamic"].append(item)
     if sel is not None:
         out["selection"] = selection_json(sel, runs)
+    if joint is not None:
+        out["joint"] = joint_json(joint, runs)
     return out
+
+
+def _joint(runs, sel, S, min_span=2.0):
+    """The joint fit of the selected set over the dynamic records (:func:`.joint.joint_fit`),
+    where the static records stick-slip (their slope and curvature are then poor) and the
+    records' loads after the change span at least ``min_span`` [N]; else None."""
+    if sel is None or not S.stick_slip or len(runs) < 2 or np.ptp([r[0].load_after for r in runs]) < min_span:
+        return None
+    recs = [JointRecord(tr.time[ok], d, rec.load_after, R.selected, max(R.error.level, R.noise), R.error.tau)
+            for rec, tr, ok, d, R in runs]
+    return joint_fit(recs, sel.effects)
+
+
+def joint_json(J, runs) -> dict:
+    """The ``joint`` section: the shared parameters fitted to every dynamic record together."""
+    return {"effects": list(J.effects), "parameters": {**J.params, **J.stderr},
+            "records": [{"name": rec.name, "load_change_time_s": tc, "rms_residual_mm": rms * 1e3,
+                         "centre_mm": float(c * 1e3)}
+                        for (rec, *_), tc, rms, c in zip(runs, J.t_change, J.rms, J.centres)],
+            "method": ("one least-squares fit of the shared parameters (mass, spring law, damping, friction, stop) "
+                       "to every free-vibration record, each weighted by its error level; each record's own "
+                       "load-change time; the break-away force held per record where its own fit found it")}
 
 
 def selection_json(sel, runs) -> dict:
