@@ -124,18 +124,22 @@ def _centre(shoe: Shoegear, load: float) -> float:
 
 
 def _held_breakaway(records, m):
-    """One break-away force [N] for every record: the middle of the common interval of the records
-    whose own fits show it (each scaled to the shared mass ``m`` [kg]), else their median; None if none."""
+    """One break-away force [N] for every record, in the interval that stops each record where its
+    own fit stops it (:func:`.fitting.stiction_interval` on that fit's trajectory, scaled to the
+    shared mass ``m`` [kg]; a record whose own fit has sliding friction only bounds it too): the
+    middle of the common interval, else the median of the records' own values; None if no record
+    shows stiction."""
     los, his, vals = [], [], []
     for r in records:
-        if "stiction" not in r.fit.effects:
-            continue
         s = m / r.fit.shoe.equivalent_mass
-        vals.append(r.fit.shoe.breakaway_force * s)
-        iv = r.fit.params.get("stiction_force_N_interval")
-        if iv is not None:
-            los.append(iv[0] * s)
-            his.append(iv[1] * s)
+        if "stiction" in r.fit.effects:
+            vals.append(r.fit.shoe.breakaway_force * s)
+        if "coulomb_friction" not in r.fit.effects:
+            continue
+        traj = dense_events(r.fit.shoe, r.load_after, r.fit.t_change, r.fit.d_start, float(r.t[-1]))
+        lo, hi = stiction_interval(traj, r.fit.shoe, r.load_after, r.fit.d_start)
+        los.append(lo * s)
+        his.append(hi * s)
     if not vals:
         return None
     if los and max(los) < min(his):
@@ -164,6 +168,9 @@ def start_from_records(records) -> tuple | None:
     None when not determined (fewer than two records, coincident centres, a
     non-positive mass or stiffness).
     """
+    # only records their own fit explains (to three error levels) place a centre and a frequency
+    good = [r for r in records if r.fit.rms <= 3 * r.level]
+    records = good if len(good) >= 2 else list(records)
     if len(records) < 2:
         return None
     c = np.array([_centre(r.fit.shoe, r.load_after) for r in records])
@@ -171,7 +178,7 @@ def start_from_records(records) -> tuple | None:
                    for r, ci in zip(records, c)])
     P = np.array([r.load_after for r in records])
     cubic = any("cubic_stiffness" in r.fit.effects for r in records)
-    if cubic and len(records) >= 3 and np.ptp(c**2) > 0:
+    if cubic and np.ptp(c**2) > 0:
         A = np.column_stack([np.ones_like(c), 3 * c**2])
         (a, b), *_ = np.linalg.lstsq(A, w2, rcond=None)  # k/m, k3/m
     else:
@@ -224,7 +231,9 @@ def joint_fit(records, effects, *, start=None, max_nfev=60) -> JointFit | None:
 
     Returns
     -------
-    JointFit, or None when the start is not determined or the fit fails.
+    JointFit, or None when the start is not determined, the fit fails, or the
+    shared model leaves a record more than 1.5 times its own fit's RMS (and
+    three error levels): the records are then not explained as one shoe.
 
     Notes
     -----
@@ -237,6 +246,11 @@ def joint_fit(records, effects, *, start=None, max_nfev=60) -> JointFit | None:
     """
     records = list(records)
     effects = tuple(effects)
+    # a record its own fit leaves unexplained (more than three error levels) would dominate the sum
+    # from a false minimum: the shared parameters come from the records the model explains
+    good = [r for r in records if r.fit.rms <= 3 * r.level]
+    if len(good) >= 2:
+        records = good
     start = start or start_from_records(records)
     if start is None:
         return None
@@ -290,9 +304,13 @@ def joint_fit(records, effects, *, start=None, max_nfev=60) -> JointFit | None:
             parts.append((mod - d) / r.level)
         return np.concatenate(parts)
 
-    def solve(x0, lo, hi, **kw):
+    def solve(x0, lo, hi, nf0=1, mass=None, **kw):
         x0 = np.clip(x0, lo + 1e-12, hi - 1e-12)
-        scale = np.maximum(np.abs(x0), 1e-3)
+        # the solver's variable scales in physical terms: k and m to a percent, a threshold to
+        # 0.01 N, a load-change time to a millisecond (|x| would make 120 N or 0.5 s steps)
+        scale = np.r_[0.01 * x0[0], [] if mass is not None else [0.01 * x0[1]], np.full(nf0, 0.01),
+                      np.maximum(np.abs(x0[-n - len(free):-n]), 1e-3), np.full(n, 1e-3)]
+        kw = dict(kw, nf0=nf0, mass=mass)
         if any(w.sum() < w.size for w in windows):
             # with dry friction a model that stops one reversal early or late costs a whole half
             # swing: fitted first while each record still moves (as the records' own fits are)
@@ -327,11 +345,18 @@ def joint_fit(records, effects, *, start=None, max_nfev=60) -> JointFit | None:
                     return np.full(r.t[w].shape, 1.0)
                 return (mod - r.d[w]) / r.level
 
-            y0 = x1[idx]
+            y0 = x1[idx].copy()
+            # the threshold scanned first (a wrong stopping reversal is a step the solver cannot climb):
+            # over the friction band and a little beyond, at a hundredth of it
+            band = 2.0 * max(sh.get("coulomb_friction", 0.0), held[i] or 0.0) + 0.05
+            grid = y0[0] + np.linspace(-band, band, 81)
+            cost = [float(np.sum(one(np.array([g, y0[1]])) ** 2)) for g in grid]
+            y0[0] = grid[int(np.argmin(cost))]
             if windows[i].sum() < windows[i].size:
-                y0 = least_squares(one, y0, bounds=(lo[idx], hi[idx]), diff_step=1e-6, max_nfev=30,
-                                   kwargs={"win": True}).x
-            x1[idx] = least_squares(one, y0, bounds=(lo[idx], hi[idx]), diff_step=1e-6, max_nfev=30).x
+                y0 = least_squares(one, y0, bounds=(lo[idx], hi[idx]), x_scale=[0.01, 1e-3], diff_step=1e-6,
+                                   max_nfev=30, kwargs={"win": True}).x
+            x1[idx] = least_squares(one, y0, bounds=(lo[idx], hi[idx]), x_scale=[0.01, 1e-3], diff_step=1e-6,
+                                    max_nfev=30).x
         keep = np.r_[0, np.arange(2, x1.size)]
         s1 = solve(x1[keep], lo[keep], hi[keep], nf0=n, mass=m)
         x1 = np.r_[s1.x[0], m, s1.x[1:]]
@@ -370,6 +395,8 @@ def joint_fit(records, effects, *, start=None, max_nfev=60) -> JointFit | None:
         e = r.d - free_response(shoe, r.load_after, float(tc), r.fit.d_start, r.t, steps_per_period=STEPS_PER_PERIOD)
         res.append(e)
         rms.append(float(math.sqrt(np.mean(e**2))))
+        if rms[-1] > max(1.5 * r.fit.rms, 3 * r.level):
+            return None  # the shared model does not explain a record its own fit explains: not one shoe's
     interval = None
     if "stiction" in effects:
         los, his = [], []

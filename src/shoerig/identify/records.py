@@ -22,7 +22,7 @@ from ..errors import ShoerigInputError
 from ..shoegear import EFFECTS, Lever, Shoegear
 from .fitting import _dense_decay, _simulate_record
 from .joint import JointRecord, joint_fit
-from .selection import cross_starts, fit_record, record_result, select
+from .selection import cross_starts, fit_record, joint_starts, record_result, select
 from .signal import locate_change, noise_level, oscillation_frequency
 from .static import StaticPoint, against_law, identify_static
 
@@ -181,12 +181,16 @@ def static_json(S) -> dict:
     return st
 
 
-def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: float = MIN_QUALITY, k3=None):
+def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: float = MIN_QUALITY, k3=None,
+                             joint=None):
     """Every dynamic record identified with plate stiffness ``k`` [N/m] and threshold ``F0`` [N].
 
     Every candidate set is fitted on every record (:func:`~.selection.fit_record`)
     and the effect set is chosen jointly over all of them
     (:func:`~.selection.select`: the shoe is the same in each record).
+
+    ``joint``: a :class:`~.joint.JointFit` of the campaign, whose shared parameters restart the
+    fits a record leaves poor (:func:`~.selection.joint_starts`).
 
     Returns a list of ``(record, track, good-frame mask, deflection [m], DynamicResult)``
     and the :class:`~.selection.Selection`.
@@ -221,6 +225,8 @@ def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: 
     if not prepared:
         return [], None
     _share_curvature(prepared, k, F0, w_hint)
+    if joint is not None:
+        joint_starts([p[4] for p in prepared], joint.effects, joint.shoe)
     cross_starts([p[4] for p in prepared])  # the same shoe: a hard record starts where an easy one converged
     travel = max([p["deflection_mm"] * 1e-3 for p in S.points] + [float(np.max(p[3])) for p in prepared])
     try:
@@ -391,7 +397,7 @@ def identify_records(camp, static_tracks: dict, dynamic_tracks: dict, *, min_qua
                             from_decays.cubic_stiffness or 0.0)
         runs, sel = identify_dynamic_records(camp, dynamic_tracks, S_law, from_decays.stiffness,
                                              from_decays.threshold_force, min_quality,
-                                             k3=from_decays.cubic_stiffness)
+                                             k3=from_decays.cubic_stiffness, joint=joint)
         note = (f" The static records show stick-slip, so their slope ({S.plate_stiffness:.1f} N/m) is not "
                 f"trusted: the plate stiffness, {st['plate_stiffness_N_per_m']:.1f} N/m, comes from the centres of "
                 f"the {len(runs)} free decays.")

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..shoegear import EFFECTS, decay_time, natural_frequency
+from ..shoegear import EFFECT_PARAMETER, EFFECTS, decay_time, natural_frequency
 from .diagnosis import diagnose
 from .fitting import (FailedFit, FitResult, _cubic_starts, _dense_decay, _ordered, _start_from, _starts,
                       _stiction_fits, _stiction_from_static, fit_candidate)
@@ -42,14 +42,17 @@ from .significance import (BIC_MARGIN, PRACTICAL, UNEXPLAINED_FACTOR, ErrorModel
                            practical_measure, scale_stderr)
 
 __all__ = ["DynamicResult", "RecordFits", "Selection", "NotFitted", "effect_sets", "fit_record", "select",
+           "cross_starts", "joint_starts",
            "record_result", "identify_dynamic", "BIC_MARGIN", "DAMPING_LAWS"]
 
 #: effects that dissipate energy: a decaying record needs at least one
 DAMPING_LAWS = ("viscous_damping", "coulomb_friction", "quadratic_damping")
+#: effect -> the Shoegear attribute of its parameter
+EFFECT_PARAMETER_NAMES = {e: p.name for e, p in EFFECT_PARAMETER.items()}
 #: a record whose plate stays this far below the stop [m] cannot show it
 STOP_REACH = 1.5e-3
 #: the stiction search runs on this many of the best dry-friction fits
-STICTION_PARENTS = 3
+STICTION_PARENTS = 6
 
 
 def effect_sets():
@@ -474,17 +477,20 @@ def cross_starts(records) -> int:
 
     The shoe is the same in every record: where a set (or the fit standing for it) explains
     another record to its error level but leaves more than three times this record's error
-    level here, this record's fit is restarted from the other's parameters (its own load
-    change time and threshold offset kept). A hard record (one impact on the stop, a stop
-    within a cycle) then starts where an easy one converged. Updates ``records`` in place;
-    returns the number of fits improved. Stiction sets (a held break-away force) are left.
+    level here — or was not fitted here for the search's budget (a stiction set whose parent
+    is not among the best) — this record's fit is restarted from the other's parameters (its
+    own load change time kept). A hard record (one impact on the stop, a stop within a cycle)
+    then starts where an easy one converged. A break-away force is held at the other
+    record's value. Updates ``records`` in place; returns the number of fits improved.
     """
     improved = 0
     for r in records:
         level = max(r.err.level, r.rec.noise)
         for eff, f in list(r.fits.items()):
-            if "stiction" in eff or not _ok(f) or f.rms <= 3 * level:
+            if _ok(f) and f.rms <= 3 * level:
                 continue
+            if isinstance(f, NotFitted) and f.stands_for is not None:
+                continue  # this record cannot tell the set from its twin
             donors = []
             for o in records:
                 if o is r:
@@ -495,12 +501,61 @@ def cross_starts(records) -> int:
             if not donors:
                 continue
             g = min(donors, key=lambda x: x.rms)
+            fixed = None
+            if "stiction" in eff:
+                if "stiction" not in g.effects or "stiction_force_N_interval" not in g.params:
+                    continue
+                fixed = {"stiction_force": g.shoe.breakaway_force}
             start = _start_from(g, r.rec.init, w=math.sqrt(g.shoe.stiffness / g.shoe.equivalent_mass),
-                                tc=f.t_change, dF=f.shoe.threshold_force - r.rec.base["F0"])
-            new = _fit_set(r.rec, eff, [start])
-            if _ok(new) and new.rms < f.rms:
+                                tc=f.t_change if _ok(f) else r.rec.tc0,
+                                dF=(f.shoe.threshold_force if _ok(f) else g.shoe.threshold_force) - r.rec.base["F0"])
+            new = _fit_set(r.rec, eff, [start], fixed)
+            if _ok(new) and (not _ok(f) or new.rms < f.rms):
                 scale_stderr(new, r.err)
                 r.fits[eff] = new
+                improved += 1
+        _update_error(r)
+    return improved
+
+
+def joint_starts(records, effects, shoe) -> int:
+    """Refit, on each record, the set ``effects`` and its subsets one effect smaller from the
+    campaign's joint fit (``shoe``: the shared parameters, :func:`.joint.joint_fit`) where the
+    record's own fit leaves more than 1.5 times its error level.
+
+    A record whose own fit stopped at a wrong reversal, or traded its centre against its
+    friction, starts where the shoe explains the other records. Updates ``records`` in place;
+    returns the number of fits improved.
+    """
+    improved = 0
+    wanted = [tuple(effects)] + [_drop(effects, e) for e in effects if e not in ("stiction",)]
+    for r in records:
+        level = max(r.err.level, r.rec.noise)
+        for eff in wanted:
+            if not set(eff) & {"viscous_damping", "coulomb_friction"}:
+                continue
+            cur = r.fit(eff)
+            if cur is not None and cur.rms <= 1.5 * level:
+                continue
+            if cur is None and not isinstance(r.fits.get(eff), FailedFit):
+                continue  # not available on this record (a stop it never meets), or not fitted
+            own = tuple(cur.effects) if cur is not None else tuple(eff)
+            start = dict(r.rec.init, w=math.sqrt(r.rec.base["k"] / shoe.equivalent_mass),
+                         tc=cur.t_change if cur is not None else r.rec.tc0,
+                         dF=shoe.threshold_force - r.rec.base["F0"])
+            for e in own:
+                if e == "stiction":
+                    continue
+                start[e] = getattr(shoe, EFFECT_PARAMETER_NAMES[e]) * r.rec.base["k"] / shoe.stiffness \
+                    if e != "end_stop" else shoe.restitution
+            fixed = ({"stiction_force": shoe.breakaway_force * r.rec.base["k"] / shoe.stiffness}
+                     if "stiction" in own and shoe.stiction_force is not None else None)
+            if "stiction" in own and fixed is None:
+                continue
+            new = _fit_set(r.rec, own, [start], fixed)
+            if _ok(new) and (cur is None or new.rms < cur.rms):
+                scale_stderr(new, r.err)
+                r.fits[own] = new
                 improved += 1
         _update_error(r)
     return improved
