@@ -130,6 +130,31 @@ def test_two_decay_centres_fix_the_stiffness_under_stiction():
     assert static["threshold_force_N"] == pytest.approx(cfg.shoe.threshold_force, abs=0.1)  # [N]
 
 
+def test_joint_fit_fixes_a_cubic_spring_under_stiction():
+    # stick-slip statics hide the spring's slope and curvature; no single decay fixes the force
+    # scale (every force and the mass can be scaled together), but the records at different
+    # loads do when fitted together with shared parameters (identify.joint)
+    from _synthetic_tracks import campaign_tracks
+
+    from shoerig.identify.records import identify_records
+
+    cfg = draw_config(2037, ("coulomb_friction", "stiction", "cubic_stiffness"))
+    camp, st, dy, _ = campaign_tracks(cfg, 2037, durations=(4.0, 3.0, 3.0))
+    out = identify_records(camp, st, dy)
+    static, joint, shoe = out["static"], out["joint"], cfg.shoe
+    assert static["stick_slip"] and "decays" in static["stiffness_source"]
+    # the static slope is off by far more than the joint fit's error (shows the test can fail)
+    assert abs(static["plate_stiffness_static_N_per_m"] / shoe.stiffness - 1) > 0.01
+    # 0.1 %: the shared scale error of the camera (1e-4) and the lens residual over the swings
+    assert static["plate_stiffness_N_per_m"] == pytest.approx(shoe.stiffness, rel=1e-3)
+    assert joint["parameters"]["equivalent_mass_kg"] == pytest.approx(shoe.equivalent_mass, rel=1e-3)
+    # 1 %: k3 is the curvature of a law seen over ~50 mm of swings, three records
+    assert static["cubic_stiffness_N_per_m3"] == pytest.approx(shoe.cubic_stiffness, rel=0.01)
+    assert set(out["selection"]["effects"]) == {"coulomb_friction", "stiction", "cubic_stiffness"}
+    for rec in joint["records"]:  # one shoe explains every record to the camera's error (~1 µm)
+        assert rec["rms_residual_mm"] < 3e-3
+
+
 def test_static_records_without_stiction_do_not_scatter():
     # dry friction alone: a slowly approached plate rests at the band's edge, so the points
     # sit on the two lines (naming stiction here would be a failure)

@@ -70,11 +70,6 @@ def test_hidden_effect_set_drawn_from_all_combinations_is_named(seed):
     exp = expected_effects(cfg, truth)
     negligible = {n["effect"] for n in sel["negligible"]}
     named = set(sel["effects"])
-    right = named <= set(exp) and set(exp) - named <= negligible
-    if not right and {"stiction", "cubic_stiffness"} <= set(exp):
-        # the known limitation (benchmarks/RESULTS.md): stick-slip statics with a cubic spring
-        # leave k up to ~10 % off, and every dynamic fit inherits it
-        pytest.xfail(f"stiction with a cubic spring: named {sorted(named)} for {exp}")
     # never a wrong name; an effect present may only be missing when reported negligible
     assert named <= set(exp), (cfg.effects, sel)
     assert set(exp) - named <= negligible, (cfg.effects, sel)
@@ -113,6 +108,21 @@ def test_magnitudes_near_the_practical_threshold(effect, magnitude):
         assert effect not in sel["effects"]
         for n in sel["negligible"]:
             assert n["bound"] >= n["value"] and n["threshold"] == PRACTICAL[n["effect"]][0]
+
+
+def test_static_protocol_with_a_tiny_friction_force():
+    # 0.01 N of friction under the protocol's 0.05 N/s ramp: the net force at a reversal leaves the
+    # band by 0.4 mN and comes back within 16 ms, inside the solver's first step; the phase must not
+    # end at its own starting instant (it did, for ever: "too many stick/slip phases")
+    from shoerig.rig.virtual import StaticTest, simulate_static
+
+    cfg = draw_config(502, ("viscous_damping", "coulomb_friction"), magnitudes={"coulomb_friction": 0.01})
+    traj, _, d = simulate_static(cfg, StaticTest(131.4, "loading"), np.arange(20) / cfg.fps)
+    assert traj.events[-1][1] == "stick"
+    shoe = cfg.shoe
+    net = 131.4 - (shoe.threshold_force + shoe.stiffness * d[-1])
+    # at rest within the friction band (1e-6 N: the band's rounding tolerance and more)
+    assert abs(net) <= shoe.coulomb_friction + 1e-6
 
 
 def test_shoerig_identify_on_track_csvs(tmp_path, capsys):

@@ -588,6 +588,10 @@ class Trajectory:
 #: below this rebound speed [m/s] the plate stays on the stop (ends Zeno chatter)
 _REST_SPEED = 1e-5
 _MAX_PHASES = 200_000
+#: [m/s] the zero-velocity event of a sliding phase is offset by this (see _slide_numeric): a plate
+#: that starts from rest is not stopped at its own starting instant; it moves 1e-15 m/s × the
+#: event's time error, far below the integration tolerance
+_START_SPEED = 1e-15
 
 
 def simulate(shoe: Shoegear, load: LoadProtocol, t_end: float, *, d0: float | None = None,
@@ -722,7 +726,10 @@ def _slide_numeric(shoe, load, traj, t, d, v, s, t_end, rtol, atol):
             return (vv, (p - restoring_force(dd, vv, shoe) - s * fc) / m)
 
         def ev_zero_v(tt, y, s=s):
-            return y[1]
+            # offset by a negligible speed in the sliding direction: a phase starts at v = 0, and a
+            # root at its very start (the net force reverses within the solver's first step, as
+            # under a slow load ramp with a tiny friction force) would end it there, for ever
+            return y[1] + s * _START_SPEED
         ev_zero_v.terminal = True
         ev_zero_v.direction = -s
         # without dry friction nothing can stick and the equation stays smooth
