@@ -91,8 +91,8 @@ def confusion(n_seeds, out_rows, level=1.0, offset=0):
 SCANS = {
     "coulomb_friction": (("viscous_damping", "coulomb_friction"), "coulomb_friction", [0.01, 0.03, 0.06, 0.1, 0.2]),
     "viscous_damping": (("viscous_damping", "coulomb_friction"), "viscous_damping", [0.01, 0.03, 0.1, 0.3, 1.0]),
-    "quadratic_damping": (("viscous_damping", "quadratic_damping"), "quadratic_damping", [0.1, 0.3, 1.0, 3.0]),
-    "cubic_stiffness": (("viscous_damping", "cubic_stiffness"), "cubic_stiffness", [3.0, 10.0, 30.0, 100.0, 300.0]),
+    "quadratic_damping": (("viscous_damping", "quadratic_damping"), "quadratic_damping", [0.1, 0.3, 1.0, 3.0, 10.0]),
+    "cubic_stiffness": (("viscous_damping", "cubic_stiffness"), "cubic_stiffness", [3.0, 10.0, 30.0, 100.0, 300.0, 1000.0]),
     "stiction": (("coulomb_friction", "stiction"), "stiction_force", [1.05, 1.2, 1.5, 2.0]),  # x Fc
     "end_stop": (("viscous_damping", "end_stop"), "restitution", [0.02, 0.05, 0.1, 0.2]),
 }
@@ -105,13 +105,37 @@ def detectability(out_rows, seeds=(501, 502)):
                 cfg0 = draw_config(seed, eff)
                 v = m * cfg0.shoe.coulomb_friction if effect == "stiction" else m
                 cfg = draw_config(seed, eff, magnitudes={field: v})
-                camp, st, dy, truth = campaign_tracks(cfg, seed, durations=DURATIONS)
                 t0 = time.perf_counter()
-                out = identify_records(camp, st, dy)
-                row = _row(cfg, out, truth, time.perf_counter() - t0)
+                try:
+                    camp, st, dy, truth = campaign_tracks(cfg, seed, durations=DURATIONS)
+                    t0 = time.perf_counter()
+                    out = identify_records(camp, st, dy)
+                    row = _row(cfg, out, truth, time.perf_counter() - t0)
+                except Exception as e:  # a failure is a result here: counted, not hidden
+                    row = {"seed": seed, "effects": "+".join(cfg.effects), "named": "", "ok": False,
+                           "false_positives": [], "negligible": [], "seconds": time.perf_counter() - t0,
+                           "error": f"{type(e).__name__}: {e}"}
                 row.update(scan=effect, magnitude=v, named_effect=effect in row["named"].split("+"))
                 out_rows.append(row)
                 print(json.dumps(row), flush=True)
+
+
+def detectability_summary(rows):
+    """Per scanned effect and rig: the smallest magnitude named, the largest not named, and every
+    campaign named with an effect its rig does not have (a wrong name, never acceptable)."""
+    out = {}
+    for effect in SCANS:
+        for seed in sorted({r["seed"] for r in rows if r["scan"] == effect}):
+            rs = sorted((r for r in rows if r["scan"] == effect and r["seed"] == seed), key=lambda r: r["magnitude"])
+            named = [r["magnitude"] for r in rs if r["named_effect"]]
+            out[f"{effect}@{seed}"] = {
+                "smallest_named": min(named) if named else None,
+                "largest_not_named": max((r["magnitude"] for r in rs if not r["named_effect"]), default=None),
+                "negligible_below": [r["magnitude"] for r in rs if not r["named_effect"]
+                                     and effect in [n[0] for n in r["negligible"]]],
+                "wrong_names": [(r["magnitude"], r["false_positives"]) for r in rs if r["false_positives"]],
+                "errors": [(r["magnitude"], r["error"]) for r in rs if "error" in r]}
+    return out
 
 
 def video(n_draws, out_rows, look=None):
@@ -185,6 +209,8 @@ def main(argv=None):
         rows = []
         detectability(rows)
         res["detectability"] = rows
+        res["detectability_summary"] = detectability_summary(rows)
+        print(json.dumps(res["detectability_summary"], indent=1), flush=True)
     if a.video >= 0:
         rows = []
         video(a.video, rows)

@@ -14,9 +14,15 @@ curvature (:func:`joint_fit`).
 
 A break-away force (stiction) only decides at which reversal the plate stops;
 each record bounds it to an interval (:func:`.fitting.stiction_interval`). The
-joint fit holds each record's break-away force where that record's own fit
-found it (scaled with the forces) and reports the intersection of the
-records' intervals.
+joint fit holds one break-away force for all records, inside every record's
+interval (:func:`_held_breakaway`), and reports the intersection of the
+intervals the fitted model gives.
+
+The fit runs in stages, each from the last: every record's own threshold and
+load-change time under the shared parameters (a threshold scan first: a wrong
+stopping reversal is a step no gradient climbs); the shared shape with each
+record's own threshold and the mass held; the scale from the loads; then all
+shared. Only records their own fits explain take part.
 
 Units: SI (m, s, N, kg).
 """
@@ -94,6 +100,8 @@ class JointFit:
         Break-away forces [N] that stop every record where it stops.
     start_stiffness : float
         The ``k`` [N/m] the records' own fits were made with.
+    used : list of int
+        The records fitted (indices into the records given; the per-record lists follow them).
     """
 
     effects: tuple
@@ -112,6 +120,7 @@ class JointFit:
     centres: np.ndarray = field(default_factory=lambda: np.zeros(0))
     stiction_interval: tuple | None = None
     start_stiffness: float = float("nan")
+    used: list = field(default_factory=list)
 
 
 def _centre(shoe: Shoegear, load: float) -> float:
@@ -239,18 +248,18 @@ def joint_fit(records, effects, *, start=None, max_nfev=60) -> JointFit | None:
     -----
     Parameter vector: ``[k, m, F0, (effect parameters but the break-away
     force)…, t_c,1 … t_c,n]``; residuals ``(model − data) / level`` of every
-    record, concatenated. The break-away force of each record is held at its
-    own fit's value scaled with the forces (at least the shared sliding
-    friction). Standard errors from the Jacobian, scaled by the residual's
+    record, concatenated. One break-away force is held for every record
+    (:func:`_held_breakaway`, at least the shared sliding friction). Standard errors from the Jacobian, scaled by the residual's
     RMS and by √τ (the records' mean correlation time).
     """
     records = list(records)
     effects = tuple(effects)
     # a record its own fit leaves unexplained (more than three error levels) would dominate the sum
     # from a false minimum: the shared parameters come from the records the model explains
-    good = [r for r in records if r.fit.rms <= 3 * r.level]
-    if len(good) >= 2:
-        records = good
+    used = [i for i, r in enumerate(records) if r.fit.rms <= 3 * r.level]
+    if len(used) < 2:
+        used = list(range(len(records)))
+    records = [records[i] for i in used]
     start = start or start_from_records(records)
     if start is None:
         return None
@@ -425,4 +434,4 @@ def joint_fit(records, effects, *, start=None, max_nfev=60) -> JointFit | None:
                     float(x[i3]) if cubic else 0.0, float(se[i3]) if cubic else 0.0, params, stderr,
                     [float(v) for v in x[nfree:]], rms, res,
                     np.array([_centre(shared, r.load_after) for r in records]), interval,
-                    float(records[0].fit.shoe.stiffness))
+                    float(records[0].fit.shoe.stiffness), used)

@@ -182,7 +182,7 @@ def static_json(S) -> dict:
 
 
 def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: float = MIN_QUALITY, k3=None,
-                             joint=None):
+                             joint=None, left_out=None):
     """Every dynamic record identified with plate stiffness ``k`` [N/m] and threshold ``F0`` [N].
 
     Every candidate set is fitted on every record (:func:`~.selection.fit_record`)
@@ -192,10 +192,15 @@ def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: 
     ``joint``: a :class:`~.joint.JointFit` of the campaign, whose shared parameters restart the
     fits a record leaves poor (:func:`~.selection.joint_starts`).
 
+    A record that shows no free vibration (the plate never leaves its rest, or stops before two
+    cycles and no other record gives its frequency) is left out while another record remains:
+    ``left_out`` (a list) receives ``{"name", "reason"}`` for each; with none left, the first
+    record's reason is the error.
+
     Returns a list of ``(record, track, good-frame mask, deflection [m], DynamicResult)``
     and the :class:`~.selection.Selection`.
     """
-    data = []
+    data, failed = [], []
     for rec in camp.dynamic:
         tr = dynamic_tracks[rec.name]
         if not np.all(np.isfinite(tr.time)):
@@ -203,8 +208,12 @@ def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: 
         ok = np.isfinite(tr.y) & (tr.quality >= min_quality)
         d = S.stop_height - tr.y[ok]
         t = tr.time[ok]
-        f, periods = (oscillation_frequency(t, d, locate_change(t, d, max(noise_level(d), 1e-7))[0])
-                      if ok.sum() >= 30 and np.ptp(d) > 0 else (float("nan"), []))
+        try:
+            f, periods = (oscillation_frequency(t, d, locate_change(t, d, max(noise_level(d), 1e-7))[0])
+                          if ok.sum() >= 30 and np.ptp(d) > 0 else (float("nan"), []))
+        except ValueError as e:
+            failed.append((rec, str(e)))
+            continue
         data.append((len(periods), rec, tr, ok, d))
     # the records with the most cycles first: their frequency starts the short-lived ones'
     order = sorted(range(len(data)), key=lambda i: -data[i][0])
@@ -216,12 +225,19 @@ def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: 
                             load_after=rec.load_after,
                             cubic_stiffness=S.cubic_stiffness if k3 is None else k3, w_hint=w_hint)
         except ValueError as e:
-            raise ShoerigInputError(f"{_source(rec)}: {e}") from None
+            failed.append((rec, str(e)))
+            continue
         if w_hint is None:
             best = min((f for f in rf.fits.values() if getattr(f, "status", "fitted") == "fitted"),
                        key=lambda f: f.rms)
             w_hint = math.sqrt(best.shoe.stiffness / best.shoe.equivalent_mass)
         prepared[i] = (rec, tr, ok, d, rf)
+    prepared = [p for p in prepared if p is not None]
+    if failed and (not prepared or left_out is None):
+        rec, why = failed[0]
+        raise ShoerigInputError(f"{_source(rec)}: {why}")
+    if left_out is not None:
+        left_out[:] = [{"name": rec.name, "reason": why} for rec, why in failed]
     if not prepared:
         return [], None
     _share_curvature(prepared, k, F0, w_hint)
@@ -276,7 +292,7 @@ def _source(rec):
     return getattr(rec, "video", None) or getattr(rec, "track", None)
 
 
-def _decay_stiffness_json(st, S, lever, from_decays, n_runs):
+def _decay_stiffness_json(st, S, lever, from_decays, n_runs, joint=False):
     """Replace the static stiffness in ``st`` by the decay centres' (keeping the static one beside)."""
     k_dec = from_decays.stiffness
     st.update({"plate_stiffness_static_N_per_m": S.plate_stiffness,
@@ -286,8 +302,9 @@ def _decay_stiffness_json(st, S, lever, from_decays, n_runs):
                "threshold_force_N": from_decays.threshold_force,
                "threshold_force_N_stderr": from_decays.threshold_force_stderr,
                "spring_stiffness_N_per_m": float(lever.spring_stiffness(k_dec)),
-               "stiffness_source": (f"the centres of {n_runs} free decays (the static records show "
-                                    "stick-slip, so their slope is not used)"),
+               "stiffness_source": ((f"a joint fit of the shared parameters to {n_runs} free decays"
+                                     if joint else f"the centres of {n_runs} free decays")
+                                    + " (the static records show stick-slip, so their slope is not used)"),
                "decay_centres_mm": [float(c * 1e3) for c in from_decays.centres]})
     if from_decays.cubic_stiffness is not None:
         st["cubic_stiffness_static_N_per_m3"] = S.cubic_stiffness
@@ -380,8 +397,9 @@ def identify_records(camp, static_tracks: dict, dynamic_tracks: dict, *, min_qua
     S = identify_static(pts, lever)
     st = static_json(S)
     out = {"campaign": camp.name, "static": st, "dynamic": []}
+    left_out = []  # records that show no free vibration, with the reason
     runs, sel = identify_dynamic_records(camp, dynamic_tracks, S, S.plate_stiffness, S.threshold_force,
-                                         min_quality)
+                                         min_quality, left_out=left_out)
     # stick-slip: the static points rest anywhere inside the friction band, so their
     # slope is only as good as that scatter; two or more decay centres fix k exactly
     joint = _joint(runs, sel, S)
@@ -392,15 +410,16 @@ def identify_records(camp, static_tracks: dict, dynamic_tracks: dict, *, min_qua
                    stiffness_from_decays([r[4] for r in runs], [r[0].load_after for r in runs], S))
     note = ""
     if from_decays is not None:
-        _decay_stiffness_json(st, S, lever, from_decays, len(runs))
+        _decay_stiffness_json(st, S, lever, from_decays, len(runs), joint=joint is not None)
         S_law = against_law(S, from_decays.stiffness, from_decays.threshold_force,
                             from_decays.cubic_stiffness or 0.0)
         runs, sel = identify_dynamic_records(camp, dynamic_tracks, S_law, from_decays.stiffness,
                                              from_decays.threshold_force, min_quality,
-                                             k3=from_decays.cubic_stiffness, joint=joint)
+                                             k3=from_decays.cubic_stiffness, joint=joint, left_out=left_out)
         note = (f" The static records show stick-slip, so their slope ({S.plate_stiffness:.1f} N/m) is not "
-                f"trusted: the plate stiffness, {st['plate_stiffness_N_per_m']:.1f} N/m, comes from the centres of "
-                f"the {len(runs)} free decays.")
+                f"trusted: the plate stiffness, {st['plate_stiffness_N_per_m']:.1f} N/m, comes from "
+                + (f"a joint fit of the {len(runs)} free decays (shared parameters)." if joint is not None else
+                   f"the centres of the {len(runs)} free decays."))
     for rec, tr, ok, d, R in runs:
         item = record_json(camp, rec, tr, ok, d, R, note)
         if getattr(camp, "paper_rig", False):  # the campaign says it is the paper's rig ([campaign] paper_rig)
@@ -408,6 +427,10 @@ def identify_records(camp, static_tracks: dict, dynamic_tracks: dict, *, min_qua
         out["dynamic"].append(item)
     if sel is not None:
         out["selection"] = selection_json(sel, runs)
+        out["selection"]["records_left_out"] = list(left_out)
+    if joint is not None and sel is not None and tuple(sel.effects) != tuple(joint.effects):
+        # the shared parameters reported are the finally selected set's
+        joint = _joint(runs, sel, S) or joint
     if joint is not None:
         out["joint"] = joint_json(joint, runs)
     return out
@@ -427,12 +450,14 @@ def _joint(runs, sel, S, min_span=2.0):
 def joint_json(J, runs) -> dict:
     """The ``joint`` section: the shared parameters fitted to every dynamic record together."""
     return {"effects": list(J.effects), "parameters": {**J.params, **J.stderr},
-            "records": [{"name": rec.name, "load_change_time_s": tc, "rms_residual_mm": rms * 1e3,
+            "records": [{"name": runs[i][0].name, "load_change_time_s": tc, "rms_residual_mm": rms * 1e3,
                          "centre_mm": float(c * 1e3)}
-                        for (rec, *_), tc, rms, c in zip(runs, J.t_change, J.rms, J.centres)],
+                        for i, tc, rms, c in zip(J.used, J.t_change, J.rms, J.centres)],
+            "records_left_out": [runs[i][0].name for i in range(len(runs)) if i not in J.used],
             "method": ("one least-squares fit of the shared parameters (mass, spring law, damping, friction, stop) "
-                       "to every free-vibration record, each weighted by its error level; each record's own "
-                       "load-change time; the break-away force held per record where its own fit found it")}
+                       "to the free-vibration records their own fits explain (to three error levels), each weighted by "
+                       "its error level; each record's own load-change time; one break-away force held inside "
+                       "every record's interval")}
 
 
 def selection_json(sel, runs) -> dict:
