@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..shoegear import EFFECTS, decay_time, natural_frequency
+from ..shoegear import EFFECT_PARAMETER, EFFECTS, decay_time, natural_frequency
 from .diagnosis import diagnose
 from .fitting import (FailedFit, FitResult, _cubic_starts, _dense_decay, _ordered, _start_from, _starts,
                       _stiction_fits, _stiction_from_static, fit_candidate)
@@ -42,14 +42,17 @@ from .significance import (BIC_MARGIN, PRACTICAL, UNEXPLAINED_FACTOR, ErrorModel
                            practical_measure, scale_stderr)
 
 __all__ = ["DynamicResult", "RecordFits", "Selection", "NotFitted", "effect_sets", "fit_record", "select",
+           "cross_starts", "joint_starts",
            "record_result", "identify_dynamic", "BIC_MARGIN", "DAMPING_LAWS"]
 
 #: effects that dissipate energy: a decaying record needs at least one
 DAMPING_LAWS = ("viscous_damping", "coulomb_friction", "quadratic_damping")
+#: effect -> the Shoegear attribute of its parameter
+EFFECT_PARAMETER_NAMES = {e: p.name for e, p in EFFECT_PARAMETER.items()}
 #: a record whose plate stays this far below the stop [m] cannot show it
 STOP_REACH = 1.5e-3
 #: the stiction search runs on this many of the best dry-friction fits
-STICTION_PARENTS = 3
+STICTION_PARENTS = 6
 
 
 def effect_sets():
@@ -171,10 +174,14 @@ def _analyse(t, d, stiffness, threshold_force, load_after, cubic_stiffness, w_hi
 
 
 
-def _static_stiction(rec: _Record, fits, best, static_rest_force, static_stick_slip):
-    """Stiction named from the static records where the decay cannot show it."""
+def _static_stiction(rec: _Record, fits, best, static_rest_force, static_stick_slip, static_law_cubic=False):
+    """Stiction named from the static records where the decay cannot show it.
+
+    The static rest forces are measured from a spring law: with a cubic spring only
+    when that law has its cubic term (``static_law_cubic``: the static F-test, or the
+    decays' law, :func:`.static.against_law`)."""
     if (static_rest_force is not None and "coulomb_friction" in best.effects and "stiction" not in best.effects
-            and "cubic_stiffness" not in best.effects):
+            and ("cubic_stiffness" not in best.effects or static_law_cubic)):
         from .static import STICK_SLIP_MIN
         fc, se = best.params["coulomb_friction_N"], best.stderr.get("coulomb_friction_N_stderr", np.inf)
         beyond = static_rest_force - fc > max(STICK_SLIP_MIN, 0.01 * fc, 3 * se)
@@ -372,6 +379,7 @@ class RecordFits:
     err: ErrorModel
     load_step: float
     reaches_stop: bool
+    shows_curvature: bool = False
 
     def value(self, eff):
         """``BIC_eff`` of set ``eff`` on this record, following stand-ins; None if unavailable."""
@@ -403,7 +411,7 @@ class RecordFits:
 
 
 def fit_record(t, d, *, stiffness, threshold_force, load_before, load_after, cubic_stiffness=0.0,
-               sets=None, w_hint=None) -> RecordFits:
+               sets=None, w_hint=None, curvature=None) -> RecordFits:
     """Fit every candidate set to one free-vibration record (module docstring).
 
     Parameters
@@ -421,6 +429,10 @@ def fit_record(t, d, *, stiffness, threshold_force, load_before, load_after, cub
     w_hint : float, optional
         Angular frequency [rad/s] from another record of the campaign, for a record
         too short-lived to measure its own (fewer than three cycles).
+    curvature : bool, optional
+        True: fit the cubic-spring sets whatever this record shows (another record of
+        the same shoe showed a non-linear spring). Default: decided by this record and
+        the static curvature (``cubic_stiffness``).
     """
     rec, f_osc, periods = _analyse(t, d, stiffness, threshold_force, load_after, cubic_stiffness, w_hint)
     sets = [tuple(s) for s in (sets or effect_sets())]
@@ -430,16 +442,21 @@ def fit_record(t, d, *, stiffness, threshold_force, load_before, load_after, cub
     fits = {}
     _fit_linear_laws(rec, sets, reaches_stop, fits)
     dec = rec.dec
-    shows_curvature = bool(cubic_stiffness != 0.0 or (abs(dec.get("half_period_amplitude_t", 0)) > 4
-                                                       and abs(dec.get("half_period_change", 0)) > 2e-3))
+    own = bool(cubic_stiffness != 0.0 or (abs(dec.get("half_period_amplitude_t", 0)) > 4
+                                           and abs(dec.get("half_period_change", 0)) > 2e-3))
+    still = still_scatter(rec.t, rec.d, rec.tc0, rec.init["t_still"])
+    level = max(noise_level(rec.d), still if np.isfinite(still) else 0.0, rec.noise)
+    linear = [f for f in fits.values() if _ok(f)]
+    # every linear law leaves the record unexplained (a record that stops within a few
+    # cycles cannot show its half periods changing): the spring law is what is tried next
+    own = own or bool(linear and min(f.rms for f in linear) > UNEXPLAINED_FACTOR * level)
+    shows_curvature = own or bool(curvature)
     _fit_cubic_springs(rec, sets, fits, cubic_stiffness, kt, shows_curvature)
     _backward_pass(rec, fits)
     ok = [f for f in fits.values() if _ok(f)]
     if not ok:
         raise ValueError("no candidate model could be fitted to the record: "
                          + "; ".join(f"{'+'.join(f.effects)}: {f.reason}" for f in fits.values()))
-    still = still_scatter(rec.t, rec.d, rec.tc0, rec.init["t_still"])
-    level = max(noise_level(rec.d), still if np.isfinite(still) else 0.0, rec.noise)
     _fit_stiction(rec, sets, fits, level)
     _complete_stiction(rec, sets, fits)
     # the error's correlation from the best-fitting candidate's residual (the closest to the error alone)
@@ -451,7 +468,8 @@ def fit_record(t, d, *, stiffness, threshold_force, load_before, load_after, cub
         if _ok(f):
             scale_stderr(f, err)
     fits = {s: fits[s] for s in sets if s in fits}
-    return RecordFits(rec, f_osc, periods, fits, err, float(load_after - load_before), reaches_stop)
+    return RecordFits(rec, f_osc, periods, fits, err, float(load_after - load_before), reaches_stop,
+                      shows_curvature)
 
 
 def cross_starts(records) -> int:
@@ -459,17 +477,20 @@ def cross_starts(records) -> int:
 
     The shoe is the same in every record: where a set (or the fit standing for it) explains
     another record to its error level but leaves more than three times this record's error
-    level here, this record's fit is restarted from the other's parameters (its own load
-    change time and threshold offset kept). A hard record (one impact on the stop, a stop
-    within a cycle) then starts where an easy one converged. Updates ``records`` in place;
-    returns the number of fits improved. Stiction sets (a held break-away force) are left.
+    level here — or was not fitted here for the search's budget (a stiction set whose parent
+    is not among the best) — this record's fit is restarted from the other's parameters (its
+    own load change time kept). A hard record (one impact on the stop, a stop within a cycle)
+    then starts where an easy one converged. A break-away force is held at the other
+    record's value. Updates ``records`` in place; returns the number of fits improved.
     """
     improved = 0
     for r in records:
         level = max(r.err.level, r.rec.noise)
         for eff, f in list(r.fits.items()):
-            if "stiction" in eff or not _ok(f) or f.rms <= 3 * level:
+            if _ok(f) and f.rms <= 3 * level:
                 continue
+            if isinstance(f, NotFitted) and f.stands_for is not None:
+                continue  # this record cannot tell the set from its twin
             donors = []
             for o in records:
                 if o is r:
@@ -480,12 +501,61 @@ def cross_starts(records) -> int:
             if not donors:
                 continue
             g = min(donors, key=lambda x: x.rms)
+            fixed = None
+            if "stiction" in eff:
+                if "stiction" not in g.effects or "stiction_force_N_interval" not in g.params:
+                    continue
+                fixed = {"stiction_force": g.shoe.breakaway_force}
             start = _start_from(g, r.rec.init, w=math.sqrt(g.shoe.stiffness / g.shoe.equivalent_mass),
-                                tc=f.t_change, dF=f.shoe.threshold_force - r.rec.base["F0"])
-            new = _fit_set(r.rec, eff, [start])
-            if _ok(new) and new.rms < f.rms:
+                                tc=f.t_change if _ok(f) else r.rec.tc0,
+                                dF=(f.shoe.threshold_force if _ok(f) else g.shoe.threshold_force) - r.rec.base["F0"])
+            new = _fit_set(r.rec, eff, [start], fixed)
+            if _ok(new) and (not _ok(f) or new.rms < f.rms):
                 scale_stderr(new, r.err)
                 r.fits[eff] = new
+                improved += 1
+        _update_error(r)
+    return improved
+
+
+def joint_starts(records, effects, shoe) -> int:
+    """Refit, on each record, the set ``effects`` and its subsets one effect smaller from the
+    campaign's joint fit (``shoe``: the shared parameters, :func:`.joint.joint_fit`) where the
+    record's own fit leaves more than 1.5 times its error level.
+
+    A record whose own fit stopped at a wrong reversal, or traded its centre against its
+    friction, starts where the shoe explains the other records. Updates ``records`` in place;
+    returns the number of fits improved.
+    """
+    improved = 0
+    wanted = [tuple(effects)] + [_drop(effects, e) for e in effects if e not in ("stiction",)]
+    for r in records:
+        level = max(r.err.level, r.rec.noise)
+        for eff in wanted:
+            if not set(eff) & {"viscous_damping", "coulomb_friction"}:
+                continue
+            cur = r.fit(eff)
+            if cur is not None and cur.rms <= 1.5 * level:
+                continue
+            if cur is None and not isinstance(r.fits.get(eff), FailedFit):
+                continue  # not available on this record (a stop it never meets), or not fitted
+            own = tuple(cur.effects) if cur is not None else tuple(eff)
+            start = dict(r.rec.init, w=math.sqrt(r.rec.base["k"] / shoe.equivalent_mass),
+                         tc=cur.t_change if cur is not None else r.rec.tc0,
+                         dF=shoe.threshold_force - r.rec.base["F0"])
+            for e in own:
+                if e == "stiction":
+                    continue
+                start[e] = getattr(shoe, EFFECT_PARAMETER_NAMES[e]) * r.rec.base["k"] / shoe.stiffness \
+                    if e != "end_stop" else shoe.restitution
+            fixed = ({"stiction_force": shoe.breakaway_force * r.rec.base["k"] / shoe.stiffness}
+                     if "stiction" in own and shoe.stiction_force is not None else None)
+            if "stiction" in own and fixed is None:
+                continue
+            new = _fit_set(r.rec, own, [start], fixed)
+            if _ok(new) and (cur is None or new.rms < cur.rms):
+                scale_stderr(new, r.err)
+                r.fits[own] = new
                 improved += 1
         _update_error(r)
     return improved
@@ -608,7 +678,7 @@ def _unexplained(fit: FitResult, err: ErrorModel) -> bool:
 
 
 def record_result(rf: RecordFits, sel: Selection, *, weighed_mass=None, static_friction=None,
-                  static_rest_force=None, static_stick_slip=False) -> DynamicResult:
+                  static_rest_force=None, static_stick_slip=False, static_law_cubic=False) -> DynamicResult:
     """The DynamicResult of one record for the jointly selected set."""
     rec = rf.rec
     best = rf.fit(sel.effects)
@@ -617,7 +687,7 @@ def record_result(rf: RecordFits, sel: Selection, *, weighed_mass=None, static_f
         raise ValueError("the baseline (viscous damping only) could not be fitted: "
                          + getattr(rf.fits.get(("viscous_damping",)), "reason", "unknown"))
     fits = [f for f in rf.fits.values()]
-    best = _static_stiction(rec, fits, best, static_rest_force, static_stick_slip)
+    best = _static_stiction(rec, fits, best, static_rest_force, static_stick_slip, static_law_cubic)
     res = _result(rec, rf.f_osc, rf.periods, baseline, best, fits, _unexplained(best, rf.err))
     res.error = rf.err
     res.negligible = sel.negligible
