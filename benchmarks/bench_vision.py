@@ -366,6 +366,44 @@ def speed_ratio(n=240):
     return out
 
 
+def crlb_contrast(contrast_dn=10.0, read_noise=2.0):
+    """Cramér–Rao bound of the centre for the low-contrast look, from the marker's own pixels.
+
+    The look of ``tests/test_looks.py`` (paint ``contrast_dn`` [DN] above the
+    plate, read noise ``read_noise`` [DN], no shot noise) rendered without
+    noise, quantisation or flicker (the renderer's sensor replaced by its
+    noise-free mean, ``brightness · radiance``) at the plate's rest and ±2 µm;
+    the plate texture is left out (the bound is the marker's, the estimator
+    uses only the marker). Fisher information about the centre's y from the
+    pixels within 1.5 arm lengths of it, ``J = Σ (∂I/∂y)² / σ²`` with
+    ``σ² = read_noise² + 1/12`` (quantisation); known levels and blur, so a
+    lower bound for any unbiased estimator that does not know them. The
+    marker is symmetric, so ``J_xx ≈ J_yy`` and the 2-D rms bound is
+    ``√(2/J)``. Returns the bound per axis and 2-D [m].
+    """
+    from dataclasses import replace
+    from unittest import mock
+
+    import shoerig.rig.render as rr
+    from shoerig.rig.looks import Look, render_look_frames
+
+    look = replace(Look(name="grid"), marker_value=0.2 + contrast_dn / 245, read_noise=read_noise, gain=1e6,
+                   plate_texture=0.0)
+    h = 2e-6
+    with mock.patch.object(rr, "sensor", lambda L, im, t, rng, ph=0.0: (im.brightness * L).astype(np.float64)):
+        fr, maps, truth = render_look_frames(look, [-h, h, 0.0], imaging=Imaging(flicker_amplitude=0.0))
+    dy = truth[1, 1] - truth[0, 1]
+    dIdy = (fr[1] - fr[0]) / dy
+    X, Y, _ = maps
+    near = np.hypot(X - truth[2, 0], Y - truth[2, 1]) < 1.5 * 0.008
+    J = float((dIdy[near] ** 2).sum()) / (read_noise ** 2 + 1.0 / 12.0)
+    out = {"contrast_dn": contrast_dn, "read_noise_dn": read_noise, "crlb_per_axis_um": 1e6 / math.sqrt(J),
+           "crlb_2d_rms_um": 1e6 * math.sqrt(2.0 / J),
+           "pixels": int((np.abs(dIdy[near]) > 1e-3 * np.abs(dIdy[near]).max()).sum())}
+    print(json.dumps(out), flush=True)
+    return out
+
+
 def looks_markdown(res):
     """The --looks results as the RESULTS.md table (one row per look factor)."""
     def f(v, fmt):
@@ -396,8 +434,13 @@ def main(argv=None):
                    help="accuracy per scene look factor (issue #11) and the track/decode ratio instead")
     p.add_argument("--speed", action="store_true",
                    help="only the track/decode ratio (wall and CPU) on a 240-frame 800x600 MJPG record")
+    p.add_argument("--crlb", action="store_true",
+                   help="only the Cramér–Rao bound of the 10 DN / 2 DN noise look (crlb_contrast)")
     p.add_argument("--out", default=None, help="write the results as JSON here")
     a = p.parse_args(argv)
+    if a.crlb:
+        crlb_contrast()
+        return 0
     if a.speed:
         sp = speed_ratio()
         if a.out:

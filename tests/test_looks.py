@@ -65,6 +65,9 @@ GRID = [
     # a 16 px jump before any velocity is known: followed by cross-correlation of the
     # last frame's neighbourhood, not by re-detection (which the line defeats); 3.1 µm
     ("line crossing an arm", replace(B, line=(0.5, 0.002, 0.5e-3)), {}),
+    # the detector caps runs longer than the four arms' (the line's two rays); the
+    # bins where the line enters a bar's band on one side are left out; 1.3 µm
+    ("line through the crossing", replace(B, line=(0.5, 0.0, 0.5e-3)), {}),
 ]
 
 #: factors where the bar is not met yet: measured numbers (benchmarks/RESULTS.md)
@@ -73,15 +76,16 @@ NOT_YET = {
                               "bar not met: 37 µm rms, 0.5 % scale (levels are planes; a shadow edge is not; "
                               "per-bin levels reach 11 µm but cost the paper and ring looks, RESULTS.md)"),
     "contrast 10 DN at 2 DN noise": (replace(B, marker_value=0.2 + 10 / 245, read_noise=2.0, gain=1e6), {},
-                                     "bar not met: 20 µm rms, noise-limited (the band's plate pixels add noise)"),
+                                     "bar below the Cramér–Rao bound: 12.8 µm rms here (18.7 µm on the benchmark's 12 "
+                                     "frames); the bound from the marker's own pixels is 5.3 µm 2-D rms (3.8 µm per axis, "
+                                     "bench_vision.py --crlb), so no unbiased estimator meets 5 µm; this one is at 2.4-3.5x "
+                                     "the bound (the band's plateau pixels add noise to the edge integrals)"),
     "highlight": (replace(B, highlight=(0.4, L8, 0.3 * L8, 0.2 * L8)), {},
                   "bar not met: 6.4 µm rms, 0.08 % (a highlight of the marker's size is not a plane "
                   "either; quadratic levels: 5.3 µm)"),
     "saturated paint": (replace(B, brightness=400.0), {},
                         "bar not met: 10.9 µm rms, the same with no noise (per-frame errors up to 16 µm "
                         "follow the edges' sub-pixel phase: a clipped edge pixel reads min(k·c, 1), not c)"),
-    "line through the crossing": (replace(B, line=(0.5, 0.0, 0.5e-3)), {},
-                                  "not detected: two more long rays from the crossing unbalance the four arms"),
     "arm 5 px": (replace(B, half_length=5 * PIX, half_width=0.2 * 5 * PIX), {},
                  "not detected: below the detector's 4 px arm and 12 px box minimum"),
 }

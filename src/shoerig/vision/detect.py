@@ -161,12 +161,18 @@ def _fit_plus(mask, cu, cv, dt_val):
     coarse = _runs(mask, cu, cv, rmax, step=5)
     q5 = len(coarse) // 4
     f5 = np.minimum.reduce([coarse[:q5], coarse[q5:2 * q5], coarse[2 * q5:3 * q5], coarse[3 * q5:]])
-    if f5.max() < 0.4 * coarse.max() or f5.max() < 3.0:
+    # (against the runs' 90th percentile, not their maximum: a line through the
+    # crossing is two long rays, not four arms missing)
+    if f5.max() < 0.4 * float(np.percentile(coarse, 90)) or f5.max() < 3.0:
         return None
     runs = _runs(mask, cu, cv, rmax)
     n = len(runs)
     q = n // 4
-    four = runs[:q] + runs[q:2 * q] + runs[2 * q:3 * q] + runs[3 * q:]
+    # a run longer than the longest direction in which all four arms exist is other
+    # paint leaving the crossing (a line through it): capped, so that its two long
+    # rays cannot outweigh the four arms in the sum below
+    cr = np.minimum(runs, 1.5 * float(f5.max()))
+    four = cr[:q] + cr[q:2 * q] + cr[2 * q:3 * q] + cr[3 * q:]
     # smooth over ±1° so that one lucky ray does not decide
     four = (np.roll(four, 1) + four + np.roll(four, -1)) / 3.0
     # a thick bar gives full runs over ±atan(w/L) about its axis: the arms lie in

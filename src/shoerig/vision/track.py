@@ -277,12 +277,14 @@ def _local_levels(k, n, g, area, lo_v, hi_v, w, pix, sig, zero):
     return np.clip((g - lo) / den, 0.0, 1.0)
 
 
-def _bar_line(t, n, cov, area, lo_t, hi_t, width_ref, pix, half, ext, levels=None):
+def _bar_line(t, n, cov, area, lo_t, hi_t, width_ref, pix, half, ext, levels=None, noise_cov=None):
     """Centre line of one bar, from its paint between ``lo_t`` and ``hi_t`` along it.
 
     ``t`` along the bar, ``n`` across it [m], for the band's pixels
     (``|n| ≤ half``); ``pix`` is the pixel size [m] and ``ext`` a pixel's
-    sides projected across the bar [m]. Returns (n0, slope, coverage sum, width,
+    sides projected across the bar [m]; ``noise_cov`` the pixel noise in
+    coverage [-], or None: no test of the margins (the axis is not yet
+    within a fraction of a pixel). Returns (n0, slope, coverage sum, width,
     accepted bins, bins) or None.
     """
     if hi_t - lo_t < 1.5 * pix:
@@ -317,6 +319,20 @@ def _bar_line(t, n, cov, area, lo_t, hi_t, width_ref, pix, half, ext, levels=Non
     # a bin where other paint (a ring, a line, a box), an occluder or a shadow's
     # edge adds or removes paint has the wrong width: it is not the bar alone
     good = ok & (np.abs(Wk / ref - 1.0) < 0.2)
+    # ... or paint in the band's outer pixel on one side only (a line or a ring
+    # entering the band obliquely adds too little to change the width, but pulls
+    # the bar toward it): each side's margin paint [m of width] against the other
+    # bins' (median and MAD over the bins) and what the pixel noise makes
+    if noise_cov is not None:
+        edge = np.abs(n) > half - pix
+        cnt = np.maximum(np.bincount(k, minlength=N.size), 1).astype(float)
+        for side_m in (edge & (n > 0), edge & (n < 0)):
+            Em = np.bincount(k[side_m], (cov * area)[side_m], minlength=N.size) / np.where(ok, N, 1.0) * (2 * half)
+            med = float(_median(Em[ok]))
+            mad = 1.4826 * float(_median(np.abs(Em[ok] - med)))
+            # a bin's noise: noise_cov per pixel, over its margin pixels, per its band pixels
+            sd = noise_cov * np.sqrt(np.bincount(k[side_m], minlength=N.size)) / cnt * (2 * half)
+            good &= Em <= med + np.maximum(4.0 * mad, np.maximum(4.0 * sd, 0.1 * pix))
     total = int(ok.sum())
     if good.sum() < max(2, 0.25 * total):
         return None
@@ -428,6 +444,9 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
     X, Y, A, g = X[keep], Y[keep], A[keep], g[keep]
     DX, DY = X - x0, Y - y0
     out = None
+    # the margins' one-sided paint test (_bar_line) only once the axes are within
+    # 0.3 px: before, a bar's own edge is in the margin wherever the axis is off
+    margins = False
     for it in range(max_iter):
         c, s = math.cos(phi), math.sin(phi)
         dx, dy = X - cx, Y - cy
@@ -483,8 +502,10 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
             hi_v = lo_v + den
             lv_h = (g[in_h], lo_v[in_h], hi_v[in_h], w, sig, zero)
             lv_v = (g[in_v], lo_v[in_v], hi_v[in_v], w, sig, zero)
-        hb = _bar_line(a[in_h], b[in_h], cov[in_h], A[in_h], w + jpad, L - m_end, ref_h, pix, half, ext_h, lv_h)
-        vb = _bar_line(b[in_v], a[in_v], cov[in_v], A[in_v], w + jpad, L - m_end, ref_v, pix, half, ext_v, lv_v)
+        hb = _bar_line(a[in_h], b[in_h], cov[in_h], A[in_h], w + jpad, L - m_end, ref_h, pix, half, ext_h, lv_h,
+                       sig / contrast if margins else None)
+        vb = _bar_line(b[in_v], a[in_v], cov[in_v], A[in_v], w + jpad, L - m_end, ref_v, pix, half, ext_v, lv_v,
+                       sig / contrast if margins else None)
         if hb is None or vb is None:
             return None
         b0, sh = hb[0], hb[1]
@@ -509,8 +530,9 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
         # followed by one of 0.01 px): after a step under 0.02 px what is left is
         # under 0.001 px (0.2 µm at 0.22 mm/px). (Stopping at 0.05 px saves 0.2
         # iterations a frame but costs up to 0.4 µm rms on noisy or textured looks.)
-        if step < 0.02 * pix:
+        if step < 0.02 * pix and margins:
             break
+        margins = step < 0.3 * pix
     return out
 
 
