@@ -120,8 +120,11 @@ def test_look_grid_not_yet(name):
 #: looser than the bar: 10 µm, twice the bar (the benchmark's worst in-envelope
 #: combination: 8 µm)
 RANDOM_TOL = 10e-6
-RANDOM_SEEDS = [0, 1, 3, 4, 5, 6]
-RANDOM_KNOWN_BAD = {2: "ring crossing the arms and a box together, tilted 28°: not detected"}
+# seed 2 (a ring crossing the arms and a box, tilted 25°): measured since the level
+# fits' spread is taken about the residuals' median (the ring covers a fifth of the
+# level ring); 6.9 µm
+RANDOM_SEEDS = [0, 1, 2, 3, 4, 5, 6]
+RANDOM_KNOWN_BAD = {}
 
 
 @pytest.mark.parametrize("seed", RANDOM_SEEDS + sorted(RANDOM_KNOWN_BAD))

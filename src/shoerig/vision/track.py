@@ -187,9 +187,14 @@ def _robust_fit(V, g, rounds=1):
             p = np.zeros(V.shape[0])
             p[0] = _median(gg)
         res = g - p @ V
-        ar = np.abs(res[keep])
-        sig = 1.4826 * float(np.partition(ar, ar.size // 2)[ar.size // 2]) + 1e-9  # MAD (median by partition)
-        new = np.abs(res) <= 3.0 * sig
+        # the MAD about the residuals' median, not about zero: where other paint
+        # covers a fifth of the pixels the first fit is pulled toward it, and a
+        # spread about zero would include the paint (median by partition)
+        rk = res[keep]
+        med = float(np.partition(rk, rk.size // 2)[rk.size // 2])
+        ar = np.abs(rk - med)
+        sig = 1.4826 * float(np.partition(ar, ar.size // 2)[ar.size // 2]) + 1e-9
+        new = np.abs(res - med) <= 3.0 * sig
         if np.array_equal(new, keep):
             break
         keep = new
