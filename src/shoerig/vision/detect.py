@@ -161,9 +161,10 @@ def _fit_plus(mask, cu, cv, dt_val):
     coarse = _runs(mask, cu, cv, rmax, step=5)
     q5 = len(coarse) // 4
     f5 = np.minimum.reduce([coarse[:q5], coarse[q5:2 * q5], coarse[2 * q5:3 * q5], coarse[3 * q5:]])
-    # (against the runs' 90th percentile, not their maximum: a line through the
-    # crossing is two long rays, not four arms missing)
-    if f5.max() < 0.4 * float(np.percentile(coarse, 90)) or f5.max() < 3.0:
+    # (or, when other paint leaves the crossing — a line through it, two rays far
+    # longer than the arms — four arms much longer than the bars are wide: a
+    # streak, a disc or a square, seen from inside, has none longer than √2·w)
+    if f5.max() < 3.0 or (f5.max() < 0.4 * coarse.max() and f5.max() < 2.5 * dt_val):
         return None
     runs = _runs(mask, cu, cv, rmax)
     n = len(runs)

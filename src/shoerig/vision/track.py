@@ -369,7 +369,7 @@ def _bar_line(t, n, cov, area, lo_t, hi_t, width_ref, pix, half, ext, levels=Non
 
 
 def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=None, jacobian=None,
-                 max_iter=12, local_levels=False, zero=0.0):
+                 max_iter=12, local_levels=False, zero=0.0, close=False):
     """Centre of a ``+`` from its two bars alone, in the plate plane.
 
     Parameters
@@ -403,6 +403,10 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
     zero : float
         The value ``g`` takes with no light [DN] (0, or the top of the range
         for an inverted image): light scales levels about it.
+    close : bool
+        The first guess is within a fraction of a pixel (predicted from
+        earlier frames): the margins' one-sided paint test applies from the
+        first iteration.
 
     Returns
     -------
@@ -450,8 +454,9 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
     DX, DY = X - x0, Y - y0
     out = None
     # the margins' one-sided paint test (_bar_line) only once the axes are within
-    # 0.3 px: before, a bar's own edge is in the margin wherever the axis is off
-    margins = False
+    # 0.3 px, or from the start when the guess is a prediction (the orientation is
+    # then known: a wrong one puts a bar's own edge in the margin at one end)
+    margins = bool(close)
     for it in range(max_iter):
         c, s = math.cos(phi), math.sin(phi)
         dx, dy = X - cx, Y - cy
@@ -537,7 +542,7 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
         # iterations a frame but costs up to 0.4 µm rms on noisy or textured looks.)
         if step < 0.02 * pix and margins:
             break
-        margins = step < 0.3 * pix
+        margins = margins or step < 0.3 * pix
     return out
 
 
@@ -849,6 +854,7 @@ class MarkerTracker:
         g = gf[v0:v1, u0:u1].astype(np.float32)  # only the window: a frame's worth costs more
         if self.invert:
             g = self._top - g
+        guess_given = centre_m is not None
         if centre_m is None:
             j = min(max(int(round(u)), 0), self.W - 1)
             i = min(max(int(round(v)), 0), self.H - 1)
@@ -856,7 +862,7 @@ class MarkerTracker:
         i, j = min(max(int(round(v)), 1), self.H - 2), min(max(int(round(u)), 1), self.W - 2)
         jac = np.array(self._jacobian(i, j)).reshape(2, 2)
         r = measure_plus(g, X, Y, A, centre_m, self.phi, self.Lm, self.wm, width_ref=self.width_ref,
-                         jacobian=jac, zero=self._zero)
+                         jacobian=jac, zero=self._zero, close=guess_given)
         if r is None:
             return None
         # the crossing's pixel position (for the next frame's window): the local
