@@ -68,6 +68,9 @@ GRID = [
     # the detector caps runs longer than the four arms' (the line's two rays); the
     # bins where the line enters a bar's band on one side are left out; 1.3 µm
     ("line through the crossing", replace(B, line=(0.5, 0.0, 0.5e-3)), {}),
+    # clipped pixels censored: the bars refitted to their unclipped edge pixels (a
+    # clipped pixel reads min(k·c, 1), not c: 10.9 µm before); 1.7 µm
+    ("saturated paint", replace(B, brightness=400.0), {}),
 ]
 
 #: factors where the bar is not met yet: measured numbers (benchmarks/RESULTS.md)
@@ -83,9 +86,6 @@ NOT_YET = {
     "highlight": (replace(B, highlight=(0.4, L8, 0.3 * L8, 0.2 * L8)), {},
                   "bar not met: 6.4 µm rms, 0.08 % (a highlight of the marker's size is not a plane "
                   "either; quadratic levels: 5.3 µm)"),
-    "saturated paint": (replace(B, brightness=400.0), {},
-                        "bar not met: 10.9 µm rms, the same with no noise (per-frame errors up to 16 µm "
-                        "follow the edges' sub-pixel phase: a clipped edge pixel reads min(k·c, 1), not c)"),
     "arm 5 px": (replace(B, half_length=5 * PIX, half_width=0.2 * 5 * PIX), {},
                  "not detected: below the detector's 4 px arm and 12 px box minimum"),
 }

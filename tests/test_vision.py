@@ -119,6 +119,30 @@ def test_subpixel_shift_is_recovered(shift):
     np.testing.assert_allclose(d, shift, atol=0.01)
 
 
+@pytest.mark.parametrize("shift", [(0.3, -0.45), (-0.77, 0.12)])
+def test_subpixel_shift_is_recovered_with_saturated_paint(shift):
+    # paint twice as bright as the sensor's range: every pixel more than ~half
+    # covered reads 255 (min(k·c, 1) with k ≈ 2), so only the edges' unclipped
+    # pixels say where the edges are (censored fit; the edge integrals of the
+    # clipped coverage are off by 0.02 px here)
+    c0 = (97.3, 81.6)
+    h, w = 160, 200
+    vv, uu = np.mgrid[0:h, 0:w].astype(float)
+    tr = MarkerTracker(uu, vv, np.ones_like(uu))
+    rng = np.random.RandomState(11)
+    meas = []
+    for c in (c0, (c0[0] + shift[0], c0[1] + shift[1])):
+        im = 40 + 2.0 * 170 * (_flat_plus(centre=c) - 40) / 170
+        noisy = np.clip(np.rint(im + rng.normal(0, 1.0, im.shape)), 0, 255).astype(np.uint8)
+        assert (noisy == 255).mean() > 0.02   # the paint really is clipped
+        tr.cand = None
+        tr.pos = None
+        meas.append(tr.update(noisy))
+    d = np.array([meas[1].x - meas[0].x, meas[1].y - meas[0].y])
+    # as for unclipped paint (1 DN noise, ~2000 px of edges): 0.01 px
+    np.testing.assert_allclose(d, shift, atol=0.01)
+
+
 def test_marker_found_among_distractors_and_rejects_them():
     geom = SceneGeometry()
     pose = pose_look_at((0.01, 0.02, 0.40), (0.0, -0.004, 0.0), roll=0.01)

@@ -365,11 +365,92 @@ def _bar_line(t, n, cov, area, lo_t, hi_t, width_ref, pix, half, ext, levels=Non
         return None
     n0 = (r0 * s2 - r1 * s1) / det
     slope = (s0 * r1 - s1 * r0) / det
-    return n0, slope, float(S0[good].sum()), float(_median(Wk[good])), int(good.sum()), total
+    return n0, slope, float(S0[good].sum()), float(_median(Wk[good])), int(good.sum()), total, sel, om
+
+
+#: Gauss–Hermite nodes and weights of the standard normal (a Gaussian blur's expectation)
+_GH_Z, _GH_W = np.polynomial.hermite_e.hermegauss(7)
+_GH_W = _GH_W / _GH_W.sum()
+
+
+def _edge_fraction(d, ext, blur):
+    """Fraction of a pixel centred at ``d`` [m] on the positive side of a straight edge at 0, blurred.
+
+    ``ext``: the pixel's sides projected on the edge's normal [m] (see
+    :func:`_split_fraction`); ``blur``: standard deviation of a Gaussian
+    point-spread function [m] (by 7-point Gauss–Hermite quadrature).
+    """
+    if blur <= 1e-3 * max(ext):
+        return _split_fraction(d, ext)
+    out = np.zeros_like(d)
+    for z, wz in zip(_GH_Z, _GH_W):
+        out += wz * _split_fraction(d + blur * z, ext)
+    return out
+
+
+def _bar_fit_censored(t, n, y, wt, n0, slope, w, ext, pix):
+    """Centre line of a bar fitted to the profile of its unclipped pixels (saturated paint).
+
+    Parameters
+    ----------
+    t, n : ndarray
+        Pixel positions along and across the bar [m] (uncensored pixels only).
+    y : ndarray
+        Their paint coverage against the level planes, not clipped [-]; where
+        the paint saturates it is not the coverage but ``k`` times it.
+    wt : ndarray
+        Weights [-] (the bar's taper and accepted slices).
+    n0, slope, w : float
+        Start: the bar's offset [m], slope [-] and half width [m].
+    ext : tuple of float
+        A pixel's sides projected across the bar [m].
+    pix : float
+        Pixel size [m].
+
+    Returns
+    -------
+    tuple or None
+        ``(n0, slope, w)`` [m, -, m], or None when the fit fails.
+
+    Notes
+    -----
+    A clipped pixel reads ``min(k·c, 1)``: its value says only that
+    ``k·c ≥ 1``, so it is left out (censored) and the sub-pixel position
+    comes from the unclipped pixels at the edges' feet. Their model is
+    ``y = b + k·(E(d + w) − E(d − w))``, ``d = n − (n0 + slope·t)``, with
+    ``E`` the pixel's fraction beyond a straight edge through a Gaussian blur
+    of width ``σ``; the contrast ``k`` and offset ``b`` are solved linearly
+    for each ``(n0, slope, w, σ)`` (variable projection), those four by
+    Levenberg–Marquardt. The blur is the camera's, fitted, not assumed.
+    """
+    from scipy.optimize import least_squares
+
+    ok = wt > 0
+    if ok.sum() < 20:
+        return None
+    t, n, y = t[ok], n[ok], y[ok]
+    sw = np.sqrt(wt[ok] / wt[ok].max())
+
+    def resid(p):
+        d = n - (p[0] * pix + p[1] * t)
+        ww, bl = p[2] * pix, abs(p[3]) * pix
+        c = _edge_fraction(d + ww, ext, bl) - _edge_fraction(d - ww, ext, bl)
+        M = np.stack((sw, sw * c), 1)
+        coef = np.linalg.lstsq(M, sw * y, rcond=None)[0]
+        return M @ coef - sw * y
+
+    p0 = np.array([n0 / pix, slope, w / pix, 0.4])
+    try:
+        r = least_squares(resid, p0, method="lm", x_scale=np.array([0.1, 1e-3, 0.1, 0.1]))
+    except (ValueError, np.linalg.LinAlgError):
+        return None
+    if not r.success or not np.all(np.isfinite(r.x)) or abs(r.x[0] * pix - n0) > pix or not 0.5 * w < r.x[2] * pix < 2 * w:
+        return None
+    return r.x[0] * pix, float(r.x[1]), r.x[2] * pix
 
 
 def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=None, jacobian=None,
-                 max_iter=12, local_levels=False, zero=0.0, close=False):
+                 max_iter=12, local_levels=False, zero=0.0, close=False, clip=None):
     """Centre of a ``+`` from its two bars alone, in the plate plane.
 
     Parameters
@@ -407,6 +488,11 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
         The first guess is within a fraction of a pixel (predicted from
         earlier frames): the margins' one-sided paint test applies from the
         first iteration.
+    clip : tuple of float, optional
+        ``(low, high)``: the values ``g`` takes where the sensor clipped
+        (the first and last code, in ``g``'s units) [DN]. Where the bars
+        have clipped pixels (saturated paint), the converged bars are
+        refitted to their unclipped pixels (:func:`_bar_fit_censored`).
 
     Returns
     -------
@@ -457,6 +543,12 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
     # 0.3 px, or from the start when the guess is a prediction (the orientation is
     # then known: a wrong one puts a bar's own edge in the margin at one end)
     margins = bool(close)
+    censored = None
+    if clip is not None:
+        censored = (g <= clip[0] + 0.5) | (g >= clip[1] - 0.5)
+        if censored.sum() < 10:
+            censored = None   # nothing clipped near the marker
+    refitted = False
     for it in range(max_iter):
         c, s = math.cos(phi), math.sin(phi)
         dx, dy = X - cx, Y - cy
@@ -520,6 +612,21 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
             return None
         b0, sh = hb[0], hb[1]
         a0, sv = vb[0], vb[1]
+        if censored is not None and margins and math.hypot(a0, b0) < 0.05 * pix:
+            # converged: the bars refitted to their unclipped pixels, about the same axes
+            y_all = (g - lo_v) / den
+            fits = []
+            for inb, bar, tt, nn, ext in ((in_h, hb, a, b, ext_h), (in_v, vb, b, a, ext_v)):
+                sel, om = bar[6], bar[7]
+                idx = np.flatnonzero(inb)[sel]
+                free = ~censored[idx]
+                fits.append(_bar_fit_censored(tt[idx][free], nn[idx][free], y_all[idx][free], om[free],
+                                              bar[0], bar[1], w, ext, pix))
+            if fits[0] is not None and fits[1] is not None:
+                (b0, sh, _), (a0, sv, _) = fits
+                refitted = True
+            else:
+                censored = None   # the profile cannot be fitted: the edge integrals stand
         den2 = 1.0 - sv * sh
         a_star = (a0 + sv * b0) / den2
         b_star = b0 + sh * a_star
@@ -532,7 +639,7 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
             w = w_new
         out = {"x": cx, "y": cy, "phi": phi, "half_width": w, "coverage": (hb[2], vb[2]),
                "width": (hb[3], vb[3]), "slices": ((hb[4], hb[5]), (vb[4], vb[5])), "contrast": contrast,
-               "noise": sig, "iterations": it + 1}
+               "noise": sig, "iterations": it + 1, "censored": refitted}
         step = math.hypot(a_star, b_star)
         if step > 0.5 * L:
             return None  # wandered off: not this marker
@@ -540,7 +647,7 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
         # followed by one of 0.01 px): after a step under 0.02 px what is left is
         # under 0.001 px (0.2 µm at 0.22 mm/px). (Stopping at 0.05 px saves 0.2
         # iterations a frame but costs up to 0.4 µm rms on noisy or textured looks.)
-        if step < 0.02 * pix and margins:
+        if (step < 0.02 * pix and margins and censored is None) or refitted:
             break
         margins = margins or step < 0.3 * pix
     return out
@@ -862,7 +969,7 @@ class MarkerTracker:
         i, j = min(max(int(round(v)), 1), self.H - 2), min(max(int(round(u)), 1), self.W - 2)
         jac = np.array(self._jacobian(i, j)).reshape(2, 2)
         r = measure_plus(g, X, Y, A, centre_m, self.phi, self.Lm, self.wm, width_ref=self.width_ref,
-                         jacobian=jac, zero=self._zero, close=guess_given)
+                         jacobian=jac, zero=self._zero, close=guess_given, clip=(0.0, self._top))
         if r is None:
             return None
         # the crossing's pixel position (for the next frame's window): the local
