@@ -68,24 +68,24 @@ GRID = [
     # the detector caps runs longer than the four arms' (the line's two rays); the
     # bins where the line enters a bar's band on one side are left out; 1.3 µm
     ("line through the crossing", replace(B, line=(0.5, 0.0, 0.5e-3)), {}),
-    # clipped pixels censored: the bars refitted to their unclipped edge pixels (a
-    # clipped pixel reads min(k·c, 1), not c: 10.9 µm before); 1.7 µm
+    # clipped pixels censored: left out of the bars' profile fit (a clipped pixel
+    # reads min(k·c, 1), not c: 10.9 µm with the edge integrals alone); 1.7 µm
     ("saturated paint", replace(B, brightness=400.0), {}),
 ]
 
 #: factors where the bar is not met yet: measured numbers (benchmarks/RESULTS.md)
 NOT_YET = {
     "soft shadow across it": (replace(B, shadow=(0.5, 0.3, 0.001, 0.003)), {},
-                              "bar not met: 37 µm rms, 0.5 % scale (levels are planes; a shadow edge is not; "
-                              "per-bin levels reach 11 µm but cost the paper and ring looks, RESULTS.md)"),
+                              "bar not met: 9.8 µm rms, 0.10 % scale (37 µm, 0.5 % before the profile fit; its "
+                              "levels are one offset and contrast per bar over the level planes: a shadow's "
+                              "penumbra along a bar is neither)"),
     "contrast 10 DN at 2 DN noise": (replace(B, marker_value=0.2 + 10 / 245, read_noise=2.0, gain=1e6), {},
-                                     "bar below the Cramér–Rao bound: 12.8 µm rms here (18.7 µm on the benchmark's 12 "
-                                     "frames); the bound from the marker's own pixels is 5.3 µm 2-D rms (3.8 µm per axis, "
-                                     "bench_vision.py --crlb), so no unbiased estimator meets 5 µm; this one is at 2.4-3.5x "
-                                     "the bound (the band's plateau pixels add noise to the edge integrals)"),
+                                     "bar below the Cramér–Rao bound: 7.7 µm rms here; the bound from the marker's "
+                                     "own pixels is 5.3 µm 2-D rms (3.8 µm per axis, bench_vision.py --crlb), so no "
+                                     "unbiased estimator meets 5 µm (the profile fit is at 1.4x the bound)"),
     "highlight": (replace(B, highlight=(0.4, L8, 0.3 * L8, 0.2 * L8)), {},
-                  "bar not met: 6.4 µm rms, 0.08 % (a highlight of the marker's size is not a plane "
-                  "either; quadratic levels: 5.3 µm)"),
+                  "bar not met: 5.2 µm rms, 0.06 % (a highlight of the marker's size is not a plane: "
+                  "one offset and contrast per bar do not follow it along the bar)"),
     "arm 5 px": (replace(B, half_length=5 * PIX, half_width=0.2 * 5 * PIX), {},
                  "not detected: below the detector's 4 px arm and 12 px box minimum"),
 }

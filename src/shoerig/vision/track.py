@@ -21,7 +21,11 @@ Sub-pixel measurement (:class:`MarkerTracker`)
     pixels nearer that bar's axis, and likewise for the vertical bar,
     iterated to convergence. Hiding one end of a bar (a cable, a hand, the
     image edge) does not move the estimate, because along a bar's length
-    nothing is used.
+    nothing is used. The converged bars are then refitted to their edges'
+    profile (:mod:`shoerig.vision.profile`: the pixel footprint through a
+    fitted Gaussian blur, from the same accepted pixels), which weights the
+    edge pixels that carry the position instead of summing the plateaus'
+    noise, and leaves clipped pixels out (saturated paint).
 
 Tracking
     A constant-velocity prediction sets the window; when the marker is not
@@ -45,6 +49,7 @@ import cv2
 import numpy as np
 
 from .detect import AmbiguousMarkerError, MarkerCandidate, find_candidates, select_marker
+from .profile import fit_bar_profile
 
 __all__ = ["MarkerCandidate", "AmbiguousMarkerError", "find_marker", "MarkerTracker", "TrackResult",
            "track_frames", "measure_plus"]
@@ -368,89 +373,9 @@ def _bar_line(t, n, cov, area, lo_t, hi_t, width_ref, pix, half, ext, levels=Non
     return n0, slope, float(S0[good].sum()), float(_median(Wk[good])), int(good.sum()), total, sel, om
 
 
-#: Gauss–Hermite nodes and weights of the standard normal (a Gaussian blur's expectation)
-_GH_Z, _GH_W = np.polynomial.hermite_e.hermegauss(7)
-_GH_W = _GH_W / _GH_W.sum()
-
-
-def _edge_fraction(d, ext, blur):
-    """Fraction of a pixel centred at ``d`` [m] on the positive side of a straight edge at 0, blurred.
-
-    ``ext``: the pixel's sides projected on the edge's normal [m] (see
-    :func:`_split_fraction`); ``blur``: standard deviation of a Gaussian
-    point-spread function [m] (by 7-point Gauss–Hermite quadrature).
-    """
-    if blur <= 1e-3 * max(ext):
-        return _split_fraction(d, ext)
-    out = np.zeros_like(d)
-    for z, wz in zip(_GH_Z, _GH_W):
-        out += wz * _split_fraction(d + blur * z, ext)
-    return out
-
-
-def _bar_fit_censored(t, n, y, wt, n0, slope, w, ext, pix):
-    """Centre line of a bar fitted to the profile of its unclipped pixels (saturated paint).
-
-    Parameters
-    ----------
-    t, n : ndarray
-        Pixel positions along and across the bar [m] (uncensored pixels only).
-    y : ndarray
-        Their paint coverage against the level planes, not clipped [-]; where
-        the paint saturates it is not the coverage but ``k`` times it.
-    wt : ndarray
-        Weights [-] (the bar's taper and accepted slices).
-    n0, slope, w : float
-        Start: the bar's offset [m], slope [-] and half width [m].
-    ext : tuple of float
-        A pixel's sides projected across the bar [m].
-    pix : float
-        Pixel size [m].
-
-    Returns
-    -------
-    tuple or None
-        ``(n0, slope, w)`` [m, -, m], or None when the fit fails.
-
-    Notes
-    -----
-    A clipped pixel reads ``min(k·c, 1)``: its value says only that
-    ``k·c ≥ 1``, so it is left out (censored) and the sub-pixel position
-    comes from the unclipped pixels at the edges' feet. Their model is
-    ``y = b + k·(E(d + w) − E(d − w))``, ``d = n − (n0 + slope·t)``, with
-    ``E`` the pixel's fraction beyond a straight edge through a Gaussian blur
-    of width ``σ``; the contrast ``k`` and offset ``b`` are solved linearly
-    for each ``(n0, slope, w, σ)`` (variable projection), those four by
-    Levenberg–Marquardt. The blur is the camera's, fitted, not assumed.
-    """
-    from scipy.optimize import least_squares
-
-    ok = wt > 0
-    if ok.sum() < 20:
-        return None
-    t, n, y = t[ok], n[ok], y[ok]
-    sw = np.sqrt(wt[ok] / wt[ok].max())
-
-    def resid(p):
-        d = n - (p[0] * pix + p[1] * t)
-        ww, bl = p[2] * pix, abs(p[3]) * pix
-        c = _edge_fraction(d + ww, ext, bl) - _edge_fraction(d - ww, ext, bl)
-        M = np.stack((sw, sw * c), 1)
-        coef = np.linalg.lstsq(M, sw * y, rcond=None)[0]
-        return M @ coef - sw * y
-
-    p0 = np.array([n0 / pix, slope, w / pix, 0.4])
-    try:
-        r = least_squares(resid, p0, method="lm", x_scale=np.array([0.1, 1e-3, 0.1, 0.1]))
-    except (ValueError, np.linalg.LinAlgError):
-        return None
-    if not r.success or not np.all(np.isfinite(r.x)) or abs(r.x[0] * pix - n0) > pix or not 0.5 * w < r.x[2] * pix < 2 * w:
-        return None
-    return r.x[0] * pix, float(r.x[1]), r.x[2] * pix
-
-
 def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=None, jacobian=None,
-                 max_iter=12, local_levels=False, zero=0.0, close=False, clip=None):
+                 max_iter=12, local_levels=False, zero=0.0, close=False, clip=None, profile=True,
+                 blur=None):
     """Centre of a ``+`` from its two bars alone, in the plate plane.
 
     Parameters
@@ -490,9 +415,14 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
         first iteration.
     clip : tuple of float, optional
         ``(low, high)``: the values ``g`` takes where the sensor clipped
-        (the first and last code, in ``g``'s units) [DN]. Where the bars
-        have clipped pixels (saturated paint), the converged bars are
-        refitted to their unclipped pixels (:func:`_bar_fit_censored`).
+        (the first and last code, in ``g``'s units) [DN]; such pixels are
+        left out of the profile fit (censored: a clipped pixel reads
+        ``min(k·c, 1)``, not its coverage ``c``).
+    profile : bool
+        Refit the converged bars to their edges' profile
+        (:func:`shoerig.vision.profile.fit_bar_profile`).
+    blur : float, optional
+        Start of the profile fit's blur [m] (the last frame's).
 
     Returns
     -------
@@ -521,6 +451,11 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
     about the bar at convergence, and by the paint level because it is a
     ratio. Iterated until the centre moves less than 0.02 px; each iteration
     shrinks the error some 50-fold, so what is left is under 0.001 px.
+    Then (``profile``) each bar's line is refitted to the profile of the same
+    pixels, about the same axes (:func:`shoerig.vision.profile.fit_bar_profile`;
+    clipped pixels left out), and the crossing of those lines is the centre;
+    where that fit fails or lands more than half a pixel off, the edge
+    integrals' lines stand.
     """
     pix = math.sqrt(float(A.mean()))   # the pixel size near the marker (A varies smoothly)
     L, w = float(half_length), float(half_width)
@@ -549,6 +484,7 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
         if censored.sum() < 10:
             censored = None   # nothing clipped near the marker
     refitted = False
+    fitted_blur = None
     for it in range(max_iter):
         c, s = math.cos(phi), math.sin(phi)
         dx, dy = X - cx, Y - cy
@@ -612,21 +548,28 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
             return None
         b0, sh = hb[0], hb[1]
         a0, sv = vb[0], vb[1]
-        if censored is not None and margins and math.hypot(a0, b0) < 0.05 * pix:
-            # converged: the bars refitted to their unclipped pixels, about the same axes
+        if profile and margins and math.hypot(a0, b0) < 0.05 * pix:
+            # converged: the bars refitted to their edges' profile about the same axes,
+            # from the same pixels (the accepted slices, tapered), clipped ones left out
             y_all = (g - lo_v) / den
             fits = []
             for inb, bar, tt, nn, ext in ((in_h, hb, a, b, ext_h), (in_v, vb, b, a, ext_v)):
                 sel, om = bar[6], bar[7]
                 idx = np.flatnonzero(inb)[sel]
-                free = ~censored[idx]
-                fits.append(_bar_fit_censored(tt[idx][free], nn[idx][free], y_all[idx][free], om[free],
-                                              bar[0], bar[1], w, ext, pix))
+                wt = om / om.max()
+                if censored is not None:
+                    wt = np.where(censored[idx], 0.0, wt)
+                f = fit_bar_profile(tt[idx], nn[idx], y_all[idx], wt, bar[0], bar[1], w, ext, pix, blur=blur)
+                # a fit that lands off the edge integrals' line by more than half a pixel
+                # has found something else (other paint's edges): not used
+                if f is None or abs(f["n0"] - bar[0]) > 0.5 * pix or not 0.5 * w < f["half_width"] < 2 * w:
+                    f = None
+                fits.append(f)
+            profile = False
             if fits[0] is not None and fits[1] is not None:
-                (b0, sh, _), (a0, sv, _) = fits
+                b0, sh, a0, sv = fits[0]["n0"], fits[0]["slope"], fits[1]["n0"], fits[1]["slope"]
                 refitted = True
-            else:
-                censored = None   # the profile cannot be fitted: the edge integrals stand
+                fitted_blur = 0.5 * (fits[0]["blur"] + fits[1]["blur"])
         den2 = 1.0 - sv * sh
         a_star = (a0 + sv * b0) / den2
         b_star = b0 + sh * a_star
@@ -639,7 +582,7 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
             w = w_new
         out = {"x": cx, "y": cy, "phi": phi, "half_width": w, "coverage": (hb[2], vb[2]),
                "width": (hb[3], vb[3]), "slices": ((hb[4], hb[5]), (vb[4], vb[5])), "contrast": contrast,
-               "noise": sig, "iterations": it + 1, "censored": refitted}
+               "noise": sig, "iterations": it + 1, "profile": refitted, "blur": fitted_blur}
         step = math.hypot(a_star, b_star)
         if step > 0.5 * L:
             return None  # wandered off: not this marker
@@ -647,7 +590,7 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
         # followed by one of 0.01 px): after a step under 0.02 px what is left is
         # under 0.001 px (0.2 µm at 0.22 mm/px). (Stopping at 0.05 px saves 0.2
         # iterations a frame but costs up to 0.4 µm rms on noisy or textured looks.)
-        if (step < 0.02 * pix and margins and censored is None) or refitted:
+        if (step < 0.02 * pix and margins and not profile) or refitted:
             break
         margins = margins or step < 0.3 * pix
     return out
@@ -704,6 +647,7 @@ class MarkerTracker:
         # predicts (smooth motion: acceleration; jitter: velocity)
         self.plate_acc = None
         self.pred_err = [0.0, math.inf]
+        self.blur = None   # the camera's blur from the last profile fit [m]
         self.patch = None  # the marker's neighbourhood in the last frame measured (float32) and its centre [px]
         self.X = plate_x
         self.Y = plate_y
@@ -969,7 +913,8 @@ class MarkerTracker:
         i, j = min(max(int(round(v)), 1), self.H - 2), min(max(int(round(u)), 1), self.W - 2)
         jac = np.array(self._jacobian(i, j)).reshape(2, 2)
         r = measure_plus(g, X, Y, A, centre_m, self.phi, self.Lm, self.wm, width_ref=self.width_ref,
-                         jacobian=jac, zero=self._zero, close=guess_given, clip=(0.0, self._top))
+                         jacobian=jac, zero=self._zero, close=guess_given, clip=(0.0, self._top),
+                         blur=self.blur)
         if r is None:
             return None
         # the crossing's pixel position (for the next frame's window): the local
@@ -1090,6 +1035,8 @@ class MarkerTracker:
                 self.vel = np.zeros(2)
             return None
         r, cu, cv_ = got
+        if r["blur"] is not None:
+            self.blur = r["blur"]
         self._keep_patch(gf, cu, cv_)
         if self.width_ref is None:
             self.width_ref = r["width"]
