@@ -71,21 +71,20 @@ GRID = [
     # clipped pixels censored: left out of the bars' profile fit (a clipped pixel
     # reads min(k·c, 1), not c: 10.9 µm with the edge integrals alone); 1.7 µm
     ("saturated paint", replace(B, brightness=400.0), {}),
+    # the profile fit's levels are each 4 px station's own (a penumbra 3 mm wide runs
+    # along the horizontal bar): 37 µm, 0.5 % with level planes alone; 1.5 µm
+    ("soft shadow across it", replace(B, shadow=(0.5, 0.3, 0.001, 0.003)), {}),
+    # the same (some pixels clip under it: light times one paint-to-plate ratio);
+    # 6.4 µm, 0.08 % with level planes alone; 0.9 µm
+    ("highlight", replace(B, highlight=(0.4, L8, 0.3 * L8, 0.2 * L8)), {}),
 ]
 
 #: factors where the bar is not met yet: measured numbers (benchmarks/RESULTS.md)
 NOT_YET = {
-    "soft shadow across it": (replace(B, shadow=(0.5, 0.3, 0.001, 0.003)), {},
-                              "bar not met: 9.8 µm rms, 0.10 % scale (37 µm, 0.5 % before the profile fit; its "
-                              "levels are one offset and contrast per bar over the level planes: a shadow's "
-                              "penumbra along a bar is neither)"),
     "contrast 10 DN at 2 DN noise": (replace(B, marker_value=0.2 + 10 / 245, read_noise=2.0, gain=1e6), {},
-                                     "bar below the Cramér–Rao bound: 7.7 µm rms here; the bound from the marker's "
+                                     "bar below the Cramér–Rao bound: 8.0 µm rms here; the bound from the marker's "
                                      "own pixels is 5.3 µm 2-D rms (3.8 µm per axis, bench_vision.py --crlb), so no "
-                                     "unbiased estimator meets 5 µm (the profile fit is at 1.4x the bound)"),
-    "highlight": (replace(B, highlight=(0.4, L8, 0.3 * L8, 0.2 * L8)), {},
-                  "bar not met: 5.2 µm rms, 0.06 % (a highlight of the marker's size is not a plane: "
-                  "one offset and contrast per bar do not follow it along the bar)"),
+                                     "unbiased estimator meets 5 µm (the profile fit is at 1.5x the bound)"),
     "arm 5 px": (replace(B, half_length=5 * PIX, half_width=0.2 * 5 * PIX), {},
                  "not detected: below the detector's 4 px arm and 12 px box minimum"),
 }

@@ -14,6 +14,14 @@ a contrast). The six parameters are fitted by Levenberg–Marquardt with
 analytic derivatives. Pixels the caller leaves out (other paint, clipped
 pixels) carry weight 0.
 
+With ``stations`` the levels are local: each station (a few pixels along
+the bar) has its own ``y ≈ β0 + β1·n + (β2 + β3·n)·c`` — light that changes
+along and across the bar (a shadow's penumbra, a highlight) — or, where the
+paint is clipped, its own light ``(e0 + e1·n)`` times one paint-to-plate
+ratio for the bar. The stations' levels enter linearly and are projected
+out of the normal equations (Schur complement), so the iteration is still
+on the bar's four (five) shape parameters.
+
 Units: the caller's lengths [m] are converted to pixels inside (the fit's
 scale), and converted back on return.
 """
@@ -159,7 +167,254 @@ def _lm(t, n, y, wt, p, a, b, gz, gw, max_iter):
     return max_iter
 
 
-def fit_bar_profile(t, n, y, weight, n0, slope, half_width, ext, pix, *, blur=None, max_iter=20):
+@njit(cache=True)
+def _shape(t, n, wt, q, a, b, gz, gw, C, D):
+    """The bar's coverage C and its derivatives D (N, 4) by n0, slope, w, σ at ``q``."""
+    n0, sl, w, sig = q[0], q[1], q[2], q[3]
+    for i in range(t.size):
+        if wt[i] <= 0.0:
+            C[i] = 0.0
+            continue
+        d = n[i] - (n0 + sl * t[i])
+        e1, d1, s1 = _edge(d + w, sig, a, b, gz, gw)
+        e2, d2, s2 = _edge(d - w, sig, a, b, gz, gw)
+        C[i] = e1 - e2
+        D[i, 0] = -(d1 - d2)
+        D[i, 1] = D[i, 0] * t[i]
+        D[i, 2] = d1 + d2
+        D[i, 3] = s1 - s2
+
+
+@njit(cache=True)
+def _station_levels(n, y, wt, st, S, C, beta):
+    """Each station's levels: y ≈ β0 + β1·n + (β2 + β3·n)·c by least squares; returns the cost."""
+    A = np.zeros((S, 4, 4))
+    r = np.zeros((S, 4))
+    phi = np.empty(4)
+    for i in range(n.size):
+        if wt[i] <= 0.0:
+            continue
+        k = st[i]
+        phi[0] = 1.0
+        phi[1] = n[i]
+        phi[2] = C[i]
+        phi[3] = n[i] * C[i]
+        for u in range(4):
+            r[k, u] += wt[i] * phi[u] * y[i]
+            for v in range(4):
+                A[k, u, v] += wt[i] * phi[u] * phi[v]
+    for k in range(S):
+        tr = A[k, 0, 0] + A[k, 1, 1] + A[k, 2, 2] + A[k, 3, 3]
+        if tr <= 0.0:
+            for u in range(4):
+                beta[k, u] = 0.0
+            continue
+        for u in range(4):
+            A[k, u, u] += 1e-9 * tr
+        beta[k, :] = np.linalg.solve(A[k], r[k])
+    ss = 0.0
+    for i in range(n.size):
+        if wt[i] <= 0.0:
+            continue
+        k = st[i]
+        f = beta[k, 0] + beta[k, 1] * n[i] + (beta[k, 2] + beta[k, 3] * n[i]) * C[i]
+        ss += wt[i] * (y[i] - f) ** 2
+    return ss
+
+
+@njit(cache=True)
+def _lm_stations(t, n, y, wt, st, S, q, a, b, gz, gw, max_iter):
+    """Levenberg–Marquardt on (n0, slope, w, σ) with each station's four levels projected out (Schur)."""
+    N = t.size
+    C = np.zeros(N)
+    D = np.zeros((N, 4))
+    beta = np.zeros((S, 4))
+    _shape(t, n, wt, q, a, b, gz, gw, C, D)
+    ss = _station_levels(n, y, wt, st, S, C, beta)
+    lam = 1e-3
+    phi = np.empty(4)
+    Jt = np.empty(4)
+    for it in range(max_iter):
+        # the reduced normal equations: H = Σ Jθ Jθ' − Σ_s B_s' A_s⁻¹ B_s, g = Σ Jθ r
+        A = np.zeros((S, 4, 4))
+        B = np.zeros((S, 4, 4))
+        H = np.zeros((4, 4))
+        g = np.zeros(4)
+        for i in range(N):
+            if wt[i] <= 0.0:
+                continue
+            k = st[i]
+            kk = beta[k, 2] + beta[k, 3] * n[i]
+            f = beta[k, 0] + beta[k, 1] * n[i] + kk * C[i]
+            res = y[i] - f
+            phi[0] = 1.0
+            phi[1] = n[i]
+            phi[2] = C[i]
+            phi[3] = n[i] * C[i]
+            for u in range(4):
+                Jt[u] = kk * D[i, u]
+            wi = wt[i]
+            for u in range(4):
+                g[u] += wi * Jt[u] * res
+                for v in range(4):
+                    H[u, v] += wi * Jt[u] * Jt[v]
+                    A[k, u, v] += wi * phi[u] * phi[v]
+                    B[k, u, v] += wi * phi[u] * Jt[v]
+        for k in range(S):
+            tr = A[k, 0, 0] + A[k, 1, 1] + A[k, 2, 2] + A[k, 3, 3]
+            if tr <= 0.0:
+                continue
+            for u in range(4):
+                A[k, u, u] += 1e-9 * tr
+            X = np.linalg.solve(A[k], B[k])
+            H -= B[k].T @ X
+        while True:
+            Hd = H.copy()
+            for u in range(4):
+                Hd[u, u] = H[u, u] * (1.0 + lam) + 1e-12
+            step = np.linalg.solve(Hd, g)
+            qn = q + step
+            if qn[3] < 0.0:
+                qn[3] = -qn[3]
+            Cn = np.zeros(N)
+            Dn = np.zeros((N, 4))
+            _shape(t, n, wt, qn, a, b, gz, gw, Cn, Dn)
+            bn = np.zeros((S, 4))
+            ssn = _station_levels(n, y, wt, st, S, Cn, bn)
+            if ssn <= ss:
+                q[:] = qn
+                C[:] = Cn
+                D[:, :] = Dn
+                beta[:, :] = bn
+                ss = ssn
+                lam = max(lam * 0.3, 1e-7)
+                break
+            lam *= 10.0
+            if lam > 1e6:
+                return -1
+        if abs(step[0]) < 1e-5 and abs(step[2]) < 1e-5 and abs(step[1]) * 50.0 < 1e-5:
+            return it + 1
+    return max_iter
+
+
+@njit(cache=True)
+def _station_light(n, y, wt, st, S, C, R, e):
+    """Each station's light: y ≈ (e0 + e1·n)·(1 + R·c) by least squares; returns the cost."""
+    A = np.zeros((S, 2, 2))
+    r = np.zeros((S, 2))
+    for i in range(n.size):
+        if wt[i] <= 0.0:
+            continue
+        k = st[i]
+        m = 1.0 + R * C[i]
+        p0, p1 = m, n[i] * m
+        w_ = wt[i]
+        A[k, 0, 0] += w_ * p0 * p0
+        A[k, 0, 1] += w_ * p0 * p1
+        A[k, 1, 1] += w_ * p1 * p1
+        r[k, 0] += w_ * p0 * y[i]
+        r[k, 1] += w_ * p1 * y[i]
+    for k in range(S):
+        a00, a01, a11 = A[k, 0, 0], A[k, 0, 1], A[k, 1, 1]
+        tr = a00 + a11
+        if tr <= 0.0:
+            e[k, 0] = 0.0
+            e[k, 1] = 0.0
+            continue
+        a00 += 1e-9 * tr
+        a11 += 1e-9 * tr
+        det = a00 * a11 - a01 * a01
+        e[k, 0] = (a11 * r[k, 0] - a01 * r[k, 1]) / det
+        e[k, 1] = (a00 * r[k, 1] - a01 * r[k, 0]) / det
+    ss = 0.0
+    for i in range(n.size):
+        if wt[i] <= 0.0:
+            continue
+        k = st[i]
+        f = (e[k, 0] + e[k, 1] * n[i]) * (1.0 + R * C[i])
+        ss += wt[i] * (y[i] - f) ** 2
+    return ss
+
+
+@njit(cache=True)
+def _lm_light(t, n, y, wt, st, S, q, a, b, gz, gw, max_iter):
+    """Levenberg–Marquardt on (n0, slope, w, σ, R) with each station's light projected out (Schur)."""
+    N = t.size
+    C = np.zeros(N)
+    D = np.zeros((N, 4))
+    e = np.zeros((S, 2))
+    _shape(t, n, wt, q, a, b, gz, gw, C, D)
+    ss = _station_light(n, y, wt, st, S, C, q[4], e)
+    lam = 1e-3
+    phi = np.empty(2)
+    Jt = np.empty(5)
+    for it in range(max_iter):
+        A = np.zeros((S, 2, 2))
+        B = np.zeros((S, 2, 5))
+        H = np.zeros((5, 5))
+        g = np.zeros(5)
+        R = q[4]
+        for i in range(N):
+            if wt[i] <= 0.0:
+                continue
+            k = st[i]
+            E = e[k, 0] + e[k, 1] * n[i]
+            m = 1.0 + R * C[i]
+            res = y[i] - E * m
+            phi[0] = m
+            phi[1] = n[i] * m
+            for u in range(4):
+                Jt[u] = E * R * D[i, u]
+            Jt[4] = E * C[i]
+            wi = wt[i]
+            for u in range(5):
+                g[u] += wi * Jt[u] * res
+                for v in range(5):
+                    H[u, v] += wi * Jt[u] * Jt[v]
+            for u in range(2):
+                for v in range(2):
+                    A[k, u, v] += wi * phi[u] * phi[v]
+                for v in range(5):
+                    B[k, u, v] += wi * phi[u] * Jt[v]
+        for k in range(S):
+            tr = A[k, 0, 0] + A[k, 1, 1]
+            if tr <= 0.0:
+                continue
+            A[k, 0, 0] += 1e-9 * tr
+            A[k, 1, 1] += 1e-9 * tr
+            X = np.linalg.solve(A[k], B[k])
+            H -= B[k].T @ X
+        while True:
+            Hd = H.copy()
+            for u in range(5):
+                Hd[u, u] = H[u, u] * (1.0 + lam) + 1e-12
+            step = np.linalg.solve(Hd, g)
+            qn = q + step
+            if qn[3] < 0.0:
+                qn[3] = -qn[3]
+            Cn = np.zeros(N)
+            Dn = np.zeros((N, 4))
+            _shape(t, n, wt, qn, a, b, gz, gw, Cn, Dn)
+            en = np.zeros((S, 2))
+            ssn = _station_light(n, y, wt, st, S, Cn, qn[4], en)
+            if ssn <= ss:
+                q[:] = qn
+                C[:] = Cn
+                D[:, :] = Dn
+                e[:, :] = en
+                ss = ssn
+                lam = max(lam * 0.3, 1e-7)
+                break
+            lam *= 10.0
+            if lam > 1e6:
+                return -1
+        if abs(step[0]) < 1e-5 and abs(step[2]) < 1e-5 and abs(step[1]) * 50.0 < 1e-5:
+            return it + 1
+    return max_iter
+
+
+def fit_bar_profile(t, n, y, weight, n0, slope, half_width, ext, pix, *, blur=None, max_iter=20, stations=None,
+                    ratio=None):
     """Centre line of one bar fitted to its pixels' profile (module docstring).
 
     Parameters
@@ -182,6 +437,17 @@ def fit_bar_profile(t, n, y, weight, n0, slope, half_width, ext, pix, *, blur=No
         Start of the blur's standard deviation [m] (0.4 px if not given).
     max_iter : int
         Levenberg–Marquardt iterations at most [-].
+    stations : ndarray (N,) int, optional
+        Each pixel's station along the bar (0 …); when given, the levels
+        are each station's own, ``y ≈ β0 + β1·n + (β2 + β3·n)·c`` (a shadow's
+        or a highlight's light varying along and across the bar), instead
+        of one offset and contrast for the bar.
+    ratio : float, optional
+        With ``stations``: ``y`` is the pixels' value above the no-light
+        level [DN] and light multiplies the scene, ``y ≈ (e0 + e1·n)·(1 + R·c)``
+        with each station's light ``e0, e1`` and one paint-to-plate ratio
+        ``R`` for the bar (``ratio`` its start [-]): two levels a station,
+        and the paint's level is known where it is clipped (censored pixels).
 
     Returns
     -------
@@ -200,6 +466,26 @@ def fit_bar_profile(t, n, y, weight, n0, slope, half_width, ext, pix, *, blur=No
     (0.3, 4.0)
     """
     a, b = max(ext) / pix, min(ext) / pix
+    if stations is not None and ratio is not None:
+        q = np.array([n0 / pix, slope, half_width / pix, 0.4 if blur is None else blur / pix, float(ratio)])
+        st = np.ascontiguousarray(stations, np.int64)
+        it = _lm_light(np.ascontiguousarray(t, np.float64) / pix, np.ascontiguousarray(n, np.float64) / pix,
+                       np.ascontiguousarray(y, np.float64), np.ascontiguousarray(weight, np.float64), st,
+                       int(st.max()) + 1, q, a, b, _GH_Z, _GH_W, int(max_iter))
+        if it < 0 or not np.all(np.isfinite(q)):
+            return None
+        return {"n0": float(q[0] * pix), "slope": float(q[1]), "half_width": float(q[2] * pix),
+                "blur": float(q[3] * pix), "contrast": float(q[4]), "iterations": int(it)}
+    if stations is not None:
+        q = np.array([n0 / pix, slope, half_width / pix, 0.4 if blur is None else blur / pix])
+        st = np.ascontiguousarray(stations, np.int64)
+        it = _lm_stations(np.ascontiguousarray(t, np.float64) / pix, np.ascontiguousarray(n, np.float64) / pix,
+                          np.ascontiguousarray(y, np.float64), np.ascontiguousarray(weight, np.float64), st,
+                          int(st.max()) + 1, q, a, b, _GH_Z, _GH_W, int(max_iter))
+        if it < 0 or not np.all(np.isfinite(q)):
+            return None
+        return {"n0": float(q[0] * pix), "slope": float(q[1]), "half_width": float(q[2] * pix),
+                "blur": float(q[3] * pix), "contrast": None, "iterations": int(it)}
     p = np.array([n0 / pix, slope, half_width / pix, 0.4 if blur is None else blur / pix, 0.0, 1.0])
     it = _lm(np.ascontiguousarray(t, np.float64) / pix, np.ascontiguousarray(n, np.float64) / pix,
              np.ascontiguousarray(y, np.float64), np.ascontiguousarray(weight, np.float64), p, a, b, _GH_Z, _GH_W,

@@ -373,6 +373,13 @@ def _bar_line(t, n, cov, area, lo_t, hi_t, width_ref, pix, half, ext, levels=Non
     return n0, slope, float(S0[good].sum()), float(_median(Wk[good])), int(good.sum()), total, sel, om
 
 
+#: length of a station along a bar, over which the profile fit's levels are its own [px]:
+#: four levels need some tens of pixels (a station's band is 2(w + 2.5 px) wide), and
+#: light that changes over a few pixels along the bar (a shadow's penumbra, a
+#: highlight) is followed
+STATION_PX = 4.0
+
+
 def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=None, jacobian=None,
                  max_iter=12, local_levels=False, zero=0.0, close=False, clip=None, profile=True,
                  blur=None):
@@ -553,13 +560,29 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
             # from the same pixels (the accepted slices, tapered), clipped ones left out
             y_all = (g - lo_v) / den
             fits = []
+            bars = []
             for inb, bar, tt, nn, ext in ((in_h, hb, a, b, ext_h), (in_v, vb, b, a, ext_v)):
-                sel, om = bar[6], bar[7]
-                idx = np.flatnonzero(inb)[sel]
+                idx = np.flatnonzero(inb)[bar[6]]
+                bars.append((idx, bar, tt, nn, ext))
+            # each station's own levels (light varying along and across the bar); where
+            # pixels are clipped a station's contrast would rest on its edges' feet alone
+            # (too few): light then multiplies one paint-to-plate ratio for the bar
+            # (about the no-light level ``zero``), two levels a station
+            clipped = censored is not None and any(censored[i].any() for i, *_ in bars)
+            ratio0 = contrast / (plo[0] - zero) if abs(plo[0] - zero) > 1e-9 else 1.0
+            for idx, bar, tt, nn, ext in bars:
+                om = bar[7]
                 wt = om / om.max()
                 if censored is not None:
                     wt = np.where(censored[idx], 0.0, wt)
-                f = fit_bar_profile(tt[idx], nn[idx], y_all[idx], wt, bar[0], bar[1], w, ext, pix, blur=blur)
+                ti = tt[idx]
+                stn = np.floor((ti - ti.min()) / (STATION_PX * pix)).astype(np.int64)
+                if clipped:
+                    f = fit_bar_profile(ti, nn[idx], g[idx] - zero, wt, bar[0], bar[1], w, ext, pix, blur=blur,
+                                        stations=stn, ratio=ratio0)
+                else:
+                    f = fit_bar_profile(ti, nn[idx], y_all[idx], wt, bar[0], bar[1], w, ext, pix, blur=blur,
+                                        stations=stn)
                 # a fit that lands off the edge integrals' line by more than half a pixel
                 # has found something else (other paint's edges): not used
                 if f is None or abs(f["n0"] - bar[0]) > 0.5 * pix or not 0.5 * w < f["half_width"] < 2 * w:
