@@ -36,8 +36,11 @@ from numba import njit
 __all__ = ["fit_bar_profile"]
 
 #: Gauss–Hermite nodes and weights of the standard normal: the blur's expectation
-_GH_Z, _GH_W = np.polynomial.hermite_e.hermegauss(15)
+_GH_Z, _GH_W = np.polynomial.hermite_e.hermegauss(9)
 _GH_W = _GH_W / _GH_W.sum()
+#: a step of the shape parameters below which the fit has converged [px]: 0.02 µm at
+#: 0.22 mm/px, two orders under the bar (the slope's, over 50 px)
+TOL = 1e-4
 
 
 @njit(cache=True)
@@ -66,16 +69,26 @@ def _cdf_pdf(x, a, b):
 
 
 @njit(cache=True)
-def _edge(x, sig, a, b, gz, gw):
-    """Blurred edge fraction E(x), dE/dx and dE/dσ [px]."""
+def _edge(x, var, a, b, gz, gw):
+    """Blurred edge fraction E(x), dE/dx and dE/d(σ²) [px], for the blur's variance ``var`` [px²].
+
+    The variance, not σ, is the parameter: dE/dσ vanishes at σ = 0 (where a
+    sharp camera's fit ends), dE/d(σ²) does not, so the fit reaches it in a
+    step instead of halving toward it.
+    """
+    sig = math.sqrt(max(var, 0.0))
     reach = 0.5 * (a + b) + 6.0 * sig    # beyond it the blurred edge is flat (to 1e-9)
     if x >= reach:
         return 1.0, 0.0, 0.0
     if x <= -reach:
         return 0.0, 0.0, 0.0
-    if sig <= 1e-4:
+    if sig <= 1e-3:
+        # E + (σ²/2)·E'' to first order: dE/d(σ²) = pdf'/2 by a central difference
         c, p = _cdf_pdf(x, a, b)
-        return c, p, 0.0
+        h = 0.05
+        _, pp = _cdf_pdf(x + h, a, b)
+        _, pm = _cdf_pdf(x - h, a, b)
+        return c, p, 0.25 * (pp - pm) / h
     e = 0.0
     de = 0.0
     ds = 0.0
@@ -84,7 +97,7 @@ def _edge(x, sig, a, b, gz, gw):
         e += gw[j] * c
         de += gw[j] * p
         ds += gw[j] * gz[j] * p
-    return e, de, ds
+    return e, de, ds / (2.0 * sig)
 
 
 @njit(cache=True)
@@ -143,7 +156,7 @@ def _lm(t, n, y, wt, p, a, b, gz, gw, max_iter):
     """Levenberg–Marquardt on the six parameters ``p`` (in place); iterations used, or -1."""
     M = np.empty((6, 6))
     r = np.empty(6)
-    lam = 1e-3
+    lam = 1e-5
     ss = _normal_equations(t, n, y, wt, p, a, b, gz, gw, M, r)
     for it in range(max_iter):
         A = M.copy()
@@ -152,12 +165,12 @@ def _lm(t, n, y, wt, p, a, b, gz, gw, max_iter):
         step = np.linalg.solve(A, r)
         q = p + step
         if q[3] < 0.0:
-            q[3] = -q[3]
+            q[3] = 0.0
         ss_new = _cost(t, n, y, wt, q, a, b, gz, gw)
         if ss_new <= ss:
             p[:] = q
             lam = max(lam * 0.3, 1e-7)
-            if abs(step[0]) < 1e-5 and abs(step[2]) < 1e-5 and abs(step[1]) * 50.0 < 1e-5:
+            if abs(step[0]) < TOL and abs(step[2]) < TOL and abs(step[1]) * 50.0 < TOL:
                 return it + 1
             ss = _normal_equations(t, n, y, wt, p, a, b, gz, gw, M, r)
         else:
@@ -231,7 +244,7 @@ def _lm_stations(t, n, y, wt, st, S, q, a, b, gz, gw, max_iter):
     beta = np.zeros((S, 4))
     _shape(t, n, wt, q, a, b, gz, gw, C, D)
     ss = _station_levels(n, y, wt, st, S, C, beta)
-    lam = 1e-3
+    lam = 1e-5
     phi = np.empty(4)
     Jt = np.empty(4)
     for it in range(max_iter):
@@ -275,7 +288,7 @@ def _lm_stations(t, n, y, wt, st, S, q, a, b, gz, gw, max_iter):
             step = np.linalg.solve(Hd, g)
             qn = q + step
             if qn[3] < 0.0:
-                qn[3] = -qn[3]
+                qn[3] = 0.0
             Cn = np.zeros(N)
             Dn = np.zeros((N, 4))
             _shape(t, n, wt, qn, a, b, gz, gw, Cn, Dn)
@@ -292,7 +305,7 @@ def _lm_stations(t, n, y, wt, st, S, q, a, b, gz, gw, max_iter):
             lam *= 10.0
             if lam > 1e6:
                 return -1
-        if abs(step[0]) < 1e-5 and abs(step[2]) < 1e-5 and abs(step[1]) * 50.0 < 1e-5:
+        if abs(step[0]) < TOL and abs(step[2]) < TOL and abs(step[1]) * 50.0 < TOL:
             return it + 1
     return max_iter
 
@@ -345,7 +358,7 @@ def _lm_light(t, n, y, wt, st, S, q, a, b, gz, gw, max_iter):
     e = np.zeros((S, 2))
     _shape(t, n, wt, q, a, b, gz, gw, C, D)
     ss = _station_light(n, y, wt, st, S, C, q[4], e)
-    lam = 1e-3
+    lam = 1e-5
     phi = np.empty(2)
     Jt = np.empty(5)
     for it in range(max_iter):
@@ -391,7 +404,7 @@ def _lm_light(t, n, y, wt, st, S, q, a, b, gz, gw, max_iter):
             step = np.linalg.solve(Hd, g)
             qn = q + step
             if qn[3] < 0.0:
-                qn[3] = -qn[3]
+                qn[3] = 0.0
             Cn = np.zeros(N)
             Dn = np.zeros((N, 4))
             _shape(t, n, wt, qn, a, b, gz, gw, Cn, Dn)
@@ -408,7 +421,7 @@ def _lm_light(t, n, y, wt, st, S, q, a, b, gz, gw, max_iter):
             lam *= 10.0
             if lam > 1e6:
                 return -1
-        if abs(step[0]) < 1e-5 and abs(step[2]) < 1e-5 and abs(step[1]) * 50.0 < 1e-5:
+        if abs(step[0]) < TOL and abs(step[2]) < TOL and abs(step[1]) * 50.0 < TOL:
             return it + 1
     return max_iter
 
@@ -467,7 +480,7 @@ def fit_bar_profile(t, n, y, weight, n0, slope, half_width, ext, pix, *, blur=No
     """
     a, b = max(ext) / pix, min(ext) / pix
     if stations is not None and ratio is not None:
-        q = np.array([n0 / pix, slope, half_width / pix, 0.4 if blur is None else blur / pix, float(ratio)])
+        q = np.array([n0 / pix, slope, half_width / pix, (0.4 if blur is None else blur / pix) ** 2, float(ratio)])
         st = np.ascontiguousarray(stations, np.int64)
         it = _lm_light(np.ascontiguousarray(t, np.float64) / pix, np.ascontiguousarray(n, np.float64) / pix,
                        np.ascontiguousarray(y, np.float64), np.ascontiguousarray(weight, np.float64), st,
@@ -475,9 +488,9 @@ def fit_bar_profile(t, n, y, weight, n0, slope, half_width, ext, pix, *, blur=No
         if it < 0 or not np.all(np.isfinite(q)):
             return None
         return {"n0": float(q[0] * pix), "slope": float(q[1]), "half_width": float(q[2] * pix),
-                "blur": float(q[3] * pix), "contrast": float(q[4]), "iterations": int(it)}
+                "blur": float(math.sqrt(q[3]) * pix), "contrast": float(q[4]), "iterations": int(it)}
     if stations is not None:
-        q = np.array([n0 / pix, slope, half_width / pix, 0.4 if blur is None else blur / pix])
+        q = np.array([n0 / pix, slope, half_width / pix, (0.4 if blur is None else blur / pix) ** 2])
         st = np.ascontiguousarray(stations, np.int64)
         it = _lm_stations(np.ascontiguousarray(t, np.float64) / pix, np.ascontiguousarray(n, np.float64) / pix,
                           np.ascontiguousarray(y, np.float64), np.ascontiguousarray(weight, np.float64), st,
@@ -485,12 +498,12 @@ def fit_bar_profile(t, n, y, weight, n0, slope, half_width, ext, pix, *, blur=No
         if it < 0 or not np.all(np.isfinite(q)):
             return None
         return {"n0": float(q[0] * pix), "slope": float(q[1]), "half_width": float(q[2] * pix),
-                "blur": float(q[3] * pix), "contrast": None, "iterations": int(it)}
-    p = np.array([n0 / pix, slope, half_width / pix, 0.4 if blur is None else blur / pix, 0.0, 1.0])
+                "blur": float(math.sqrt(q[3]) * pix), "contrast": None, "iterations": int(it)}
+    p = np.array([n0 / pix, slope, half_width / pix, (0.4 if blur is None else blur / pix) ** 2, 0.0, 1.0])
     it = _lm(np.ascontiguousarray(t, np.float64) / pix, np.ascontiguousarray(n, np.float64) / pix,
              np.ascontiguousarray(y, np.float64), np.ascontiguousarray(weight, np.float64), p, a, b, _GH_Z, _GH_W,
              int(max_iter))
     if it < 0 or not np.all(np.isfinite(p)):
         return None
-    return {"n0": float(p[0] * pix), "slope": float(p[1]), "half_width": float(p[2] * pix), "blur": float(p[3] * pix),
+    return {"n0": float(p[0] * pix), "slope": float(p[1]), "half_width": float(p[2] * pix), "blur": float(math.sqrt(p[3]) * pix),
             "contrast": float(p[5]), "iterations": int(it)}

@@ -555,9 +555,11 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
             return None
         b0, sh = hb[0], hb[1]
         a0, sv = vb[0], vb[1]
-        if profile and margins and math.hypot(a0, b0) < 0.05 * pix:
-            # converged: the bars refitted to their edges' profile about the same axes,
-            # from the same pixels (the accepted slices, tapered), clipped ones left out
+        if profile and margins and math.hypot(a0, b0) < 0.3 * pix:
+            # near convergence (the next step under 0.3 px: the profile fit converges
+            # from there, and the slices accepted no longer change): the bars refitted
+            # to their edges' profile about the same axes, from the same pixels (the
+            # accepted slices, tapered), clipped ones left out
             y_all = (g - lo_v) / den
             fits = []
             bars = []
