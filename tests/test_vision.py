@@ -143,6 +143,49 @@ def test_subpixel_shift_is_recovered_with_saturated_paint(shift):
     np.testing.assert_allclose(d, shift, atol=0.01)
 
 
+def _bar_profile_image(light, n0=0.37, slope=0.01, w=4.1, blur=0.6, seed=5):
+    """Pixels across one bar (pixel units): area-sampled, Gaussian blur (61-point quadrature), light times paint."""
+    from shoerig.vision.track import _split_fraction
+
+    t, n = [v.ravel() for v in np.meshgrid(np.arange(-30.0, 31.0), np.arange(-9.0, 10.0))]
+    z, zw = np.polynomial.hermite_e.hermegauss(61)
+    zw = zw / zw.sum()
+    d = n - (n0 + slope * t)
+    c = sum(wj * (_split_fraction(d + w + blur * zj, (1.0, 0.0)) - _split_fraction(d - w + blur * zj, (1.0, 0.0)))
+            for zj, wj in zip(z, zw))
+    y = light(t, n) * (0.25 + 0.7 * c) + np.random.RandomState(seed).normal(0, 0.002, t.size)
+    return t, n, y
+
+
+def test_bar_profile_fit_follows_a_penumbra_along_the_bar():
+    from shoerig.vision.profile import fit_bar_profile
+
+    # a shadow's penumbra (6 px wide, half the light) crossing the bar at 17°
+    def pen(t, n):
+        return 1.0 - 0.25 * (1.0 + np.tanh((n * math.cos(0.3) + t * math.sin(0.3) - 1.0) / 3.0))
+
+    t, n, y = _bar_profile_image(pen)
+    st = np.floor((t - t.min()) / 4.0).astype(int)
+    one = np.ones_like(t)
+    glob = fit_bar_profile(t, n, y, one, 0.0, 0.0, 4.0, (1.0, 0.0), 1.0)
+    local = fit_bar_profile(t, n, y, one, 0.0, 0.0, 4.0, (1.0, 0.0), 1.0, stations=st)
+    light = fit_bar_profile(t, n, y, one, 0.0, 0.0, 4.0, (1.0, 0.0), 1.0, stations=st, ratio=2.0)
+    # 0.02 px: a station's light is linear across the bar, the penumbra's tanh is
+    # not (measured 0.008 px; 0.002 noise on 0.7 contrast adds < 0.001 px)
+    assert abs(local["n0"] - 0.37) < 0.02
+    assert abs(light["n0"] - 0.37) < 0.02
+    assert abs(glob["n0"] - 0.37) > 0.1   # one offset and contrast for the bar cannot follow it (0.29 px)
+    t, n, y = _bar_profile_image(lambda t, n: np.ones_like(t))
+    flat = fit_bar_profile(t, n, y, one, 0.0, 0.0, 4.0, (1.0, 0.0), 1.0)
+    flat_light = fit_bar_profile(t, n, y, one, 0.0, 0.0, 4.0, (1.0, 0.0), 1.0, stations=st, ratio=2.0)
+    # uniform light: the model is exact up to its 15-point blur quadrature against the
+    # 61-point truth and the noise (measured 0.0002 px, 0.0003 px): 0.002 px
+    assert abs(flat["n0"] - 0.37) < 0.002
+    assert abs(flat_light["n0"] - 0.37) < 0.002
+    assert abs(flat["blur"] - 0.6) < 0.005                    # the blur, measured (0.5999 px)
+    assert abs(flat_light["contrast"] - 0.7 / 0.25) < 0.01    # the paint-to-plate ratio R = 2.8 (2.7976)
+
+
 def test_marker_found_among_distractors_and_rejects_them():
     geom = SceneGeometry()
     pose = pose_look_at((0.01, 0.02, 0.40), (0.0, -0.004, 0.0), roll=0.01)

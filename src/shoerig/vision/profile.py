@@ -36,7 +36,9 @@ from numba import njit
 __all__ = ["fit_bar_profile"]
 
 #: Gauss–Hermite nodes and weights of the standard normal: the blur's expectation
-_GH_Z, _GH_W = np.polynomial.hermite_e.hermegauss(9)
+#: (15 points: at σ = 0.6 px a bar's offset is off by 0.0002 px against a 61-point
+#: quadrature, by 0.003 px with 9 — the edges' pixel phases differ)
+_GH_Z, _GH_W = np.polynomial.hermite_e.hermegauss(15)
 _GH_W = _GH_W / _GH_W.sum()
 #: a step of the shape parameters below which the fit has converged [px]: 0.02 µm at
 #: 0.22 mm/px, two orders under the bar (the slope's, over 50 px)
