@@ -103,6 +103,20 @@ def _edge(x, var, a, b, gz, gw):
 
 
 @njit(cache=True)
+def _clamp_var(new, old):
+    """The blur's variance after a step [px²]: not below 0, and at most 4·old + 0.25 px².
+
+    A trust region on the one parameter whose derivative is rough (a sharp
+    pixel's footprint has kinks): near σ = 0 a full step can land on a wide,
+    wrong blur and stay there; from 0 it takes three steps to reach 2 px.
+    """
+    if new < 0.0:
+        return 0.0
+    top = 4.0 * old + 0.25
+    return new if new < top else top
+
+
+@njit(cache=True)
 def _normal_equations(t, n, y, wt, p, a, b, gz, gw, M, r):
     """Fill J'WJ (M) and J'W(y − f) (r); return the weighted sum of squares."""
     n0, sl, w, sig, off, k = p[0], p[1], p[2], p[3], p[4], p[5]
@@ -155,7 +169,7 @@ def _cost(t, n, y, wt, p, a, b, gz, gw):
 
 @njit(cache=True)
 def _lm(t, n, y, wt, p, a, b, gz, gw, max_iter):
-    """Levenberg–Marquardt on the six parameters ``p`` (in place); iterations used, or -1."""
+    """Levenberg–Marquardt on the six parameters ``p`` (in place); iterations used."""
     M = np.empty((6, 6))
     r = np.empty(6)
     lam = 1e-5
@@ -166,8 +180,7 @@ def _lm(t, n, y, wt, p, a, b, gz, gw, max_iter):
             A[u, u] = M[u, u] * (1.0 + lam) + 1e-12
         step = np.linalg.solve(A, r)
         q = p + step
-        if q[3] < 0.0:
-            q[3] = 0.0
+        q[3] = _clamp_var(q[3], p[3])
         ss_new = _cost(t, n, y, wt, q, a, b, gz, gw)
         if ss_new <= ss:
             p[:] = q
@@ -178,7 +191,7 @@ def _lm(t, n, y, wt, p, a, b, gz, gw, max_iter):
         else:
             lam *= 10.0
             if lam > 1e6:
-                return -1
+                return it + 1   # no step lowers the cost: at its minimum (to rounding)
     return max_iter
 
 
@@ -289,8 +302,7 @@ def _lm_stations(t, n, y, wt, st, S, q, a, b, gz, gw, max_iter):
                 Hd[u, u] = H[u, u] * (1.0 + lam) + 1e-12
             step = np.linalg.solve(Hd, g)
             qn = q + step
-            if qn[3] < 0.0:
-                qn[3] = 0.0
+            qn[3] = _clamp_var(qn[3], q[3])
             Cn = np.zeros(N)
             Dn = np.zeros((N, 4))
             _shape(t, n, wt, qn, a, b, gz, gw, Cn, Dn)
@@ -306,7 +318,7 @@ def _lm_stations(t, n, y, wt, st, S, q, a, b, gz, gw, max_iter):
                 break
             lam *= 10.0
             if lam > 1e6:
-                return -1
+                return it + 1   # no step lowers the cost: at its minimum (to rounding)
         if abs(step[0]) < TOL and abs(step[2]) < TOL and abs(step[1]) * 50.0 < TOL:
             return it + 1
     return max_iter
@@ -405,8 +417,7 @@ def _lm_light(t, n, y, wt, st, S, q, a, b, gz, gw, max_iter):
                 Hd[u, u] = H[u, u] * (1.0 + lam) + 1e-12
             step = np.linalg.solve(Hd, g)
             qn = q + step
-            if qn[3] < 0.0:
-                qn[3] = 0.0
+            qn[3] = _clamp_var(qn[3], q[3])
             Cn = np.zeros(N)
             Dn = np.zeros((N, 4))
             _shape(t, n, wt, qn, a, b, gz, gw, Cn, Dn)
@@ -422,7 +433,7 @@ def _lm_light(t, n, y, wt, st, S, q, a, b, gz, gw, max_iter):
                 break
             lam *= 10.0
             if lam > 1e6:
-                return -1
+                return it + 1   # no step lowers the cost: at its minimum (to rounding)
         if abs(step[0]) < TOL and abs(step[2]) < TOL and abs(step[1]) * 50.0 < TOL:
             return it + 1
     return max_iter

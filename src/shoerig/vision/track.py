@@ -585,9 +585,11 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
                 else:
                     f = fit_bar_profile(ti, nn[idx], y_all[idx], wt, bar[0], bar[1], w, ext, pix, blur=blur,
                                         stations=stn)
-                # a fit that lands off the edge integrals' line by more than half a pixel
-                # has found something else (other paint's edges): not used
-                if f is None or abs(f["n0"] - bar[0]) > 0.5 * pix or not 0.5 * w < f["half_width"] < 2 * w:
+                # a fit that lands off the edge integrals' line by more than half a pixel,
+                # or with a blur beyond half the bar's half width (its edges' feet would
+                # overlap), has found something else: not used
+                if (f is None or abs(f["n0"] - bar[0]) > 0.5 * pix or not 0.5 * w < f["half_width"] < 2 * w
+                        or f["blur"] > 0.5 * w):
                     f = None
                 fits.append(f)
             profile = False
