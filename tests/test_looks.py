@@ -122,8 +122,9 @@ RANDOM_TOL = 10e-6
 # seed 2 (a ring crossing the arms and a box, tilted 25°): measured since the level
 # fits' spread is taken about the residuals' median (the ring covers a fifth of the
 # level ring); 6.9 µm
-RANDOM_SEEDS = [0, 1, 2, 3, 4, 5, 6]
-RANDOM_KNOWN_BAD = {}
+RANDOM_SEEDS = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 12, 13, 14, 15]
+RANDOM_KNOWN_BAD = {11: "found in the first frame only, then lost (arm 21 px, a ring crossing the arms "
+                        "near their ends and a box 1.4 arms out): not investigated yet"}
 
 
 @pytest.mark.parametrize("seed", RANDOM_SEEDS + sorted(RANDOM_KNOWN_BAD))

@@ -295,7 +295,8 @@ def _bar_line(t, n, cov, area, lo_t, hi_t, width_ref, pix, half, ext, levels=Non
     sides projected across the bar [m]; ``noise_cov`` the pixel noise in
     coverage [-], or None: no test of the margins (the axis is not yet
     within a fraction of a pixel). Returns (n0, slope, coverage sum, width,
-    accepted bins, bins) or None.
+    accepted bins, bins, the pixels used (a mask of the given ones), their
+    weights (taper times accepted bins)) or None.
     """
     if hi_t - lo_t < 1.5 * pix:
         return None
@@ -436,8 +437,10 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
     dict or None
         ``x, y`` [m], ``phi`` [rad], ``half_width`` [m], ``coverage``
         (paint of the accepted slices, per bar) [m^2], ``width`` (mean band
-        coverage per bar) [-], ``slices`` (accepted, total per bar) and
-        ``contrast`` [DN]; None when no ``+`` can be measured there.
+        coverage per bar) [-], ``slices`` (accepted, total per bar),
+        ``contrast`` [DN], ``profile`` (the profile fit's lines were used)
+        and ``blur`` (its blur, standard deviation [m], or None); None when
+        no ``+`` can be measured there.
 
     Notes
     -----
