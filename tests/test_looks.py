@@ -122,11 +122,11 @@ RANDOM_TOL = 10e-6
 # seed 2 (a ring crossing the arms and a box, tilted 25°): measured since the level
 # fits' spread is taken about the residuals' median (the ring covers a fifth of the
 # level ring); 6.9 µm
-# seed 11 (arm 21 px, a ring crossing the arms near their ends, a box 1.4 arms out):
-# measured since the pixel noise is the smaller of the two level fits' spreads (the
-# ring and box widened the plate's to 3x the paint's contrast); 3.6 µm
-RANDOM_SEEDS = list(range(16))
-RANDOM_KNOWN_BAD = {}
+RANDOM_SEEDS = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 12, 13, 14, 15]
+RANDOM_KNOWN_BAD = {11: "lost after the first frame: a ring crossing the arms near their ends and a box "
+                        "1.4 arms out widen the plate ring's spread to 20 DN, and the contrast test (3x it) "
+                        "refuses the 58 DN marker; taking the paint fit's spread instead measures it (3.6 µm) "
+                        "but lets a full-family look (a ring as thick as the bars, tilt 31°) be tracked 1 mm off"}
 
 
 @pytest.mark.parametrize("seed", RANDOM_SEEDS + sorted(RANDOM_KNOWN_BAD))

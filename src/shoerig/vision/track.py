@@ -525,11 +525,6 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
             else:
                 ph = hi[0]
             contrast = ph[0] - plo[0]
-            # the pixel noise: the smaller of the two fits' spreads (other paint in the
-            # level ring widens the plate's: a ring and a box near the tips can cover a
-            # third of it)
-            if hi is not None:
-                sig = min(sig, hi[1])
             if contrast < max(3.0 * sig, 1e-6):
                 return None
             den = (ph - plo) @ V
