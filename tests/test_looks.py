@@ -65,23 +65,26 @@ GRID = [
     # a 16 px jump before any velocity is known: followed by cross-correlation of the
     # last frame's neighbourhood, not by re-detection (which the line defeats); 3.1 µm
     ("line crossing an arm", replace(B, line=(0.5, 0.002, 0.5e-3)), {}),
+    # the detector caps runs longer than the four arms' (the line's two rays); the
+    # bins where the line enters a bar's band on one side are left out; 1.3 µm
+    ("line through the crossing", replace(B, line=(0.5, 0.0, 0.5e-3)), {}),
+    # clipped pixels censored: left out of the bars' profile fit (a clipped pixel
+    # reads min(k·c, 1), not c: 10.9 µm with the edge integrals alone); 1.7 µm
+    ("saturated paint", replace(B, brightness=400.0), {}),
+    # the profile fit's levels are each 4 px station's own (a penumbra 3 mm wide runs
+    # along the horizontal bar): 37 µm, 0.5 % with level planes alone; 1.5 µm
+    ("soft shadow across it", replace(B, shadow=(0.5, 0.3, 0.001, 0.003)), {}),
+    # the same (some pixels clip under it: light times one paint-to-plate ratio);
+    # 6.4 µm, 0.08 % with level planes alone; 0.9 µm
+    ("highlight", replace(B, highlight=(0.4, L8, 0.3 * L8, 0.2 * L8)), {}),
 ]
 
 #: factors where the bar is not met yet: measured numbers (benchmarks/RESULTS.md)
 NOT_YET = {
-    "soft shadow across it": (replace(B, shadow=(0.5, 0.3, 0.001, 0.003)), {},
-                              "bar not met: 37 µm rms, 0.5 % scale (levels are planes; a shadow edge is not; "
-                              "per-bin levels reach 11 µm but cost the paper and ring looks, RESULTS.md)"),
     "contrast 10 DN at 2 DN noise": (replace(B, marker_value=0.2 + 10 / 245, read_noise=2.0, gain=1e6), {},
-                                     "bar not met: 20 µm rms, noise-limited (the band's plate pixels add noise)"),
-    "highlight": (replace(B, highlight=(0.4, L8, 0.3 * L8, 0.2 * L8)), {},
-                  "bar not met: 6.4 µm rms, 0.08 % (a highlight of the marker's size is not a plane "
-                  "either; quadratic levels: 5.3 µm)"),
-    "saturated paint": (replace(B, brightness=400.0), {},
-                        "bar not met: 10.9 µm rms, the same with no noise (per-frame errors up to 16 µm "
-                        "follow the edges' sub-pixel phase: a clipped edge pixel reads min(k·c, 1), not c)"),
-    "line through the crossing": (replace(B, line=(0.5, 0.0, 0.5e-3)), {},
-                                  "not detected: two more long rays from the crossing unbalance the four arms"),
+                                     "bar below the Cramér–Rao bound: 8.0 µm rms here; the bound from the marker's "
+                                     "own pixels is 5.3 µm 2-D rms (3.8 µm per axis, bench_vision.py --crlb), so no "
+                                     "unbiased estimator meets 5 µm (the profile fit is at 1.5x the bound)"),
     "arm 5 px": (replace(B, half_length=5 * PIX, half_width=0.2 * 5 * PIX), {},
                  "not detected: below the detector's 4 px arm and 12 px box minimum"),
 }
@@ -116,8 +119,14 @@ def test_look_grid_not_yet(name):
 #: looser than the bar: 10 µm, twice the bar (the benchmark's worst in-envelope
 #: combination: 8 µm)
 RANDOM_TOL = 10e-6
-RANDOM_SEEDS = [0, 1, 3, 4, 5, 6]
-RANDOM_KNOWN_BAD = {2: "ring crossing the arms and a box together, tilted 28°: not detected"}
+# seed 2 (a ring crossing the arms and a box, tilted 25°): measured since the level
+# fits' spread is taken about the residuals' median (the ring covers a fifth of the
+# level ring); 6.9 µm
+RANDOM_SEEDS = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 12, 13, 14, 15]
+RANDOM_KNOWN_BAD = {11: "lost after the first frame: a ring crossing the arms near their ends and a box "
+                        "1.4 arms out widen the plate ring's spread to 20 DN, and the contrast test (3x it) "
+                        "refuses the 58 DN marker; taking the paint fit's spread instead measures it (3.6 µm) "
+                        "but lets a full-family look (a ring as thick as the bars, tilt 31°) be tracked 1 mm off"}
 
 
 @pytest.mark.parametrize("seed", RANDOM_SEEDS + sorted(RANDOM_KNOWN_BAD))

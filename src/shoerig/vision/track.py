@@ -21,7 +21,11 @@ Sub-pixel measurement (:class:`MarkerTracker`)
     pixels nearer that bar's axis, and likewise for the vertical bar,
     iterated to convergence. Hiding one end of a bar (a cable, a hand, the
     image edge) does not move the estimate, because along a bar's length
-    nothing is used.
+    nothing is used. The converged bars are then refitted to their edges'
+    profile (:mod:`shoerig.vision.profile`: the pixel footprint through a
+    fitted Gaussian blur, from the same accepted pixels), which weights the
+    edge pixels that carry the position instead of summing the plateaus'
+    noise, and leaves clipped pixels out (saturated paint).
 
 Tracking
     A constant-velocity prediction sets the window; when the marker is not
@@ -45,6 +49,7 @@ import cv2
 import numpy as np
 
 from .detect import AmbiguousMarkerError, MarkerCandidate, find_candidates, select_marker
+from .profile import fit_bar_profile
 
 __all__ = ["MarkerCandidate", "AmbiguousMarkerError", "find_marker", "MarkerTracker", "TrackResult",
            "track_frames", "measure_plus"]
@@ -187,9 +192,14 @@ def _robust_fit(V, g, rounds=1):
             p = np.zeros(V.shape[0])
             p[0] = _median(gg)
         res = g - p @ V
-        ar = np.abs(res[keep])
-        sig = 1.4826 * float(np.partition(ar, ar.size // 2)[ar.size // 2]) + 1e-9  # MAD (median by partition)
-        new = np.abs(res) <= 3.0 * sig
+        # the MAD about the residuals' median, not about zero: where other paint
+        # covers a fifth of the pixels the first fit is pulled toward it, and a
+        # spread about zero would include the paint (median by partition)
+        rk = res[keep]
+        med = float(np.partition(rk, rk.size // 2)[rk.size // 2])
+        ar = np.abs(rk - med)
+        sig = 1.4826 * float(np.partition(ar, ar.size // 2)[ar.size // 2]) + 1e-9
+        new = np.abs(res - med) <= 3.0 * sig
         if np.array_equal(new, keep):
             break
         keep = new
@@ -277,13 +287,16 @@ def _local_levels(k, n, g, area, lo_v, hi_v, w, pix, sig, zero):
     return np.clip((g - lo) / den, 0.0, 1.0)
 
 
-def _bar_line(t, n, cov, area, lo_t, hi_t, width_ref, pix, half, ext, levels=None):
+def _bar_line(t, n, cov, area, lo_t, hi_t, width_ref, pix, half, ext, levels=None, noise_cov=None):
     """Centre line of one bar, from its paint between ``lo_t`` and ``hi_t`` along it.
 
     ``t`` along the bar, ``n`` across it [m], for the band's pixels
     (``|n| ≤ half``); ``pix`` is the pixel size [m] and ``ext`` a pixel's
-    sides projected across the bar [m]. Returns (n0, slope, coverage sum, width,
-    accepted bins, bins) or None.
+    sides projected across the bar [m]; ``noise_cov`` the pixel noise in
+    coverage [-], or None: no test of the margins (the axis is not yet
+    within a fraction of a pixel). Returns (n0, slope, coverage sum, width,
+    accepted bins, bins, the pixels used (a mask of the given ones), their
+    weights (taper times accepted bins)) or None.
     """
     if hi_t - lo_t < 1.5 * pix:
         return None
@@ -317,6 +330,20 @@ def _bar_line(t, n, cov, area, lo_t, hi_t, width_ref, pix, half, ext, levels=Non
     # a bin where other paint (a ring, a line, a box), an occluder or a shadow's
     # edge adds or removes paint has the wrong width: it is not the bar alone
     good = ok & (np.abs(Wk / ref - 1.0) < 0.2)
+    # ... or paint in the band's outer pixel on one side only (a line or a ring
+    # entering the band obliquely adds too little to change the width, but pulls
+    # the bar toward it): each side's margin paint [m of width] against the other
+    # bins' (median and MAD over the bins) and what the pixel noise makes
+    if noise_cov is not None:
+        edge = np.abs(n) > half - pix
+        cnt = np.maximum(np.bincount(k, minlength=N.size), 1).astype(float)
+        for side_m in (edge & (n > 0), edge & (n < 0)):
+            Em = np.bincount(k[side_m], (cov * area)[side_m], minlength=N.size) / np.where(ok, N, 1.0) * (2 * half)
+            med = float(_median(Em[ok]))
+            mad = 1.4826 * float(_median(np.abs(Em[ok] - med)))
+            # a bin's noise: noise_cov per pixel, over its margin pixels, per its band pixels
+            sd = noise_cov * np.sqrt(np.bincount(k[side_m], minlength=N.size)) / cnt * (2 * half)
+            good &= Em <= med + np.maximum(4.0 * mad, np.maximum(4.0 * sd, 0.1 * pix))
     total = int(ok.sum())
     if good.sum() < max(2, 0.25 * total):
         return None
@@ -344,11 +371,19 @@ def _bar_line(t, n, cov, area, lo_t, hi_t, width_ref, pix, half, ext, levels=Non
         return None
     n0 = (r0 * s2 - r1 * s1) / det
     slope = (s0 * r1 - s1 * r0) / det
-    return n0, slope, float(S0[good].sum()), float(_median(Wk[good])), int(good.sum()), total
+    return n0, slope, float(S0[good].sum()), float(_median(Wk[good])), int(good.sum()), total, sel, om
+
+
+#: length of a station along a bar, over which the profile fit's levels are its own [px]:
+#: four levels need some tens of pixels (a station's band is 2(w + 2.5 px) wide), and
+#: light that changes over a few pixels along the bar (a shadow's penumbra, a
+#: highlight) is followed
+STATION_PX = 4.0
 
 
 def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=None, jacobian=None,
-                 max_iter=12, local_levels=False, zero=0.0):
+                 max_iter=12, local_levels=False, zero=0.0, close=False, clip=None, profile=True,
+                 blur=None):
     """Centre of a ``+`` from its two bars alone, in the plate plane.
 
     Parameters
@@ -382,14 +417,30 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
     zero : float
         The value ``g`` takes with no light [DN] (0, or the top of the range
         for an inverted image): light scales levels about it.
+    close : bool
+        The first guess is within a fraction of a pixel (predicted from
+        earlier frames): the margins' one-sided paint test applies from the
+        first iteration.
+    clip : tuple of float, optional
+        ``(low, high)``: the values ``g`` takes where the sensor clipped
+        (the first and last code, in ``g``'s units) [DN]; such pixels are
+        left out of the profile fit (censored: a clipped pixel reads
+        ``min(k·c, 1)``, not its coverage ``c``).
+    profile : bool
+        Refit the converged bars to their edges' profile
+        (:func:`shoerig.vision.profile.fit_bar_profile`).
+    blur : float, optional
+        Start of the profile fit's blur [m] (the last frame's).
 
     Returns
     -------
     dict or None
         ``x, y`` [m], ``phi`` [rad], ``half_width`` [m], ``coverage``
         (paint of the accepted slices, per bar) [m^2], ``width`` (mean band
-        coverage per bar) [-], ``slices`` (accepted, total per bar) and
-        ``contrast`` [DN]; None when no ``+`` can be measured there.
+        coverage per bar) [-], ``slices`` (accepted, total per bar),
+        ``contrast`` [DN], ``profile`` (the profile fit's lines were used)
+        and ``blur`` (its blur, standard deviation [m], or None); None when
+        no ``+`` can be measured there.
 
     Notes
     -----
@@ -410,6 +461,11 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
     about the bar at convergence, and by the paint level because it is a
     ratio. Iterated until the centre moves less than 0.02 px; each iteration
     shrinks the error some 50-fold, so what is left is under 0.001 px.
+    Then (``profile``) each bar's line is refitted to the profile of the same
+    pixels, about the same axes (:func:`shoerig.vision.profile.fit_bar_profile`;
+    clipped pixels left out), and the crossing of those lines is the centre;
+    where that fit fails or lands more than half a pixel off, the edge
+    integrals' lines stand.
     """
     pix = math.sqrt(float(A.mean()))   # the pixel size near the marker (A varies smoothly)
     L, w = float(half_length), float(half_width)
@@ -428,6 +484,17 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
     X, Y, A, g = X[keep], Y[keep], A[keep], g[keep]
     DX, DY = X - x0, Y - y0
     out = None
+    # the margins' one-sided paint test (_bar_line) only once the axes are within
+    # 0.3 px, or from the start when the guess is a prediction (the orientation is
+    # then known: a wrong one puts a bar's own edge in the margin at one end)
+    margins = bool(close)
+    censored = None
+    if clip is not None:
+        censored = (g <= clip[0] + 0.5) | (g >= clip[1] - 0.5)
+        if censored.sum() < 10:
+            censored = None   # nothing clipped near the marker
+    refitted = False
+    fitted_blur = None
     for it in range(max_iter):
         c, s = math.cos(phi), math.sin(phi)
         dx, dy = X - cx, Y - cy
@@ -483,12 +550,56 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
             hi_v = lo_v + den
             lv_h = (g[in_h], lo_v[in_h], hi_v[in_h], w, sig, zero)
             lv_v = (g[in_v], lo_v[in_v], hi_v[in_v], w, sig, zero)
-        hb = _bar_line(a[in_h], b[in_h], cov[in_h], A[in_h], w + jpad, L - m_end, ref_h, pix, half, ext_h, lv_h)
-        vb = _bar_line(b[in_v], a[in_v], cov[in_v], A[in_v], w + jpad, L - m_end, ref_v, pix, half, ext_v, lv_v)
+        hb = _bar_line(a[in_h], b[in_h], cov[in_h], A[in_h], w + jpad, L - m_end, ref_h, pix, half, ext_h, lv_h,
+                       sig / contrast if margins else None)
+        vb = _bar_line(b[in_v], a[in_v], cov[in_v], A[in_v], w + jpad, L - m_end, ref_v, pix, half, ext_v, lv_v,
+                       sig / contrast if margins else None)
         if hb is None or vb is None:
             return None
         b0, sh = hb[0], hb[1]
         a0, sv = vb[0], vb[1]
+        if profile and margins and math.hypot(a0, b0) < 0.3 * pix:
+            # near convergence (the next step under 0.3 px: the profile fit converges
+            # from there, and the slices accepted no longer change): the bars refitted
+            # to their edges' profile about the same axes, from the same pixels (the
+            # accepted slices, tapered), clipped ones left out
+            y_all = (g - lo_v) / den
+            fits = []
+            bars = []
+            for inb, bar, tt, nn, ext in ((in_h, hb, a, b, ext_h), (in_v, vb, b, a, ext_v)):
+                idx = np.flatnonzero(inb)[bar[6]]
+                bars.append((idx, bar, tt, nn, ext))
+            # each station's own levels (light varying along and across the bar); where
+            # pixels are clipped a station's contrast would rest on its edges' feet alone
+            # (too few): light then multiplies one paint-to-plate ratio for the bar
+            # (about the no-light level ``zero``), two levels a station
+            clipped = censored is not None and any(censored[i].any() for i, *_ in bars)
+            ratio0 = contrast / (plo[0] - zero) if abs(plo[0] - zero) > 1e-9 else 1.0
+            for idx, bar, tt, nn, ext in bars:
+                om = bar[7]
+                wt = om / om.max()
+                if censored is not None:
+                    wt = np.where(censored[idx], 0.0, wt)
+                ti = tt[idx]
+                stn = np.floor((ti - ti.min()) / (STATION_PX * pix)).astype(np.int64)
+                if clipped:
+                    f = fit_bar_profile(ti, nn[idx], g[idx] - zero, wt, bar[0], bar[1], w, ext, pix, blur=blur,
+                                        stations=stn, ratio=ratio0)
+                else:
+                    f = fit_bar_profile(ti, nn[idx], y_all[idx], wt, bar[0], bar[1], w, ext, pix, blur=blur,
+                                        stations=stn)
+                # a fit that lands off the edge integrals' line by more than half a pixel,
+                # or with a blur beyond half the bar's half width (its edges' feet would
+                # overlap), has found something else: not used
+                if (f is None or abs(f["n0"] - bar[0]) > 0.5 * pix or not 0.5 * w < f["half_width"] < 2 * w
+                        or f["blur"] > 0.5 * w):
+                    f = None
+                fits.append(f)
+            profile = False
+            if fits[0] is not None and fits[1] is not None:
+                b0, sh, a0, sv = fits[0]["n0"], fits[0]["slope"], fits[1]["n0"], fits[1]["slope"]
+                refitted = True
+                fitted_blur = 0.5 * (fits[0]["blur"] + fits[1]["blur"])
         den2 = 1.0 - sv * sh
         a_star = (a0 + sv * b0) / den2
         b_star = b0 + sh * a_star
@@ -501,7 +612,7 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
             w = w_new
         out = {"x": cx, "y": cy, "phi": phi, "half_width": w, "coverage": (hb[2], vb[2]),
                "width": (hb[3], vb[3]), "slices": ((hb[4], hb[5]), (vb[4], vb[5])), "contrast": contrast,
-               "noise": sig, "iterations": it + 1}
+               "noise": sig, "iterations": it + 1, "profile": refitted, "blur": fitted_blur}
         step = math.hypot(a_star, b_star)
         if step > 0.5 * L:
             return None  # wandered off: not this marker
@@ -509,8 +620,9 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
         # followed by one of 0.01 px): after a step under 0.02 px what is left is
         # under 0.001 px (0.2 µm at 0.22 mm/px). (Stopping at 0.05 px saves 0.2
         # iterations a frame but costs up to 0.4 µm rms on noisy or textured looks.)
-        if step < 0.02 * pix:
+        if (step < 0.02 * pix and margins and not profile) or refitted:
             break
+        margins = margins or step < 0.3 * pix
     return out
 
 
@@ -565,6 +677,7 @@ class MarkerTracker:
         # predicts (smooth motion: acceleration; jitter: velocity)
         self.plate_acc = None
         self.pred_err = [0.0, math.inf]
+        self.blur = None   # the camera's blur from the last profile fit [m]
         self.patch = None  # the marker's neighbourhood in the last frame measured (float32) and its centre [px]
         self.X = plate_x
         self.Y = plate_y
@@ -822,6 +935,7 @@ class MarkerTracker:
         g = gf[v0:v1, u0:u1].astype(np.float32)  # only the window: a frame's worth costs more
         if self.invert:
             g = self._top - g
+        guess_given = centre_m is not None
         if centre_m is None:
             j = min(max(int(round(u)), 0), self.W - 1)
             i = min(max(int(round(v)), 0), self.H - 1)
@@ -829,7 +943,8 @@ class MarkerTracker:
         i, j = min(max(int(round(v)), 1), self.H - 2), min(max(int(round(u)), 1), self.W - 2)
         jac = np.array(self._jacobian(i, j)).reshape(2, 2)
         r = measure_plus(g, X, Y, A, centre_m, self.phi, self.Lm, self.wm, width_ref=self.width_ref,
-                         jacobian=jac, zero=self._zero)
+                         jacobian=jac, zero=self._zero, close=guess_given, clip=(0.0, self._top),
+                         blur=self.blur)
         if r is None:
             return None
         # the crossing's pixel position (for the next frame's window): the local
@@ -950,6 +1065,8 @@ class MarkerTracker:
                 self.vel = np.zeros(2)
             return None
         r, cu, cv_ = got
+        if r["blur"] is not None:
+            self.blur = r["blur"]
         self._keep_patch(gf, cu, cv_)
         if self.width_ref is None:
             self.width_ref = r["width"]

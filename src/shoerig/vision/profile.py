@@ -1,0 +1,522 @@
+"""A bar's centre line from its edges' profile, compiled (Numba).
+
+The pixels across one straight bar of the painted ``+`` are modelled as
+
+    y = b + k·(E(d + w) − E(d − w)),   d = n − (n0 + slope·t),
+
+``t`` along the bar and ``n`` across it, ``w`` the bar's half width and
+``E(x)`` the fraction of a pixel centred at ``x`` that lies beyond a straight
+edge: the pixel's square footprint projected on the edge's normal (a
+trapezoid, exact for area-sampled pixels) blurred by a Gaussian point-spread
+function of standard deviation ``σ``, fitted (the camera's blur is measured,
+not assumed). ``b`` and ``k`` take up what the level planes left (an offset and
+a contrast). The six parameters are fitted by Levenberg–Marquardt with
+analytic derivatives. Pixels the caller leaves out (other paint, clipped
+pixels) carry weight 0.
+
+With ``stations`` the levels are local: each station (a few pixels along
+the bar) has its own ``y ≈ β0 + β1·n + (β2 + β3·n)·c`` — light that changes
+along and across the bar (a shadow's penumbra, a highlight) — or, where the
+paint is clipped, its own light ``(e0 + e1·n)`` times one paint-to-plate
+ratio for the bar. The stations' levels enter linearly and are projected
+out of the normal equations (Schur complement), so the iteration is still
+on the bar's four (five) shape parameters.
+
+Units: the caller's lengths [m] are converted to pixels inside (the fit's
+scale), and converted back on return.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = ["fit_bar_profile"]
+
+#: Gauss–Hermite nodes and weights of the standard normal: the blur's expectation
+#: (15 points: at σ = 0.6 px a bar's offset is off by 0.0002 px against a 61-point
+#: quadrature, by 0.003 px with 9 — the edges' pixel phases differ)
+_GH_Z, _GH_W = np.polynomial.hermite_e.hermegauss(15)
+_GH_W = _GH_W / _GH_W.sum()
+#: a step of the shape parameters below which the fit has converged [px]: 0.02 µm at
+#: 0.22 mm/px, two orders under the bar (the slope's, over 50 px)
+TOL = 1e-4
+
+
+@njit(cache=True)
+def _cdf_pdf(x, a, b):
+    """Fraction of a pixel centred at ``x`` beyond an edge at 0, and its derivative.
+
+    The pixel's footprint projected on the edge's normal: the sum of two
+    uniforms of widths ``a ≥ b`` [px] (a trapezoid).
+    """
+    if b < 1e-6 * a:
+        u = 0.5 + x / a
+        if u <= 0.0:
+            return 0.0, 0.0
+        if u >= 1.0:
+            return 1.0, 0.0
+        return u, 1.0 / a
+    h1 = 0.5 * (a + b)
+    h2 = 0.5 * (a - b)
+    p1 = max(x + h1, 0.0)
+    p2 = max(x + h2, 0.0)
+    p3 = max(x - h2, 0.0)
+    p4 = max(x - h1, 0.0)
+    cdf = (p1 * p1 - p2 * p2 - p3 * p3 + p4 * p4) / (2.0 * a * b)
+    pdf = (p1 - p2 - p3 + p4) / (a * b)
+    return cdf, pdf
+
+
+@njit(cache=True)
+def _edge(x, var, a, b, gz, gw):
+    """Blurred edge fraction E(x), dE/dx and dE/d(σ²) [px], for the blur's variance ``var`` [px²].
+
+    The variance, not σ, is the parameter: dE/dσ vanishes at σ = 0 (where a
+    sharp camera's fit ends), dE/d(σ²) does not, so the fit reaches it in a
+    step instead of halving toward it.
+    """
+    sig = math.sqrt(max(var, 0.0))
+    reach = 0.5 * (a + b) + 6.0 * sig    # beyond it the blurred edge is flat (to 1e-9)
+    if x >= reach:
+        return 1.0, 0.0, 0.0
+    if x <= -reach:
+        return 0.0, 0.0, 0.0
+    if sig <= 1e-3:
+        # E + (σ²/2)·E'' to first order: dE/d(σ²) = pdf'/2 by a central difference
+        c, p = _cdf_pdf(x, a, b)
+        h = 0.05
+        _, pp = _cdf_pdf(x + h, a, b)
+        _, pm = _cdf_pdf(x - h, a, b)
+        return c, p, 0.25 * (pp - pm) / h
+    e = 0.0
+    de = 0.0
+    ds = 0.0
+    for j in range(gz.size):
+        c, p = _cdf_pdf(x + sig * gz[j], a, b)
+        e += gw[j] * c
+        de += gw[j] * p
+        ds += gw[j] * gz[j] * p
+    return e, de, ds / (2.0 * sig)
+
+
+@njit(cache=True)
+def _clamp_var(new, old):
+    """The blur's variance after a step [px²]: not below 0, and at most 4·old + 0.25 px².
+
+    A trust region on the one parameter whose derivative is rough (a sharp
+    pixel's footprint has kinks): near σ = 0 a full step can land on a wide,
+    wrong blur and stay there; from 0 it takes three steps to reach 2 px.
+    """
+    if new < 0.0:
+        return 0.0
+    top = 4.0 * old + 0.25
+    return new if new < top else top
+
+
+@njit(cache=True)
+def _normal_equations(t, n, y, wt, p, a, b, gz, gw, M, r):
+    """Fill J'WJ (M) and J'W(y − f) (r); return the weighted sum of squares."""
+    n0, sl, w, sig, off, k = p[0], p[1], p[2], p[3], p[4], p[5]
+    for i in range(6):
+        r[i] = 0.0
+        for j in range(6):
+            M[i, j] = 0.0
+    ss = 0.0
+    J = np.empty(6)
+    for i in range(t.size):
+        if wt[i] <= 0.0:
+            continue
+        d = n[i] - (n0 + sl * t[i])
+        e1, d1, s1 = _edge(d + w, sig, a, b, gz, gw)
+        e2, d2, s2 = _edge(d - w, sig, a, b, gz, gw)
+        c = e1 - e2
+        res = y[i] - (off + k * c)
+        J[0] = -k * (d1 - d2)
+        J[1] = J[0] * t[i]
+        J[2] = k * (d1 + d2)
+        J[3] = k * (s1 - s2)
+        J[4] = 1.0
+        J[5] = c
+        wi = wt[i]
+        ss += wi * res * res
+        for u in range(6):
+            r[u] += wi * J[u] * res
+            for v in range(u, 6):
+                M[u, v] += wi * J[u] * J[v]
+    for u in range(6):
+        for v in range(u):
+            M[u, v] = M[v, u]
+    return ss
+
+
+@njit(cache=True)
+def _cost(t, n, y, wt, p, a, b, gz, gw):
+    n0, sl, w, sig, off, k = p[0], p[1], p[2], p[3], p[4], p[5]
+    ss = 0.0
+    for i in range(t.size):
+        if wt[i] <= 0.0:
+            continue
+        d = n[i] - (n0 + sl * t[i])
+        e1, _, _ = _edge(d + w, sig, a, b, gz, gw)
+        e2, _, _ = _edge(d - w, sig, a, b, gz, gw)
+        res = y[i] - (off + k * (e1 - e2))
+        ss += wt[i] * res * res
+    return ss
+
+
+@njit(cache=True)
+def _lm(t, n, y, wt, p, a, b, gz, gw, max_iter):
+    """Levenberg–Marquardt on the six parameters ``p`` (in place); iterations used."""
+    M = np.empty((6, 6))
+    r = np.empty(6)
+    lam = 1e-5
+    ss = _normal_equations(t, n, y, wt, p, a, b, gz, gw, M, r)
+    for it in range(max_iter):
+        A = M.copy()
+        for u in range(6):
+            A[u, u] = M[u, u] * (1.0 + lam) + 1e-12
+        step = np.linalg.solve(A, r)
+        q = p + step
+        q[3] = _clamp_var(q[3], p[3])
+        ss_new = _cost(t, n, y, wt, q, a, b, gz, gw)
+        if ss_new <= ss:
+            p[:] = q
+            lam = max(lam * 0.3, 1e-7)
+            if abs(step[0]) < TOL and abs(step[2]) < TOL and abs(step[1]) * 50.0 < TOL:
+                return it + 1
+            ss = _normal_equations(t, n, y, wt, p, a, b, gz, gw, M, r)
+        else:
+            lam *= 10.0
+            if lam > 1e6:
+                return it + 1   # no step lowers the cost: at its minimum (to rounding)
+    return max_iter
+
+
+@njit(cache=True)
+def _shape(t, n, wt, q, a, b, gz, gw, C, D):
+    """The bar's coverage C and its derivatives D (N, 4) by n0, slope, w, σ at ``q``."""
+    n0, sl, w, sig = q[0], q[1], q[2], q[3]
+    for i in range(t.size):
+        if wt[i] <= 0.0:
+            C[i] = 0.0
+            continue
+        d = n[i] - (n0 + sl * t[i])
+        e1, d1, s1 = _edge(d + w, sig, a, b, gz, gw)
+        e2, d2, s2 = _edge(d - w, sig, a, b, gz, gw)
+        C[i] = e1 - e2
+        D[i, 0] = -(d1 - d2)
+        D[i, 1] = D[i, 0] * t[i]
+        D[i, 2] = d1 + d2
+        D[i, 3] = s1 - s2
+
+
+@njit(cache=True)
+def _station_levels(n, y, wt, st, S, C, beta):
+    """Each station's levels: y ≈ β0 + β1·n + (β2 + β3·n)·c by least squares; returns the cost."""
+    A = np.zeros((S, 4, 4))
+    r = np.zeros((S, 4))
+    phi = np.empty(4)
+    for i in range(n.size):
+        if wt[i] <= 0.0:
+            continue
+        k = st[i]
+        phi[0] = 1.0
+        phi[1] = n[i]
+        phi[2] = C[i]
+        phi[3] = n[i] * C[i]
+        for u in range(4):
+            r[k, u] += wt[i] * phi[u] * y[i]
+            for v in range(4):
+                A[k, u, v] += wt[i] * phi[u] * phi[v]
+    for k in range(S):
+        tr = A[k, 0, 0] + A[k, 1, 1] + A[k, 2, 2] + A[k, 3, 3]
+        if tr <= 0.0:
+            for u in range(4):
+                beta[k, u] = 0.0
+            continue
+        for u in range(4):
+            A[k, u, u] += 1e-9 * tr
+        beta[k, :] = np.linalg.solve(A[k], r[k])
+    ss = 0.0
+    for i in range(n.size):
+        if wt[i] <= 0.0:
+            continue
+        k = st[i]
+        f = beta[k, 0] + beta[k, 1] * n[i] + (beta[k, 2] + beta[k, 3] * n[i]) * C[i]
+        ss += wt[i] * (y[i] - f) ** 2
+    return ss
+
+
+@njit(cache=True)
+def _lm_stations(t, n, y, wt, st, S, q, a, b, gz, gw, max_iter):
+    """Levenberg–Marquardt on (n0, slope, w, σ) with each station's four levels projected out (Schur)."""
+    N = t.size
+    C = np.zeros(N)
+    D = np.zeros((N, 4))
+    beta = np.zeros((S, 4))
+    _shape(t, n, wt, q, a, b, gz, gw, C, D)
+    ss = _station_levels(n, y, wt, st, S, C, beta)
+    lam = 1e-5
+    phi = np.empty(4)
+    Jt = np.empty(4)
+    for it in range(max_iter):
+        # the reduced normal equations: H = Σ Jθ Jθ' − Σ_s B_s' A_s⁻¹ B_s, g = Σ Jθ r
+        A = np.zeros((S, 4, 4))
+        B = np.zeros((S, 4, 4))
+        H = np.zeros((4, 4))
+        g = np.zeros(4)
+        for i in range(N):
+            if wt[i] <= 0.0:
+                continue
+            k = st[i]
+            kk = beta[k, 2] + beta[k, 3] * n[i]
+            f = beta[k, 0] + beta[k, 1] * n[i] + kk * C[i]
+            res = y[i] - f
+            phi[0] = 1.0
+            phi[1] = n[i]
+            phi[2] = C[i]
+            phi[3] = n[i] * C[i]
+            for u in range(4):
+                Jt[u] = kk * D[i, u]
+            wi = wt[i]
+            for u in range(4):
+                g[u] += wi * Jt[u] * res
+                for v in range(4):
+                    H[u, v] += wi * Jt[u] * Jt[v]
+                    A[k, u, v] += wi * phi[u] * phi[v]
+                    B[k, u, v] += wi * phi[u] * Jt[v]
+        for k in range(S):
+            tr = A[k, 0, 0] + A[k, 1, 1] + A[k, 2, 2] + A[k, 3, 3]
+            if tr <= 0.0:
+                continue
+            for u in range(4):
+                A[k, u, u] += 1e-9 * tr
+            X = np.linalg.solve(A[k], B[k])
+            H -= B[k].T @ X
+        while True:
+            Hd = H.copy()
+            for u in range(4):
+                Hd[u, u] = H[u, u] * (1.0 + lam) + 1e-12
+            step = np.linalg.solve(Hd, g)
+            qn = q + step
+            qn[3] = _clamp_var(qn[3], q[3])
+            Cn = np.zeros(N)
+            Dn = np.zeros((N, 4))
+            _shape(t, n, wt, qn, a, b, gz, gw, Cn, Dn)
+            bn = np.zeros((S, 4))
+            ssn = _station_levels(n, y, wt, st, S, Cn, bn)
+            if ssn <= ss:
+                q[:] = qn
+                C[:] = Cn
+                D[:, :] = Dn
+                beta[:, :] = bn
+                ss = ssn
+                lam = max(lam * 0.3, 1e-7)
+                break
+            lam *= 10.0
+            if lam > 1e6:
+                return it + 1   # no step lowers the cost: at its minimum (to rounding)
+        if abs(step[0]) < TOL and abs(step[2]) < TOL and abs(step[1]) * 50.0 < TOL:
+            return it + 1
+    return max_iter
+
+
+@njit(cache=True)
+def _station_light(n, y, wt, st, S, C, R, e):
+    """Each station's light: y ≈ (e0 + e1·n)·(1 + R·c) by least squares; returns the cost."""
+    A = np.zeros((S, 2, 2))
+    r = np.zeros((S, 2))
+    for i in range(n.size):
+        if wt[i] <= 0.0:
+            continue
+        k = st[i]
+        m = 1.0 + R * C[i]
+        p0, p1 = m, n[i] * m
+        w_ = wt[i]
+        A[k, 0, 0] += w_ * p0 * p0
+        A[k, 0, 1] += w_ * p0 * p1
+        A[k, 1, 1] += w_ * p1 * p1
+        r[k, 0] += w_ * p0 * y[i]
+        r[k, 1] += w_ * p1 * y[i]
+    for k in range(S):
+        a00, a01, a11 = A[k, 0, 0], A[k, 0, 1], A[k, 1, 1]
+        tr = a00 + a11
+        if tr <= 0.0:
+            e[k, 0] = 0.0
+            e[k, 1] = 0.0
+            continue
+        a00 += 1e-9 * tr
+        a11 += 1e-9 * tr
+        det = a00 * a11 - a01 * a01
+        e[k, 0] = (a11 * r[k, 0] - a01 * r[k, 1]) / det
+        e[k, 1] = (a00 * r[k, 1] - a01 * r[k, 0]) / det
+    ss = 0.0
+    for i in range(n.size):
+        if wt[i] <= 0.0:
+            continue
+        k = st[i]
+        f = (e[k, 0] + e[k, 1] * n[i]) * (1.0 + R * C[i])
+        ss += wt[i] * (y[i] - f) ** 2
+    return ss
+
+
+@njit(cache=True)
+def _lm_light(t, n, y, wt, st, S, q, a, b, gz, gw, max_iter):
+    """Levenberg–Marquardt on (n0, slope, w, σ, R) with each station's light projected out (Schur)."""
+    N = t.size
+    C = np.zeros(N)
+    D = np.zeros((N, 4))
+    e = np.zeros((S, 2))
+    _shape(t, n, wt, q, a, b, gz, gw, C, D)
+    ss = _station_light(n, y, wt, st, S, C, q[4], e)
+    lam = 1e-5
+    phi = np.empty(2)
+    Jt = np.empty(5)
+    for it in range(max_iter):
+        A = np.zeros((S, 2, 2))
+        B = np.zeros((S, 2, 5))
+        H = np.zeros((5, 5))
+        g = np.zeros(5)
+        R = q[4]
+        for i in range(N):
+            if wt[i] <= 0.0:
+                continue
+            k = st[i]
+            E = e[k, 0] + e[k, 1] * n[i]
+            m = 1.0 + R * C[i]
+            res = y[i] - E * m
+            phi[0] = m
+            phi[1] = n[i] * m
+            for u in range(4):
+                Jt[u] = E * R * D[i, u]
+            Jt[4] = E * C[i]
+            wi = wt[i]
+            for u in range(5):
+                g[u] += wi * Jt[u] * res
+                for v in range(5):
+                    H[u, v] += wi * Jt[u] * Jt[v]
+            for u in range(2):
+                for v in range(2):
+                    A[k, u, v] += wi * phi[u] * phi[v]
+                for v in range(5):
+                    B[k, u, v] += wi * phi[u] * Jt[v]
+        for k in range(S):
+            tr = A[k, 0, 0] + A[k, 1, 1]
+            if tr <= 0.0:
+                continue
+            A[k, 0, 0] += 1e-9 * tr
+            A[k, 1, 1] += 1e-9 * tr
+            X = np.linalg.solve(A[k], B[k])
+            H -= B[k].T @ X
+        while True:
+            Hd = H.copy()
+            for u in range(5):
+                Hd[u, u] = H[u, u] * (1.0 + lam) + 1e-12
+            step = np.linalg.solve(Hd, g)
+            qn = q + step
+            qn[3] = _clamp_var(qn[3], q[3])
+            Cn = np.zeros(N)
+            Dn = np.zeros((N, 4))
+            _shape(t, n, wt, qn, a, b, gz, gw, Cn, Dn)
+            en = np.zeros((S, 2))
+            ssn = _station_light(n, y, wt, st, S, Cn, qn[4], en)
+            if ssn <= ss:
+                q[:] = qn
+                C[:] = Cn
+                D[:, :] = Dn
+                e[:, :] = en
+                ss = ssn
+                lam = max(lam * 0.3, 1e-7)
+                break
+            lam *= 10.0
+            if lam > 1e6:
+                return it + 1   # no step lowers the cost: at its minimum (to rounding)
+        if abs(step[0]) < TOL and abs(step[2]) < TOL and abs(step[1]) * 50.0 < TOL:
+            return it + 1
+    return max_iter
+
+
+def fit_bar_profile(t, n, y, weight, n0, slope, half_width, ext, pix, *, blur=None, max_iter=20, stations=None,
+                    ratio=None):
+    """Centre line of one bar fitted to its pixels' profile (module docstring).
+
+    Parameters
+    ----------
+    t, n : ndarray (N,) float
+        Pixel centres along and across the bar [m].
+    y : ndarray (N,) float
+        The pixels' paint coverage against the level planes, not clipped to
+        [0, 1] [-].
+    weight : ndarray (N,) float
+        Weights [-]; 0 leaves a pixel out (other paint, a clipped pixel).
+    n0, slope, half_width : float
+        Start: the bar's offset at ``t = 0`` [m], its slope [-] and half
+        width [m].
+    ext : tuple of float
+        A pixel's sides projected across the bar [m].
+    pix : float
+        Pixel size [m].
+    blur : float, optional
+        Start of the blur's standard deviation [m] (0.4 px if not given).
+    max_iter : int
+        Levenberg–Marquardt iterations at most [-].
+    stations : ndarray (N,) int, optional
+        Each pixel's station along the bar (0 …); when given, the levels
+        are each station's own, ``y ≈ β0 + β1·n + (β2 + β3·n)·c`` (a shadow's
+        or a highlight's light varying along and across the bar), instead
+        of one offset and contrast for the bar.
+    ratio : float, optional
+        With ``stations``: ``y`` is the pixels' value above the no-light
+        level [DN] and light multiplies the scene, ``y ≈ (e0 + e1·n)·(1 + R·c)``
+        with each station's light ``e0, e1`` and one paint-to-plate ratio
+        ``R`` for the bar (``ratio`` its start [-]): two levels a station,
+        and the paint's level is known where it is clipped (censored pixels).
+
+    Returns
+    -------
+    dict or None
+        ``n0`` [m], ``slope`` [-], ``half_width`` [m], ``blur`` [m],
+        ``contrast`` (``k``) [-], ``iterations``; None when the fit fails.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> t, n = [v.ravel() for v in np.meshgrid(np.arange(-20.0, 21.0), np.arange(-9.0, 10.0))]
+    >>> from shoerig.vision.track import _split_fraction
+    >>> y = _split_fraction(n - 0.3 + 4.0, (1.0, 0.0)) - _split_fraction(n - 0.3 - 4.0, (1.0, 0.0))
+    >>> r = fit_bar_profile(t, n, y, np.ones_like(t), 0.0, 0.0, 4.2, (1.0, 0.0), 1.0)
+    >>> round(r["n0"], 4), round(r["half_width"], 4)
+    (0.3, 4.0)
+    """
+    a, b = max(ext) / pix, min(ext) / pix
+    if stations is not None and ratio is not None:
+        q = np.array([n0 / pix, slope, half_width / pix, (0.4 if blur is None else blur / pix) ** 2, float(ratio)])
+        st = np.ascontiguousarray(stations, np.int64)
+        it = _lm_light(np.ascontiguousarray(t, np.float64) / pix, np.ascontiguousarray(n, np.float64) / pix,
+                       np.ascontiguousarray(y, np.float64), np.ascontiguousarray(weight, np.float64), st,
+                       int(st.max()) + 1, q, a, b, _GH_Z, _GH_W, int(max_iter))
+        if it < 0 or not np.all(np.isfinite(q)):
+            return None
+        return {"n0": float(q[0] * pix), "slope": float(q[1]), "half_width": float(q[2] * pix),
+                "blur": float(math.sqrt(q[3]) * pix), "contrast": float(q[4]), "iterations": int(it)}
+    if stations is not None:
+        q = np.array([n0 / pix, slope, half_width / pix, (0.4 if blur is None else blur / pix) ** 2])
+        st = np.ascontiguousarray(stations, np.int64)
+        it = _lm_stations(np.ascontiguousarray(t, np.float64) / pix, np.ascontiguousarray(n, np.float64) / pix,
+                          np.ascontiguousarray(y, np.float64), np.ascontiguousarray(weight, np.float64), st,
+                          int(st.max()) + 1, q, a, b, _GH_Z, _GH_W, int(max_iter))
+        if it < 0 or not np.all(np.isfinite(q)):
+            return None
+        return {"n0": float(q[0] * pix), "slope": float(q[1]), "half_width": float(q[2] * pix),
+                "blur": float(math.sqrt(q[3]) * pix), "contrast": None, "iterations": int(it)}
+    p = np.array([n0 / pix, slope, half_width / pix, (0.4 if blur is None else blur / pix) ** 2, 0.0, 1.0])
+    it = _lm(np.ascontiguousarray(t, np.float64) / pix, np.ascontiguousarray(n, np.float64) / pix,
+             np.ascontiguousarray(y, np.float64), np.ascontiguousarray(weight, np.float64), p, a, b, _GH_Z, _GH_W,
+             int(max_iter))
+    if it < 0 or not np.all(np.isfinite(p)):
+        return None
+    return {"n0": float(p[0] * pix), "slope": float(p[1]), "half_width": float(p[2] * pix), "blur": float(math.sqrt(p[3]) * pix),
+            "contrast": float(p[5]), "iterations": int(it)}
