@@ -215,12 +215,21 @@ def cmd_run(args) -> int:
 
 
 def _warm_kernels():  # pragma: no cover - runs in a child process
+    from dataclasses import replace
+
+    from .rig.looks import Look, render_look_frames
     from .sim.passage import warm_up
     from .shoegear import Shoegear, free_response
+    from .vision.track import track_frames
 
     free_response(Shoegear(1.0, 100.0, 10.0, viscous_damping=1.0, coulomb_friction=0.5), 20.0, 0.0, 0.0,
                   np.linspace(0.0, 1.0, 11))
     warm_up()
+    # the tracker's compiled bar-profile fits: a few small frames, one look with clipped paint
+    base = Look(name="warm-up")
+    for look in (base, replace(base, brightness=400.0)):
+        frames, maps, _ = render_look_frames(look, [0.0, 0.002, 0.004])
+        track_frames(frames, maps)
 
 
 def _start_warm_up():
