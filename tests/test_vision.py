@@ -239,3 +239,24 @@ def test_cli_calibrate_and_track(small_campaign, tmp_path, capsys):
     assert list(df.columns[:5]) == ["frame", "time_s", "x_mm", "y_mm", "quality"]
     assert df["y_mm"].mean() == pytest.approx(rec["y_mm"], abs=0.02)  # static record at its true height
     np.testing.assert_allclose(df["time_s"], np.arange(len(df)) / cfg.fps, atol=1e-6)
+
+
+def test_the_competitor_that_moves_between_records_is_the_marker():
+    # rule 6: paint on the rig's frame stays at its pixel in every record, the plate's marker does not
+    from shoerig.vision.detect import MarkerCandidate, moving_candidate
+
+    def c(u, v, L=14.0, pol="dark"):
+        return MarkerCandidate(u, v, L, 3.0, 0.0, 100, 0.9, pol)
+
+    bolts = [c(714, 463), c(722, 104), c(70, 518)]
+    marker = c(406, 122, 25.0, "bright")
+    others = [bolts + [c(406, 122 + 9 * k, 25.0, "bright")] for k in range(1, 4)]   # the plate lower each record
+    assert moving_candidate(bolts + [marker], others) is marker
+    assert moving_candidate(bolts + [marker], [bolts + [marker]] * 3) is None     # nothing moved: undecided
+    assert moving_candidate(bolts, [[b for b in bolts[:2]]]) is bolts[2]           # missing elsewhere = moved
+    two = [[c(714, 463)]]                                                           # two competitors move
+    assert moving_candidate([c(722, 104), c(70, 518), c(714, 463)], two) is None
+    # within 2 px, the same polarity and an arm within 25 % is "the same thing in place"
+    assert moving_candidate([c(10, 10), c(50, 50)], [[c(11.5, 10), c(60, 50)]]).u == 50
+    assert moving_candidate([c(10, 10), c(50, 50)], [[c(10, 10, pol="bright"), c(50, 50)]]).u == 10
+    assert moving_candidate([marker], []) is None                                   # no other record to ask

@@ -14,6 +14,7 @@ from .campaign import Campaign
 from .errors import ShoerigInputError
 from .io import FrameSource, read_image_gray, read_timestamps
 from .vision.calibration import Calibration, calibrate
+from .vision.detect import AmbiguousMarkerError
 from .vision.track import TrackResult, track_frames
 
 __all__ = ["calibrate_campaign", "track_video", "track_campaign", "frame_times", "pixel_maps", "identify_campaign",
@@ -100,6 +101,8 @@ def track_video(video, cal: Calibration | None, *, timestamps=None, roi=None, pr
             hw = 0.5 * marker.stroke if marker.stroke is not None else None
         res = track_frames(src, maps, times=times, roi=roi, progress=bar.update, shape=shape, polarity=polarity,
                            half_length=hl, half_width=hw)
+    except AmbiguousMarkerError as e:
+        raise AmbiguousMarkerInput(f"{video}: {e}", e.candidates) from None
     except LookupError as e:
         raise ShoerigInputError(f"{video}: {e}") from None
     finally:
@@ -176,32 +179,65 @@ def campaign_provenance(camp: Campaign):
     return Provenance("virtual" if gen else "measured", camp.paper_rig, gen, truth)
 
 
+class AmbiguousMarkerInput(ShoerigInputError):
+    """A record whose ``+`` the selection rule cannot pick (exit 2); ``candidates`` are the competitors."""
+
+    def __init__(self, message, candidates):
+        super().__init__(message)
+        self.candidates = list(candidates)
+
+
 def track_campaign(camp: Campaign, cal: Calibration | None, *, progress: bool = False):
     """Track every record of a campaign (records that give a ``track`` CSV are read, not tracked).
+
+    Where a record's marker is ambiguous and no ``marker_roi_px`` is given,
+    the competitor that moves between records decides (rule 6 of
+    :mod:`shoerig.vision.detect`); otherwise the record exits 2 as before.
 
     Returns (static tracks by record index, dynamic tracks by name, every track by file stem).
     """
     maps = cal.plate_maps() if cal is not None else None
     marker = camp.camera.marker if camp.camera is not None else None
     roi0 = camp.camera.marker_roi_px if camp.camera is not None else None
+    videos = [r.video for r in (*camp.static, *camp.dynamic) if r.video is not None]
+    firsts = {}   # each record's first-frame candidates, found only if a choice is ambiguous
+
+    def track(rec, **kw):
+        roi = rec.marker_roi_px or roi0
+        try:
+            return track_video(rec.video, cal, roi=roi, progress=progress, maps=maps, marker=marker, **kw)
+        except AmbiguousMarkerInput as e:
+            moving = None if roi is not None else _moving_marker(e, rec.video, videos, firsts, marker)
+            if moving is None:
+                raise
+            L = moving.half_length
+            return track_video(rec.video, cal, roi=(int(moving.u - 2 * L), int(moving.v - 2 * L),
+                                                   int(4 * L) + 1, int(4 * L) + 1),
+                               progress=progress, maps=maps, marker=marker, **kw)
+
     static_tracks, dynamic_tracks, tracks = {}, {}, {}
     for rec in camp.static:
-        if rec.video is None:
-            tr = read_track(rec.track)
-        else:
-            tr = track_video(rec.video, cal, roi=rec.marker_roi_px or roi0, progress=progress, maps=maps,
-                             marker=marker)
+        tr = read_track(rec.track) if rec.video is None else track(rec)
         static_tracks[rec.index] = tr
         tracks[Path(rec.video or rec.track).stem] = tr
     for rec in camp.dynamic:
-        if rec.video is None:
-            tr = read_track(rec.track)
-        else:
-            tr = track_video(rec.video, cal, timestamps=rec.timestamps, roi=rec.marker_roi_px or roi0,
-                             progress=progress, maps=maps, marker=marker)
+        tr = read_track(rec.track) if rec.video is None else track(rec, timestamps=rec.timestamps)
         dynamic_tracks[rec.name] = tr
         tracks[Path(rec.video or rec.track).stem] = tr
     return static_tracks, dynamic_tracks, tracks
+
+
+def _moving_marker(err, video, videos, firsts, marker):
+    """Rule 6 of :mod:`shoerig.vision.detect`: the competitor that moves between records, or None."""
+    from .io import read_first_frame
+    from .vision.detect import find_candidates, moving_candidate
+
+    polarity = marker.polarity if marker is not None else "auto"
+    for v in videos:
+        if v != video and v not in firsts:
+            g = read_first_frame(v)
+            firsts[v] = None if g is None else find_candidates(g, polarity=polarity)
+    return moving_candidate(err.candidates, [firsts[v] for v in videos if v != video])
 
 
 def identify_campaign(camp: Campaign, *, progress: bool = False):

@@ -35,6 +35,12 @@ Selection rule (:func:`select_marker`)
     5. Otherwise the choice is ambiguous: :class:`AmbiguousMarkerError`
        lists the competitors' positions, so that the user can add
        ``marker_roi_px``.
+    6. Across a campaign (``shoerig.pipeline.track_campaign``), before that
+       exit: the marker is on the plate, which sits elsewhere at another
+       load; paint on the rig's frame sits at the same pixel in every record.
+       A competitor found at its place in the first frame of every other
+       record is scenery; if exactly one competitor is not
+       (:func:`moving_candidate`), a window around it decides (rule 4).
 
 Pure functions: arrays in, candidates out; pixels ``(u, v)`` = (column,
 row), angles in radians.
@@ -48,7 +54,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-__all__ = ["MarkerCandidate", "AmbiguousMarkerError", "find_candidates", "select_marker", "MIN_SCORE",
+__all__ = ["MarkerCandidate", "AmbiguousMarkerError", "find_candidates", "select_marker", "moving_candidate",
+           "MIN_SCORE",
            "SCORE_MARGIN", "MAX_TILT"]
 
 #: largest tilt of the arms from the image axes accepted [rad]: midway between
@@ -386,3 +393,35 @@ def select_marker(candidates, roi=None):
         if len(inside) == 1:
             return inside[0]
     raise AmbiguousMarkerError(close)
+
+
+def moving_candidate(candidates, others, *, tolerance_px: float = 2.0):
+    """The one competitor that does not stay put across records (rule 6), or None.
+
+    Parameters
+    ----------
+    candidates : list of MarkerCandidate
+        The competitors of one record's frame (:class:`AmbiguousMarkerError`).
+    others : list of list of MarkerCandidate
+        Candidates in the first frame of each other record of the campaign.
+    tolerance_px : float
+        How close [px] a candidate of another record must be, with the same
+        polarity and an arm within 25 %, to count as the same thing in place.
+
+    Returns
+    -------
+    MarkerCandidate or None
+        The single competitor that some other record does not show at its
+        place; None when every competitor stays put (or several move, or
+        there is no other record to compare with).
+    """
+    others = [o for o in others if o is not None]
+    if not others:
+        return None
+
+    def in_place(c, cands):
+        return any(math.hypot(c.u - o.u, c.v - o.v) <= tolerance_px and o.polarity == c.polarity
+                   and abs(o.half_length / c.half_length - 1) <= 0.25 for o in cands)
+
+    moving = [c for c in candidates if not all(in_place(c, cands) for cands in others)]
+    return moving[0] if len(moving) == 1 else None
