@@ -241,22 +241,22 @@ def test_cli_calibrate_and_track(small_campaign, tmp_path, capsys):
     np.testing.assert_allclose(df["time_s"], np.arange(len(df)) / cfg.fps, atol=1e-6)
 
 
-def test_the_competitor_that_moves_between_records_is_the_marker():
+def test_candidates_that_stay_put_across_records_are_scenery():
     # rule 6: paint on the rig's frame stays at its pixel in every record, the plate's marker does not
-    from shoerig.vision.detect import MarkerCandidate, moving_candidate
+    from shoerig.vision.detect import MarkerCandidate, not_scenery, select_marker
 
-    def c(u, v, L=14.0, pol="dark"):
-        return MarkerCandidate(u, v, L, 3.0, 0.0, 100, 0.9, pol)
+    def c(u, v, L=14.0, pol="dark", score=0.9):
+        return MarkerCandidate(u, v, L, 3.0, 0.0, 100, score, pol)
 
     bolts = [c(714, 463), c(722, 104), c(70, 518)]
-    marker = c(406, 122, 25.0, "bright")
+    marker = c(406, 122, 25.0, "bright", 0.86)
     others = [bolts + [c(406, 122 + 9 * k, 25.0, "bright")] for k in range(1, 4)]   # the plate lower each record
-    assert moving_candidate(bolts + [marker], others) is marker
-    assert moving_candidate(bolts + [marker], [bolts + [marker]] * 3) is None     # nothing moved: undecided
-    assert moving_candidate(bolts, [[b for b in bolts[:2]]]) is bolts[2]           # missing elsewhere = moved
-    two = [[c(714, 463)]]                                                           # two competitors move
-    assert moving_candidate([c(722, 104), c(70, 518), c(714, 463)], two) is None
+    assert not_scenery(bolts + [marker], others) == [marker]
+    assert select_marker(not_scenery(bolts + [marker], others)) is marker
+    assert not_scenery(bolts + [marker], [bolts + [marker]] * 3) == []              # nothing moved
+    assert not_scenery(bolts, [bolts[:2]]) == [bolts[2]]                             # missing elsewhere = moved
     # within 2 px, the same polarity and an arm within 25 % is "the same thing in place"
-    assert moving_candidate([c(10, 10), c(50, 50)], [[c(11.5, 10), c(60, 50)]]).u == 50
-    assert moving_candidate([c(10, 10), c(50, 50)], [[c(10, 10, pol="bright"), c(50, 50)]]).u == 10
-    assert moving_candidate([marker], []) is None                                   # no other record to ask
+    assert not_scenery([c(10, 10), c(50, 50)], [[c(11.5, 10), c(60, 50)]]) == [c(50, 50)]
+    assert not_scenery([c(10, 10), c(50, 50)], [[c(10, 10, pol="bright"), c(50, 50)]]) == [c(10, 10)]
+    assert not_scenery([c(10, 10), c(50, 50)], [[c(10, 10, 20.0), c(50, 50)]]) == [c(10, 10)]
+    assert not_scenery([marker], []) == [marker]                                     # no other record to ask

@@ -228,16 +228,23 @@ def track_campaign(camp: Campaign, cal: Calibration | None, *, progress: bool = 
 
 
 def _moving_marker(err, video, videos, firsts, marker):
-    """Rule 6 of :mod:`shoerig.vision.detect`: the competitor that moves between records, or None."""
+    """Rule 6 of :mod:`shoerig.vision.detect`: the rule's choice once scenery is dropped, or None."""
     from .io import read_first_frame
-    from .vision.detect import find_candidates, moving_candidate
+    from .vision.detect import find_candidates, not_scenery, select_marker
 
     polarity = marker.polarity if marker is not None else "auto"
     for v in videos:
-        if v != video and v not in firsts:
+        if v not in firsts:
             g = read_first_frame(v)
             firsts[v] = None if g is None else find_candidates(g, polarity=polarity)
-    return moving_candidate(err.candidates, [firsts[v] for v in videos if v != video])
+    others = [firsts[v] for v in videos if v != video and firsts[v] is not None]
+    own = firsts[video] or err.candidates
+    if not others:
+        return None
+    try:
+        return select_marker(not_scenery(own, others))
+    except AmbiguousMarkerError:
+        return None
 
 
 def identify_campaign(camp: Campaign, *, progress: bool = False):

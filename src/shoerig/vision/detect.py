@@ -38,9 +38,9 @@ Selection rule (:func:`select_marker`)
     6. Across a campaign (``shoerig.pipeline.track_campaign``), before that
        exit: the marker is on the plate, which sits elsewhere at another
        load; paint on the rig's frame sits at the same pixel in every record.
-       A competitor found at its place in the first frame of every other
-       record is scenery; if exactly one competitor is not
-       (:func:`moving_candidate`), a window around it decides (rule 4).
+       A candidate found at its place in the first frame of every other
+       record is scenery (:func:`not_scenery`); the rule is applied again to
+       the others, and a window around its choice decides (rule 4).
 
 Pure functions: arrays in, candidates out; pixels ``(u, v)`` = (column,
 row), angles in radians.
@@ -54,7 +54,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-__all__ = ["MarkerCandidate", "AmbiguousMarkerError", "find_candidates", "select_marker", "moving_candidate",
+__all__ = ["MarkerCandidate", "AmbiguousMarkerError", "find_candidates", "select_marker", "not_scenery",
            "MIN_SCORE",
            "SCORE_MARGIN", "MAX_TILT"]
 
@@ -395,13 +395,13 @@ def select_marker(candidates, roi=None):
     raise AmbiguousMarkerError(close)
 
 
-def moving_candidate(candidates, others, *, tolerance_px: float = 2.0):
-    """The one competitor that does not stay put across records (rule 6), or None.
+def not_scenery(candidates, others, *, tolerance_px: float = 2.0):
+    """The candidates that do not stay put across records (rule 6).
 
     Parameters
     ----------
     candidates : list of MarkerCandidate
-        The competitors of one record's frame (:class:`AmbiguousMarkerError`).
+        One record's frame's candidates (:func:`find_candidates`).
     others : list of list of MarkerCandidate
         Candidates in the first frame of each other record of the campaign.
     tolerance_px : float
@@ -410,18 +410,16 @@ def moving_candidate(candidates, others, *, tolerance_px: float = 2.0):
 
     Returns
     -------
-    MarkerCandidate or None
-        The single competitor that some other record does not show at its
-        place; None when every competitor stays put (or several move, or
-        there is no other record to compare with).
+    list of MarkerCandidate
+        Those that some other record does not show at their place; all of
+        them when there is no other record to compare with.
     """
     others = [o for o in others if o is not None]
     if not others:
-        return None
+        return list(candidates)
 
     def in_place(c, cands):
         return any(math.hypot(c.u - o.u, c.v - o.v) <= tolerance_px and o.polarity == c.polarity
                    and abs(o.half_length / c.half_length - 1) <= 0.25 for o in cands)
 
-    moving = [c for c in candidates if not all(in_place(c, cands) for cands in others)]
-    return moving[0] if len(moving) == 1 else None
+    return [c for c in candidates if not all(in_place(c, cands) for cands in others)]
