@@ -22,7 +22,7 @@ from ..errors import ShoerigInputError
 from ..shoegear import EFFECTS, Lever, Shoegear
 from .fitting import _dense_decay, _simulate_record
 from .joint import JointRecord, joint_fit
-from .selection import cross_starts, fit_record, joint_starts, record_result, select
+from .selection import campaign_friction, cross_starts, fit_record, joint_starts, record_result, select
 from .signal import locate_change, noise_level, oscillation_frequency
 from .static import StaticPoint, against_law, identify_static
 
@@ -250,10 +250,11 @@ def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: 
     except ValueError as e:
         raise ShoerigInputError(f"{camp.folder}: {e}") from None
     res = []
+    fc_campaign = campaign_friction([p[4] for p in prepared], sel.effects)
     for rec, tr, ok, d, rf in prepared:
         R = record_result(rf, sel, weighed_mass=camp.rig.moving_mass, static_friction=S.friction_force,
                           static_rest_force=S.max_rest_force, static_stick_slip=S.stick_slip,
-                          static_law_cubic=S.cubic_supported)
+                          static_law_cubic=S.cubic_supported, campaign_friction=fc_campaign)
         res.append((rec, tr, ok, d, R))
     # stiction the static records show (stick-slip) where the decays cannot: named for the campaign
     # when the records' decays bound it (:func:`~.selection._static_stiction`)

@@ -174,16 +174,24 @@ def _analyse(t, d, stiffness, threshold_force, load_after, cubic_stiffness, w_hi
 
 
 
-def _static_stiction(rec: _Record, fits, best, static_rest_force, static_stick_slip, static_law_cubic=False):
+def _static_stiction(rec: _Record, fits, best, static_rest_force, static_stick_slip, static_law_cubic=False,
+                     campaign_friction=None):
     """Stiction named from the static records where the decay cannot show it.
 
     The static rest forces are measured from a spring law: with a cubic spring only
     when that law has its cubic term (``static_law_cubic``: the static F-test, or the
-    decays' law, :func:`.static.against_law`)."""
+    decays' law, :func:`.static.against_law`). They are a campaign's observation, so
+    they are measured against the shoe's sliding friction as the campaign determines
+    it (``campaign_friction`` = (Fc, stderr) [N], :func:`campaign_friction`), not
+    against one record's: a record that stops within a few cycles trades its friction
+    against its centre (issue #12: 0.64 N there, 0.778 N in the two other records and
+    0.775 N from the statics), and a rest force above that poor value is no break-away."""
     if (static_rest_force is not None and "coulomb_friction" in best.effects and "stiction" not in best.effects
             and ("cubic_stiffness" not in best.effects or static_law_cubic)):
         from .static import STICK_SLIP_MIN
         fc, se = best.params["coulomb_friction_N"], best.stderr.get("coulomb_friction_N_stderr", np.inf)
+        if campaign_friction is not None:
+            fc, se = campaign_friction
         beyond = static_rest_force - fc > max(STICK_SLIP_MIN, 0.01 * fc, 3 * se)
         s_fit = (_stiction_from_static(best, static_rest_force, rec.load_after, float(rec.t[-1]), static_stick_slip)
                  if static_stick_slip or beyond else None)
@@ -677,9 +685,34 @@ def _unexplained(fit: FitResult, err: ErrorModel) -> bool:
     return bool(fit.rms > UNEXPLAINED_FACTOR * err.level and ljung_box(fit.residual) < 1e-6)
 
 
+def campaign_friction(records, effects):
+    """The shoe's sliding friction (Fc, stderr) [N] from a campaign's records: the median over
+    the records of their fits of ``effects`` (and the median standard error).
+
+    The friction is the same in every record, but a record that stops within a few cycles
+    fixes it poorly: its fit trades the friction against the record's centre (its own
+    threshold) and can settle in that wrong basin with a Jacobian standard error that says
+    nothing of it (issue #12, seed 1448: 0.733 ± 0.000015 N there, 0.782 N in the two other
+    records and 0.779 N from the statics). The median is the estimate that one such record
+    of three cannot move; neither a weighting by the standard errors nor one record's value
+    is. None without Coulomb friction or a fitted record."""
+    if "coulomb_friction" not in effects:
+        return None
+    vals, ses = [], []
+    for r in records:
+        f = r.fit(effects)
+        if f is None or "coulomb_friction" not in f.effects:
+            continue
+        vals.append(f.params["coulomb_friction_N"])
+        ses.append(f.stderr.get("coulomb_friction_N_stderr", np.inf))
+    return (float(np.median(vals)), float(np.median(ses))) if vals else None
+
+
 def record_result(rf: RecordFits, sel: Selection, *, weighed_mass=None, static_friction=None,
-                  static_rest_force=None, static_stick_slip=False, static_law_cubic=False) -> DynamicResult:
-    """The DynamicResult of one record for the jointly selected set."""
+                  static_rest_force=None, static_stick_slip=False, static_law_cubic=False,
+                  campaign_friction=None) -> DynamicResult:
+    """The DynamicResult of one record for the jointly selected set (``campaign_friction``:
+    :func:`campaign_friction`, for stiction from the static records)."""
     rec = rf.rec
     best = rf.fit(sel.effects)
     baseline = rf.fit(("viscous_damping",))
@@ -687,7 +720,8 @@ def record_result(rf: RecordFits, sel: Selection, *, weighed_mass=None, static_f
         raise ValueError("the baseline (viscous damping only) could not be fitted: "
                          + getattr(rf.fits.get(("viscous_damping",)), "reason", "unknown"))
     fits = [f for f in rf.fits.values()]
-    best = _static_stiction(rec, fits, best, static_rest_force, static_stick_slip, static_law_cubic)
+    best = _static_stiction(rec, fits, best, static_rest_force, static_stick_slip, static_law_cubic,
+                            campaign_friction)
     res = _result(rec, rf.f_osc, rf.periods, baseline, best, fits, _unexplained(best, rf.err))
     res.error = rf.err
     res.negligible = sel.negligible
