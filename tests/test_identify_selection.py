@@ -156,3 +156,40 @@ def test_shoerig_identify_on_track_csvs(tmp_path, capsys):
     assert "published" in ident["dynamic"][0]
     assert ident["static"]["plate_stiffness_N_per_m"] == pytest.approx(cfg.shoe.stiffness, rel=0.002)
     assert not (tmp_path / "out" / "camera.json").exists()
+
+
+class _Fit:
+    def __init__(self, fc, se, effects=("viscous_damping", "coulomb_friction")):
+        self.effects, self.params, self.stderr = effects, {"coulomb_friction_N": fc}, {"coulomb_friction_N_stderr": se}
+
+
+class _Rec:
+    def __init__(self, fit):
+        self._fit = fit
+
+    def fit(self, effects):
+        return self._fit
+
+
+def test_campaign_friction_is_not_one_record_in_a_wrong_basin():
+    from shoerig.identify.selection import campaign_friction
+
+    # seed 1448's three records: the short small release traded its friction against its centre,
+    # with the smallest Jacobian standard error of the three
+    recs = [_Rec(_Fit(0.782, 3e-5)), _Rec(_Fit(0.733, 1.5e-5)), _Rec(_Fit(0.782, 3.9e-5))]
+    fc, se = campaign_friction(recs, ("viscous_damping", "coulomb_friction"))
+    assert fc == pytest.approx(0.782, abs=1e-12)  # the median of the three: exactly the middle value
+    assert se == pytest.approx(3e-5, abs=1e-12)  # the median standard error: exactly the middle one
+    assert campaign_friction(recs, ("viscous_damping",)) is None  # no sliding friction in the set
+
+
+def test_sliding_friction_with_a_stop_gets_no_stiction_from_the_statics():
+    # issue #12 seed 1633 (viscous + Coulomb + stop, draw 4 of its set in the benchmark): the small
+    # release's own friction was 0.62 N against 0.777 N in the other records and 0.773 N at rest in
+    # the statics, and stiction was named from that gap
+    eff = ALL_EFFECT_SETS[(1633 - 1000) // 37]  # the benchmark's seed = 1000 + 37 j + i
+    assert set(eff) == {"viscous_damping", "coulomb_friction", "end_stop"}
+    cfg = draw_config(1633, eff)
+    camp, st, dy, truth = campaign_tracks(cfg, 1633, durations=(5.0, 4.0, 4.0))  # the benchmark's records
+    out = identify_records(camp, st, dy)
+    assert tuple(out["selection"]["effects"]) == expected_effects(cfg, truth)
