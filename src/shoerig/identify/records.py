@@ -83,7 +83,13 @@ def stiffness_from_decays(results, loads_after, static, min_span=2.0):
     -------
     DecayStiffness or None
     """
-    P = np.asarray(loads_after, float)
+    # a centre is known to the noise only where the record's model explains it: a record left
+    # ``unexplained`` (its best model misses the physics) places its centre where that model
+    # trades it against its misfit (issue #12, seed 1929: k 65 % off through two such records),
+    # so it is left out, and with fewer than two records left the static slope stands
+    keep = [i for i, r in enumerate(results) if not getattr(r, "unexplained", False)]
+    results = [results[i] for i in keep]
+    P = np.asarray(loads_after, float)[keep]
     if not static.stick_slip or len(results) < 2 or np.ptp(P) < min_span:
         return None
     if static.cubic_supported or any(r.selected.shoe.cubic_stiffness != 0.0 for r in results):
