@@ -22,7 +22,7 @@ from ..errors import ShoerigInputError
 from ..shoegear import EFFECTS, Lever, Shoegear
 from .fitting import _dense_decay, _simulate_record
 from .joint import JointRecord, joint_fit
-from .selection import campaign_friction, cross_starts, fit_record, joint_starts, record_result, select
+from .selection import backward_starts, campaign_friction, cross_starts, fit_record, joint_starts, record_result, select
 from .signal import locate_change, noise_level, oscillation_frequency
 from .static import StaticPoint, against_law, identify_static
 
@@ -250,6 +250,7 @@ def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: 
     if joint is not None:
         joint_starts([p[4] for p in prepared], joint.effects, joint.shoe)
     cross_starts([p[4] for p in prepared])  # the same shoe: a hard record starts where an easy one converged
+    backward_starts([p[4] for p in prepared])  # a set its superset (improved by those starts) now beats
     travel = max([p["deflection_mm"] * 1e-3 for p in S.points] + [float(np.max(p[3])) for p in prepared])
     try:
         sel = select([p[4] for p in prepared], travel)

@@ -246,6 +246,23 @@ def _ok(f):
     return isinstance(f, FitResult)
 
 
+def _closest_approach(t, d, tc0):
+    """The closest the plate can have come to the stop (deflection 0) after the change [m].
+
+    A plate that meets the stop does so at speed and rebounds between two frames: the frames
+    see it at most one frame's travel away (issue #12, seed 1704: one impact at ~1.5 m/s, the
+    lowest frame 1.6 mm below the stop at 100 fps). So each frame's deflection less the larger
+    of its two neighbouring frame-to-frame travels; a plate that turns short of the stop is slow
+    there and its bound stays its lowest frame."""
+    sel = t >= tc0
+    dd = d[sel]
+    if dd.size < 2:
+        return float(np.min(d))
+    step = np.abs(np.diff(dd))
+    travel = np.maximum(np.r_[step, 0.0], np.r_[0.0, step])
+    return float(np.min(dd - travel))
+
+
 def _fit_linear_laws(rec: _Record, sets, reaches_stop, fits):
     """Level 1: every set without a cubic spring or stiction, smallest first, each warm-started
     from the best-fitting of its fitted subsets one effect smaller."""
@@ -444,7 +461,7 @@ def fit_record(t, d, *, stiffness, threshold_force, load_before, load_after, cub
     """
     rec, f_osc, periods = _analyse(t, d, stiffness, threshold_force, load_after, cubic_stiffness, w_hint)
     sets = [tuple(s) for s in (sets or effect_sets())]
-    reaches_stop = bool(np.min(rec.d[rec.t >= rec.tc0]) < STOP_REACH)
+    reaches_stop = bool(_closest_approach(rec.t, rec.d, rec.tc0) < STOP_REACH)
     d_end = float(np.median(rec.d[rec.t >= rec.t[-1] - 0.5]))
     kt = stiffness + 3 * cubic_stiffness * d_end**2  # the tangent stiffness near the swing's end
     fits = {}
@@ -523,6 +540,27 @@ def cross_starts(records) -> int:
                 r.fits[eff] = new
                 improved += 1
         _update_error(r)
+    return improved
+
+
+def backward_starts(records) -> int:
+    """The backward pass (:func:`_backward_pass`) again on each record after the cross and joint
+    starts: those can bring a superset down to the record's error level (a large release that
+    meets the stop, issue #12 seed 1632: viscous + Coulomb + quadratic + stop at 0.82 µm) while
+    the set one effect smaller stays in the wrong basin it was first fitted in (2042 µm); a set
+    that its superset with the extra effect near zero beats is a set not yet fitted. Updates
+    ``records`` in place (new fits' standard errors scaled to the record's error); returns the
+    number of fits improved."""
+    improved = 0
+    for r in records:
+        before = dict(r.fits)
+        _backward_pass(r.rec, r.fits)
+        for eff, f in r.fits.items():
+            if f is not before.get(eff):
+                scale_stderr(f, r.err)
+                improved += 1
+        if improved:
+            _update_error(r)
     return improved
 
 
