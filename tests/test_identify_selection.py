@@ -193,3 +193,18 @@ def test_sliding_friction_with_a_stop_gets_no_stiction_from_the_statics():
     camp, st, dy, truth = campaign_tracks(cfg, 1633, durations=(5.0, 4.0, 4.0))  # the benchmark's records
     out = identify_records(camp, st, dy)
     assert tuple(out["selection"]["effects"]) == expected_effects(cfg, truth)
+
+
+def test_a_stop_met_between_frames_is_within_reach():
+    from shoerig.identify.selection import STOP_REACH, _closest_approach
+
+    t = np.arange(0.0, 1.0, 0.01)  # 100 fps
+    w = 2 * np.pi * 5.0
+    # the plate meets the stop (deflection 0) at 1.1 m/s at t = 0.1035 s, between two frames, and rebounds
+    hit = 0.70 * 0.05 * np.abs(np.sin(w * (t - 0.1035)))
+    assert np.min(hit) > STOP_REACH  # the frames alone never see it closer than 1.5 mm
+    assert _closest_approach(t, hit, 0.0) < STOP_REACH
+    # a plate that turns 3 mm short of the stop (20 mm amplitude) is slow there: its bound stays
+    # out of reach and never above its lowest frame
+    turn = 0.003 + 0.02 * (1 - np.cos(w * t))
+    assert STOP_REACH < _closest_approach(t, turn, 0.0) <= 0.003

@@ -249,18 +249,22 @@ def _ok(f):
 def _closest_approach(t, d, tc0):
     """The closest the plate can have come to the stop (deflection 0) after the change [m].
 
-    A plate that meets the stop does so at speed and rebounds between two frames: the frames
-    see it at most one frame's travel away (issue #12, seed 1704: one impact at ~1.5 m/s, the
-    lowest frame 1.6 mm below the stop at 100 fps). So each frame's deflection less the larger
-    of its two neighbouring frame-to-frame travels; a plate that turns short of the stop is slow
-    there and its bound stays its lowest frame."""
-    sel = t >= tc0
-    dd = d[sel]
-    if dd.size < 2:
+    A plate that meets the stop does so at speed and rebounds between two frames, which then see
+    it well away from it (issue #12, seed 1704: one impact, the lowest frame 1.6 mm below the
+    stop at 100 fps). Between frames i and i+1 the plate moves at most at the speed of the
+    intervals beside them (s: the larger of the travels from frame i-1 to i and from i+1 to
+    i+2); going down to x and back up within that frame, (d_i - x) + (d_i+1 - x) <= s, so
+    x >= (d_i + d_i+1 - s) / 2. The smallest of these and of the frames themselves. A plate
+    that turns short of the stop keeps its bound near its lowest frame (a turn 3 mm short at
+    20 mm amplitude, 5 Hz, 100 fps: 2.1 mm). A gate only: it decides whether the stop sets are
+    fitted; a stop is named only where the fitted model meets it."""
+    dd = d[t >= tc0]
+    if dd.size < 4:
         return float(np.min(d))
-    step = np.abs(np.diff(dd))
-    travel = np.maximum(np.r_[step, 0.0], np.r_[0.0, step])
-    return float(np.min(dd - travel))
+    step = np.abs(np.diff(dd))  # step[i]: frame i to i+1
+    s = np.maximum(np.r_[0.0, step[:-1]], np.r_[step[1:], 0.0])  # beside interval i: step[i-1], step[i+1]
+    between = 0.5 * (dd[:-1] + dd[1:] - s)
+    return float(min(np.min(dd), np.min(between)))
 
 
 def _fit_linear_laws(rec: _Record, sets, reaches_stop, fits):
