@@ -22,7 +22,7 @@ from ..errors import ShoerigInputError
 from ..shoegear import EFFECTS, Lever, Shoegear
 from .fitting import _dense_decay, _simulate_record
 from .joint import JointRecord, joint_fit
-from .selection import cross_starts, fit_record, joint_starts, record_result, select
+from .selection import backward_starts, campaign_friction, cross_starts, fit_record, joint_starts, record_result, select
 from .signal import locate_change, noise_level, oscillation_frequency
 from .static import StaticPoint, against_law, identify_static
 
@@ -83,7 +83,13 @@ def stiffness_from_decays(results, loads_after, static, min_span=2.0):
     -------
     DecayStiffness or None
     """
-    P = np.asarray(loads_after, float)
+    # a centre is known to the noise only where the record's model explains it: a record left
+    # ``unexplained`` (its best model misses the physics) places its centre where that model
+    # trades it against its misfit (issue #12, seed 1929: k 65 % off through two such records),
+    # so it is left out, and with fewer than two records left the static slope stands
+    keep = [i for i, r in enumerate(results) if not getattr(r, "unexplained", False)]
+    results = [results[i] for i in keep]
+    P = np.asarray(loads_after, float)[keep]
     if not static.stick_slip or len(results) < 2 or np.ptp(P) < min_span:
         return None
     if static.cubic_supported or any(r.selected.shoe.cubic_stiffness != 0.0 for r in results):
@@ -244,16 +250,18 @@ def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: 
     if joint is not None:
         joint_starts([p[4] for p in prepared], joint.effects, joint.shoe)
     cross_starts([p[4] for p in prepared])  # the same shoe: a hard record starts where an easy one converged
+    backward_starts([p[4] for p in prepared])  # a set its superset (improved by those starts) now beats
     travel = max([p["deflection_mm"] * 1e-3 for p in S.points] + [float(np.max(p[3])) for p in prepared])
     try:
         sel = select([p[4] for p in prepared], travel)
     except ValueError as e:
         raise ShoerigInputError(f"{camp.folder}: {e}") from None
     res = []
+    fc_campaign = campaign_friction([p[4] for p in prepared], sel.effects)
     for rec, tr, ok, d, rf in prepared:
         R = record_result(rf, sel, weighed_mass=camp.rig.moving_mass, static_friction=S.friction_force,
                           static_rest_force=S.max_rest_force, static_stick_slip=S.stick_slip,
-                          static_law_cubic=S.cubic_supported)
+                          static_law_cubic=S.cubic_supported, campaign_friction=fc_campaign)
         res.append((rec, tr, ok, d, R))
     # stiction the static records show (stick-slip) where the decays cannot: named for the campaign
     # when the records' decays bound it (:func:`~.selection._static_stiction`)
