@@ -214,34 +214,41 @@ def cmd_run(args) -> int:
     return 0
 
 
-def _warm_kernels():  # pragma: no cover - runs in a child process
-    from dataclasses import replace
-
-    from .rig.looks import Look, render_look_frames
+def _warm_sim_kernels():  # pragma: no cover - runs in a child process
     from .sim.passage import warm_up
     from .shoegear import Shoegear, free_response
-    from .vision.track import track_frames
 
     free_response(Shoegear(1.0, 100.0, 10.0, viscous_damping=1.0, coulomb_friction=0.5), 20.0, 0.0, 0.0,
                   np.linspace(0.0, 1.0, 11))
     warm_up()
-    # the tracker's compiled bar-profile fits: a few small frames, one look with clipped paint
-    base = Look(name="warm-up")
-    for look in (base, replace(base, brightness=400.0)):
-        frames, maps, _ = render_look_frames(look, [0.0, 0.002, 0.004])
-        track_frames(frames, maps)
+
+
+def _warm_vision_kernels():  # pragma: no cover - runs in a child process
+    from .rig.looks import Look, render_look_frames
+    from .vision.track import track_frames
+
+    # the tracker's compiled bar-profile fits (a look with clipped paint compiles the rest when met)
+    frames, maps, _ = render_look_frames(Look(name="warm-up"), [0.0, 0.002, 0.004])
+    track_frames(frames, maps)
 
 
 def _start_warm_up():
-    """A child process that compiles (or loads) the Numba kernels into Numba's cache; None if it cannot start."""
+    """Child processes that compile (or load) the Numba kernels into Numba's cache; [] if they cannot start.
+
+    Two, so that on a fresh installation the tracker's kernels (~20 s to compile) and the
+    simulators' (~10 s) compile beside each other and beside the rendering.
+    """
     import multiprocessing as mp
 
-    try:
-        p = mp.get_context("spawn").Process(target=_warm_kernels, daemon=True)
-        p.start()
-        return p
-    except OSError:
-        return None
+    procs = []
+    for target in (_warm_vision_kernels, _warm_sim_kernels):
+        try:
+            p = mp.get_context("spawn").Process(target=target, daemon=True)
+            p.start()
+            procs.append(p)
+        except OSError:
+            pass
+    return procs
 
 
 def cmd_demo(args) -> int:
@@ -264,8 +271,8 @@ def cmd_demo(args) -> int:
         warm = _start_warm_up()
         truth = make_campaign(preset("paper", args.seed), camp_dir, overwrite=True, progress=not args.quiet)
         write_json(mark, want)
-        if warm is not None:
-            warm.join()
+        for p in warm:
+            p.join()
         print(f"  made in {time.perf_counter() - t0:.1f} s: {len(truth['static'])} static records, dynamic "
               f"'{truth['dynamic'][0]['name']}' (truth in {camp_dir / 'truth.json'})")
     path, res = run_campaign(camp_dir, "paper", out, mc_draws=args.mc, seed=args.seed, workers=args.workers,
