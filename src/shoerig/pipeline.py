@@ -191,8 +191,10 @@ def track_campaign(camp: Campaign, cal: Calibration | None, *, progress: bool = 
     """Track every record of a campaign (records that give a ``track`` CSV are read, not tracked).
 
     Where a record's marker is ambiguous and no ``marker_roi_px`` is given,
-    the competitor that moves between records decides (rule 6 of
-    :mod:`shoerig.vision.detect`); otherwise the record exits 2 as before.
+    candidates at the same pixel in every other record's first frame are
+    scenery and the selection rule is applied to the rest (rule 6 of
+    :mod:`shoerig.vision.detect`); where that does not decide, the record
+    exits 2 as before.
 
     Returns (static tracks by record index, dynamic tracks by name, every track by file stem).
     """
