@@ -209,11 +209,11 @@ def track_campaign(camp: Campaign, cal: Calibration | None, *, progress: bool = 
         try:
             return track_video(rec.video, cal, roi=roi, progress=progress, maps=maps, marker=marker, **kw)
         except AmbiguousMarkerInput as e:
-            moving = None if roi is not None else _moving_marker(e, rec.video, videos, firsts, marker)
-            if moving is None:
+            choice = None if roi is not None else _marker_beside_scenery(e, rec.video, videos, firsts, marker)
+            if choice is None:
                 raise
-            L = moving.half_length
-            return track_video(rec.video, cal, roi=(int(moving.u - 2 * L), int(moving.v - 2 * L),
+            L = choice.half_length
+            return track_video(rec.video, cal, roi=(int(choice.u - 2 * L), int(choice.v - 2 * L),
                                                    int(4 * L) + 1, int(4 * L) + 1),
                                progress=progress, maps=maps, marker=marker, **kw)
 
@@ -229,7 +229,7 @@ def track_campaign(camp: Campaign, cal: Calibration | None, *, progress: bool = 
     return static_tracks, dynamic_tracks, tracks
 
 
-def _moving_marker(err, video, videos, firsts, marker):
+def _marker_beside_scenery(err, video, videos, firsts, marker):
     """Rule 6 of :mod:`shoerig.vision.detect`: the rule's choice once scenery is dropped, or None."""
     from .io import read_first_frame
     from .vision.detect import find_candidates, not_scenery, select_marker
