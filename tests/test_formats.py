@@ -146,3 +146,54 @@ def test_calibrate_a_campaign_with_only_a_camera(small_campaign, tmp_path, capsy
     (camp / "campaign.toml").write_text((camp / "campaign.toml").read_text().replace('"bright"', '"shiny"'))
     assert main(["calibrate", str(camp), "--out", str(tmp_path / "camera2.json")]) == 2
     assert "[camera].marker.polarity" in capsys.readouterr().err
+
+
+def _record(folder, marker_v, *, extra=(), noise_seed=0, n=2):
+    """A frame folder: a bright '+' (arm 20 px) on a moving plate, dark crosses (arm 12 px) on the rig."""
+    rng = np.random.RandomState(noise_seed)
+    folder.mkdir()
+    for k in range(n):
+        img = np.full((300, 400), 90.0)
+        img[int(marker_v) - 40:int(marker_v) + 40, 120:280] = 130.0     # the plate, moving with the load
+        _plus(img, 200.2, marker_v, 20, 3, 230)                        # its marker
+        for cu, cv_ in ((40.3, 40.1), (360.2, 40.4), (40.1, 260.3)):    # cross-head screws on the frame
+            _plus(img, cu, cv_, 12, 3, 20)
+        for cu, cv_, L, value in extra:
+            _plus(img, cu, cv_, L, 3, value)
+        img = np.clip(img + rng.normal(0, 1, img.shape), 0, 255).astype(np.uint8)
+        cv2.imwrite(str(folder / f"f_{k}.png"), img)
+    return folder
+
+
+def test_campaign_marker_choice_rules_6_and_7(tmp_path):
+    # the screws score as well as the marker in a frame alone (rule 3 cannot choose); across
+    # records they stay put (rule 6) and the marker moves along one path (rule 7)
+    from shoerig.pipeline import AmbiguousMarkerInput, choose_markers
+    from shoerig.vision.detect import AmbiguousMarkerError, find_candidates, select_marker
+
+    places = [80.0, 110.0, 140.0, 170.0, 200.0]
+    vids = [_record(tmp_path / f"r{k}", v, noise_seed=k) for k, v in enumerate(places)]
+    # a record where a larger dark '+' (paint on the rig seen once, e.g. a passing tool) wins rule 2
+    vids.append(_record(tmp_path / "odd", 150.0, extra=[(330.0, 200.0, 45, 20)], noise_seed=9))
+    g = cv2.imread(str(vids[-1] / "f_0.png"), cv2.IMREAD_GRAYSCALE)
+    assert select_marker(find_candidates(g)).half_length > 40        # alone, the frame's rule picks it
+    ch = choose_markers(vids)
+    for v, want in zip(vids, places + [150.0]):
+        c = ch[v]
+        assert c.polarity == "bright" and abs(c.u - 200.2) <= 2 and abs(c.v - want) <= 2   # integer crossing
+    # two moving markers alike: the rule cannot decide, exit 2 naming the record and frame
+    twin = [_record(tmp_path / f"t{k}", v, extra=[(200.2, v + 60, 20, 230)], noise_seed=k)
+            for k, v in enumerate(places[:3])]
+    with pytest.raises(AmbiguousMarkerInput, match=r"t0.*frame 0.*marker_roi_px"):
+        choose_markers(twin)
+    # a marker unlike the campaign's in one record (another polarity, size and place) is refused
+    lone = _record(tmp_path / "lone", 150.0, noise_seed=11)
+    img = np.full((300, 400), 90.0)      # its first frame: the screws, and only a large dark '+' besides
+    for cu, cv_ in ((40.3, 40.1), (360.2, 40.4), (40.1, 260.3)):
+        _plus(img, cu, cv_, 12, 3, 20)
+    _plus(img, 330.0, 200.0, 45, 3, 20)
+    cv2.imwrite(str(lone / "f_0.png"), np.clip(img, 0, 255).astype(np.uint8))
+    with pytest.raises(AmbiguousMarkerInput, match=r"lone.*unlike the marker"):
+        choose_markers(vids[:5] + [lone])
+    with pytest.raises(AmbiguousMarkerError):
+        select_marker(find_candidates(cv2.imread(str(vids[0] / "f_0.png"), cv2.IMREAD_GRAYSCALE)))

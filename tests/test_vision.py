@@ -254,9 +254,15 @@ def test_candidates_that_stay_put_across_records_are_scenery():
     assert not_scenery(bolts + [marker], others) == [marker]
     assert select_marker(not_scenery(bolts + [marker], others)) is marker
     assert not_scenery(bolts + [marker], [bolts + [marker]] * 3) == []              # nothing moved
-    assert not_scenery(bolts, [bolts[:2]]) == [bolts[2]]                             # missing elsewhere = moved
+    # missing from more than 10 % of the other records: it moved
+    assert not_scenery(bolts, [bolts[:2]] * 2) == [bolts[2]]
+    # missed in one record of twelve (noise, a passing arm): still scenery
+    assert not_scenery(bolts + [marker], [bolts[:2] + [marker]] + others * 4) == [marker]
+    # a plate resting at its stop in a few records' first frames still moved
+    assert not_scenery([marker], [[marker]] * 3 + others * 3) == [marker]
     # within 2 px, the same polarity and an arm within 25 % is "the same thing in place"
-    assert not_scenery([c(10, 10), c(50, 50)], [[c(11.5, 10), c(60, 50)]]) == [c(50, 50)]
-    assert not_scenery([c(10, 10), c(50, 50)], [[c(10, 10, pol="bright"), c(50, 50)]]) == [c(10, 10)]
-    assert not_scenery([c(10, 10), c(50, 50)], [[c(10, 10, 20.0), c(50, 50)]]) == [c(10, 10)]
+    assert not_scenery([c(10, 10), c(50, 50)], [[c(11.5, 10), c(60, 50)]] * 2) == [c(50, 50)]
+    assert not_scenery([c(10, 10), c(50, 50)], [[c(10, 10, pol="bright"), c(50, 50)]] * 2) == [c(10, 10)]
+    assert not_scenery([c(10, 10), c(50, 50)], [[c(10, 10, 20.0), c(50, 50)]] * 2) == [c(10, 10)]
     assert not_scenery([marker], []) == [marker]                                     # no other record to ask
+    assert not_scenery(bolts, [bolts]) == bolts                                      # one is too few to ask

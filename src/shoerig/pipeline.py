@@ -190,32 +190,37 @@ class AmbiguousMarkerInput(ShoerigInputError):
 def track_campaign(camp: Campaign, cal: Calibration | None, *, progress: bool = False):
     """Track every record of a campaign (records that give a ``track`` CSV are read, not tracked).
 
-    Where a record's marker is ambiguous and no ``marker_roi_px`` is given,
-    candidates at the same pixel in every other record's first frame are
-    scenery and the selection rule is applied to the rest (rule 6 of
-    :mod:`shoerig.vision.detect`); where that does not decide, the record
-    exits 2 as before.
+    The marker is chosen once per record, in its first frame, before any
+    record is tracked (:func:`choose_markers`: the selection rule of
+    :mod:`shoerig.vision.detect`, rules 1-7), and the tracker starts in a
+    window around that choice: the whole-image search is done once per
+    record, not again inside the tracker, and an ambiguous record exits 2
+    before the others are tracked. A record with a ``marker_roi_px`` (its own
+    or the camera's), or whose first frame shows no marker, is searched by
+    the tracker itself.
 
     Returns (static tracks by record index, dynamic tracks by name, every track by file stem).
     """
     maps = cal.plate_maps() if cal is not None else None
     marker = camp.camera.marker if camp.camera is not None else None
     roi0 = camp.camera.marker_roi_px if camp.camera is not None else None
-    videos = [r.video for r in (*camp.static, *camp.dynamic) if r.video is not None]
-    firsts = {}   # each record's first-frame candidates, found only if a choice is ambiguous
+    recs = [r for r in (*camp.static, *camp.dynamic) if r.video is not None]
+    choices = choose_markers([r.video for r in recs if (r.marker_roi_px or roi0) is None], marker=marker)
 
     def track(rec, **kw):
         roi = rec.marker_roi_px or roi0
-        try:
-            return track_video(rec.video, cal, roi=roi, progress=progress, maps=maps, marker=marker, **kw)
-        except AmbiguousMarkerInput as e:
-            choice = None if roi is not None else _marker_beside_scenery(e, rec.video, videos, firsts, marker)
-            if choice is None:
-                raise
+        choice = choices.get(rec.video) if roi is None else None
+        if choice is not None:
             L = choice.half_length
-            return track_video(rec.video, cal, roi=(int(choice.u - 2 * L), int(choice.v - 2 * L),
-                                                   int(4 * L) + 1, int(4 * L) + 1),
-                               progress=progress, maps=maps, marker=marker, **kw)
+            win = (int(choice.u - 2 * L), int(choice.v - 2 * L), int(4 * L) + 1, int(4 * L) + 1)
+            try:
+                return track_video(rec.video, cal, roi=win, progress=progress, maps=maps, marker=marker, **kw)
+            except AmbiguousMarkerInput:
+                pass   # (other paint inside the window as well: the tracker's own search decides)
+            except ShoerigInputError as e:
+                if "found in frames" not in str(e):
+                    raise
+        return track_video(rec.video, cal, roi=roi, progress=progress, maps=maps, marker=marker, **kw)
 
     static_tracks, dynamic_tracks, tracks = {}, {}, {}
     for rec in camp.static:
@@ -229,24 +234,74 @@ def track_campaign(camp: Campaign, cal: Calibration | None, *, progress: bool = 
     return static_tracks, dynamic_tracks, tracks
 
 
-def _marker_beside_scenery(err, video, videos, firsts, marker):
-    """Rule 6 of :mod:`shoerig.vision.detect`: the rule's choice once scenery is dropped, or None."""
-    from .io import read_first_frame
-    from .vision.detect import find_candidates, not_scenery, select_marker
+def choose_markers(videos, *, marker=None, progress: bool = False) -> dict:
+    """The marker chosen in each video's first frame (rules 1-7 of :mod:`shoerig.vision.detect`).
 
-    polarity = marker.polarity if marker is not None else "auto"
+    Parameters
+    ----------
+    videos : list of str or Path
+        The campaign's records that have no ``marker_roi_px``.
+    marker : MarkerSpec, optional
+        ``[camera] marker``: its polarity, if not ``"auto"``, restricts the search.
+
+    Returns
+    -------
+    dict
+        Video -> :class:`~shoerig.vision.detect.MarkerCandidate`, or None where
+        the first frame shows no ``+`` (the tracker then searches the next frames).
+
+    Raises
+    ------
+    AmbiguousMarkerInput
+        For the first record where the rule cannot decide (exit 2), naming the
+        record, the frame and the competitors' positions.
+    """
+    from .io import read_first_frame
+    from .vision.detect import find_candidates, not_scenery, on_path, select_marker
+
+    polarity = marker.polarity if marker is not None and marker.polarity != "auto" else "auto"
+    firsts = {}
     for v in videos:
-        if v not in firsts:
-            g = read_first_frame(v)
-            firsts[v] = None if g is None else find_candidates(g, polarity=polarity)
-    others = [firsts[v] for v in videos if v != video and firsts[v] is not None]
-    own = firsts[video] or err.candidates
-    if not others:
-        return None
-    try:
-        return select_marker(not_scenery(own, others))
-    except AmbiguousMarkerError:
-        return None
+        g = read_first_frame(v)
+        firsts[v] = None if g is None else find_candidates(g, polarity=polarity)
+    choices, kept, open_ = {}, {}, {}
+    for v in videos:
+        own = firsts[v]
+        if not own:
+            continue
+        others = [firsts[o] for o in videos if o != v and firsts[o] is not None]
+        kept[v] = not_scenery(own, others) or own   # rule 6
+        try:                                        # rules 2-5
+            choices[v] = select_marker(kept[v])
+        except AmbiguousMarkerError as e:
+            open_[v] = e
+    decided = list(choices.values())
+    for v in kept:                                  # rule 7
+        c = choices.get(v)
+        if c is not None and on_path([c], decided) != []:
+            continue   # agrees with the campaign (or there is no path to go by)
+        pool = on_path(kept[v], decided)
+        try:
+            if pool:
+                choices[v] = select_marker(pool)
+        except AmbiguousMarkerError as e:
+            open_[v] = e
+            choices.pop(v, None)
+        else:
+            if pool:
+                open_.pop(v, None)
+            elif c is not None:
+                raise AmbiguousMarkerInput(
+                    f"{v}: frame 0: the only '+' chosen, at ({c.u:.0f}, {c.v:.0f}) px ({c.polarity}, arm "
+                    f"{c.half_length:.0f} px), is unlike the marker of the campaign's other records (another "
+                    "polarity, size or place off the plate's path); add marker_roi_px = [x, y, w, h] around "
+                    "the marker", [c])
+        if v in open_:
+            e = open_[v]
+            raise AmbiguousMarkerInput(f"{v}: frame 0: {e}", e.candidates)
+    for v in videos:
+        choices.setdefault(v, None)
+    return choices
 
 
 def identify_campaign(camp: Campaign, *, progress: bool = False):

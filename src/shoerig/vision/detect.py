@@ -35,12 +35,22 @@ Selection rule (:func:`select_marker`)
     5. Otherwise the choice is ambiguous: :class:`AmbiguousMarkerError`
        lists the competitors' positions, so that the user can add
        ``marker_roi_px``.
-    6. Across a campaign (``shoerig.pipeline.track_campaign``), before that
-       exit: the marker is on the plate, which sits elsewhere at another
-       load; paint on the rig's frame sits at the same pixel in every record.
-       A candidate found at its place in the first frame of every other
-       record is scenery (:func:`not_scenery`); the rule is applied again to
-       the others, and a window around its choice decides (rule 4).
+    6. Across a campaign (``shoerig.pipeline.track_campaign``), before rule
+       2: the marker is on the plate, which sits elsewhere at another load;
+       paint on the rig's frame sits at the same pixel in every record. A
+       candidate found at its place in the first frame of nearly every (90 %)
+       other record is scenery (:func:`not_scenery`) and is dropped, unless
+       that would drop every candidate (a campaign whose plate never moved
+       between records); rules 2-5 then choose among the rest.
+    7. Across a campaign, once every record has been through rules 1-6: the
+       plate moves along one path and the marker keeps its paint and size, so
+       the choices made mark the marker's polarity, arm and region. Where a
+       record is left ambiguous, or its choice disagrees (another polarity,
+       an arm more than twice or less than half the choices' median, or off the plate's
+       path: more than two arms from the line through the choices' places),
+       only its candidates that agree compete (:func:`on_path`): one wins
+       alone, several go through rules 2-5, none leaves an ambiguous record
+       ambiguous (exit 2) and a decided one as decided.
 
 Pure functions: arrays in, candidates out; pixels ``(u, v)`` = (column,
 row), angles in radians.
@@ -53,8 +63,9 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from numba import njit
 
-__all__ = ["MarkerCandidate", "AmbiguousMarkerError", "find_candidates", "select_marker", "not_scenery",
+__all__ = ["MarkerCandidate", "AmbiguousMarkerError", "find_candidates", "select_marker", "not_scenery", "on_path",
            "MIN_SCORE",
            "SCORE_MARGIN", "MAX_TILT"]
 
@@ -116,6 +127,7 @@ class AmbiguousMarkerError(LookupError):
 _RAY_ANGLES = np.radians(np.arange(0.0, 360.0, 1.0))
 _COS = np.cos(_RAY_ANGLES)
 _SIN = np.sin(_RAY_ANGLES)
+_COS5, _SIN5 = _COS[::5].copy(), _SIN[::5].copy()
 
 
 def _sdf_plus(x, y, L, w):
@@ -129,35 +141,99 @@ def _sdf_plus(x, y, L, w):
     return np.minimum(box(ax - L, ay - w), box(ax - w, ay - L))
 
 
+@njit(cache=True)
+def _runs_kernel(mask, cu, cv, cs, sn, nr):
+    """First sample [px] outside ``mask`` along each ray (cos ``cs``, sin ``sn``), every 0.7 px."""
+    h, w = mask.shape
+    res = np.empty(cs.size)
+    for i in range(cs.size):
+        res[i] = (nr - 1) * 0.7   # never outside: the last sample
+        for k in range(nr):
+            r = k * 0.7
+            u = int(np.rint(cu + cs[i] * r))
+            v = int(np.rint(cv - sn[i] * r))
+            if u < 0 or u >= w or v < 0 or v >= h or not mask[v, u]:
+                res[i] = r
+                break
+    return res
+
+
+@njit(cache=True)
+def _worth_fitting(lab, dt, ids, left, top, width, height, cs, sn):
+    """Which blobs could hold a ``+``: the coarse test of :func:`_fit_plus` at every DT maximum.
+
+    For blob ``ids[j]`` (box ``left, top, width, height`` [px] in the label
+    image ``lab``), every pixel that is a local maximum of the distance
+    transform ``dt`` [px] within the blob and at least 0.7 of its largest
+    value (of a plateau, one pixel) is tried as a crossing point: from it, rays along ``cs, sn`` (every
+    5°) give the run inside the blob, and four arms 90° apart must reach 3 px
+    (:func:`_fit_plus`'s first test, with its second clause's DT taken 10 %
+    low). A blob none of whose maxima passes cannot be a ``+``: this test only
+    rejects what the full fit would reject, at a fraction of its cost.
+    """
+    H, W = lab.shape
+    n = cs.size
+    q = n // 4
+    out = np.zeros(ids.size, np.bool_)
+    for j in range(ids.size):
+        k = ids[j]
+        l0, t0, ww, hh = left[j], top[j], width[j], height[j]
+        dmax = 0.0
+        for v in range(t0, t0 + hh):
+            for u in range(l0, l0 + ww):
+                if lab[v, u] == k and dt[v, u] > dmax:
+                    dmax = dt[v, u]
+        if dmax < 0.7:
+            continue
+        nr = int(math.ceil(math.hypot(hh + 4, ww + 4) / 0.7))
+        runs = np.empty(n)
+        for v in range(t0, t0 + hh):
+            if out[j]:
+                break
+            for u in range(l0, l0 + ww):
+                d0 = dt[v, u]
+                if lab[v, u] != k or d0 < 0.7 * dmax:
+                    continue
+                peak = True
+                for dv in range(-1, 2):
+                    for du in range(-1, 2):
+                        vv, uu = v + dv, u + du
+                        if 0 <= vv < H and 0 <= uu < W and lab[vv, uu] == k:
+                            # (of a plateau of equal values, its first pixel in scan order)
+                            if dt[vv, uu] > d0 or (dt[vv, uu] == d0 and (dv < 0 or (dv == 0 and du < 0))):
+                                peak = False
+                if not peak:
+                    continue
+                for i in range(n):
+                    runs[i] = (nr - 1) * 0.7
+                    for s in range(nr):
+                        r = s * 0.7
+                        uu = int(np.rint(u + cs[i] * r))
+                        vv = int(np.rint(v - sn[i] * r))
+                        if uu < 0 or uu >= W or vv < 0 or vv >= H or lab[vv, uu] != k:
+                            runs[i] = r
+                            break
+                f5max, cmax = 0.0, 0.0
+                for i in range(q):
+                    f = min(min(runs[i], runs[i + q]), min(runs[i + 2 * q], runs[i + 3 * q]))
+                    f5max = max(f5max, f)
+                for i in range(n):
+                    cmax = max(cmax, runs[i])
+                if not (f5max < 3.0 or (f5max < 0.4 * cmax and f5max < 2.5 * 0.9 * d0)):
+                    out[j] = True
+                    break
+    return out
+
+
 def _runs(mask, cu, cv, rmax, step=1):
     """Run length [px] inside ``mask`` from (cu, cv) along every ``step``-th ray of :data:`_RAY_ANGLES`.
 
-    The rays are sampled every 0.7 px out to ``rmax``, in blocks of growing
-    length: a ray is done at its first sample outside the paint (most rays
-    leave the paint within an arm's length, long before ``rmax``, the image's
-    diagonal).
+    The rays are sampled every 0.7 px out to ``rmax`` (the image's diagonal);
+    a ray is done at its first sample outside the paint.
     """
-    h, w = mask.shape
-    r_all = np.arange(0.0, rmax, 0.7)
-    cs, sn = _COS[::step], _SIN[::step]
-    res = np.full(cs.size, r_all[-1])   # never outside: the last sample
-    todo = np.arange(cs.size)
-    start, blk = 0, 48
-    while todo.size and start < r_all.size:
-        r = r_all[start:start + blk]
-        uu = np.rint(cu + np.outer(cs[todo], r)).astype(np.intp)
-        vv = np.rint(cv - np.outer(sn[todo], r)).astype(np.intp)
-        inside = (uu >= 0) & (uu < w) & (vv >= 0) & (vv < h)
-        vals = np.zeros(uu.shape, bool)
-        vals[inside] = mask[vv[inside], uu[inside]]
-        out = ~vals
-        hit = out.any(axis=1)
-        # first sample outside the paint along each ray that left it in this block
-        res[todo[hit]] = r[np.argmax(out[hit], axis=1)]
-        todo = todo[~hit]
-        start += blk
-        blk *= 2
-    return res
+    nr = int(math.ceil(rmax / 0.7))
+    return _runs_kernel(np.ascontiguousarray(mask, dtype=np.bool_), float(cu), float(cv),
+                        _COS[::step].copy(), _SIN[::step].copy(), nr)
 
 
 def _fit_plus(mask, cu, cv, dt_val):
@@ -231,12 +307,23 @@ def _fit_plus(mask, cu, cv, dt_val):
 
 
 def _masks(img, polarity):
-    """Binary masks of paint of one polarity: global Otsu and local-mean thresholds."""
+    """Binary masks of paint of one polarity: global Otsu and local-mean thresholds.
+
+    The local-mean thresholds are a ladder of offsets above the noise
+    (3σ, 9σ, 27σ, … up to half the image's range): a low offset finds a faint
+    marker; a high one separates strong paint from a plate that is itself
+    lighter or darker than the scene around it (at a low offset the plate's
+    edge passes the threshold too and the marker merges with it).
+    """
     g = img if polarity == "bright" else 255 - img
     # noise of the smoothed image from the median absolute Laplacian
     lap = cv2.Laplacian(g, cv2.CV_32F)
     sigma = 1.4826 * float(np.median(np.abs(lap - np.median(lap)))) / math.sqrt(20.0)
-    c = max(2.0, 3.0 * sigma)
+    c0 = max(2.0, 3.0 * sigma)
+    lo, hi = np.percentile(g, (1, 99.9))
+    offsets = [c0]
+    while offsets[-1] * 3 < 0.5 * (hi - lo):
+        offsets.append(offsets[-1] * 3)
     masks = []
     _, bw = cv2.threshold(g, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
     masks.append(bw)
@@ -245,8 +332,10 @@ def _masks(img, polarity):
         b = int(min(h, w) / frac) | 1
         if b < 15:
             continue
-        bw = cv2.adaptiveThreshold(g, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY, b, -c)
-        masks.append(bw)
+        mean = cv2.blur(g, (b, b), borderType=cv2.BORDER_REPLICATE).astype(np.float32)
+        gf = g.astype(np.float32)
+        for c in offsets:
+            masks.append(((gf > mean + c) * 255).astype(np.uint8))
     return masks
 
 
@@ -287,70 +376,90 @@ def find_candidates(gray, roi=None, *, polarity: str = "auto", expected_half_len
     pols = ("bright", "dark") if polarity == "auto" else (polarity,)
     found = []
     k3 = np.ones((3, 3), np.uint8)
+    # every blob of a plausible box, at every threshold, both polarities (each
+    # '+' in view is returned, however small beside the largest: rule 6 compares
+    # whole lists across records)
+    blobs = []
     for pol in pols:
+        seen = set()   # a blob found again at another threshold (same box) is fitted once
         for bw in _masks(blur, pol):
             bw = cv2.morphologyEx(bw, cv2.MORPH_CLOSE, k3)
             n, lab, stats, _ = cv2.connectedComponentsWithStats(bw, connectivity=8)
-            for k in range(1, n):
-                area = int(stats[k, cv2.CC_STAT_AREA])
-                bw_k, bh_k = int(stats[k, cv2.CC_STAT_WIDTH]), int(stats[k, cv2.CC_STAT_HEIGHT])
-                if area < MIN_AREA_PX or min(bw_k, bh_k) < 2 * min_half_length:
+            # the tests on a blob's box and area, for all blobs at once (most are texture)
+            A = stats[1:, cv2.CC_STAT_AREA].astype(np.int64)
+            W, H = stats[1:, cv2.CC_STAT_WIDTH], stats[1:, cv2.CC_STAT_HEIGHT]
+            Lf, Tp = stats[1:, cv2.CC_STAT_LEFT], stats[1:, cv2.CC_STAT_TOP]
+            big, small = np.maximum(W, H), np.minimum(W, H)
+            fill = A / (W * H)
+            touches = (Lf == 0) | (Tp == 0) | (Lf + W >= img.shape[1]) | (Tp + H >= img.shape[0])
+            ok = ((A >= MIN_AREA_PX) & (small >= 2 * min_half_length) & (A <= 0.25 * img.size)
+                  & (fill > 0.03) & (fill < 0.8) & ~(touches & (A < 400))
+                  # (a '+' alone has a squarish box; see below)
+                  & ((A >= 400) | (small >= 0.6 * big)))
+            ids = (np.nonzero(ok)[0] + 1).astype(np.int32)
+            if not ids.size:
+                continue
+            dtf = None
+            for k in ids:
+                key = (int(stats[k, 0]), int(stats[k, 1]), int(stats[k, 2]), int(stats[k, 3]))
+                if key in seen:
                     continue
-                if area > 0.25 * img.size:
-                    continue  # the plate or the background, not paint
-                fill = area / (bw_k * bh_k)
-                if not (0.03 < fill < 0.8):
-                    continue
-                ls, ts = int(stats[k, cv2.CC_STAT_LEFT]), int(stats[k, cv2.CC_STAT_TOP])
-                touches = ls == 0 or ts == 0 or ls + bw_k >= img.shape[1] or ts + bh_k >= img.shape[0]
-                if touches and area < 400:
-                    continue  # cut by the image or search window: not a whole marker
-                sub = np.pad(lab[ts:ts + bh_k, ls:ls + bw_k] == k, 2)
-                dt = cv2.distanceTransform(sub.astype(np.uint8), cv2.DIST_L2, 5)
-                # possible crossing points: the distance transform's strongest local maxima
-                dmax = float(dt.max())
-                if dmax < 0.7:
-                    continue
-                big, small = max(bw_k, bh_k), min(bw_k, bh_k)
-                # a '+' (bar half width up to 0.3 of the arm, DT √2·w at the crossing)
-                # spans ≥ 4.7 DT and, tilted by ≤ 45°, has a roughly square box
-                if big < 3.5 * dmax:
-                    continue
-                # (a '+' alone has a squarish box and little area for it; paint that
-                # touches it — a line across the plate — changes both: large blobs,
-                # which are few, go on to the ray test regardless)
-                if area < 400 and (small < 0.6 * big or area > 10 * dmax * big):
-                    continue
-                peaks = (dt >= 0.75 * dmax) & (dt == cv2.dilate(dt, k3))
-                pv, pu = np.nonzero(peaks)
-                order = np.argsort(-dt[pv, pu])
-                taken = []
-                for j in order:
-                    if all(abs(pu[j] - pu[i]) + abs(pv[j] - pv[i]) > 2 * dmax for i in taken):
-                        taken.append(j)
-                        if len(taken) == 3:
-                            break
-                best = None
-                for j in taken:
-                    fit = _fit_plus(sub, float(pu[j]), float(pv[j]), float(dt[pv[j], pu[j]]))
-                    if fit is None:
-                        continue
-                    if best is None or fit[0] > best[0][0]:
-                        best = (fit, pu[j], pv[j])
-                if best is None:
-                    continue
-                (score, ang, L, hw), pu_, pv_ = best
-                if score < MIN_SCORE or L < min_half_length:
-                    continue
-                # a blob may run out of the window (a line painted across the plate),
-                # the '+' itself may not
-                cu_, cv2_ = pu_ + ls - 2, pv_ + ts - 2
-                if cu_ - L < 1 or cv2_ - L < 1 or cu_ + L > img.shape[1] - 2 or cv2_ + L > img.shape[0] - 2:
-                    continue
-                if expected_half_length and abs(L / expected_half_length - 1) > 0.35:
-                    continue
-                found.append(MarkerCandidate(float(pu_ + ls - 2 + x0), float(pv_ + ts - 2 + y0), L, hw, ang,
-                                             area, float(score), pol))
+                seen.add(key)
+                if dtf is None:
+                    dtf = cv2.distanceTransform(bw, cv2.DIST_L2, 5)
+                blobs.append((max(key[2], key[3]), pol, lab, dtf, int(k), key, int(stats[k, cv2.CC_STAT_AREA])))
+    for big, pol, lab, dtf, k, (ls, ts, bw_k, bh_k), area in blobs:
+        if not _worth_fitting(lab, dtf, np.array([k], np.int32), np.array([ls]), np.array([ts]),
+                              np.array([bw_k]), np.array([bh_k]), _COS5, _SIN5)[0]:
+            continue
+        sub = np.zeros((bh_k + 4, bw_k + 4), np.uint8)
+        sub[2:-2, 2:-2] = lab[ts:ts + bh_k, ls:ls + bw_k] == k
+        dt = cv2.distanceTransform(sub, cv2.DIST_L2, 5)
+        sub = sub.astype(bool)
+        # possible crossing points: the distance transform's strongest local maxima
+        dmax = float(dt.max())
+        if dmax < 0.7:
+            continue
+        small = min(bw_k, bh_k)
+        # a '+' (bar half width up to 0.3 of the arm, DT √2·w at the crossing)
+        # spans ≥ 4.7 DT and, tilted by ≤ 45°, has a roughly square box
+        if big < 3.5 * dmax:
+            continue
+        # (a '+' alone has a squarish box and little area for it; paint that
+        # touches it — a line across the plate — changes both: large blobs,
+        # which are few, go on to the ray test regardless)
+        if area < 400 and (small < 0.6 * big or area > 10 * dmax * big):
+            continue
+        peaks = (dt >= 0.75 * dmax) & (dt == cv2.dilate(dt, k3))
+        pv, pu = np.nonzero(peaks)
+        order = np.argsort(-dt[pv, pu])
+        taken = []
+        for j in order:
+            if all(abs(pu[j] - pu[i]) + abs(pv[j] - pv[i]) > 2 * dmax for i in taken):
+                taken.append(j)
+                if len(taken) == 3:
+                    break
+        best = None
+        for j in taken:
+            fit = _fit_plus(sub, float(pu[j]), float(pv[j]), float(dt[pv[j], pu[j]]))
+            if fit is None:
+                continue
+            if best is None or fit[0] > best[0][0]:
+                best = (fit, pu[j], pv[j])
+        if best is None:
+            continue
+        (score, ang, L, hw), pu_, pv_ = best
+        if score < MIN_SCORE or L < min_half_length:
+            continue
+        # a blob may run out of the window (a line painted across the plate),
+        # the '+' itself may not
+        cu_, cv2_ = pu_ + ls - 2, pv_ + ts - 2
+        if cu_ - L < 1 or cv2_ - L < 1 or cu_ + L > img.shape[1] - 2 or cv2_ + L > img.shape[0] - 2:
+            continue
+        if expected_half_length and abs(L / expected_half_length - 1) > 0.35:
+            continue
+        found.append(MarkerCandidate(float(pu_ + ls - 2 + x0), float(pv_ + ts - 2 + y0), L, hw, ang,
+                                     area, float(score), pol))
     # one candidate per place: the best-scoring fit
     found.sort(key=lambda c: -c.iou)
     out = []
@@ -395,7 +504,7 @@ def select_marker(candidates, roi=None):
     raise AmbiguousMarkerError(close)
 
 
-def not_scenery(candidates, others, *, tolerance_px: float = 2.0):
+def not_scenery(candidates, others, *, tolerance_px: float = 2.0, share: float = 0.9, min_others: int = 2):
     """The candidates that do not stay put across records (rule 6).
 
     Parameters
@@ -407,19 +516,85 @@ def not_scenery(candidates, others, *, tolerance_px: float = 2.0):
     tolerance_px : float
         How close [px] a candidate of another record must be, with the same
         polarity and an arm within 25 %, to count as the same thing in place.
+    share : float
+        Fraction of the other records [-] that must show a candidate at its
+        place for it to be scenery: not all of them, so that paint on the rig
+        missed once (noise, a passing arm) is still scenery; not fewer, so
+        that a plate resting at its stop in a few records' first frames
+        (loads below the preload) still moves.
+    min_others : int
+        Fewest other records [-] that make the comparison mean anything.
 
     Returns
     -------
     list of MarkerCandidate
-        Those that some other record does not show at their place; all of
-        them when there is no other record to compare with.
+        Those that are not scenery; all of them when there are too few other
+        records to compare with.
     """
     others = [o for o in others if o is not None]
-    if not others:
+    if len(others) < min_others:
         return list(candidates)
 
     def in_place(c, cands):
         return any(math.hypot(c.u - o.u, c.v - o.v) <= tolerance_px and o.polarity == c.polarity
                    and abs(o.half_length / c.half_length - 1) <= 0.25 for o in cands)
 
-    return [c for c in candidates if not all(in_place(c, cands) for cands in others)]
+    need = share * len(others)
+    return [c for c in candidates if sum(in_place(c, cands) for cands in others) < need]
+
+
+
+def on_path(candidates, decided, *, band_arms: float = 2.0, size_ratio: float = 2.0):
+    """Rule 7: the candidates that look and sit like the marker chosen in the other records.
+
+    Parameters
+    ----------
+    candidates : list of MarkerCandidate
+        One record's candidates.
+    decided : list of MarkerCandidate
+        The marker as chosen in the campaign's records' first frames.
+    band_arms : float
+        Half width of the band about the plate's path [arm half lengths].
+    size_ratio : float
+        Largest ratio [-] of arm half length to the decided markers' median,
+        either way: a ring or a box that merges with the arms at some
+        thresholds lengthens the fitted arm by up to ~60 %; paint of another
+        size is at least twice or half the marker's.
+
+    Returns
+    -------
+    list of MarkerCandidate or None
+        Those of the decided markers' (majority) polarity, with an arm within
+        ``size_ratio`` of their median, that lie within ``band_arms`` arms
+        of the straight line fitted through their places (total least
+        squares) and within their span along it, widened by half of it on
+        each side. None when there is no path to go by: fewer than two
+        decided markers alike in polarity and size, or places that do not
+        spread by an arm's length (a plate that did not move).
+    """
+    if len(decided) < 2:
+        return None
+    pols = [c.polarity for c in decided]
+    pol = max(set(pols), key=pols.count)
+    L = float(np.median([c.half_length for c in decided if c.polarity == pol]))
+    def alike_size(c):
+        return max(c.half_length / L, L / c.half_length) <= size_ratio
+
+    alike = [c for c in decided if c.polarity == pol and alike_size(c)]
+    if len(alike) < 2:
+        return None
+    P = np.array([(c.u, c.v) for c in alike], float)
+    m = P.mean(axis=0)
+    _, _, vt = np.linalg.svd(P - m)
+    t = (P - m) @ vt[0]
+    span = float(t.max() - t.min())
+    if span < L:
+        return None
+    lo, hi = t.min() - 0.5 * span, t.max() + 0.5 * span
+    out = []
+    for c in candidates:
+        d = np.array([c.u, c.v]) - m
+        if (c.polarity == pol and alike_size(c)
+                and abs(float(d @ vt[1])) <= band_arms * L and lo <= float(d @ vt[0]) <= hi):
+            out.append(c)
+    return out
