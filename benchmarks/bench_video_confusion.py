@@ -112,16 +112,21 @@ def main(argv=None):
     p.add_argument("--summary", action="store_true", help="only summarise --out")
     p.add_argument("--campaigns", type=Path, help="keep the rendered campaigns here (and reuse those already there)")
     p.add_argument("--render-only", action="store_true", help="only render into --campaigns")
+    p.add_argument("--sets", help="comma-separated set indices (default: all 40)")
+    p.add_argument("--first-draw", type=int, default=0, help="first draw index to run (draws before it are skipped)")
     a = p.parse_args(argv)
     if a.render_only and not a.campaigns:
         p.error("--render-only needs --campaigns")
     from shoerig.rig.virtual import ALL_EFFECT_SETS
 
+    sets = [int(x) for x in a.sets.split(",")] if a.sets else list(range(len(ALL_EFFECT_SETS)))
+    draws = range(a.first_draw, a.draws)
+
     done = []
     if a.out.exists():
         done = [json.loads(line) for line in a.out.read_text().splitlines() if line.strip()]
     if a.render_only:
-        jobs = [(j, i, str(a.campaigns), True) for i in range(a.draws) for j in range(len(ALL_EFFECT_SETS))]
+        jobs = [(j, i, str(a.campaigns), True) for i in draws for j in sets]
         with ProcessPoolExecutor(max_workers=a.workers) as ex:
             for fu in as_completed([ex.submit(campaign_row, jb) for jb in jobs]):
                 r = fu.result()
@@ -131,7 +136,7 @@ def main(argv=None):
     if not a.summary:
         have = {(r["set_index"], r["draw"]) for r in done}
         jobs = [(j, i, str(a.campaigns) if a.campaigns else None, False)
-                for i in range(a.draws) for j in range(len(ALL_EFFECT_SETS)) if (j, i) not in have]
+                for i in draws for j in sets if (j, i) not in have]
         print(f"{len(jobs)} campaigns to run ({len(have)} already in {a.out})", flush=True)
         with ProcessPoolExecutor(max_workers=a.workers) as ex, a.out.open("a") as f:
             futs = [ex.submit(campaign_row, jb) for jb in jobs]
