@@ -141,7 +141,7 @@ def _sdf_plus(x, y, L, w):
     return np.minimum(box(ax - L, ay - w), box(ax - w, ay - L))
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _runs_kernel(mask, cu, cv, cs, sn, nr):
     """First sample [px] outside ``mask`` along each ray (cos ``cs``, sin ``sn``), every 0.7 px."""
     h, w = mask.shape
@@ -158,7 +158,7 @@ def _runs_kernel(mask, cu, cv, cs, sn, nr):
     return res
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _worth_fitting(lab, dt, ids, left, top, width, height, cs, sn):
     """Which blobs could hold a ``+``: the coarse test of :func:`_fit_plus` at every DT maximum.
 
@@ -269,7 +269,9 @@ def _fit_plus(mask, cu, cv, dt_val):
     if arms.min() < MIN_ARM_BALANCE * arms.max() or L < 4.0:
         return None
     hw = dt_val / math.sqrt(2.0)
-    if hw < 0.5 or hw > 0.3 * L:
+    # (the smoothing before thresholding widens a bar by ~0.5 px a side: that
+    # matters on a marker of a few pixels)
+    if hw < 0.5 or hw > 0.3 * L + 0.5:
         return None
     ang = math.radians(k % 90)
     if ang >= math.pi / 4:
