@@ -45,7 +45,87 @@ _GH_W = _GH_W / _GH_W.sum()
 TOL = 1e-4
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
+def _cholesky(M, L, n):
+    """Lower Cholesky factor ``L`` of the leading ``n``×``n`` block of ``M`` (in place); False if not positive.
+
+    The small systems here (a station's 4 levels, the 4–6 shape parameters)
+    are solved by hand: a LAPACK call per station costs more than its
+    arithmetic.
+    """
+    for i in range(n):
+        for j in range(i + 1):
+            acc = M[i, j]
+            for k in range(j):
+                acc -= L[i, k] * L[j, k]
+            if i == j:
+                if not acc > 0.0:
+                    return False
+                L[i, i] = math.sqrt(acc)
+            else:
+                L[i, j] = acc / L[j, j]
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _forward(L, b, n):
+    """``L⁻¹ b`` in place for the lower factor ``L`` (n×n) and a vector ``b``."""
+    for i in range(n):
+        acc = b[i]
+        for k in range(i):
+            acc -= L[i, k] * b[k]
+        b[i] = acc / L[i, i]
+
+
+@njit(cache=True, nogil=True)
+def _backward(L, b, n):
+    """``L'⁻¹ b`` in place for the lower factor ``L`` (n×n) and a vector ``b``."""
+    for i in range(n - 1, -1, -1):
+        acc = b[i]
+        for k in range(i + 1, n):
+            acc -= L[k, i] * b[k]
+        b[i] = acc / L[i, i]
+
+
+@njit(cache=True, nogil=True)
+def _spd_solve(M, r):
+    """``M⁻¹ r`` for a small symmetric positive definite ``M`` (Cholesky; LAPACK's LU if it is not)."""
+    n = r.size
+    L = np.empty((n, n))
+    if not _cholesky(M, L, n):
+        return np.linalg.solve(M, r)
+    x = r.copy()
+    _forward(L, x, n)
+    _backward(L, x, n)
+    return x
+
+
+@njit(cache=True, nogil=True)
+def _schur_sub(A, B, H):
+    """``H −= B' A⁻¹ B`` for a station's small SPD ``A`` (m×m) and ``B`` (m×p), as (L⁻¹B)'(L⁻¹B)."""
+    m, p = B.shape
+    L = np.empty((m, m))
+    if not _cholesky(A, L, m):
+        X = np.linalg.solve(A, B)
+        H -= B.T @ X
+        return
+    Z = np.empty(m)
+    cols = np.empty((p, m))
+    for v in range(p):
+        for u in range(m):
+            Z[u] = B[u, v]
+        _forward(L, Z, m)
+        for u in range(m):
+            cols[v, u] = Z[u]
+    for u in range(p):
+        for v in range(p):
+            acc = 0.0
+            for k in range(m):
+                acc += cols[u, k] * cols[v, k]
+            H[u, v] -= acc
+
+
+@njit(cache=True, nogil=True)
 def _cdf_pdf(x, a, b):
     """Fraction of a pixel centred at ``x`` beyond an edge at 0, and its derivative.
 
@@ -70,7 +150,7 @@ def _cdf_pdf(x, a, b):
     return cdf, pdf
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _edge(x, var, a, b, gz, gw):
     """Blurred edge fraction E(x), dE/dx and dE/d(σ²) [px], for the blur's variance ``var`` [px²].
 
@@ -102,7 +182,7 @@ def _edge(x, var, a, b, gz, gw):
     return e, de, ds / (2.0 * sig)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _clamp_var(new, old):
     """The blur's variance after a step [px²]: not below 0, and at most 4·old + 0.25 px².
 
@@ -116,7 +196,7 @@ def _clamp_var(new, old):
     return new if new < top else top
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _normal_equations(t, n, y, wt, p, a, b, gz, gw, M, r):
     """Fill J'WJ (M) and J'W(y − f) (r); return the weighted sum of squares."""
     n0, sl, w, sig, off, k = p[0], p[1], p[2], p[3], p[4], p[5]
@@ -152,7 +232,7 @@ def _normal_equations(t, n, y, wt, p, a, b, gz, gw, M, r):
     return ss
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _cost(t, n, y, wt, p, a, b, gz, gw):
     n0, sl, w, sig, off, k = p[0], p[1], p[2], p[3], p[4], p[5]
     ss = 0.0
@@ -167,7 +247,7 @@ def _cost(t, n, y, wt, p, a, b, gz, gw):
     return ss
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _lm(t, n, y, wt, p, a, b, gz, gw, max_iter):
     """Levenberg–Marquardt on the six parameters ``p`` (in place); iterations used."""
     M = np.empty((6, 6))
@@ -178,7 +258,7 @@ def _lm(t, n, y, wt, p, a, b, gz, gw, max_iter):
         A = M.copy()
         for u in range(6):
             A[u, u] = M[u, u] * (1.0 + lam) + 1e-12
-        step = np.linalg.solve(A, r)
+        step = _spd_solve(A, r)
         q = p + step
         q[3] = _clamp_var(q[3], p[3])
         ss_new = _cost(t, n, y, wt, q, a, b, gz, gw)
@@ -195,7 +275,7 @@ def _lm(t, n, y, wt, p, a, b, gz, gw, max_iter):
     return max_iter
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _shape(t, n, wt, q, a, b, gz, gw, C, D):
     """The bar's coverage C and its derivatives D (N, 4) by n0, slope, w, σ at ``q``."""
     n0, sl, w, sig = q[0], q[1], q[2], q[3]
@@ -213,7 +293,7 @@ def _shape(t, n, wt, q, a, b, gz, gw, C, D):
         D[i, 3] = s1 - s2
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _station_levels(n, y, wt, st, S, C, beta):
     """Each station's levels: y ≈ β0 + β1·n + (β2 + β3·n)·c by least squares; returns the cost."""
     A = np.zeros((S, 4, 4))
@@ -239,7 +319,7 @@ def _station_levels(n, y, wt, st, S, C, beta):
             continue
         for u in range(4):
             A[k, u, u] += 1e-9 * tr
-        beta[k, :] = np.linalg.solve(A[k], r[k])
+        beta[k, :] = _spd_solve(A[k], r[k])
     ss = 0.0
     for i in range(n.size):
         if wt[i] <= 0.0:
@@ -250,7 +330,7 @@ def _station_levels(n, y, wt, st, S, C, beta):
     return ss
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _lm_stations(t, n, y, wt, st, S, q, a, b, gz, gw, max_iter):
     """Levenberg–Marquardt on (n0, slope, w, σ) with each station's four levels projected out (Schur)."""
     N = t.size
@@ -294,13 +374,12 @@ def _lm_stations(t, n, y, wt, st, S, q, a, b, gz, gw, max_iter):
                 continue
             for u in range(4):
                 A[k, u, u] += 1e-9 * tr
-            X = np.linalg.solve(A[k], B[k])
-            H -= B[k].T @ X
+            _schur_sub(A[k], B[k], H)
         while True:
             Hd = H.copy()
             for u in range(4):
                 Hd[u, u] = H[u, u] * (1.0 + lam) + 1e-12
-            step = np.linalg.solve(Hd, g)
+            step = _spd_solve(Hd, g)
             qn = q + step
             qn[3] = _clamp_var(qn[3], q[3])
             Cn = np.zeros(N)
@@ -324,7 +403,7 @@ def _lm_stations(t, n, y, wt, st, S, q, a, b, gz, gw, max_iter):
     return max_iter
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _station_light(n, y, wt, st, S, C, R, e):
     """Each station's light: y ≈ (e0 + e1·n)·(1 + R·c) by least squares; returns the cost."""
     A = np.zeros((S, 2, 2))
@@ -363,7 +442,7 @@ def _station_light(n, y, wt, st, S, C, R, e):
     return ss
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _lm_light(t, n, y, wt, st, S, q, a, b, gz, gw, max_iter):
     """Levenberg–Marquardt on (n0, slope, w, σ, R) with each station's light projected out (Schur)."""
     N = t.size
@@ -409,13 +488,12 @@ def _lm_light(t, n, y, wt, st, S, q, a, b, gz, gw, max_iter):
                 continue
             A[k, 0, 0] += 1e-9 * tr
             A[k, 1, 1] += 1e-9 * tr
-            X = np.linalg.solve(A[k], B[k])
-            H -= B[k].T @ X
+            _schur_sub(A[k], B[k], H)
         while True:
             Hd = H.copy()
             for u in range(5):
                 Hd[u, u] = H[u, u] * (1.0 + lam) + 1e-12
-            step = np.linalg.solve(Hd, g)
+            step = _spd_solve(Hd, g)
             qn = q + step
             qn[3] = _clamp_var(qn[3], q[3])
             Cn = np.zeros(N)
