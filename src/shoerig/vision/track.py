@@ -47,9 +47,10 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from numba import njit
 
 from .detect import AmbiguousMarkerError, MarkerCandidate, find_candidates, select_marker
-from .profile import fit_bar_profile
+from .profile import _backward, _cholesky, _forward, fit_bar_profile
 
 __all__ = ["MarkerCandidate", "AmbiguousMarkerError", "find_marker", "MarkerTracker", "TrackResult",
            "track_frames", "measure_plus"]
@@ -157,6 +158,319 @@ def keep_heap():
         libc.mallopt(-3, 32 << 20)    # M_MMAP_THRESHOLD
     except (OSError, AttributeError, TypeError):  # not glibc: nothing to do
         pass
+
+
+
+# ------------------------------------------------------- compiled kernels
+# The measurement's per-frame work on the marker's few thousand pixels, in
+# single passes: as numpy array operations each costs a call's overhead and a
+# temporary for a few microseconds of arithmetic.
+
+@njit(cache=True, nogil=True)
+def _nb_median(x):
+    """Median of a 1-D array (the mean of the middle two for an even count), as ``np.median``."""
+    return np.median(x)
+
+
+@njit(cache=True, nogil=True)
+def _nb_select_plus(X, Y, A, g, cx, cy, c, s, L, w, mk):
+    """The window's pixels within ``L + mk`` along and ``w + mk`` across either arm [m] of the '+' at (cx, cy).
+
+    ``X, Y, A, g``: 2-D views of the window (plate coordinates [m], area
+    [m²], intensity [DN]); the arms along (c, s) and (−s, c). Returns the
+    kept pixels' X, Y, A [m, m²] and g (float64) as 1-D arrays, in the
+    window's row-major order.
+    """
+    H, W = X.shape
+    n = H * W
+    Xo = np.empty(n)
+    Yo = np.empty(n)
+    Ao = np.empty(n)
+    go = np.empty(n)
+    m = 0
+    La, wa = L + mk, w + mk
+    for i in range(H):
+        for j in range(W):
+            dx = X[i, j] - cx
+            dy = Y[i, j] - cy
+            aa = abs(c * dx + s * dy)
+            bb = abs(-s * dx + c * dy)
+            if aa <= La and bb <= La and (aa <= wa or bb <= wa):
+                Xo[m] = X[i, j]
+                Yo[m] = Y[i, j]
+                Ao[m] = A[i, j]
+                go[m] = g[i, j]
+                m += 1
+    return Xo[:m], Yo[:m], Ao[:m], go[:m]
+
+
+@njit(cache=True, nogil=True)
+def _nb_robust_plane(DX, DY, g, idx, rounds):
+    """Least-squares plane g ≈ p0 + p1·DX + p2·DY over the pixels ``idx``, outliers (> 3 σ, MAD) left out.
+
+    As :func:`_robust_fit` with ``V = (1, DX, DY)``. Returns (p, σ [DN], ok):
+    ``ok`` False when too few pixels are left before any fit.
+    """
+    m = idx.size
+    keep = np.ones(m, np.bool_)
+    p = np.zeros(3)
+    sig = 0.0
+    fitted = False
+    M = np.empty((3, 3))
+    r = np.empty(3)
+    res = np.empty(m)
+    for _ in range(rounds + 1):
+        nk = 0
+        for q in range(m):
+            if keep[q]:
+                nk += 1
+        if nk < 6:
+            return p, sig, fitted
+        for u in range(3):
+            r[u] = 0.0
+            for v in range(3):
+                M[u, v] = 0.0
+        gk = np.empty(nk)
+        jj = 0
+        for q in range(m):
+            if not keep[q]:
+                continue
+            i = idx[q]
+            v0, v1, v2, gi = 1.0, DX[i], DY[i], float(g[i])
+            M[0, 0] += v0 * v0
+            M[0, 1] += v0 * v1
+            M[0, 2] += v0 * v2
+            M[1, 1] += v1 * v1
+            M[1, 2] += v1 * v2
+            M[2, 2] += v2 * v2
+            r[0] += v0 * gi
+            r[1] += v1 * gi
+            r[2] += v2 * gi
+            gk[jj] = gi
+            jj += 1
+        M[1, 0] = M[0, 1]
+        M[2, 0] = M[0, 2]
+        M[2, 1] = M[1, 2]
+        Lc = np.empty((3, 3))
+        if _cholesky(M, Lc, 3):
+            p = r.copy()
+            _forward(Lc, p, 3)
+            _backward(Lc, p, 3)
+        else:   # singular (the pixels on a line): the level alone
+            p = np.zeros(3)
+            p[0] = np.median(gk)
+        fitted = True
+        rk = np.empty(nk)
+        jj = 0
+        for q in range(m):
+            i = idx[q]
+            res[q] = float(g[i]) - (p[0] + p[1] * DX[i] + p[2] * DY[i])
+            if keep[q]:
+                rk[jj] = res[q]
+                jj += 1
+        # the MAD about the residuals' median (the upper middle value), not about zero
+        med = np.partition(rk, nk // 2)[nk // 2]
+        ar = np.abs(rk - med)
+        sig = 1.4826 * np.partition(ar, nk // 2)[nk // 2] + 1e-9
+        same = True
+        for q in range(m):
+            new = abs(res[q] - med) <= 3.0 * sig
+            if new != keep[q]:
+                same = False
+            keep[q] = new
+        if same:
+            break
+    return p, sig, fitted
+
+
+@njit(cache=True, nogil=True)
+def _nb_split_fraction(x, a, b):
+    """:func:`_split_fraction` of one offset ``x`` for projected sides ``a ≥ b`` [m]."""
+    if b < 1e-6 * a:
+        u = 0.5 + x / a
+        return 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
+    h1, h2 = 0.5 * (a + b), 0.5 * (a - b)
+    p1 = max(x + h1, 0.0)
+    p2 = max(x + h2, 0.0)
+    p3 = max(x - h2, 0.0)
+    p4 = max(x - h1, 0.0)
+    return (p1 * p1 - p2 * p2 - p3 * p3 + p4 * p4) / (2.0 * a * b)
+
+
+@njit(cache=True, nogil=True)
+def _nb_bar_select(t, n, half, lo_t, hi_t, pix):
+    """The band's pixels (|n| ≤ half) between ``lo_t`` and ``hi_t`` along the bar [m], their taper and bins.
+
+    Returns (indices into ``t``, the taper ``om`` without the area, each
+    pixel's bin along the bar (from 0), the bin length [m]).
+    """
+    N = t.size
+    idx = np.empty(N, np.int64)
+    m = 0
+    for i in range(N):
+        at = abs(t[i])
+        if abs(n[i]) <= half and at >= lo_t and at <= hi_t:
+            idx[m] = i
+            m += 1
+    idx = idx[:m]
+    ramp = 0.5 * (hi_t - lo_t)
+    blen = max(pix, min(3.0 * pix, 0.5 * (hi_t - lo_t)))
+    tap = np.empty(m)
+    k = np.empty(m, np.int64)
+    kmin = 0
+    for q in range(m):
+        ti = t[idx[q]]
+        at = abs(ti)
+        x = min(at - lo_t, hi_t - at) / ramp
+        x = 0.0 if x < 0.0 else (1.0 if x > 1.0 else x)
+        tap[q] = 0.5 - 0.5 * math.cos(math.pi * x)
+        k[q] = int(math.floor(ti / blen))
+        if q == 0 or k[q] < kmin:
+            kmin = k[q]
+    for q in range(m):
+        k[q] -= kmin
+    return idx, tap, k, blen
+
+
+@njit(cache=True, nogil=True)
+def _nb_bar_fit(t, n, cov, area, om, k, blen, width_ref, pix, half, ea, eb, noise_cov):
+    """The rest of :func:`_bar_line` on its selected pixels (all 1-D, the same length).
+
+    ``om``: taper times area; ``k``: bins; ``width_ref`` < 0: measured;
+    ``noise_cov`` < 0: no margin test; ``ea ≥ eb``: a pixel's sides projected
+    across the bar [m]. Returns (ok, n0, slope, paint sum, width, accepted
+    bins, bins, the weights) with ``ok`` False where :func:`_bar_line` gives None.
+    """
+    M = t.size
+    nb = 0
+    for q in range(M):
+        if k[q] + 1 > nb:
+            nb = k[q] + 1
+    S0 = np.zeros(nb)
+    Nk = np.zeros(nb)
+    cnt = np.zeros(nb)
+    Eu = np.zeros(nb)
+    El = np.zeros(nb)
+    cu = np.zeros(nb)
+    cl = np.zeros(nb)
+    edge_lim = half - pix
+    for q in range(M):
+        kk = k[q]
+        ca = cov[q] * area[q]
+        S0[kk] += ca
+        Nk[kk] += area[q]
+        cnt[kk] += 1.0
+        if abs(n[q]) > edge_lim:
+            if n[q] > 0:
+                Eu[kk] += ca
+                cu[kk] += 1.0
+            elif n[q] < 0:
+                El[kk] += ca
+                cl[kk] += 1.0
+    npos = 0
+    for j in range(nb):
+        if Nk[j] > 0:
+            npos += 1
+    pos = np.empty(npos)
+    jj = 0
+    for j in range(nb):
+        if Nk[j] > 0:
+            pos[jj] = Nk[j]
+            jj += 1
+    thr = 0.3 * np.median(pos)
+    ok = Nk > thr
+    nok = 0
+    for j in range(nb):
+        if ok[j]:
+            nok += 1
+    empty = np.zeros(M)
+    if nok < 2:
+        return False, 0.0, 0.0, 0.0, 0.0, 0, 0, empty
+    Wk = np.zeros(nb)
+    Wok = np.empty(nok)
+    jj = 0
+    for j in range(nb):
+        if ok[j]:
+            Wk[j] = S0[j] / Nk[j]
+            Wok[jj] = Wk[j]
+            jj += 1
+    ref = width_ref if width_ref >= 0.0 else np.median(Wok)
+    if ref <= 0:
+        return False, 0.0, 0.0, 0.0, 0.0, 0, 0, empty
+    good = np.empty(nb, np.bool_)
+    for j in range(nb):
+        good[j] = ok[j] and abs(Wk[j] / ref - 1.0) < 0.2
+    if noise_cov >= 0.0:
+        for side in range(2):
+            Es = Eu if side == 0 else El
+            cs = cu if side == 0 else cl
+            Em = np.empty(nb)
+            Eok = np.empty(nok)
+            jj = 0
+            for j in range(nb):
+                Em[j] = Es[j] / (Nk[j] if ok[j] else 1.0) * (2 * half)
+                if ok[j]:
+                    Eok[jj] = Em[j]
+                    jj += 1
+            med = np.median(Eok)
+            mad = 1.4826 * np.median(np.abs(Eok - med))
+            for j in range(nb):
+                sd = noise_cov * math.sqrt(cs[j]) / max(cnt[j], 1.0) * (2 * half)
+                lim = med + max(4.0 * mad, max(4.0 * sd, 0.1 * pix))
+                good[j] = good[j] and Em[j] <= lim
+    ngood = 0
+    for j in range(nb):
+        if good[j]:
+            ngood += 1
+    if ngood < max(2, 0.25 * nok):
+        return False, 0.0, 0.0, 0.0, 0.0, 0, 0, empty
+    # leaving bins out smoothly: the weight of a left-out bin and of its
+    # neighbours' near halves falls to 0 linearly in t
+    acc = np.empty(nb)
+    for j in range(nb):
+        left = 1.0 if j == 0 else (1.0 if good[j - 1] else 0.0)
+        right = 1.0 if j == nb - 1 else (1.0 if good[j + 1] else 0.0)
+        a_ = min(1.0 if good[j] else 0.0, min(left, right) + 0.5)
+        acc[j] = 0.0 if a_ < 0.0 else (1.0 if a_ > 1.0 else a_)
+    tmin = t[0]
+    for q in range(M):
+        if t[q] < tmin:
+            tmin = t[q]
+    off = math.floor(tmin / blen) + 0.5
+    w_out = np.empty(M)
+    s0 = s1 = s2 = r0 = r1 = 0.0
+    for q in range(M):
+        x = t[q] / blen - off
+        if x <= 0.0:
+            f = acc[0]
+        elif x >= nb - 1:
+            f = acc[nb - 1]
+        else:
+            j = int(math.floor(x))
+            f = acc[j] + (x - j) * (acc[j + 1] - acc[j])
+        o = om[q] * f
+        w_out[q] = o
+        side = 2.0 * _nb_split_fraction(n[q], ea, eb) - 1.0
+        y = cov[q] * o * side * half
+        s0 += o
+        s1 += o * t[q]
+        s2 += o * t[q] * t[q]
+        r0 += y
+        r1 += y * t[q]
+    det = s0 * s2 - s1 * s1
+    if det <= 1e-12 * s0 * s2:
+        return False, 0.0, 0.0, 0.0, 0.0, 0, 0, empty
+    n0 = (r0 * s2 - r1 * s1) / det
+    slope = (s0 * r1 - s1 * r0) / det
+    sg = 0.0
+    Wg = np.empty(ngood)
+    jj = 0
+    for j in range(nb):
+        if good[j]:
+            sg += S0[j]
+            Wg[jj] = Wk[j]
+            jj += 1
+    return True, n0, slope, sg, np.median(Wg), ngood, nok, w_out
 
 
 def _median(x):
@@ -290,88 +604,47 @@ def _local_levels(k, n, g, area, lo_v, hi_v, w, pix, sig, zero):
 def _bar_line(t, n, cov, area, lo_t, hi_t, width_ref, pix, half, ext, levels=None, noise_cov=None):
     """Centre line of one bar, from its paint between ``lo_t`` and ``hi_t`` along it.
 
-    ``t`` along the bar, ``n`` across it [m], for the band's pixels
-    (``|n| ≤ half``); ``pix`` is the pixel size [m] and ``ext`` a pixel's
-    sides projected across the bar [m]; ``noise_cov`` the pixel noise in
-    coverage [-], or None: no test of the margins (the axis is not yet
-    within a fraction of a pixel). Returns (n0, slope, coverage sum, width,
-    accepted bins, bins, the pixels used (a mask of the given ones), their
-    weights (taper times accepted bins)) or None.
+    ``t`` along the bar, ``n`` across it [m], for the pixels near the marker;
+    those of the bar's band (``|n| ≤ half`` [m]) are used. ``pix`` is the
+    pixel size [m] and ``ext`` a pixel's sides projected across the bar [m];
+    ``levels`` ``(g, lo_v, hi_v, w, sig, zero)`` for the same pixels, or None
+    (the coverage ``cov`` as given; see :func:`_local_levels`); ``noise_cov``
+    the pixel noise in coverage [-], or None: no test of the margins (the
+    axis is not yet within a fraction of a pixel). Returns (n0, slope,
+    coverage sum, width, accepted bins, bins, the pixels used (indices into
+    the given ones), their weights (taper times area times accepted bins))
+    or None.
+
+    The band's pixels are cut into bins a few pixels long along the bar; a
+    bin whose paint width is off the bar's (other paint, an occluder, a
+    shadow's edge), or with paint in its outer margin on one side only, is
+    left out smoothly; the offset of the bar at ``t`` is then (upper −
+    lower edge)/2, each edge the integral of coverage on its side (a pixel
+    straddling the axis split in proportion: exact for area-sampled
+    pixels), fitted by a line over the tapered window along the bar.
+    Compiled (:func:`_nb_bar_select`, :func:`_nb_bar_fit`).
     """
     if hi_t - lo_t < 1.5 * pix:
         return None
-    # one smooth bump over the whole usable arm: a window that ends anywhere
-    # inside the bar cuts it along the pixel grid's staircase (longer on one side)
-    ramp = 0.5 * (hi_t - lo_t)
-    at = np.abs(t)
-    sel = (at >= lo_t) & (at <= hi_t)
-    if sel.sum() < 8:
+    t = np.ascontiguousarray(t, np.float64)
+    n = np.ascontiguousarray(n, np.float64)
+    sel, tap, k, blen = _nb_bar_select(t, n, float(half), float(lo_t), float(hi_t), float(pix))
+    if sel.size < 8:
         return None
-    t, n, cov, area = t[sel], n[sel], cov[sel], area[sel]
-    om = _taper(t, lo_t, hi_t, ramp) * area
-    # bins along the bar, a few pixels long, to find where other paint touches it
-    blen = max(pix, min(3.0 * pix, 0.5 * (hi_t - lo_t)))
-    k = np.floor(t / blen).astype(np.intp)
-    k -= k.min()
+    ts, ns = t[sel], n[sel]
+    ar = np.ascontiguousarray(area, np.float64)[sel]
     if levels is not None:
         g, lo_v, hi_v, w, sig, zero = levels
-        cov = _local_levels(k, n, g[sel], area, lo_v[sel], hi_v[sel], w, pix, sig, zero)
-    # the bins' paint width, unweighted (the taper would make the end bins look
-    # empty, and leaving a bin out cuts the bar along the grid's staircase)
-    S0 = np.bincount(k, cov * area)
-    N = np.bincount(k, area)
-    ok = N > 0.3 * _median(N[N > 0])
-    if ok.sum() < 2:
+        cs = _local_levels(k, ns, g[sel], ar, lo_v[sel], hi_v[sel], w, pix, sig, zero)
+    else:
+        cs = np.ascontiguousarray(cov, np.float64)[sel]
+    ok, n0, slope, paint, width, ngood, total, om = _nb_bar_fit(
+        ts, ns, np.ascontiguousarray(cs, np.float64), ar, tap * ar, k, blen,
+        -1.0 if width_ref is None else float(width_ref), float(pix), float(half), float(max(ext)), float(min(ext)),
+        -1.0 if noise_cov is None else float(noise_cov))
+    if not ok:
         return None
-    Wk = np.where(ok, S0 / np.where(ok, N, 1.0), 0.0)  # mean coverage of the bin's band
-    ref = width_ref if width_ref is not None else float(_median(Wk[ok]))
-    if ref <= 0:
-        return None
-    # a bin where other paint (a ring, a line, a box), an occluder or a shadow's
-    # edge adds or removes paint has the wrong width: it is not the bar alone
-    good = ok & (np.abs(Wk / ref - 1.0) < 0.2)
-    # ... or paint in the band's outer pixel on one side only (a line or a ring
-    # entering the band obliquely adds too little to change the width, but pulls
-    # the bar toward it): each side's margin paint [m of width] against the other
-    # bins' (median and MAD over the bins) and what the pixel noise makes
-    if noise_cov is not None:
-        edge = np.abs(n) > half - pix
-        cnt = np.maximum(np.bincount(k, minlength=N.size), 1).astype(float)
-        for side_m in (edge & (n > 0), edge & (n < 0)):
-            Em = np.bincount(k[side_m], (cov * area)[side_m], minlength=N.size) / np.where(ok, N, 1.0) * (2 * half)
-            med = float(_median(Em[ok]))
-            mad = 1.4826 * float(_median(np.abs(Em[ok] - med)))
-            # a bin's noise: noise_cov per pixel, over its margin pixels, per its band pixels
-            sd = noise_cov * np.sqrt(np.bincount(k[side_m], minlength=N.size)) / cnt * (2 * half)
-            good &= Em <= med + np.maximum(4.0 * mad, np.maximum(4.0 * sd, 0.1 * pix))
-    total = int(ok.sum())
-    if good.sum() < max(2, 0.25 * total):
-        return None
-    # leaving bins out smoothly: the weight of a left-out bin and of its
-    # neighbours' near halves falls to 0 linearly in t (a hard cut would follow
-    # the pixel grid's staircase)
-    acc = good.astype(float)
-    acc = np.minimum(acc, np.minimum(np.concatenate(([1.0], acc[:-1])), np.concatenate((acc[1:], [1.0]))) + 0.5)
-    tpos = (t / blen) - np.floor(t.min() / blen) - 0.5
-    om = om * np.interp(tpos, np.arange(acc.size), np.clip(acc, 0.0, 1.0))
-    co = cov * om   # (pixels of weight 0 add nothing below: no need to leave them out)
-    # the offset of the bar at t from its two edges: (upper − lower)/2, each edge
-    # the integral of coverage on its side; a pixel straddling the axis is split
-    # in proportion (exact for area-sampled pixels, unlike the first moment
-    # Σ c·n / Σ c, off by up to 0.008 px). Per unit length: Σ c·A·side·half / Σ A.
-    # The window along the bar is tapered over 3 px: a hard end would cut the
-    # bar along the pixel grid's staircase, longer on one side than the other.
-    side = 2.0 * _split_fraction(n, ext) - 1.0
-    y = co * side * half
-    omt = om * t
-    s0, s1, s2 = om.sum(), omt.sum(), omt @ t
-    r0, r1 = y.sum(), y @ t
-    det = s0 * s2 - s1 * s1
-    if det <= 1e-12 * s0 * s2:
-        return None
-    n0 = (r0 * s2 - r1 * s1) / det
-    slope = (s0 * r1 - s1 * r0) / det
-    return n0, slope, float(S0[good].sum()), float(_median(Wk[good])), int(good.sum()), total, sel, om
+    return n0, slope, paint, width, ngood, total, sel, om
 
 
 #: length of a station along a bar, over which the profile fit's levels are its own [px]:
@@ -477,11 +750,10 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
     # only the pixels that can matter: within the level ring of the '+', with room
     # for the estimate to move by 3 px while it converges
     c, s = math.cos(phi), math.sin(phi)
-    dx, dy = X - cx, Y - cy
-    aa, bb = np.abs(c * dx + s * dy), np.abs(-s * dx + c * dy)
     mk = m + 7 * pix
-    keep = (aa <= L + mk) & (bb <= L + mk) & ((aa <= w + mk) | (bb <= w + mk))
-    X, Y, A, g = X[keep], Y[keep], A[keep], g[keep]
+    if X.ndim == 1:  # 1-D pixel lists: as a window of one row
+        X, Y, A, g = X[None, :], Y[None, :], A[None, :], np.asarray(g)[None, :]
+    X, Y, A, g = _nb_select_plus(X, Y, A, g, float(cx), float(cy), c, s, L, w, mk)
     DX, DY = X - x0, Y - y0
     out = None
     # the margins' one-sided paint test (_bar_line) only once the axes are within
@@ -506,15 +778,16 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
             ring = ring[::max(1, ring.size // 600)]   # a plane needs no more than some hundreds
             # (a quadratic surface instead, in the marker's axes: the highlight
             # 6.4 -> 5.3 µm, the shadow unchanged, a crossing ring 3.3 -> 3.9 µm)
-            V = np.stack((np.ones_like(DX), DX, DY))
-            lo = _robust_fit(V[:, ring], g[ring])
-            if lo is None:
+            plo, sig, ok = _nb_robust_plane(DX, DY, g, ring, 1)
+            if not ok:
                 return None
             core = np.flatnonzero(d <= -min(1.5 * pix, 0.5 * w))
             core = core[::max(1, core.size // 600)]
-            hi = _robust_fit(V[:, core], g[core]) if core.size >= 4 * V.shape[0] else None
-            plo, sig = lo
-            lo_v = plo @ V
+            hi = None
+            if core.size >= 12:
+                ph_, _, ok = _nb_robust_plane(DX, DY, g, core, 1)
+                hi = (ph_, None) if ok else None
+            lo_v = plo[0] + plo[1] * DX + plo[2] * DY
             if hi is None:
                 inner = d <= 0
                 if inner.sum() < 3:
@@ -527,15 +800,13 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
             contrast = ph[0] - plo[0]
             if contrast < max(3.0 * sig, 1e-6):
                 return None
-            den = (ph - plo) @ V
-            den = np.maximum(den, 0.2 * contrast)
+            dp = ph - plo
+            den = np.maximum(dp[0] + dp[1] * DX + dp[2] * DY, 0.2 * contrast)
             cov_all = np.clip((g - lo_v) / den, 0.0, 1.0)
         # clipped: pixels of plate or paint alone lose half their noise, and what
         # clipping adds is the same on both sides of a bar (no bias at convergence)
         cov = cov_all
         half = w + m
-        in_h = np.abs(b) <= half
-        in_v = np.abs(a) <= half
         ref_h = width_ref[0] if width_ref is not None else None
         ref_v = width_ref[1] if width_ref is not None else None
         if jacobian is None:
@@ -547,12 +818,10 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
             ext_h, ext_v = (float(nh[0]), float(nh[1])), (float(nv[0]), float(nv[1]))
         lv_h = lv_v = None
         if local_levels:
-            hi_v = lo_v + den
-            lv_h = (g[in_h], lo_v[in_h], hi_v[in_h], w, sig, zero)
-            lv_v = (g[in_v], lo_v[in_v], hi_v[in_v], w, sig, zero)
-        hb = _bar_line(a[in_h], b[in_h], cov[in_h], A[in_h], w + jpad, L - m_end, ref_h, pix, half, ext_h, lv_h,
+            lv_h = lv_v = (g, lo_v, lo_v + den, w, sig, zero)
+        hb = _bar_line(a, b, cov, A, w + jpad, L - m_end, ref_h, pix, half, ext_h, lv_h,
                        sig / contrast if margins else None)
-        vb = _bar_line(b[in_v], a[in_v], cov[in_v], A[in_v], w + jpad, L - m_end, ref_v, pix, half, ext_v, lv_v,
+        vb = _bar_line(b, a, cov, A, w + jpad, L - m_end, ref_v, pix, half, ext_v, lv_v,
                        sig / contrast if margins else None)
         if hb is None or vb is None:
             return None
@@ -566,9 +835,8 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
             y_all = (g - lo_v) / den
             fits = []
             bars = []
-            for inb, bar, tt, nn, ext in ((in_h, hb, a, b, ext_h), (in_v, vb, b, a, ext_v)):
-                idx = np.flatnonzero(inb)[bar[6]]
-                bars.append((idx, bar, tt, nn, ext))
+            for bar, tt, nn, ext in ((hb, a, b, ext_h), (vb, b, a, ext_v)):
+                bars.append((bar[6], bar, tt, nn, ext))
             # each station's own levels (light varying along and across the bar); where
             # pixels are clipped a station's contrast would rest on its edges' feet alone
             # (too few): light then multiplies one paint-to-plate ratio for the bar
