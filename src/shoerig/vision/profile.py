@@ -294,32 +294,59 @@ def _shape(t, n, wt, q, a, b, gz, gw, C, D):
 
 
 @njit(cache=True, nogil=True)
-def _station_levels(n, y, wt, st, S, C, beta):
-    """Each station's levels: y ≈ β0 + β1·n + (β2 + β3·n)·c by least squares; returns the cost."""
-    A = np.zeros((S, 4, 4))
+def _station_levels(n, y, wt, st, S, C, beta, A, Lf, pd):
+    """Each station's levels: y ≈ β0 + β1·n + (β2 + β3·n)·c by least squares; returns the cost.
+
+    Leaves each station's normal matrix (regularized) in ``A`` (S, 4, 4), its
+    Cholesky factor in ``Lf`` and whether it has one in ``pd`` (False: the
+    station is empty, or LU solved it), for the Schur complement of the next
+    iteration at the same ``C``.
+    """
     r = np.zeros((S, 4))
-    phi = np.empty(4)
+    A[:, :, :] = 0.0
     for i in range(n.size):
-        if wt[i] <= 0.0:
+        wi = wt[i]
+        if wi <= 0.0:
             continue
         k = st[i]
-        phi[0] = 1.0
-        phi[1] = n[i]
-        phi[2] = C[i]
-        phi[3] = n[i] * C[i]
-        for u in range(4):
-            r[k, u] += wt[i] * phi[u] * y[i]
-            for v in range(4):
-                A[k, u, v] += wt[i] * phi[u] * phi[v]
+        ni, ci = n[i], C[i]
+        p0, p1, p2, p3 = 1.0, ni, ci, ni * ci
+        yi = wi * y[i]
+        r[k, 0] += p0 * yi
+        r[k, 1] += p1 * yi
+        r[k, 2] += p2 * yi
+        r[k, 3] += p3 * yi
+        w0, w1, w2, w3 = wi * p0, wi * p1, wi * p2, wi * p3
+        A[k, 0, 0] += w0 * p0
+        A[k, 0, 1] += w0 * p1
+        A[k, 0, 2] += w0 * p2
+        A[k, 0, 3] += w0 * p3
+        A[k, 1, 1] += w1 * p1
+        A[k, 1, 2] += w1 * p2
+        A[k, 1, 3] += w1 * p3
+        A[k, 2, 2] += w2 * p2
+        A[k, 2, 3] += w2 * p3
+        A[k, 3, 3] += w3 * p3
     for k in range(S):
+        for u in range(4):
+            for v in range(u):
+                A[k, u, v] = A[k, v, u]
         tr = A[k, 0, 0] + A[k, 1, 1] + A[k, 2, 2] + A[k, 3, 3]
+        pd[k] = False
         if tr <= 0.0:
             for u in range(4):
                 beta[k, u] = 0.0
             continue
         for u in range(4):
             A[k, u, u] += 1e-9 * tr
-        beta[k, :] = _spd_solve(A[k], r[k])
+        if _cholesky(A[k], Lf[k], 4):
+            pd[k] = True
+            x = r[k].copy()
+            _forward(Lf[k], x, 4)
+            _backward(Lf[k], x, 4)
+            beta[k, :] = x
+        else:
+            beta[k, :] = np.linalg.solve(A[k], r[k])
     ss = 0.0
     for i in range(n.size):
         if wt[i] <= 0.0:
@@ -337,61 +364,93 @@ def _lm_stations(t, n, y, wt, st, S, q, a, b, gz, gw, max_iter):
     C = np.zeros(N)
     D = np.zeros((N, 4))
     beta = np.zeros((S, 4))
-    _shape(t, n, wt, q, a, b, gz, gw, C, D)
-    ss = _station_levels(n, y, wt, st, S, C, beta)
-    lam = 1e-5
-    phi = np.empty(4)
+    A = np.zeros((S, 4, 4))
+    Lf = np.zeros((S, 4, 4))
+    pd = np.zeros(S, np.bool_)
+    Cn = np.zeros(N)
+    Dn = np.zeros((N, 4))
+    bn = np.zeros((S, 4))
+    An = np.zeros((S, 4, 4))
+    Ln = np.zeros((S, 4, 4))
+    pdn = np.zeros(S, np.bool_)
+    B = np.zeros((S, 4, 4))
+    H = np.zeros((4, 4))
+    g = np.zeros(4)
+    Hd = np.zeros((4, 4))
+    Z = np.empty(4)
+    cols = np.empty((4, 4))
     Jt = np.empty(4)
+    _shape(t, n, wt, q, a, b, gz, gw, C, D)
+    ss = _station_levels(n, y, wt, st, S, C, beta, A, Lf, pd)
+    lam = 1e-5
     for it in range(max_iter):
         # the reduced normal equations: H = Σ Jθ Jθ' − Σ_s B_s' A_s⁻¹ B_s, g = Σ Jθ r
-        A = np.zeros((S, 4, 4))
-        B = np.zeros((S, 4, 4))
-        H = np.zeros((4, 4))
-        g = np.zeros(4)
+        # (A_s and its factor from the levels at the same C)
+        B[:, :, :] = 0.0
+        H[:, :] = 0.0
+        g[:] = 0.0
         for i in range(N):
-            if wt[i] <= 0.0:
+            wi = wt[i]
+            if wi <= 0.0:
                 continue
             k = st[i]
-            kk = beta[k, 2] + beta[k, 3] * n[i]
-            f = beta[k, 0] + beta[k, 1] * n[i] + kk * C[i]
-            res = y[i] - f
-            phi[0] = 1.0
-            phi[1] = n[i]
-            phi[2] = C[i]
-            phi[3] = n[i] * C[i]
+            ni, ci = n[i], C[i]
+            kk = beta[k, 2] + beta[k, 3] * ni
+            res = y[i] - (beta[k, 0] + beta[k, 1] * ni + kk * ci)
             for u in range(4):
                 Jt[u] = kk * D[i, u]
-            wi = wt[i]
-            for u in range(4):
-                g[u] += wi * Jt[u] * res
-                for v in range(4):
-                    H[u, v] += wi * Jt[u] * Jt[v]
-                    A[k, u, v] += wi * phi[u] * phi[v]
-                    B[k, u, v] += wi * phi[u] * Jt[v]
+            p0, p1, p2, p3 = wi, wi * ni, wi * ci, wi * ni * ci
+            wr = wi * res
+            for v in range(4):
+                jv = Jt[v]
+                g[v] += wr * jv
+                for u in range(v + 1):
+                    H[u, v] += wi * Jt[u] * jv
+                B[k, 0, v] += p0 * jv
+                B[k, 1, v] += p1 * jv
+                B[k, 2, v] += p2 * jv
+                B[k, 3, v] += p3 * jv
+        for v in range(4):
+            for u in range(v):
+                H[v, u] = H[u, v]
         for k in range(S):
-            tr = A[k, 0, 0] + A[k, 1, 1] + A[k, 2, 2] + A[k, 3, 3]
-            if tr <= 0.0:
-                continue
-            for u in range(4):
-                A[k, u, u] += 1e-9 * tr
-            _schur_sub(A[k], B[k], H)
+            if pd[k]:
+                # H −= (L⁻¹B)'(L⁻¹B)
+                for v in range(4):
+                    for u in range(4):
+                        Z[u] = B[k, u, v]
+                    _forward(Lf[k], Z, 4)
+                    for u in range(4):
+                        cols[v, u] = Z[u]
+                for u in range(4):
+                    for v in range(4):
+                        acc = 0.0
+                        for m in range(4):
+                            acc += cols[u, m] * cols[v, m]
+                        H[u, v] -= acc
+            else:
+                tr = A[k, 0, 0] + A[k, 1, 1] + A[k, 2, 2] + A[k, 3, 3]
+                if tr > 0.0:
+                    X = np.linalg.solve(A[k], B[k])
+                    H -= B[k].T @ X
         while True:
-            Hd = H.copy()
             for u in range(4):
+                for v in range(4):
+                    Hd[u, v] = H[u, v]
                 Hd[u, u] = H[u, u] * (1.0 + lam) + 1e-12
             step = _spd_solve(Hd, g)
             qn = q + step
             qn[3] = _clamp_var(qn[3], q[3])
-            Cn = np.zeros(N)
-            Dn = np.zeros((N, 4))
             _shape(t, n, wt, qn, a, b, gz, gw, Cn, Dn)
-            bn = np.zeros((S, 4))
-            ssn = _station_levels(n, y, wt, st, S, Cn, bn)
+            ssn = _station_levels(n, y, wt, st, S, Cn, bn, An, Ln, pdn)
             if ssn <= ss:
                 q[:] = qn
-                C[:] = Cn
-                D[:, :] = Dn
-                beta[:, :] = bn
+                C, Cn = Cn, C
+                D, Dn = Dn, D
+                beta, bn = bn, beta
+                A, An = An, A
+                Lf, Ln = Ln, Lf
+                pd, pdn = pdn, pd
                 ss = ssn
                 lam = max(lam * 0.3, 1e-7)
                 break
