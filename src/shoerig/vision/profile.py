@@ -40,6 +40,11 @@ __all__ = ["fit_bar_profile"]
 #: quadrature, by 0.003 px with 9 — the edges' pixel phases differ)
 _GH_Z, _GH_W = np.polynomial.hermite_e.hermegauss(15)
 _GH_W = _GH_W / _GH_W.sum()
+#: the damping after a rejected step at least [-]: the damping scales the normal
+#: matrix's diagonal by (1 + λ), so a step with λ ≤ 1e-4 is the rejected Gauss–Newton
+#: step to 1e-4 and trying it again costs a trial for nothing (a sharp camera's fit at
+#: its blur's kink rejected six such steps on its way to λ ≈ 0.1)
+LAM_REJECTED = 1e-3
 #: a step of the shape parameters below which the fit has converged [px]: 0.02 µm at
 #: 0.22 mm/px, two orders under the bar (the slope's, over 50 px)
 TOL = 1e-4
@@ -133,20 +138,30 @@ def _cdf_pdf(x, a, b):
     uniforms of widths ``a ≥ b`` [px] (a trapezoid).
     """
     if b < 1e-6 * a:
-        u = 0.5 + x / a
+        return _cdf_pdf_k(x, a, 0.0, 0.0, 1.0 / a, 0.0, True)
+    return _cdf_pdf_k(x, a, 0.5 * (a + b), 0.5 * (a - b), 1.0 / (2.0 * a * b), 1.0 / (a * b), False)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _cdf_pdf_k(x, a, h1, h2, i2ab, iab, uniform):
+    """:func:`_cdf_pdf` with its constants: ``h1, h2 = (a ± b)/2``, ``i2ab = 1/(2ab)``, ``iab = 1/(ab)``
+    (``uniform``: ``b ≈ 0``, a box of width ``a``, ``i2ab = 1/a``)."""
+    if uniform:
+        u = 0.5 + x * i2ab
         if u <= 0.0:
             return 0.0, 0.0
         if u >= 1.0:
             return 1.0, 0.0
-        return u, 1.0 / a
-    h1 = 0.5 * (a + b)
-    h2 = 0.5 * (a - b)
-    p1 = max(x + h1, 0.0)
+        return u, i2ab
+    if x <= -h1:          # the whole footprint on one side: flat
+        return 0.0, 0.0
+    if x >= h1:
+        return 1.0, 0.0
+    p1 = x + h1
     p2 = max(x + h2, 0.0)
     p3 = max(x - h2, 0.0)
-    p4 = max(x - h1, 0.0)
-    cdf = (p1 * p1 - p2 * p2 - p3 * p3 + p4 * p4) / (2.0 * a * b)
-    pdf = (p1 - p2 - p3 + p4) / (a * b)
+    cdf = (p1 * p1 - p2 * p2 - p3 * p3) * i2ab
+    pdf = (p1 - p2 - p3) * iab
     return cdf, pdf
 
 
@@ -159,23 +174,34 @@ def _edge(x, var, a, b, gz, gw):
     step instead of halving toward it.
     """
     sig = math.sqrt(max(var, 0.0))
-    reach = 0.5 * (a + b) + 6.0 * sig    # beyond it the blurred edge is flat (to 1e-9)
+    uniform = b < 1e-6 * a
+    if uniform:
+        h1, h2, i2ab, iab = 0.5 * a, 0.5 * a, 1.0 / a, 0.0
+    else:
+        h1, h2, i2ab, iab = 0.5 * (a + b), 0.5 * (a - b), 1.0 / (2.0 * a * b), 1.0 / (a * b)
+    return _edge_k(x, sig, 0.5 * (a + b) + 6.0 * sig, a, h1, h2, i2ab, iab, uniform, gz, gw)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _edge_k(x, sig, reach, a, h1, h2, i2ab, iab, uniform, gz, gw):
+    """:func:`_edge` with its constants computed once per parameter set (σ [px], the reach
+    ``(a + b)/2 + 6σ`` beyond which the blurred edge is flat to 1e-9, and :func:`_cdf_pdf_k`'s)."""
     if x >= reach:
         return 1.0, 0.0, 0.0
     if x <= -reach:
         return 0.0, 0.0, 0.0
     if sig <= 1e-3:
         # E + (σ²/2)·E'' to first order: dE/d(σ²) = pdf'/2 by a central difference
-        c, p = _cdf_pdf(x, a, b)
+        c, p = _cdf_pdf_k(x, a, h1, h2, i2ab, iab, uniform)
         h = 0.05
-        _, pp = _cdf_pdf(x + h, a, b)
-        _, pm = _cdf_pdf(x - h, a, b)
+        _, pp = _cdf_pdf_k(x + h, a, h1, h2, i2ab, iab, uniform)
+        _, pm = _cdf_pdf_k(x - h, a, h1, h2, i2ab, iab, uniform)
         return c, p, 0.25 * (pp - pm) / h
     e = 0.0
     de = 0.0
     ds = 0.0
     for j in range(gz.size):
-        c, p = _cdf_pdf(x + sig * gz[j], a, b)
+        c, p = _cdf_pdf_k(x + sig * gz[j], a, h1, h2, i2ab, iab, uniform)
         e += gw[j] * c
         de += gw[j] * p
         ds += gw[j] * gz[j] * p
@@ -269,7 +295,7 @@ def _lm(t, n, y, wt, p, a, b, gz, gw, max_iter):
                 return it + 1
             ss = _normal_equations(t, n, y, wt, p, a, b, gz, gw, M, r)
         else:
-            lam *= 10.0
+            lam = max(lam * 10.0, LAM_REJECTED)
             if lam > 1e6:
                 return it + 1   # no step lowers the cost: at its minimum (to rounding)
     return max_iter
@@ -277,15 +303,22 @@ def _lm(t, n, y, wt, p, a, b, gz, gw, max_iter):
 
 @njit(cache=True, nogil=True)
 def _shape(t, n, wt, q, a, b, gz, gw, C, D):
-    """The bar's coverage C and its derivatives D (N, 4) by n0, slope, w, σ at ``q``."""
-    n0, sl, w, sig = q[0], q[1], q[2], q[3]
+    """The bar's coverage C and its derivatives D (N, 4) by n0, slope, w, σ² at ``q``."""
+    n0, sl, w = q[0], q[1], q[2]
+    sig = math.sqrt(max(q[3], 0.0))
+    reach = 0.5 * (a + b) + 6.0 * sig
+    uniform = b < 1e-6 * a
+    if uniform:
+        h1, h2, i2ab, iab = 0.5 * a, 0.5 * a, 1.0 / a, 0.0
+    else:
+        h1, h2, i2ab, iab = 0.5 * (a + b), 0.5 * (a - b), 1.0 / (2.0 * a * b), 1.0 / (a * b)
     for i in range(t.size):
         if wt[i] <= 0.0:
             C[i] = 0.0
             continue
         d = n[i] - (n0 + sl * t[i])
-        e1, d1, s1 = _edge(d + w, sig, a, b, gz, gw)
-        e2, d2, s2 = _edge(d - w, sig, a, b, gz, gw)
+        e1, d1, s1 = _edge_k(d + w, sig, reach, a, h1, h2, i2ab, iab, uniform, gz, gw)
+        e2, d2, s2 = _edge_k(d - w, sig, reach, a, h1, h2, i2ab, iab, uniform, gz, gw)
         C[i] = e1 - e2
         D[i, 0] = -(d1 - d2)
         D[i, 1] = D[i, 0] * t[i]
@@ -454,7 +487,7 @@ def _lm_stations(t, n, y, wt, st, S, q, a, b, gz, gw, max_iter):
                 ss = ssn
                 lam = max(lam * 0.3, 1e-7)
                 break
-            lam *= 10.0
+            lam = max(lam * 10.0, LAM_REJECTED)
             if lam > 1e6:
                 return it + 1   # no step lowers the cost: at its minimum (to rounding)
         if abs(step[0]) < TOL and abs(step[2]) < TOL and abs(step[1]) * 50.0 < TOL:
@@ -568,7 +601,7 @@ def _lm_light(t, n, y, wt, st, S, q, a, b, gz, gw, max_iter):
                 ss = ssn
                 lam = max(lam * 0.3, 1e-7)
                 break
-            lam *= 10.0
+            lam = max(lam * 10.0, LAM_REJECTED)
             if lam > 1e6:
                 return it + 1   # no step lowers the cost: at its minimum (to rounding)
         if abs(step[0]) < TOL and abs(step[2]) < TOL and abs(step[1]) * 50.0 < TOL:
