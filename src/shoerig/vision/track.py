@@ -520,14 +520,18 @@ def _robust_fit(V, g, rounds=1):
     return p, sig
 
 
+@njit(cache=True, nogil=True)
 def _sdf_plus_m(a, b, L, w):
     """Signed distance [m] to the '+' of half length L and half width w [m] (arms along a and b)."""
-    aa, bb = np.abs(a), np.abs(b)
-
-    def box(qx, qy):
-        return np.hypot(np.maximum(qx, 0.0), np.maximum(qy, 0.0)) + np.minimum(np.maximum(qx, qy), 0.0)
-
-    return np.minimum(box(aa - L, bb - w), box(aa - w, bb - L))
+    out = np.empty(a.size)
+    for i in range(a.size):
+        aa, bb = abs(a[i]), abs(b[i])
+        qx, qy = aa - L, bb - w
+        d1 = math.hypot(max(qx, 0.0), max(qy, 0.0)) + min(max(qx, qy), 0.0)
+        qx, qy = aa - w, bb - L
+        d2 = math.hypot(max(qx, 0.0), max(qy, 0.0)) + min(max(qx, qy), 0.0)
+        out[i] = min(d1, d2)
+    return out
 
 
 def _split_fraction(n, ext):
