@@ -260,3 +260,59 @@ def test_candidates_that_stay_put_across_records_are_scenery():
     assert not_scenery([c(10, 10), c(50, 50)], [[c(10, 10, pol="bright"), c(50, 50)]]) == [c(10, 10)]
     assert not_scenery([c(10, 10), c(50, 50)], [[c(10, 10, 20.0), c(50, 50)]]) == [c(10, 10)]
     assert not_scenery([marker], []) == [marker]                                     # no other record to ask
+
+
+def test_compiled_level_plane_matches_the_numpy_fit():
+    # the level planes' robust fit (compiled, one pass a round) against the numpy
+    # reference: a plane with a fifth of its pixels covered by other paint
+    from shoerig.vision.track import _nb_robust_plane, _robust_fit
+
+    rng = np.random.RandomState(3)
+    dx, dy = rng.uniform(-0.01, 0.01, 800), rng.uniform(-0.01, 0.01, 800)
+    g = 60.0 + 900.0 * dx - 400.0 * dy + rng.normal(0, 2.0, 800)
+    g[:160] += 80.0
+    g = g.astype(np.float32)
+    idx = np.arange(3, 800, 2)
+    p, sig, ok = _nb_robust_plane(dx, dy, g, idx, 1)
+    ref_p, ref_sig = _robust_fit(np.stack((np.ones(idx.size), dx[idx], dy[idx])), g[idx], 1)
+    assert ok
+    np.testing.assert_allclose(p, ref_p, rtol=1e-9, atol=1e-9)
+    assert sig == pytest.approx(ref_sig, rel=1e-9)
+    assert abs(p[0] - 60.0) < 0.5 and sig < 3.0     # the paint left out: the plate's plane and noise
+
+
+def test_small_spd_solves_match_lapack():
+    # the hand-written Cholesky solves of the profile fit's 4x4 station systems
+    from shoerig.vision.profile import _schur_sub, _spd_solve
+
+    rng = np.random.RandomState(1)
+    for n in (2, 4, 5, 6):
+        J = rng.normal(size=(3 * n, n))
+        M = J.T @ J + 1e-6 * np.eye(n)
+        r = rng.normal(size=n)
+        np.testing.assert_allclose(_spd_solve(M, r), np.linalg.solve(M, r), rtol=1e-9, atol=1e-12)
+    A = M[:4, :4].copy()
+    B = rng.normal(size=(4, 4))
+    H = np.eye(4) * 50.0
+    _schur_sub(A, B, H)
+    np.testing.assert_allclose(H, np.eye(4) * 50.0 - B.T @ np.linalg.solve(A, B), rtol=1e-9, atol=1e-9)
+    sing = np.zeros((2, 2))
+    sing[0, 0] = 1.0      # not positive definite: LAPACK's LU decides (here: singular)
+    with pytest.raises(Exception):
+        _spd_solve(sing, np.ones(2))
+
+
+def test_measure_plus_takes_a_window_or_its_pixel_list():
+    # measure_plus on the window's 2-D views and on the same pixels as 1-D lists
+    from shoerig.vision.track import measure_plus
+
+    img = _flat_plus(centre=(97.3, 81.6)).astype(np.float32)
+    h, w = img.shape
+    vv, uu = np.mgrid[0:h, 0:w].astype(float)
+    one = np.ones_like(uu)
+    args = dict(width_ref=None, jacobian=np.eye(2))
+    r2 = measure_plus(img, uu, vv, one, (97.0, 82.0), 0.06, 30.0, 6.0, **args)
+    r1 = measure_plus(img.ravel(), uu.ravel(), vv.ravel(), one.ravel(), (97.0, 82.0), 0.06, 30.0, 6.0, **args)
+    assert r2 is not None and r1 is not None
+    assert (r1["x"], r1["y"]) == (r2["x"], r2["y"])
+    assert abs(r2["x"] - 97.3) < 0.01 and abs(r2["y"] - 81.6) < 0.01
