@@ -326,6 +326,65 @@ def _shape(t, n, wt, q, a, b, gz, gw, C, D):
         D[i, 3] = s1 - s2
 
 
+#: how far beyond the blurred edge's reach a pixel must lie to be left out of the blur
+#: integrals until the shape has moved by as much [px]
+FLAT_MARGIN = 1.0
+
+
+@njit(cache=True, nogil=True)
+def _active_pixels(t, n, wt, q, a, b, margin):
+    """The pixels (weight > 0) within an edge's reach + ``margin`` [px] at ``q``: the others are flat.
+
+    A flat pixel lies beyond both edges' reach ``(a + b)/2 + 6σ``, where the
+    blurred edge is 0 or 1 with no derivative; it stays so while the shape
+    moves by less than ``margin`` (:func:`_drift`), so its coverage (0 or 1)
+    and derivatives (0) need not be computed again, and it adds nothing to
+    the shape's normal equations.
+    """
+    n0, sl, w = q[0], q[1], q[2]
+    lim = 0.5 * (a + b) + 6.0 * math.sqrt(max(q[3], 0.0)) + margin
+    idx = np.empty(t.size, np.int64)
+    m = 0
+    for i in range(t.size):
+        if wt[i] <= 0.0:
+            continue
+        d = n[i] - (n0 + sl * t[i])
+        if abs(d + w) < lim or abs(d - w) < lim:
+            idx[m] = i
+            m += 1
+    return idx[:m]
+
+
+@njit(cache=True, nogil=True)
+def _drift(q, ref, tmax):
+    """The most an edge's offset or reach can have moved between shapes ``ref`` and ``q`` [px] (|t| ≤ ``tmax``)."""
+    grow = math.sqrt(max(q[3], 0.0)) - math.sqrt(max(ref[3], 0.0))
+    return abs(q[0] - ref[0]) + abs(q[1] - ref[1]) * tmax + abs(q[2] - ref[2]) + 6.0 * max(grow, 0.0)
+
+
+@njit(cache=True, nogil=True)
+def _shape_on(t, n, wt, q, a, b, gz, gw, C, D, idx):
+    """:func:`_shape` on the pixels ``idx`` only (the others left as they are)."""
+    n0, sl, w = q[0], q[1], q[2]
+    sig = math.sqrt(max(q[3], 0.0))
+    reach = 0.5 * (a + b) + 6.0 * sig
+    uniform = b < 1e-6 * a
+    if uniform:
+        h1, h2, i2ab, iab = 0.5 * a, 0.5 * a, 1.0 / a, 0.0
+    else:
+        h1, h2, i2ab, iab = 0.5 * (a + b), 0.5 * (a - b), 1.0 / (2.0 * a * b), 1.0 / (a * b)
+    for j in range(idx.size):
+        i = idx[j]
+        d = n[i] - (n0 + sl * t[i])
+        e1, d1, s1 = _edge_k(d + w, sig, reach, a, h1, h2, i2ab, iab, uniform, gz, gw)
+        e2, d2, s2 = _edge_k(d - w, sig, reach, a, h1, h2, i2ab, iab, uniform, gz, gw)
+        C[i] = e1 - e2
+        D[i, 0] = -(d1 - d2)
+        D[i, 1] = D[i, 0] * t[i]
+        D[i, 2] = d1 + d2
+        D[i, 3] = s1 - s2
+
+
 @njit(cache=True, nogil=True)
 def _station_levels(n, y, wt, st, S, C, beta, A, Lf, pd):
     """Each station's levels: y ≈ β0 + β1·n + (β2 + β3·n)·c by least squares; returns the cost.
@@ -415,6 +474,15 @@ def _lm_stations(t, n, y, wt, st, S, q, a, b, gz, gw, max_iter):
     Jt = np.empty(4)
     _shape(t, n, wt, q, a, b, gz, gw, C, D)
     ss = _station_levels(n, y, wt, st, S, C, beta, A, Lf, pd)
+    # the blur integrals only on the pixels near an edge (the flat ones' coverage and
+    # derivatives are exact constants while the shape moves by less than the margin):
+    # each buffer's generation says whether its flat pixels hold this set's constants
+    tmax = 0.0
+    for i in range(N):
+        tmax = max(tmax, abs(t[i]))
+    ref = q.copy()
+    act = _active_pixels(t, n, wt, ref, a, b, FLAT_MARGIN)
+    gen, gen_c, gen_n = 1, 1, 0
     lam = 1e-5
     for it in range(max_iter):
         # the reduced normal equations: H = Σ Jθ Jθ' − Σ_s B_s' A_s⁻¹ B_s, g = Σ Jθ r
@@ -422,7 +490,10 @@ def _lm_stations(t, n, y, wt, st, S, q, a, b, gz, gw, max_iter):
         B[:, :, :] = 0.0
         H[:, :] = 0.0
         g[:] = 0.0
-        for i in range(N):
+        # (a flat pixel's derivatives are 0: it adds nothing here)
+        every = gen_c != gen
+        for j in range(N if every else act.size):
+            i = j if every else act[j]
             wi = wt[i]
             if wi <= 0.0:
                 continue
@@ -474,7 +545,15 @@ def _lm_stations(t, n, y, wt, st, S, q, a, b, gz, gw, max_iter):
             step = _spd_solve(Hd, g)
             qn = q + step
             qn[3] = _clamp_var(qn[3], q[3])
-            _shape(t, n, wt, qn, a, b, gz, gw, Cn, Dn)
+            if _drift(qn, ref, tmax) >= FLAT_MARGIN:
+                ref[:] = qn
+                act = _active_pixels(t, n, wt, ref, a, b, FLAT_MARGIN)
+                gen += 1
+            if gen_n == gen:
+                _shape_on(t, n, wt, qn, a, b, gz, gw, Cn, Dn, act)
+            else:
+                _shape(t, n, wt, qn, a, b, gz, gw, Cn, Dn)
+                gen_n = gen
             ssn = _station_levels(n, y, wt, st, S, Cn, bn, An, Ln, pdn)
             if ssn <= ss:
                 q[:] = qn
@@ -484,6 +563,7 @@ def _lm_stations(t, n, y, wt, st, S, q, a, b, gz, gw, max_iter):
                 A, An = An, A
                 Lf, Ln = Ln, Lf
                 pd, pdn = pdn, pd
+                gen_c, gen_n = gen_n, gen_c
                 ss = ssn
                 lam = max(lam * 0.3, 1e-7)
                 break
