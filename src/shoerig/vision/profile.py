@@ -623,6 +623,16 @@ def _lm_light(t, n, y, wt, st, S, q, a, b, gz, gw, max_iter):
     e = np.zeros((S, 2))
     _shape(t, n, wt, q, a, b, gz, gw, C, D)
     ss = _station_light(n, y, wt, st, S, C, q[4], e)
+    # the blur integrals only near an edge, as in _lm_stations (every pixel enters the
+    # normal equations here: the ratio R's derivative is the coverage itself)
+    tmax = 0.0
+    for i in range(N):
+        tmax = max(tmax, abs(t[i]))
+    ref = q.copy()
+    act = _active_pixels(t, n, wt, ref, a, b, FLAT_MARGIN)
+    gen, gen_n = 1, 0
+    Cn = np.zeros(N)
+    Dn = np.zeros((N, 4))
     lam = 1e-5
     phi = np.empty(2)
     Jt = np.empty(5)
@@ -668,9 +678,15 @@ def _lm_light(t, n, y, wt, st, S, q, a, b, gz, gw, max_iter):
             step = _spd_solve(Hd, g)
             qn = q + step
             qn[3] = _clamp_var(qn[3], q[3])
-            Cn = np.zeros(N)
-            Dn = np.zeros((N, 4))
-            _shape(t, n, wt, qn, a, b, gz, gw, Cn, Dn)
+            if _drift(qn, ref, tmax) >= FLAT_MARGIN:
+                ref[:] = qn
+                act = _active_pixels(t, n, wt, ref, a, b, FLAT_MARGIN)
+                gen += 1
+            if gen_n == gen:
+                _shape_on(t, n, wt, qn, a, b, gz, gw, Cn, Dn, act)
+            else:
+                _shape(t, n, wt, qn, a, b, gz, gw, Cn, Dn)
+                gen_n = gen
             en = np.zeros((S, 2))
             ssn = _station_light(n, y, wt, st, S, Cn, qn[4], en)
             if ssn <= ss:
