@@ -330,8 +330,25 @@ def run_looks(python, n_frames=12, only=None):
 
 
 def speed_ratio(n=240):
-    """Tracking time over decode time on one MJPG record of ``n`` frames at 800x600 (the rig's size)."""
+    """Tracking time over decode time on one MJPG record of ``n`` frames at 800x600 (the rig's size).
+
+    Also the ratios without the whole-frame detection of the first frame
+    (``shoerig.vision.track.find_candidates``, timed where the tracker calls it
+    and subtracted): a fixed start-up cost, not a per-frame one.
+    """
+    import shoerig.vision.track as track_mod
     from shoerig.rig.looks import PAPER, FrameWriter, render_look_frames
+
+    det = [0.0, 0.0]   # wall, CPU of the detections in the current run [s]
+    find = track_mod.find_candidates
+
+    def timed_find(*a, **k):
+        t0, c0 = time.perf_counter(), time.process_time()
+        try:
+            return find(*a, **k)
+        finally:
+            det[0] += time.perf_counter() - t0
+            det[1] += time.process_time() - c0
 
     # a decaying 2.12 Hz swing of ±25 mm (±110 px) about the frame centre
     ds = 0.025 * np.sin(2 * np.pi * 2.12 * np.arange(n) / 100.0) * np.exp(-np.arange(n) / 300)
@@ -342,26 +359,35 @@ def speed_ratio(n=240):
         with FrameWriter(video, 100.0, (800, 600), "mjpg", 85) as w:
             for f in frames:
                 w.write(f)
-        ratios, cpu = [], []
-        for _ in range(3):  # the machine is shared: best of three of each
-            t0, c0 = time.perf_counter(), time.process_time()
-            cap = cv2.VideoCapture(str(video))
-            while cap.read()[0]:
-                pass
-            t_dec, c_dec = time.perf_counter() - t0, time.process_time() - c0
-            t0, c0 = time.perf_counter(), time.process_time()
-            res = track_video(video, None, maps=maps)
-            t_tr, c_tr = time.perf_counter() - t0, time.process_time() - c0
-            ratios.append((t_tr / t_dec, t_dec, t_tr))
-            # CPU time of the whole process: tracking's includes its decoding thread
-            cpu.append((c_tr / c_dec, c_dec, c_tr))
+        ratios, cpu, nodet = [], [], []
+        track_mod.find_candidates = timed_find
+        try:
+            for _ in range(3):  # the machine is shared: best of three of each
+                t0, c0 = time.perf_counter(), time.process_time()
+                cap = cv2.VideoCapture(str(video))
+                while cap.read()[0]:
+                    pass
+                t_dec, c_dec = time.perf_counter() - t0, time.process_time() - c0
+                det[:] = [0.0, 0.0]
+                t0, c0 = time.perf_counter(), time.process_time()
+                res = track_video(video, None, maps=maps)
+                t_tr, c_tr = time.perf_counter() - t0, time.process_time() - c0
+                ratios.append((t_tr / t_dec, t_dec, t_tr))
+                # CPU time of the whole process: tracking's includes its decoding thread
+                cpu.append((c_tr / c_dec, c_dec, c_tr))
+                nodet.append(((t_tr - det[0]) / t_dec, (c_tr - det[1]) / c_dec, det[0]))
+        finally:
+            track_mod.find_candidates = find
         r = min(ratios)
         rc = min(cpu)
         sr = _look_errors(np.column_stack([res.x, res.y]), truth)
         out = {"frames": n, "track_over_decode": r[0], "decode_s": r[1], "track_s": r[2],
                "all_ratios": [x[0] for x in ratios], "cpu_track_over_decode": rc[0], "cpu_decode_s": rc[1],
                "cpu_track_s": rc[2], "all_cpu_ratios": [x[0] for x in cpu],
-               "rms_um": sr[0] * 1e6, "worst_um": sr[1] * 1e6}
+               "rms_um": sr[0] * 1e6, "worst_um": sr[1] * 1e6,
+               "track_over_decode_without_first_detection": min(x[0] for x in nodet),
+               "cpu_track_over_decode_without_first_detection": min(x[1] for x in nodet),
+               "first_detection_s": [x[2] for x in nodet]}
     print(json.dumps(out), flush=True)
     return out
 

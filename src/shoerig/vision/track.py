@@ -483,13 +483,12 @@ def _median(x):
     return 0.5 * (q[h - 1] + q[h])
 
 
-def _robust_plane(a, b, g, rounds=1):
-    """Least-squares plane g ≈ p0 + p1·a + p2·b, outliers (> 3 σ, MAD) left out; (p, σ) or None."""
-    return _robust_fit(np.stack((np.ones_like(a), a, b)), g, rounds)
-
-
 def _robust_fit(V, g, rounds=1):
-    """Least squares g ≈ p·V (V: one row per term, the first 1), outliers (> 3 σ, MAD) left out; (p, σ) or None."""
+    """Least squares g ≈ p·V (V: one row per term, the first 1), outliers (> 3 σ, MAD) left out; (p, σ) or None.
+
+    The numpy reference of the compiled :func:`_nb_robust_plane` (which the
+    measurement uses; ``tests/test_vision.py`` checks they agree).
+    """
     keep = np.ones(g.size, bool)
     p, sig = None, 0.0
     for _ in range(rounds + 1):
@@ -665,12 +664,14 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
 
     Parameters
     ----------
-    g : ndarray (N,) float
-        Intensities of the pixels around the marker, paint brighter than the
-        plate (a dark marker's image inverted) [DN].
-    X, Y, A : ndarray (N,) float
+    g : ndarray (H, W) or (N,) float
+        Intensities of the pixels around the marker (a window, or a list of
+        pixels), paint brighter than the plate (a dark marker's image
+        inverted) [DN].
+    X, Y, A : ndarray (H, W) or (N,) float
         Plate-frame coordinates [m] and plate-plane area [m^2] of the same
-        pixels.
+        pixels (views of the maps are fine: only the pixels near the '+'
+        are read, :func:`_nb_select_plus`).
     centre : tuple of float
         First guess of the crossing point ``(x, y)`` [m].
     phi : float
