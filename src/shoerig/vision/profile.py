@@ -40,12 +40,97 @@ __all__ = ["fit_bar_profile"]
 #: quadrature, by 0.003 px with 9 — the edges' pixel phases differ)
 _GH_Z, _GH_W = np.polynomial.hermite_e.hermegauss(15)
 _GH_W = _GH_W / _GH_W.sum()
+#: the damping after a rejected step at least [-]: the damping scales the normal
+#: matrix's diagonal by (1 + λ), so a step with λ ≤ 1e-4 is the rejected Gauss–Newton
+#: step to 1e-4 and trying it again costs a trial for nothing (a sharp camera's fit at
+#: its blur's kink rejected six such steps on its way to λ ≈ 0.1)
+LAM_REJECTED = 1e-3
 #: a step of the shape parameters below which the fit has converged [px]: 0.02 µm at
 #: 0.22 mm/px, two orders under the bar (the slope's, over 50 px)
 TOL = 1e-4
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
+def _cholesky(M, L, n):
+    """Lower Cholesky factor ``L`` of the leading ``n``×``n`` block of ``M`` (in place); False if not positive.
+
+    The small systems here (a station's 4 levels, the 4–6 shape parameters)
+    are solved by hand: a LAPACK call per station costs more than its
+    arithmetic.
+    """
+    for i in range(n):
+        for j in range(i + 1):
+            acc = M[i, j]
+            for k in range(j):
+                acc -= L[i, k] * L[j, k]
+            if i == j:
+                if not acc > 0.0:
+                    return False
+                L[i, i] = math.sqrt(acc)
+            else:
+                L[i, j] = acc / L[j, j]
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _forward(L, b, n):
+    """``L⁻¹ b`` in place for the lower factor ``L`` (n×n) and a vector ``b``."""
+    for i in range(n):
+        acc = b[i]
+        for k in range(i):
+            acc -= L[i, k] * b[k]
+        b[i] = acc / L[i, i]
+
+
+@njit(cache=True, nogil=True)
+def _backward(L, b, n):
+    """``L'⁻¹ b`` in place for the lower factor ``L`` (n×n) and a vector ``b``."""
+    for i in range(n - 1, -1, -1):
+        acc = b[i]
+        for k in range(i + 1, n):
+            acc -= L[k, i] * b[k]
+        b[i] = acc / L[i, i]
+
+
+@njit(cache=True, nogil=True)
+def _spd_solve(M, r):
+    """``M⁻¹ r`` for a small symmetric positive definite ``M`` (Cholesky; LAPACK's LU if it is not)."""
+    n = r.size
+    L = np.empty((n, n))
+    if not _cholesky(M, L, n):
+        return np.linalg.solve(M, r)
+    x = r.copy()
+    _forward(L, x, n)
+    _backward(L, x, n)
+    return x
+
+
+@njit(cache=True, nogil=True)
+def _schur_sub(A, B, H):
+    """``H −= B' A⁻¹ B`` for a station's small SPD ``A`` (m×m) and ``B`` (m×p), as (L⁻¹B)'(L⁻¹B)."""
+    m, p = B.shape
+    L = np.empty((m, m))
+    if not _cholesky(A, L, m):
+        X = np.linalg.solve(A, B)
+        H -= B.T @ X
+        return
+    Z = np.empty(m)
+    cols = np.empty((p, m))
+    for v in range(p):
+        for u in range(m):
+            Z[u] = B[u, v]
+        _forward(L, Z, m)
+        for u in range(m):
+            cols[v, u] = Z[u]
+    for u in range(p):
+        for v in range(p):
+            acc = 0.0
+            for k in range(m):
+                acc += cols[u, k] * cols[v, k]
+            H[u, v] -= acc
+
+
+@njit(cache=True, nogil=True)
 def _cdf_pdf(x, a, b):
     """Fraction of a pixel centred at ``x`` beyond an edge at 0, and its derivative.
 
@@ -53,24 +138,34 @@ def _cdf_pdf(x, a, b):
     uniforms of widths ``a ≥ b`` [px] (a trapezoid).
     """
     if b < 1e-6 * a:
-        u = 0.5 + x / a
+        return _cdf_pdf_k(x, a, 0.0, 0.0, 1.0 / a, 0.0, True)
+    return _cdf_pdf_k(x, a, 0.5 * (a + b), 0.5 * (a - b), 1.0 / (2.0 * a * b), 1.0 / (a * b), False)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _cdf_pdf_k(x, a, h1, h2, i2ab, iab, uniform):
+    """:func:`_cdf_pdf` with its constants: ``h1, h2 = (a ± b)/2``, ``i2ab = 1/(2ab)``, ``iab = 1/(ab)``
+    (``uniform``: ``b ≈ 0``, a box of width ``a``, ``i2ab = 1/a``)."""
+    if uniform:
+        u = 0.5 + x * i2ab
         if u <= 0.0:
             return 0.0, 0.0
         if u >= 1.0:
             return 1.0, 0.0
-        return u, 1.0 / a
-    h1 = 0.5 * (a + b)
-    h2 = 0.5 * (a - b)
-    p1 = max(x + h1, 0.0)
+        return u, i2ab
+    if x <= -h1:          # the whole footprint on one side: flat
+        return 0.0, 0.0
+    if x >= h1:
+        return 1.0, 0.0
+    p1 = x + h1
     p2 = max(x + h2, 0.0)
     p3 = max(x - h2, 0.0)
-    p4 = max(x - h1, 0.0)
-    cdf = (p1 * p1 - p2 * p2 - p3 * p3 + p4 * p4) / (2.0 * a * b)
-    pdf = (p1 - p2 - p3 + p4) / (a * b)
+    cdf = (p1 * p1 - p2 * p2 - p3 * p3) * i2ab
+    pdf = (p1 - p2 - p3) * iab
     return cdf, pdf
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _edge(x, var, a, b, gz, gw):
     """Blurred edge fraction E(x), dE/dx and dE/d(σ²) [px], for the blur's variance ``var`` [px²].
 
@@ -79,30 +174,41 @@ def _edge(x, var, a, b, gz, gw):
     step instead of halving toward it.
     """
     sig = math.sqrt(max(var, 0.0))
-    reach = 0.5 * (a + b) + 6.0 * sig    # beyond it the blurred edge is flat (to 1e-9)
+    uniform = b < 1e-6 * a
+    if uniform:
+        h1, h2, i2ab, iab = 0.5 * a, 0.5 * a, 1.0 / a, 0.0
+    else:
+        h1, h2, i2ab, iab = 0.5 * (a + b), 0.5 * (a - b), 1.0 / (2.0 * a * b), 1.0 / (a * b)
+    return _edge_k(x, sig, 0.5 * (a + b) + 6.0 * sig, a, h1, h2, i2ab, iab, uniform, gz, gw)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _edge_k(x, sig, reach, a, h1, h2, i2ab, iab, uniform, gz, gw):
+    """:func:`_edge` with its constants computed once per parameter set (σ [px], the reach
+    ``(a + b)/2 + 6σ`` beyond which the blurred edge is flat to 1e-9, and :func:`_cdf_pdf_k`'s)."""
     if x >= reach:
         return 1.0, 0.0, 0.0
     if x <= -reach:
         return 0.0, 0.0, 0.0
     if sig <= 1e-3:
         # E + (σ²/2)·E'' to first order: dE/d(σ²) = pdf'/2 by a central difference
-        c, p = _cdf_pdf(x, a, b)
+        c, p = _cdf_pdf_k(x, a, h1, h2, i2ab, iab, uniform)
         h = 0.05
-        _, pp = _cdf_pdf(x + h, a, b)
-        _, pm = _cdf_pdf(x - h, a, b)
+        _, pp = _cdf_pdf_k(x + h, a, h1, h2, i2ab, iab, uniform)
+        _, pm = _cdf_pdf_k(x - h, a, h1, h2, i2ab, iab, uniform)
         return c, p, 0.25 * (pp - pm) / h
     e = 0.0
     de = 0.0
     ds = 0.0
     for j in range(gz.size):
-        c, p = _cdf_pdf(x + sig * gz[j], a, b)
+        c, p = _cdf_pdf_k(x + sig * gz[j], a, h1, h2, i2ab, iab, uniform)
         e += gw[j] * c
         de += gw[j] * p
         ds += gw[j] * gz[j] * p
     return e, de, ds / (2.0 * sig)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _clamp_var(new, old):
     """The blur's variance after a step [px²]: not below 0, and at most 4·old + 0.25 px².
 
@@ -116,7 +222,7 @@ def _clamp_var(new, old):
     return new if new < top else top
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _normal_equations(t, n, y, wt, p, a, b, gz, gw, M, r):
     """Fill J'WJ (M) and J'W(y − f) (r); return the weighted sum of squares."""
     n0, sl, w, sig, off, k = p[0], p[1], p[2], p[3], p[4], p[5]
@@ -152,7 +258,7 @@ def _normal_equations(t, n, y, wt, p, a, b, gz, gw, M, r):
     return ss
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _cost(t, n, y, wt, p, a, b, gz, gw):
     n0, sl, w, sig, off, k = p[0], p[1], p[2], p[3], p[4], p[5]
     ss = 0.0
@@ -167,7 +273,7 @@ def _cost(t, n, y, wt, p, a, b, gz, gw):
     return ss
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _lm(t, n, y, wt, p, a, b, gz, gw, max_iter):
     """Levenberg–Marquardt on the six parameters ``p`` (in place); iterations used."""
     M = np.empty((6, 6))
@@ -178,7 +284,7 @@ def _lm(t, n, y, wt, p, a, b, gz, gw, max_iter):
         A = M.copy()
         for u in range(6):
             A[u, u] = M[u, u] * (1.0 + lam) + 1e-12
-        step = np.linalg.solve(A, r)
+        step = _spd_solve(A, r)
         q = p + step
         q[3] = _clamp_var(q[3], p[3])
         ss_new = _cost(t, n, y, wt, q, a, b, gz, gw)
@@ -189,23 +295,30 @@ def _lm(t, n, y, wt, p, a, b, gz, gw, max_iter):
                 return it + 1
             ss = _normal_equations(t, n, y, wt, p, a, b, gz, gw, M, r)
         else:
-            lam *= 10.0
+            lam = max(lam * 10.0, LAM_REJECTED)
             if lam > 1e6:
                 return it + 1   # no step lowers the cost: at its minimum (to rounding)
     return max_iter
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _shape(t, n, wt, q, a, b, gz, gw, C, D):
-    """The bar's coverage C and its derivatives D (N, 4) by n0, slope, w, σ at ``q``."""
-    n0, sl, w, sig = q[0], q[1], q[2], q[3]
+    """The bar's coverage C and its derivatives D (N, 4) by n0, slope, w, σ² at ``q``."""
+    n0, sl, w = q[0], q[1], q[2]
+    sig = math.sqrt(max(q[3], 0.0))
+    reach = 0.5 * (a + b) + 6.0 * sig
+    uniform = b < 1e-6 * a
+    if uniform:
+        h1, h2, i2ab, iab = 0.5 * a, 0.5 * a, 1.0 / a, 0.0
+    else:
+        h1, h2, i2ab, iab = 0.5 * (a + b), 0.5 * (a - b), 1.0 / (2.0 * a * b), 1.0 / (a * b)
     for i in range(t.size):
         if wt[i] <= 0.0:
             C[i] = 0.0
             continue
         d = n[i] - (n0 + sl * t[i])
-        e1, d1, s1 = _edge(d + w, sig, a, b, gz, gw)
-        e2, d2, s2 = _edge(d - w, sig, a, b, gz, gw)
+        e1, d1, s1 = _edge_k(d + w, sig, reach, a, h1, h2, i2ab, iab, uniform, gz, gw)
+        e2, d2, s2 = _edge_k(d - w, sig, reach, a, h1, h2, i2ab, iab, uniform, gz, gw)
         C[i] = e1 - e2
         D[i, 0] = -(d1 - d2)
         D[i, 1] = D[i, 0] * t[i]
@@ -213,33 +326,119 @@ def _shape(t, n, wt, q, a, b, gz, gw, C, D):
         D[i, 3] = s1 - s2
 
 
-@njit(cache=True)
-def _station_levels(n, y, wt, st, S, C, beta):
-    """Each station's levels: y ≈ β0 + β1·n + (β2 + β3·n)·c by least squares; returns the cost."""
-    A = np.zeros((S, 4, 4))
-    r = np.zeros((S, 4))
-    phi = np.empty(4)
-    for i in range(n.size):
+#: how far beyond the blurred edge's reach a pixel must lie to be left out of the blur
+#: integrals until the shape has moved by as much [px]
+FLAT_MARGIN = 1.0
+
+
+@njit(cache=True, nogil=True)
+def _active_pixels(t, n, wt, q, a, b, margin):
+    """The pixels (weight > 0) within an edge's reach + ``margin`` [px] at ``q``: the others are flat.
+
+    A flat pixel lies beyond both edges' reach ``(a + b)/2 + 6σ``, where the
+    blurred edge is 0 or 1 with no derivative; it stays so while the shape
+    moves by less than ``margin`` (:func:`_drift`), so its coverage (0 or 1)
+    and derivatives (0) need not be computed again, and it adds nothing to
+    the shape's normal equations.
+    """
+    n0, sl, w = q[0], q[1], q[2]
+    lim = 0.5 * (a + b) + 6.0 * math.sqrt(max(q[3], 0.0)) + margin
+    idx = np.empty(t.size, np.int64)
+    m = 0
+    for i in range(t.size):
         if wt[i] <= 0.0:
             continue
+        d = n[i] - (n0 + sl * t[i])
+        if abs(d + w) < lim or abs(d - w) < lim:
+            idx[m] = i
+            m += 1
+    return idx[:m]
+
+
+@njit(cache=True, nogil=True)
+def _drift(q, ref, tmax):
+    """The most an edge's offset or reach can have moved between shapes ``ref`` and ``q`` [px] (|t| ≤ ``tmax``)."""
+    grow = math.sqrt(max(q[3], 0.0)) - math.sqrt(max(ref[3], 0.0))
+    return abs(q[0] - ref[0]) + abs(q[1] - ref[1]) * tmax + abs(q[2] - ref[2]) + 6.0 * max(grow, 0.0)
+
+
+@njit(cache=True, nogil=True)
+def _shape_on(t, n, wt, q, a, b, gz, gw, C, D, idx):
+    """:func:`_shape` on the pixels ``idx`` only (the others left as they are)."""
+    n0, sl, w = q[0], q[1], q[2]
+    sig = math.sqrt(max(q[3], 0.0))
+    reach = 0.5 * (a + b) + 6.0 * sig
+    uniform = b < 1e-6 * a
+    if uniform:
+        h1, h2, i2ab, iab = 0.5 * a, 0.5 * a, 1.0 / a, 0.0
+    else:
+        h1, h2, i2ab, iab = 0.5 * (a + b), 0.5 * (a - b), 1.0 / (2.0 * a * b), 1.0 / (a * b)
+    for j in range(idx.size):
+        i = idx[j]
+        d = n[i] - (n0 + sl * t[i])
+        e1, d1, s1 = _edge_k(d + w, sig, reach, a, h1, h2, i2ab, iab, uniform, gz, gw)
+        e2, d2, s2 = _edge_k(d - w, sig, reach, a, h1, h2, i2ab, iab, uniform, gz, gw)
+        C[i] = e1 - e2
+        D[i, 0] = -(d1 - d2)
+        D[i, 1] = D[i, 0] * t[i]
+        D[i, 2] = d1 + d2
+        D[i, 3] = s1 - s2
+
+
+@njit(cache=True, nogil=True)
+def _station_levels(n, y, wt, st, S, C, beta, A, Lf, pd):
+    """Each station's levels: y ≈ β0 + β1·n + (β2 + β3·n)·c by least squares; returns the cost.
+
+    Leaves each station's normal matrix (regularized) in ``A`` (S, 4, 4), its
+    Cholesky factor in ``Lf`` and whether it has one in ``pd`` (False: the
+    station is empty, or LU solved it), for the Schur complement of the next
+    iteration at the same ``C``.
+    """
+    r = np.zeros((S, 4))
+    A[:, :, :] = 0.0
+    for i in range(n.size):
+        wi = wt[i]
+        if wi <= 0.0:
+            continue
         k = st[i]
-        phi[0] = 1.0
-        phi[1] = n[i]
-        phi[2] = C[i]
-        phi[3] = n[i] * C[i]
-        for u in range(4):
-            r[k, u] += wt[i] * phi[u] * y[i]
-            for v in range(4):
-                A[k, u, v] += wt[i] * phi[u] * phi[v]
+        ni, ci = n[i], C[i]
+        p0, p1, p2, p3 = 1.0, ni, ci, ni * ci
+        yi = wi * y[i]
+        r[k, 0] += p0 * yi
+        r[k, 1] += p1 * yi
+        r[k, 2] += p2 * yi
+        r[k, 3] += p3 * yi
+        w0, w1, w2, w3 = wi * p0, wi * p1, wi * p2, wi * p3
+        A[k, 0, 0] += w0 * p0
+        A[k, 0, 1] += w0 * p1
+        A[k, 0, 2] += w0 * p2
+        A[k, 0, 3] += w0 * p3
+        A[k, 1, 1] += w1 * p1
+        A[k, 1, 2] += w1 * p2
+        A[k, 1, 3] += w1 * p3
+        A[k, 2, 2] += w2 * p2
+        A[k, 2, 3] += w2 * p3
+        A[k, 3, 3] += w3 * p3
     for k in range(S):
+        for u in range(4):
+            for v in range(u):
+                A[k, u, v] = A[k, v, u]
         tr = A[k, 0, 0] + A[k, 1, 1] + A[k, 2, 2] + A[k, 3, 3]
+        pd[k] = False
         if tr <= 0.0:
             for u in range(4):
                 beta[k, u] = 0.0
             continue
         for u in range(4):
             A[k, u, u] += 1e-9 * tr
-        beta[k, :] = np.linalg.solve(A[k], r[k])
+        if _cholesky(A[k], Lf[k], 4):
+            pd[k] = True
+            x = r[k].copy()
+            _forward(Lf[k], x, 4)
+            _backward(Lf[k], x, 4)
+            beta[k, :] = x
+        else:
+            beta[k, :] = np.linalg.solve(A[k], r[k])
     ss = 0.0
     for i in range(n.size):
         if wt[i] <= 0.0:
@@ -250,73 +449,125 @@ def _station_levels(n, y, wt, st, S, C, beta):
     return ss
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _lm_stations(t, n, y, wt, st, S, q, a, b, gz, gw, max_iter):
     """Levenberg–Marquardt on (n0, slope, w, σ) with each station's four levels projected out (Schur)."""
     N = t.size
     C = np.zeros(N)
     D = np.zeros((N, 4))
     beta = np.zeros((S, 4))
-    _shape(t, n, wt, q, a, b, gz, gw, C, D)
-    ss = _station_levels(n, y, wt, st, S, C, beta)
-    lam = 1e-5
-    phi = np.empty(4)
+    A = np.zeros((S, 4, 4))
+    Lf = np.zeros((S, 4, 4))
+    pd = np.zeros(S, np.bool_)
+    Cn = np.zeros(N)
+    Dn = np.zeros((N, 4))
+    bn = np.zeros((S, 4))
+    An = np.zeros((S, 4, 4))
+    Ln = np.zeros((S, 4, 4))
+    pdn = np.zeros(S, np.bool_)
+    B = np.zeros((S, 4, 4))
+    H = np.zeros((4, 4))
+    g = np.zeros(4)
+    Hd = np.zeros((4, 4))
+    Z = np.empty(4)
+    cols = np.empty((4, 4))
     Jt = np.empty(4)
+    _shape(t, n, wt, q, a, b, gz, gw, C, D)
+    ss = _station_levels(n, y, wt, st, S, C, beta, A, Lf, pd)
+    # the blur integrals only on the pixels near an edge (the flat ones' coverage and
+    # derivatives are exact constants while the shape moves by less than the margin):
+    # each buffer's generation says whether its flat pixels hold this set's constants
+    tmax = 0.0
+    for i in range(N):
+        tmax = max(tmax, abs(t[i]))
+    ref = q.copy()
+    act = _active_pixels(t, n, wt, ref, a, b, FLAT_MARGIN)
+    gen, gen_c, gen_n = 1, 1, 0
+    lam = 1e-5
     for it in range(max_iter):
         # the reduced normal equations: H = Σ Jθ Jθ' − Σ_s B_s' A_s⁻¹ B_s, g = Σ Jθ r
-        A = np.zeros((S, 4, 4))
-        B = np.zeros((S, 4, 4))
-        H = np.zeros((4, 4))
-        g = np.zeros(4)
-        for i in range(N):
-            if wt[i] <= 0.0:
+        # (A_s and its factor from the levels at the same C)
+        B[:, :, :] = 0.0
+        H[:, :] = 0.0
+        g[:] = 0.0
+        # (a flat pixel's derivatives are 0: it adds nothing here)
+        every = gen_c != gen
+        for j in range(N if every else act.size):
+            i = j if every else act[j]
+            wi = wt[i]
+            if wi <= 0.0:
                 continue
             k = st[i]
-            kk = beta[k, 2] + beta[k, 3] * n[i]
-            f = beta[k, 0] + beta[k, 1] * n[i] + kk * C[i]
-            res = y[i] - f
-            phi[0] = 1.0
-            phi[1] = n[i]
-            phi[2] = C[i]
-            phi[3] = n[i] * C[i]
+            ni, ci = n[i], C[i]
+            kk = beta[k, 2] + beta[k, 3] * ni
+            res = y[i] - (beta[k, 0] + beta[k, 1] * ni + kk * ci)
             for u in range(4):
                 Jt[u] = kk * D[i, u]
-            wi = wt[i]
-            for u in range(4):
-                g[u] += wi * Jt[u] * res
-                for v in range(4):
-                    H[u, v] += wi * Jt[u] * Jt[v]
-                    A[k, u, v] += wi * phi[u] * phi[v]
-                    B[k, u, v] += wi * phi[u] * Jt[v]
+            p0, p1, p2, p3 = wi, wi * ni, wi * ci, wi * ni * ci
+            wr = wi * res
+            for v in range(4):
+                jv = Jt[v]
+                g[v] += wr * jv
+                for u in range(v + 1):
+                    H[u, v] += wi * Jt[u] * jv
+                B[k, 0, v] += p0 * jv
+                B[k, 1, v] += p1 * jv
+                B[k, 2, v] += p2 * jv
+                B[k, 3, v] += p3 * jv
+        for v in range(4):
+            for u in range(v):
+                H[v, u] = H[u, v]
         for k in range(S):
-            tr = A[k, 0, 0] + A[k, 1, 1] + A[k, 2, 2] + A[k, 3, 3]
-            if tr <= 0.0:
-                continue
-            for u in range(4):
-                A[k, u, u] += 1e-9 * tr
-            X = np.linalg.solve(A[k], B[k])
-            H -= B[k].T @ X
+            if pd[k]:
+                # H −= (L⁻¹B)'(L⁻¹B)
+                for v in range(4):
+                    for u in range(4):
+                        Z[u] = B[k, u, v]
+                    _forward(Lf[k], Z, 4)
+                    for u in range(4):
+                        cols[v, u] = Z[u]
+                for u in range(4):
+                    for v in range(4):
+                        acc = 0.0
+                        for m in range(4):
+                            acc += cols[u, m] * cols[v, m]
+                        H[u, v] -= acc
+            else:
+                tr = A[k, 0, 0] + A[k, 1, 1] + A[k, 2, 2] + A[k, 3, 3]
+                if tr > 0.0:
+                    X = np.linalg.solve(A[k], B[k])
+                    H -= B[k].T @ X
         while True:
-            Hd = H.copy()
             for u in range(4):
+                for v in range(4):
+                    Hd[u, v] = H[u, v]
                 Hd[u, u] = H[u, u] * (1.0 + lam) + 1e-12
-            step = np.linalg.solve(Hd, g)
+            step = _spd_solve(Hd, g)
             qn = q + step
             qn[3] = _clamp_var(qn[3], q[3])
-            Cn = np.zeros(N)
-            Dn = np.zeros((N, 4))
-            _shape(t, n, wt, qn, a, b, gz, gw, Cn, Dn)
-            bn = np.zeros((S, 4))
-            ssn = _station_levels(n, y, wt, st, S, Cn, bn)
+            if _drift(qn, ref, tmax) >= FLAT_MARGIN:
+                ref[:] = qn
+                act = _active_pixels(t, n, wt, ref, a, b, FLAT_MARGIN)
+                gen += 1
+            if gen_n == gen:
+                _shape_on(t, n, wt, qn, a, b, gz, gw, Cn, Dn, act)
+            else:
+                _shape(t, n, wt, qn, a, b, gz, gw, Cn, Dn)
+                gen_n = gen
+            ssn = _station_levels(n, y, wt, st, S, Cn, bn, An, Ln, pdn)
             if ssn <= ss:
                 q[:] = qn
-                C[:] = Cn
-                D[:, :] = Dn
-                beta[:, :] = bn
+                C, Cn = Cn, C
+                D, Dn = Dn, D
+                beta, bn = bn, beta
+                A, An = An, A
+                Lf, Ln = Ln, Lf
+                pd, pdn = pdn, pd
+                gen_c, gen_n = gen_n, gen_c
                 ss = ssn
                 lam = max(lam * 0.3, 1e-7)
                 break
-            lam *= 10.0
+            lam = max(lam * 10.0, LAM_REJECTED)
             if lam > 1e6:
                 return it + 1   # no step lowers the cost: at its minimum (to rounding)
         if abs(step[0]) < TOL and abs(step[2]) < TOL and abs(step[1]) * 50.0 < TOL:
@@ -324,7 +575,7 @@ def _lm_stations(t, n, y, wt, st, S, q, a, b, gz, gw, max_iter):
     return max_iter
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _station_light(n, y, wt, st, S, C, R, e):
     """Each station's light: y ≈ (e0 + e1·n)·(1 + R·c) by least squares; returns the cost."""
     A = np.zeros((S, 2, 2))
@@ -363,7 +614,7 @@ def _station_light(n, y, wt, st, S, C, R, e):
     return ss
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _lm_light(t, n, y, wt, st, S, q, a, b, gz, gw, max_iter):
     """Levenberg–Marquardt on (n0, slope, w, σ, R) with each station's light projected out (Schur)."""
     N = t.size
@@ -372,6 +623,16 @@ def _lm_light(t, n, y, wt, st, S, q, a, b, gz, gw, max_iter):
     e = np.zeros((S, 2))
     _shape(t, n, wt, q, a, b, gz, gw, C, D)
     ss = _station_light(n, y, wt, st, S, C, q[4], e)
+    # the blur integrals only near an edge, as in _lm_stations (every pixel enters the
+    # normal equations here: the ratio R's derivative is the coverage itself)
+    tmax = 0.0
+    for i in range(N):
+        tmax = max(tmax, abs(t[i]))
+    ref = q.copy()
+    act = _active_pixels(t, n, wt, ref, a, b, FLAT_MARGIN)
+    gen, gen_n = 1, 0
+    Cn = np.zeros(N)
+    Dn = np.zeros((N, 4))
     lam = 1e-5
     phi = np.empty(2)
     Jt = np.empty(5)
@@ -409,18 +670,23 @@ def _lm_light(t, n, y, wt, st, S, q, a, b, gz, gw, max_iter):
                 continue
             A[k, 0, 0] += 1e-9 * tr
             A[k, 1, 1] += 1e-9 * tr
-            X = np.linalg.solve(A[k], B[k])
-            H -= B[k].T @ X
+            _schur_sub(A[k], B[k], H)
         while True:
             Hd = H.copy()
             for u in range(5):
                 Hd[u, u] = H[u, u] * (1.0 + lam) + 1e-12
-            step = np.linalg.solve(Hd, g)
+            step = _spd_solve(Hd, g)
             qn = q + step
             qn[3] = _clamp_var(qn[3], q[3])
-            Cn = np.zeros(N)
-            Dn = np.zeros((N, 4))
-            _shape(t, n, wt, qn, a, b, gz, gw, Cn, Dn)
+            if _drift(qn, ref, tmax) >= FLAT_MARGIN:
+                ref[:] = qn
+                act = _active_pixels(t, n, wt, ref, a, b, FLAT_MARGIN)
+                gen += 1
+            if gen_n == gen:
+                _shape_on(t, n, wt, qn, a, b, gz, gw, Cn, Dn, act)
+            else:
+                _shape(t, n, wt, qn, a, b, gz, gw, Cn, Dn)
+                gen_n = gen
             en = np.zeros((S, 2))
             ssn = _station_light(n, y, wt, st, S, Cn, qn[4], en)
             if ssn <= ss:
@@ -431,7 +697,7 @@ def _lm_light(t, n, y, wt, st, S, q, a, b, gz, gw, max_iter):
                 ss = ssn
                 lam = max(lam * 0.3, 1e-7)
                 break
-            lam *= 10.0
+            lam = max(lam * 10.0, LAM_REJECTED)
             if lam > 1e6:
                 return it + 1   # no step lowers the cost: at its minimum (to rounding)
         if abs(step[0]) < TOL and abs(step[2]) < TOL and abs(step[1]) * 50.0 < TOL:
