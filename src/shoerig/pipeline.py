@@ -6,6 +6,7 @@ functions, and turns their failures into input errors that name the file.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -260,10 +261,13 @@ def choose_markers(videos, *, marker=None, progress: bool = False) -> dict:
     from .vision.detect import find_candidates, not_scenery, on_path, select_marker
 
     polarity = marker.polarity if marker is not None and marker.polarity != "auto" else "auto"
-    firsts = {}
-    for v in videos:
+    def first(v):
         g = read_first_frame(v)
-        firsts[v] = None if g is None else find_candidates(g, polarity=polarity)
+        return None if g is None else find_candidates(g, polarity=polarity)
+
+    # two threads: decoding, thresholds, labelling and the compiled kernels release the GIL
+    with ThreadPoolExecutor(max_workers=2) as ex:
+        firsts = dict(zip(videos, ex.map(first, videos)))
     choices, kept, open_ = {}, {}, {}
     for v in videos:
         own = firsts[v]

@@ -269,9 +269,7 @@ def _fit_plus(mask, cu, cv, dt_val):
     if arms.min() < MIN_ARM_BALANCE * arms.max() or L < 4.0:
         return None
     hw = dt_val / math.sqrt(2.0)
-    # (the smoothing before thresholding widens a bar by ~0.5 px a side: that
-    # matters on a marker of a few pixels)
-    if hw < 0.5 or hw > 0.3 * L + 0.5:
+    if hw < 0.5 or hw > 0.3 * L:
         return None
     ang = math.radians(k % 90)
     if ang >= math.pi / 4:
