@@ -150,9 +150,16 @@ def practical_measure(fit: FitResult, e, load_step: float, travel: float):
         v = p["coulomb_friction_N"]
         return v / step, (v + 2 * _se(se, "coulomb_friction_N")) / step
     if e == "stiction":
+        # a free decay bounds the break-away force to an interval [lo, hi) (every value in it stops
+        # the plate at the same reversal: the same motion), so it has no point estimate inside it;
+        # the value compared is the fit's own, the middle of the interval, as for every other
+        # effect's estimate. The lower end alone is only what the record *proves*: taking it as
+        # the value called a break-away force 2.3 times the sliding friction negligible (issue #12,
+        # seed 2039: interval 0.8 %-83 % of the step, the plate stopping a half swing early and
+        # every model without it 180 µm off), and the campaign's spring scale was lost with it.
         fc = p.get("coulomb_friction_N", 0.0)
         lo, hi = p.get("stiction_force_N_interval", (p["stiction_force_N"],) * 2)
-        return (lo - fc) / step, (hi - fc) / step
+        return (0.5 * (lo + hi) - fc) / step, (hi - fc) / step
     if e in ("viscous_damping", "quadratic_damping"):
         v = fit.energy_share.get(e, 0.0)
         return v, v
