@@ -320,20 +320,28 @@ def _fit_cubic_springs(rec: _Record, sets, fits, cubic_stiffness, kt, shows_curv
         fits[eff3] = _fit_set(rec, eff3, sts)
 
 
-def _backward_pass(rec: _Record, fits):
+def _backward_pass(rec: _Record, fits, only_stiction=False):
     """Refit every set whose fit a superset one effect larger beats by more than 10 % in RMS,
     from that superset's solution (its extra effect dropped): a warm start from below can
     leave a set in a local minimum (a dry-friction model stopping at the wrong reversal)
     that its superset, with the extra parameter near zero, does not have."""
-    for eff in sorted((s for s in fits if "stiction" not in s and _ok(fits[s])), key=len, reverse=True):
+    for eff in sorted((s for s in fits if _ok(fits[s]) and (not only_stiction or "stiction" in s)), key=len,
+                      reverse=True):
         cur = fits[eff]
-        sups = [fits[s] for s in fits if len(s) == len(eff) + 1 and set(eff) < set(s) and "stiction" not in s
-                and _ok(fits[s])]
+        # a stiction set from its stiction supersets, the break-away force held at the superset's
+        # (issue #12, seed 2335: Coulomb + stiction + cubic at 3200 µm on a record whose viscous
+        # superset fits it to 0.87 µm with a 0.02 N·s/m viscous term); a set without stiction
+        # from its supersets without it (dropping stiction is not an extra term going to zero)
+        stic = "stiction" in eff
+        sups = [fits[s] for s in fits if len(s) == len(eff) + 1 and set(eff) < set(s)
+                and ("stiction" in s) == stic and _ok(fits[s])
+                and (not stic or "stiction_force_N_interval" in fits[s].params)]
         if not sups:
             continue
         sup = min(sups, key=lambda f: f.rms)
         if sup.rms < 0.9 * cur.rms:
-            f = _fit_set(rec, eff, [_warm(rec, sup)])
+            fixed = {"stiction_force": sup.shoe.breakaway_force} if stic else None
+            f = _fit_set(rec, eff, [_warm(rec, sup)], fixed)
             if _ok(f) and f.rms < cur.rms:
                 fits[eff] = f
 
@@ -488,6 +496,7 @@ def fit_record(t, d, *, stiffness, threshold_force, load_before, load_after, cub
                          + "; ".join(f"{'+'.join(f.effects)}: {f.reason}" for f in fits.values()))
     _fit_stiction(rec, sets, fits, level)
     _complete_stiction(rec, sets, fits)
+    _backward_pass(rec, fits, only_stiction=True)
     # the error's correlation from the best-fitting candidate's residual (the closest to the error alone)
     best = min((f for f in fits.values() if _ok(f)), key=lambda f: f.rms)
     err = ErrorModel(frame=noise_level(rec.d), still=still, residual=best.rms,
