@@ -176,7 +176,7 @@ def stiction_interval(traj, shoe, load_after, d_start):
     return float(shoe.coulomb_friction), float(last)
 
 
-def _stiction_fits(prev: FitResult, t, d, base, init, load_after, d_start, noise, n_try=3):
+def _stiction_fits(prev: FitResult, t, d, base, init, load_after, d_start, noise, n_try=3, t_still=None):
     """Stiction added to a dry-friction fit, one fit per candidate stopping reversal.
 
     The residual is a step function of the break-away force (it only decides
@@ -201,7 +201,14 @@ def _stiction_fits(prev: FitResult, t, d, base, init, load_after, d_start, noise
             times.append(ev[0])
     effects = _ordered(prev.effects + ("stiction",))
     out = []
-    for i in range(len(times), max(len(times) - n_try, 0), -1):
+    tries = range(len(times), max(len(times) - n_try, 0), -1)
+    if t_still is not None and times:
+        # the record's own stop (its last moving frame, ``t_still`` [s]) names the reversal: the
+        # n_try reversals of ``prev`` nearest to it (a parent started from another record's shoe
+        # runs on for cycles after the plate here has stuck; its last reversals are not it)
+        near = sorted(range(1, len(times) + 1), key=lambda i: abs(times[i - 1] - t_still))[:n_try]
+        tries = sorted(near, reverse=True)
+    for i in tries:
         lo, hi = nets[i], nets[i - 1]
         if not hi > lo > shoe.coulomb_friction:
             continue

@@ -540,8 +540,21 @@ def cross_starts(records) -> int:
                 continue
             g = min(donors, key=lambda x: x.rms)
             fixed = None
+            if "stiction" in eff and "stiction" not in g.effects:
+                # the donor's record cannot show the break-away force (its decay ends before the
+                # net force falls inside it: the set without stiction stands for it there), but
+                # its shoe is this one's: the stiction search here from the donor's parameters,
+                # at the reversals nearest where this record stops (issue #12, seeds 1964, 2077:
+                # only the large release shows stiction, and its own dry-friction parents, poor
+                # there, put the search at the wrong reversals)
+                new = _cross_stiction(r.rec, eff, g, f)
+                if _ok(new) and (not _ok(f) or new.rms < f.rms):
+                    scale_stderr(new, r.err)
+                    r.fits[eff] = new
+                    improved += 1
+                continue
             if "stiction" in eff:
-                if "stiction" not in g.effects or "stiction_force_N_interval" not in g.params:
+                if "stiction_force_N_interval" not in g.params:
                     continue
                 fixed = {"stiction_force": g.shoe.breakaway_force}
             start = _start_from(g, r.rec.init, w=math.sqrt(g.shoe.stiffness / g.shoe.equivalent_mass),
@@ -554,6 +567,26 @@ def cross_starts(records) -> int:
                 improved += 1
         _update_error(r)
     return improved
+
+
+def _cross_stiction(rec: _Record, eff, donor: FitResult, cur):
+    """A stiction set ``eff`` on ``rec`` from ``donor``, a fit without stiction of another record
+    (the set without stiction stands for ``eff`` there): the parent set fitted here from the
+    donor's parameters, then the stiction search on it at the reversals nearest where this record
+    stops (:func:`.fitting._stiction_fits`). The best try, or None."""
+    parent = tuple(x for x in eff if x != "stiction")
+    start = _start_from(donor, rec.init, w=math.sqrt(donor.shoe.stiffness / donor.shoe.equivalent_mass),
+                        tc=cur.t_change if _ok(cur) else rec.tc0,
+                        dF=(cur.shoe.threshold_force if _ok(cur) else donor.shoe.threshold_force) - rec.base["F0"])
+    par = _fit_set(rec, parent, [start])
+    if not _ok(par):
+        return None
+    try:
+        tries = _stiction_fits(par, rec.t, rec.d, rec.base, rec.init, rec.load_after, rec.d_start, rec.noise,
+                               t_still=rec.init["t_still"])
+    except (ValueError, RuntimeError):
+        return None
+    return min(tries, key=lambda f: f.bic) if tries else None
 
 
 def backward_starts(records) -> int:
