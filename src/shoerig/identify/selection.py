@@ -53,6 +53,8 @@ EFFECT_PARAMETER_NAMES = {e: p.name for e, p in EFFECT_PARAMETER.items()}
 STOP_REACH = 1.5e-3
 #: the stiction search runs on this many of the best dry-friction fits
 STICTION_PARENTS = 6
+#: the stiction search from another record's shoe runs on this many of that record's best dry-friction sets
+CROSS_STICTION_PARENTS = 3
 
 
 def effect_sets():
@@ -325,8 +327,14 @@ def _backward_pass(rec: _Record, fits, only_stiction=False):
     from that superset's solution (its extra effect dropped): a warm start from below can
     leave a set in a local minimum (a dry-friction model stopping at the wrong reversal)
     that its superset, with the extra parameter near zero, does not have."""
-    for eff in sorted((s for s in fits if _ok(fits[s]) and (not only_stiction or "stiction" in s)), key=len,
-                      reverse=True):
+    # stiction sets only where the record shows a break-away force (a stiction fit beats every fit
+    # without it by 10 % in RMS): elsewhere they are forced fits the selection never names, and
+    # refitting them costs as much as the whole lattice
+    stic_ok = [f.rms for s, f in fits.items() if "stiction" in s and _ok(f)]
+    plain = [f.rms for s, f in fits.items() if "stiction" not in s and _ok(f)]
+    shows = bool(stic_ok and plain and min(stic_ok) < 0.9 * min(plain))
+    for eff in sorted((s for s in fits if _ok(fits[s]) and (not only_stiction or "stiction" in s)
+                       and ("stiction" not in s or shows)), key=len, reverse=True):
         cur = fits[eff]
         # a stiction set from its stiction supersets, the break-away force held at the superset's
         # (issue #12, seed 2335: Coulomb + stiction + cubic at 3200 µm on a record whose viscous
@@ -524,6 +532,13 @@ def cross_starts(records) -> int:
     improved = 0
     for r in records:
         level = max(r.err.level, r.rec.noise)
+        plain = [f.rms for s, f in r.fits.items() if "stiction" not in s and _ok(f)]
+        # the stiction search from another record's shoe only where no set without stiction explains
+        # this record, on the parents the other records rank best
+        explained = bool(plain) and min(plain) <= 3 * level
+        ranked = {s for o in records if o is not r
+                  for s in sorted((s for s in o.fits if "coulomb_friction" in s and "stiction" not in s
+                                   and o.value(s) is not None), key=o.value)[:CROSS_STICTION_PARENTS]}
         for eff, f in list(r.fits.items()):
             if _ok(f) and f.rms <= 3 * level:
                 continue
@@ -541,6 +556,8 @@ def cross_starts(records) -> int:
             g = min(donors, key=lambda x: x.rms)
             fixed = None
             if "stiction" in eff and "stiction" not in g.effects:
+                if explained or tuple(x for x in eff if x != "stiction") not in ranked:
+                    continue
                 # the donor's record cannot show the break-away force (its decay ends before the
                 # net force falls inside it: the set without stiction stands for it there), but
                 # its shoe is this one's: the stiction search here from the donor's parameters,
