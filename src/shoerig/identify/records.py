@@ -22,7 +22,8 @@ from ..errors import ShoerigInputError
 from ..shoegear import EFFECTS, Lever, Shoegear
 from .fitting import _dense_decay, _simulate_record
 from .joint import JointRecord, joint_fit
-from .selection import backward_starts, campaign_friction, cross_starts, fit_record, joint_starts, record_result, select
+from .selection import (backward_starts, campaign_friction, cross_starts, fit_record, joint_starts, record_result,
+                        rescale_record, select)
 from .signal import locate_change, noise_level, oscillation_frequency
 from .static import StaticPoint, against_law, identify_static
 
@@ -188,7 +189,7 @@ def static_json(S) -> dict:
 
 
 def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: float = MIN_QUALITY, k3=None,
-                             joint=None, left_out=None):
+                             joint=None, left_out=None, previous=None, keep=None):
     """Every dynamic record identified with plate stiffness ``k`` [N/m] and threshold ``F0`` [N].
 
     Every candidate set is fitted on every record (:func:`~.selection.fit_record`)
@@ -203,9 +204,16 @@ def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: 
     ``left_out`` (a list) receives ``{"name", "reason"}`` for each; with none left, the first
     record's reason is the error.
 
+    ``previous``: the ``keep`` of an earlier call on the same records (with another ``k``): its fits
+    are carried to ``k``, ``F0`` by scaling the forces (:func:`~.selection.rescale_record`: one record
+    cannot tell a force scale, so each fit is exactly as good at the new one) instead of being
+    fitted again; ``keep`` (a list) receives this call's prepared records.
+
     Returns a list of ``(record, track, good-frame mask, deflection [m], DynamicResult)``
     and the :class:`~.selection.Selection`.
     """
+    if previous is not None:
+        return _identify_again(camp, dynamic_tracks, S, k, F0, k3, joint, previous, keep)
     data, failed = [], []
     for rec in camp.dynamic:
         tr = dynamic_tracks[rec.name]
@@ -247,6 +255,31 @@ def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: 
     if not prepared:
         return [], None
     _share_curvature(prepared, k, F0, w_hint)
+    return _select_records(camp, S, prepared, joint, keep)
+
+
+def _identify_again(camp, dynamic_tracks, S, k, F0, k3, joint, previous, keep):
+    """:func:`identify_dynamic_records` from an earlier call's fits, carried to ``k``, ``F0``."""
+    prepared = [(rec, tr, ok, d, rescale_record(rf, k, F0, k3 or 0.0)) for rec, tr, ok, d, rf in previous]
+    if prepared and k3:
+        # a cubic term the campaign's law now has: its sets fitted where this record had not shown one
+        w_hint = max((p[4].rec.w0 for p in prepared), default=None)
+        for i, (rec, tr, ok, d, rf) in enumerate(prepared):
+            if rf.shows_curvature:
+                continue
+            prepared[i] = (rec, tr, ok, d, fit_record(tr.time[ok], d, stiffness=k, threshold_force=F0,
+                                                      load_before=rec.load_before, load_after=rec.load_after,
+                                                      cubic_stiffness=k3, w_hint=w_hint, curvature=True))
+    if not prepared:
+        return [], None
+    return _select_records(camp, S, prepared, joint, keep)
+
+
+def _select_records(camp, S, prepared, joint, keep):
+    """The campaign-level starts, the joint selection and each record's result (see
+    :func:`identify_dynamic_records`)."""
+    if keep is not None:
+        keep[:] = prepared
     if joint is not None:
         joint_starts([p[4] for p in prepared], joint.effects, joint.shoe)
     cross_starts([p[4] for p in prepared])  # the same shoe: a hard record starts where an easy one converged
@@ -406,8 +439,9 @@ def identify_records(camp, static_tracks: dict, dynamic_tracks: dict, *, min_qua
     st = static_json(S)
     out = {"campaign": camp.name, "static": st, "dynamic": []}
     left_out = []  # records that show no free vibration, with the reason
+    prepared = []
     runs, sel = identify_dynamic_records(camp, dynamic_tracks, S, S.plate_stiffness, S.threshold_force,
-                                         min_quality, left_out=left_out)
+                                         min_quality, left_out=left_out, keep=prepared)
     # stick-slip: the static points rest anywhere inside the friction band, so their
     # slope is only as good as that scatter; two or more decay centres fix k exactly
     joint = _joint(runs, sel, S)
@@ -423,7 +457,8 @@ def identify_records(camp, static_tracks: dict, dynamic_tracks: dict, *, min_qua
                             from_decays.cubic_stiffness or 0.0)
         runs, sel = identify_dynamic_records(camp, dynamic_tracks, S_law, from_decays.stiffness,
                                              from_decays.threshold_force, min_quality,
-                                             k3=from_decays.cubic_stiffness, joint=joint, left_out=left_out)
+                                             k3=from_decays.cubic_stiffness, joint=joint, left_out=left_out,
+                                             previous=prepared)
         note = (f" The static records show stick-slip, so their slope ({S.plate_stiffness:.1f} N/m) is not "
                 f"trusted: the plate stiffness, {st['plate_stiffness_N_per_m']:.1f} N/m, comes from "
                 + (f"a joint fit of the {len(runs)} free decays (shared parameters)." if joint is not None else

@@ -42,7 +42,7 @@ from .significance import (BIC_MARGIN, PRACTICAL, UNEXPLAINED_FACTOR, ErrorModel
                            practical_measure, scale_stderr)
 
 __all__ = ["DynamicResult", "RecordFits", "Selection", "NotFitted", "effect_sets", "fit_record", "select",
-           "cross_starts", "joint_starts",
+           "cross_starts", "joint_starts", "rescale_fit", "rescale_record",
            "record_result", "identify_dynamic", "BIC_MARGIN", "DAMPING_LAWS"]
 
 #: effects that dissipate energy: a decaying record needs at least one
@@ -851,3 +851,64 @@ def identify_dynamic(t, d, *, stiffness, threshold_force, load_before, load_afte
     sel = select([rf], travel)
     return record_result(rf, sel, weighed_mass=weighed_mass, static_friction=static_friction,
                          static_rest_force=static_rest_force, static_stick_slip=static_stick_slip)
+
+
+#: FitResult parameters that are not forces (they keep their value when the force scale changes)
+_UNSCALED = ("restitution", "stop_deflection_mm")
+
+
+def rescale_fit(f, sigma: float, load_after: float):
+    """The same motion with every force scaled by ``sigma`` (and the mass with it).
+
+    ``m d'' = P − F0 − k d − …`` with the mass, the spring law and every damping and friction
+    force multiplied by ``sigma`` is the same equation once the threshold is moved so that
+    ``P − F0`` scales too (``F0' = P − sigma (P − F0)``; the load ``P`` [N] is known): the
+    trajectory, hence the residual, the information criterion and the energy shares, are
+    unchanged. A restitution and a stop position are not forces. FitResults only; others as given.
+    """
+    from dataclasses import replace
+    if not _ok(f):
+        return f
+    sh = f.shoe
+    shoe = replace(sh, equivalent_mass=sh.equivalent_mass * sigma, stiffness=sh.stiffness * sigma,
+                   threshold_force=load_after - sigma * (load_after - sh.threshold_force),
+                   cubic_stiffness=sh.cubic_stiffness * sigma, viscous_damping=sh.viscous_damping * sigma,
+                   quadratic_damping=sh.quadratic_damping * sigma, coulomb_friction=sh.coulomb_friction * sigma,
+                   stiction_force=None if sh.stiction_force is None else sh.stiction_force * sigma)
+
+    def sc(d, strip=""):
+        out = {}
+        for k, v in d.items():
+            base = k[:-len(strip)] if strip and k.endswith(strip) else k
+            if base in _UNSCALED:
+                out[k] = v
+            elif isinstance(v, (list, tuple)):
+                out[k] = [x * sigma for x in v]
+            else:
+                out[k] = v * sigma
+        return out
+
+    return replace(f, shoe=shoe, params=sc(f.params), stderr=sc(f.stderr, "_stderr"))
+
+
+def rescale_record(rf: RecordFits, stiffness: float, threshold_force: float, cubic_stiffness: float = 0.0):
+    """A record's fits carried to the plate stiffness ``stiffness`` [N/m] and threshold
+    ``threshold_force`` [N] without refitting (:func:`rescale_fit`: one record cannot tell a force
+    scale, so every fit is as good at the new one); its analysis' starting values scaled too.
+    ``cubic_stiffness`` [N/m³] becomes the start of later cubic fits."""
+    from dataclasses import replace
+    rec = rf.rec
+    sigma = stiffness / rec.base["k"]
+    P = rec.load_after
+    init = dict(rec.init)
+    for e in ("viscous_damping", "coulomb_friction", "quadratic_damping", "stiction"):
+        init[e] = init[e] * sigma
+    init["cubic_stiffness"] = cubic_stiffness
+    dec = dict(rec.dec)
+    for key in ("coulomb_N", "quadratic"):
+        if key in dec:
+            dec[key] = dec[key] * sigma
+    new_rec = replace(rec, stiffness=stiffness, base={"k": stiffness, "F0": threshold_force, "k3": 0.0},
+                      init=init, dec=dec)
+    fits = {s: rescale_fit(f, sigma, P) for s, f in rf.fits.items()}
+    return replace(rf, rec=new_rec, fits=fits)
