@@ -54,7 +54,7 @@ STOP_REACH = 1.5e-3
 #: the stiction search runs on this many of the best dry-friction fits
 STICTION_PARENTS = 6
 #: the stiction search from another record's shoe runs on this many of that record's best dry-friction sets
-CROSS_STICTION_PARENTS = 3
+CROSS_STICTION_PARENTS = 6
 
 
 def effect_sets():
