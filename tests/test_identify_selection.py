@@ -208,3 +208,58 @@ def test_a_stop_met_between_frames_is_within_reach():
     # out of reach and never above its lowest frame
     turn = 0.003 + 0.02 * (1 - np.cos(w * t))
     assert STOP_REACH < _closest_approach(t, turn, 0.0) <= 0.003
+
+
+def test_rescaled_fits_are_the_same_motion():
+    """The second pass carries a record's fits to the joint fit's stiffness by scaling every force
+    (selection.rescale_record): the trajectory is unchanged to rounding, forces scale, a restitution
+    and a stop position do not."""
+    from shoerig.identify.fitting import _simulate_record
+    from shoerig.identify.selection import rescale_record
+
+    cfg = draw_config(2039, ("coulomb_friction", "stiction", "cubic_stiffness", "end_stop"))
+    camp, st, dy, truth = campaign_tracks(cfg, 2039, durations=(3.0, 3.0, 3.0))
+    rec = camp.dynamic[0]
+    tr = dy[rec.name]
+    d = -tr.y * 1e-3
+    d = d - d.min() + 1e-3
+    k = cfg.shoe.stiffness * 1.1
+    rf = fit_record(tr.time, d, stiffness=k, threshold_force=cfg.shoe.threshold_force,
+                    load_before=rec.load_before, load_after=rec.load_after,
+                    sets=[("coulomb_friction",), ("coulomb_friction", "end_stop"),
+                          ("coulomb_friction", "stiction"), ("coulomb_friction", "stiction", "end_stop")])
+    new = rescale_record(rf, cfg.shoe.stiffness, cfg.shoe.threshold_force)
+    sigma = cfg.shoe.stiffness / k
+    assert new.rec.base["k"] == cfg.shoe.stiffness
+    for s, f in rf.fits.items():
+        g = new.fits[s]
+        if getattr(f, "status", "") != "fitted":
+            continue
+        a = _simulate_record(f.shoe, f.t_change, f.d_start, rec.load_after, tr.time)
+        b = _simulate_record(g.shoe, g.t_change, g.d_start, rec.load_after, tr.time)
+        assert np.max(np.abs(a - b)) < 1e-9  # [m]: the same motion (integration rounding only)
+        assert g.rms == f.rms
+        assert g.params["coulomb_friction_N"] == pytest.approx(sigma * f.params["coulomb_friction_N"], rel=1e-12)
+        assert g.shoe.equivalent_mass == pytest.approx(sigma * f.shoe.equivalent_mass, rel=1e-12)
+        if "restitution" in f.params:
+            assert g.params["restitution"] == f.params["restitution"]
+
+
+def test_stiction_practical_value_is_the_middle_of_its_interval():
+    """A break-away force bounded to [lo, hi) has no estimate inside that interval; the practical
+    value is the fit's own (the middle), the bound the upper end: a break-away force that the record
+    bounds to 0.8 %-83 % of the step is not negligible (issue #12, seed 2039)."""
+    from types import SimpleNamespace
+
+    from shoerig.identify.significance import practical_measure
+
+    step = 10.0
+    f = SimpleNamespace(params={"coulomb_friction_N": 0.4, "stiction_force_N": 4.5,
+                                "stiction_force_N_interval": [0.48, 8.7]}, stderr={})
+    value, bound = practical_measure(f, "stiction", step, 0.07)
+    assert value == pytest.approx((0.5 * (0.48 + 8.7) - 0.4) / step)
+    assert bound == pytest.approx((8.7 - 0.4) / step)
+    assert value > PRACTICAL["stiction"][0]
+    small = SimpleNamespace(params={"coulomb_friction_N": 0.4, "stiction_force_N": 0.45,
+                                    "stiction_force_N_interval": [0.42, 0.48]}, stderr={})
+    assert practical_measure(small, "stiction", step, 0.07)[0] < PRACTICAL["stiction"][0]
