@@ -68,7 +68,27 @@ def _row(cfg, out, truth, seconds, exp=None):
             "seconds": seconds}
 
 
-def confusion(n_seeds, out_rows, level=1.0, offset=0):
+def baseline_identify(pkg_dir):
+    """``identify_records`` of another copy of the package (a directory ``…/shoerig_base`` holding an
+    older ``shoerig`` tree under that name), for timings against a baseline in the same run."""
+    import importlib
+    sys.path.insert(0, str(Path(pkg_dir).resolve().parent))
+    mod = importlib.import_module(Path(pkg_dir).name + ".identify.records")
+    return mod.identify_records
+
+
+def _timed(fn, camp, st, dy):
+    t0 = time.perf_counter()
+    try:
+        out = fn(camp, st, dy)
+        return out, time.perf_counter() - t0, None
+    except Exception as e:  # noqa: BLE001 - a failure is a result
+        return None, time.perf_counter() - t0, f"{type(e).__name__}: {e}"
+
+
+def confusion(n_seeds, out_rows, level=1.0, offset=0, baseline=None, baseline_every=0):
+    """``baseline``: another ``identify_records`` run on the same tracks, right after this one, for
+    the first draw of every ``baseline_every``-th set (its named set and time in ``row["baseline"]``)."""
     for j, eff in enumerate(ALL_EFFECT_SETS):
         for i in range(offset, offset + n_seeds):
             seed = 1000 + 37 * j + i
@@ -78,6 +98,12 @@ def confusion(n_seeds, out_rows, level=1.0, offset=0):
             try:
                 out = identify_records(camp, st, dy)
                 row = _row(cfg, out, truth, time.perf_counter() - t0)
+                if baseline is not None and baseline_every and j % baseline_every == 0 and i == offset:
+                    bout, bsec, berr = _timed(baseline, camp, st, dy)
+                    row["baseline"] = {"seconds": bsec, "error": berr,
+                                       "named": "+".join(bout["selection"]["effects"]) if bout else "",
+                                       "ok": bool(bout) and tuple(bout["selection"]["effects"]) == tuple(
+                                           row["expected"].split("+"))}
             except Exception as e:  # a failure is a result here: counted, not hidden
                 row = {"seed": seed, "effects": "+".join(cfg.effects), "expected": "+".join(expected_effects(cfg, truth)),
                        "named": "", "ok": False, "false_positives": [], "missed": list(expected_effects(cfg, truth)),
@@ -186,6 +212,15 @@ def summary(rows):
     out["seconds_mean"] = float(np.mean([r["seconds"] for r in rows]))
     out["seconds_max"] = float(np.max([r["seconds"] for r in rows]))
     out["unexplained_campaigns"] = sum(bool(r["unexplained"]) for r in rows)
+    out["seconds_median"] = float(np.median([r["seconds"] for r in rows]))
+    b = [r for r in rows if "baseline" in r]
+    if b:
+        out["baseline"] = {"campaigns": len(b), "named_exactly": sum(r["baseline"]["ok"] for r in b),
+                           "named_exactly_here": sum(r["ok"] for r in b),
+                           "seconds_mean": float(np.mean([r["baseline"]["seconds"] for r in b])),
+                           "seconds_mean_here": float(np.mean([r["seconds"] for r in b])),
+                           "seconds_max": float(np.max([r["baseline"]["seconds"] for r in b])),
+                           "seconds_max_here": float(np.max([r["seconds"] for r in b]))}
     return out
 
 
@@ -196,12 +231,23 @@ def main(argv=None):
     p.add_argument("--detectability", action="store_true")
     p.add_argument("--video", type=int, default=-1, metavar="DRAWS",
                    help="the paper preset and DRAWS random draws through video")
+    p.add_argument("--baseline-pkg", default=None, metavar="DIR",
+                   help="a copy of an older shoerig package renamed DIR (e.g. /tmp/base/shoerig_base) run "
+                        "on the same tracks for timings")
+    p.add_argument("--baseline-every", type=int, default=2, help="baseline on the first draw of every Nth set")
     p.add_argument("--out", default=None)
     a = p.parse_args(argv)
     res = {}
     if a.confusion:
         rows = []
-        confusion(a.confusion, rows, offset=a.seed_offset)
+        base = baseline_identify(a.baseline_pkg) if a.baseline_pkg else None
+        # the compiled free response is built (or loaded from its cache) before any timing
+        from shoerig.shoegear import Shoegear, free_response
+        free_response(Shoegear(1.0, 300.0, 100.0), 110.0, 0.1, 0.0, np.linspace(0, 1, 50))
+        if base is not None:
+            fr = sys.modules[Path(a.baseline_pkg).name + ".shoegear"]
+            fr.free_response(fr.Shoegear(1.0, 300.0, 100.0), 110.0, 0.1, 0.0, np.linspace(0, 1, 50))
+        confusion(a.confusion, rows, offset=a.seed_offset, baseline=base, baseline_every=a.baseline_every)
         res["confusion"] = rows
         res["confusion_summary"] = summary(rows)
         print(json.dumps(res["confusion_summary"], indent=1), flush=True)
