@@ -131,6 +131,9 @@ class _Record:
     base: dict
     w0: float
     tc0: float
+    #: (set, superset, superset's RMS) refits the backward pass has made: the same refit from the
+    #: same start lands where it landed (the fits are deterministic), so it is not made again
+    tried: set = field(default_factory=set)
 
 
 def _analyse(t, d, stiffness, threshold_force, load_after, cubic_stiffness, w_hint=None):
@@ -347,7 +350,9 @@ def _backward_pass(rec: _Record, fits, only_stiction=False):
         if not sups:
             continue
         sup = min(sups, key=lambda f: f.rms)
-        if sup.rms < 0.9 * cur.rms:
+        key = (eff, sup.effects, cur.rms, sup.rms)
+        if sup.rms < 0.9 * cur.rms and key not in rec.tried:
+            rec.tried.add(key)
             fixed = {"stiction_force": sup.shoe.breakaway_force} if stic else None
             f = _fit_set(rec, eff, [_warm(rec, sup)], fixed)
             if _ok(f) and f.rms < cur.rms:
