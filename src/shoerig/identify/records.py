@@ -21,7 +21,7 @@ from .. import paper as P
 from ..errors import ShoerigInputError
 from ..shoegear import EFFECTS, Lever, Shoegear
 from .fitting import _dense_decay, _simulate_record
-from .joint import JointRecord, joint_fit
+from .joint import JointRecord, joint_fit, start_from_records
 from .selection import (backward_starts, campaign_friction, cross_starts, fit_record, joint_starts, record_result,
                         rescale_record, select)
 from .signal import locate_change, noise_level, oscillation_frequency
@@ -53,6 +53,8 @@ class DecayStiffness:
     threshold_force_stderr: float
     centres: np.ndarray
     cubic_stiffness: float | None = None
+    #: what fixed it: "centres" (a line or cubic through them) or "frequencies" (each centre's tangent frequency too)
+    method: str = "centres"
 
 
 #: frames with a lower tracking quality [0, 1] are left out of the identification
@@ -94,7 +96,7 @@ def stiffness_from_decays(results, loads_after, static, min_span=2.0):
     if not static.stick_slip or len(results) < 2 or np.ptp(P) < min_span:
         return None
     if static.cubic_supported or any(r.selected.shoe.cubic_stiffness != 0.0 for r in results):
-        return _cubic_from_decays(results, P)
+        return _cubic_from_frequencies(results, P) or _cubic_from_decays(results, P)
     centres = np.array([(p - r.selected.shoe.threshold_force) / r.selected.shoe.stiffness
                         for r, p in zip(results, P)])
     A = np.column_stack([np.ones_like(centres), centres])
@@ -105,6 +107,32 @@ def stiffness_from_decays(results, loads_after, static, min_span=2.0):
     sig = np.array([k * r.noise / math.sqrt(max(r.selected.residual.size, 1)) for r in results])
     cov = np.linalg.pinv(A.T @ (A / sig[:, None] ** 2))
     return DecayStiffness(float(k), float(math.sqrt(cov[1, 1])), float(F0), float(math.sqrt(cov[0, 0])), centres)
+
+
+def _cubic_from_frequencies(results, P):
+    """The spring law of a cubic spring from each decay's centre *and* its tangent frequency there
+    (:func:`.joint.start_from_records`): ``ω_i² = (k + 3 k3 c_i²) / m`` is a line in ``c_i²`` (each
+    record's frequency is known to ~1e-5 whatever force scale it was fitted with) and the loads,
+    known forces, then fix ``m`` and ``F0`` by a line through the records. Three centres alone
+    determine ``F0, k, k3`` exactly, with nothing to spare (issue #12, seeds 2075, 2150: k 22 % and
+    37 % off that way). None when not determined."""
+    recs = [JointRecord(np.zeros(1), np.zeros(1), p, r.selected, max(r.error.level, r.noise)) for r, p in zip(results, P)]
+    st = start_from_records(recs)
+    if st is None:
+        return None
+    k, F0, k3, m = st
+    c = np.array([_centre_of(r.selected.shoe, p) for r, p in zip(results, P)])
+    # standard errors as the centres' (:func:`stiffness_from_decays`): each centre a load error k·σ/√n
+    A = np.column_stack([np.ones_like(c), c])
+    sig = np.array([k * r.noise / math.sqrt(max(r.selected.residual.size, 1)) for r in results])
+    cov = np.linalg.pinv(A.T @ (A / sig[:, None] ** 2))
+    return DecayStiffness(float(k), float(math.sqrt(cov[1, 1])), float(F0), float(math.sqrt(cov[0, 0])), c,
+                          float(k3), "frequencies")
+
+
+def _centre_of(shoe, load):
+    from .joint import _centre
+    return _centre(shoe, load)
 
 
 def _cubic_from_decays(results, P):
@@ -130,7 +158,7 @@ def _cubic_from_decays(results, P):
     sig = np.array([k * r.noise / math.sqrt(max(r.selected.residual.size, 1)) for r in results])
     cov = np.linalg.pinv(A.T @ (A / sig[:, None] ** 2))
     return DecayStiffness(float(k), float(math.sqrt(cov[1, 1])), float(F0), float(math.sqrt(cov[0, 0])), c,
-                          float(k3))
+                          float(k3), "frequencies")
 
 
 def published_model(stiffness, mass, lever, t, d, t_change, d_start, load_after, threshold_force):
@@ -344,7 +372,9 @@ def _decay_stiffness_json(st, S, lever, from_decays, n_runs, joint=False):
                "threshold_force_N_stderr": from_decays.threshold_force_stderr,
                "spring_stiffness_N_per_m": float(lever.spring_stiffness(k_dec)),
                "stiffness_source": ((f"a joint fit of the shared parameters to {n_runs} free decays"
-                                     if joint else f"the centres of {n_runs} free decays")
+                                     if joint else f"the centres of {n_runs} free decays"
+                                     + (" and their tangent frequencies there" if from_decays.method == "frequencies"
+                                        else ""))
                                     + " (the static records show stick-slip, so their slope is not used)"),
                "decay_centres_mm": [float(c * 1e3) for c in from_decays.centres]})
     if from_decays.cubic_stiffness is not None:
@@ -485,9 +515,30 @@ def _joint(runs, sel, S, min_span=2.0):
     records' loads after the change span at least ``min_span`` [N]; else None."""
     if sel is None or not S.stick_slip or len(runs) < 2 or np.ptp([r[0].load_after for r in runs]) < min_span:
         return None
-    recs = [JointRecord(tr.time[ok], d, rec.load_after, R.selected, max(R.error.level, R.noise), R.error.tau)
-            for rec, tr, ok, d, R in runs]
-    return joint_fit(recs, sel.effects)
+    effects = tuple(sel.effects)
+    fits = [R.selected for rec, tr, ok, d, R in runs]
+    if "stiction" in effects and "stiction" not in sel.statistical:
+        # stiction named from the static records alone: no decay shows it (each stops where its
+        # sliding friction stops it; the break-away force is set inside an interval that changes
+        # nothing of the motion), so the decays' shared parameters are those of the set without it.
+        # Holding one break-away force in every record's model stops some early and the joint fit
+        # is refused (issue #12, seed 2075: k then 22 % off from three decay centres)
+        effects = tuple(e for e in effects if e != "stiction")
+        fits = [_without_stiction(f) for f in fits]
+    recs = [JointRecord(tr.time[ok], d, rec.load_after, f, max(R.error.level, R.noise), R.error.tau)
+            for (rec, tr, ok, d, R), f in zip(runs, fits)]
+    return joint_fit(recs, effects)
+
+
+def _without_stiction(f):
+    """A fit whose stiction the static records named (the decay the same without it) as its parent."""
+    from dataclasses import replace
+    if "stiction" not in f.effects:
+        return f
+    params = {k: v for k, v in f.params.items() if not k.startswith("stiction_force")}
+    stderr = {k: v for k, v in f.stderr.items() if not k.startswith("stiction_force")}
+    return replace(f, effects=tuple(e for e in f.effects if e != "stiction"), params=params, stderr=stderr,
+                   shoe=replace(f.shoe, stiction_force=None))
 
 
 def joint_json(J, runs) -> dict:
