@@ -42,7 +42,7 @@ from .significance import (BIC_MARGIN, PRACTICAL, UNEXPLAINED_FACTOR, ErrorModel
                            practical_measure, scale_stderr)
 
 __all__ = ["DynamicResult", "RecordFits", "Selection", "NotFitted", "effect_sets", "fit_record", "select",
-           "cross_starts", "joint_starts",
+           "cross_starts", "joint_starts", "rescale_fit", "rescale_record",
            "record_result", "identify_dynamic", "BIC_MARGIN", "DAMPING_LAWS"]
 
 #: effects that dissipate energy: a decaying record needs at least one
@@ -53,6 +53,8 @@ EFFECT_PARAMETER_NAMES = {e: p.name for e, p in EFFECT_PARAMETER.items()}
 STOP_REACH = 1.5e-3
 #: the stiction search runs on this many of the best dry-friction fits
 STICTION_PARENTS = 6
+#: the stiction search from another record's shoe runs on this many of that record's best dry-friction sets
+CROSS_STICTION_PARENTS = 6
 
 
 def effect_sets():
@@ -129,6 +131,9 @@ class _Record:
     base: dict
     w0: float
     tc0: float
+    #: (set, superset, superset's RMS) refits the backward pass has made: the same refit from the
+    #: same start lands where it landed (the fits are deterministic), so it is not made again
+    tried: set = field(default_factory=set)
 
 
 def _analyse(t, d, stiffness, threshold_force, load_after, cubic_stiffness, w_hint=None):
@@ -320,20 +325,36 @@ def _fit_cubic_springs(rec: _Record, sets, fits, cubic_stiffness, kt, shows_curv
         fits[eff3] = _fit_set(rec, eff3, sts)
 
 
-def _backward_pass(rec: _Record, fits):
+def _backward_pass(rec: _Record, fits, only_stiction=False):
     """Refit every set whose fit a superset one effect larger beats by more than 10 % in RMS,
     from that superset's solution (its extra effect dropped): a warm start from below can
     leave a set in a local minimum (a dry-friction model stopping at the wrong reversal)
     that its superset, with the extra parameter near zero, does not have."""
-    for eff in sorted((s for s in fits if "stiction" not in s and _ok(fits[s])), key=len, reverse=True):
+    # stiction sets only where the record shows a break-away force (a stiction fit beats every fit
+    # without it by 10 % in RMS): elsewhere they are forced fits the selection never names, and
+    # refitting them costs as much as the whole lattice
+    stic_ok = [f.rms for s, f in fits.items() if "stiction" in s and _ok(f)]
+    plain = [f.rms for s, f in fits.items() if "stiction" not in s and _ok(f)]
+    shows = bool(stic_ok and plain and min(stic_ok) < 0.9 * min(plain))
+    for eff in sorted((s for s in fits if _ok(fits[s]) and (not only_stiction or "stiction" in s)
+                       and ("stiction" not in s or shows)), key=len, reverse=True):
         cur = fits[eff]
-        sups = [fits[s] for s in fits if len(s) == len(eff) + 1 and set(eff) < set(s) and "stiction" not in s
-                and _ok(fits[s])]
+        # a stiction set from its stiction supersets, the break-away force held at the superset's
+        # (issue #12, seed 2335: Coulomb + stiction + cubic at 3200 µm on a record whose viscous
+        # superset fits it to 0.87 µm with a 0.02 N·s/m viscous term); a set without stiction
+        # from its supersets without it (dropping stiction is not an extra term going to zero)
+        stic = "stiction" in eff
+        sups = [fits[s] for s in fits if len(s) == len(eff) + 1 and set(eff) < set(s)
+                and ("stiction" in s) == stic and _ok(fits[s])
+                and (not stic or "stiction_force_N_interval" in fits[s].params)]
         if not sups:
             continue
         sup = min(sups, key=lambda f: f.rms)
-        if sup.rms < 0.9 * cur.rms:
-            f = _fit_set(rec, eff, [_warm(rec, sup)])
+        key = (eff, sup.effects, cur.rms, sup.rms)
+        if sup.rms < 0.9 * cur.rms and key not in rec.tried:
+            rec.tried.add(key)
+            fixed = {"stiction_force": sup.shoe.breakaway_force} if stic else None
+            f = _fit_set(rec, eff, [_warm(rec, sup)], fixed)
             if _ok(f) and f.rms < cur.rms:
                 fits[eff] = f
 
@@ -488,6 +509,7 @@ def fit_record(t, d, *, stiffness, threshold_force, load_before, load_after, cub
                          + "; ".join(f"{'+'.join(f.effects)}: {f.reason}" for f in fits.values()))
     _fit_stiction(rec, sets, fits, level)
     _complete_stiction(rec, sets, fits)
+    _backward_pass(rec, fits, only_stiction=True)
     # the error's correlation from the best-fitting candidate's residual (the closest to the error alone)
     best = min((f for f in fits.values() if _ok(f)), key=lambda f: f.rms)
     err = ErrorModel(frame=noise_level(rec.d), still=still, residual=best.rms,
@@ -515,6 +537,13 @@ def cross_starts(records) -> int:
     improved = 0
     for r in records:
         level = max(r.err.level, r.rec.noise)
+        plain = [f.rms for s, f in r.fits.items() if "stiction" not in s and _ok(f)]
+        # the stiction search from another record's shoe only where no set without stiction explains
+        # this record, on the parents the other records rank best
+        explained = bool(plain) and min(plain) <= 3 * level
+        ranked = {s for o in records if o is not r
+                  for s in sorted((s for s in o.fits if "coulomb_friction" in s and "stiction" not in s
+                                   and o.value(s) is not None), key=o.value)[:CROSS_STICTION_PARENTS]}
         for eff, f in list(r.fits.items()):
             if _ok(f) and f.rms <= 3 * level:
                 continue
@@ -531,8 +560,23 @@ def cross_starts(records) -> int:
                 continue
             g = min(donors, key=lambda x: x.rms)
             fixed = None
+            if "stiction" in eff and "stiction" not in g.effects:
+                if explained or tuple(x for x in eff if x != "stiction") not in ranked:
+                    continue
+                # the donor's record cannot show the break-away force (its decay ends before the
+                # net force falls inside it: the set without stiction stands for it there), but
+                # its shoe is this one's: the stiction search here from the donor's parameters,
+                # at the reversals nearest where this record stops (issue #12, seeds 1964, 2077:
+                # only the large release shows stiction, and its own dry-friction parents, poor
+                # there, put the search at the wrong reversals)
+                new = _cross_stiction(r.rec, eff, g, f)
+                if _ok(new) and (not _ok(f) or new.rms < f.rms):
+                    scale_stderr(new, r.err)
+                    r.fits[eff] = new
+                    improved += 1
+                continue
             if "stiction" in eff:
-                if "stiction" not in g.effects or "stiction_force_N_interval" not in g.params:
+                if "stiction_force_N_interval" not in g.params:
                     continue
                 fixed = {"stiction_force": g.shoe.breakaway_force}
             start = _start_from(g, r.rec.init, w=math.sqrt(g.shoe.stiffness / g.shoe.equivalent_mass),
@@ -545,6 +589,26 @@ def cross_starts(records) -> int:
                 improved += 1
         _update_error(r)
     return improved
+
+
+def _cross_stiction(rec: _Record, eff, donor: FitResult, cur):
+    """A stiction set ``eff`` on ``rec`` from ``donor``, a fit without stiction of another record
+    (the set without stiction stands for ``eff`` there): the parent set fitted here from the
+    donor's parameters, then the stiction search on it at the reversals nearest where this record
+    stops (:func:`.fitting._stiction_fits`). The best try, or None."""
+    parent = tuple(x for x in eff if x != "stiction")
+    start = _start_from(donor, rec.init, w=math.sqrt(donor.shoe.stiffness / donor.shoe.equivalent_mass),
+                        tc=cur.t_change if _ok(cur) else rec.tc0,
+                        dF=(cur.shoe.threshold_force if _ok(cur) else donor.shoe.threshold_force) - rec.base["F0"])
+    par = _fit_set(rec, parent, [start])
+    if not _ok(par):
+        return None
+    try:
+        tries = _stiction_fits(par, rec.t, rec.d, rec.base, rec.init, rec.load_after, rec.d_start, rec.noise,
+                               t_still=rec.init["t_still"])
+    except (ValueError, RuntimeError):
+        return None
+    return min(tries, key=lambda f: f.bic) if tries else None
 
 
 def backward_starts(records) -> int:
@@ -792,3 +856,64 @@ def identify_dynamic(t, d, *, stiffness, threshold_force, load_before, load_afte
     sel = select([rf], travel)
     return record_result(rf, sel, weighed_mass=weighed_mass, static_friction=static_friction,
                          static_rest_force=static_rest_force, static_stick_slip=static_stick_slip)
+
+
+#: FitResult parameters that are not forces (they keep their value when the force scale changes)
+_UNSCALED = ("restitution", "stop_deflection_mm")
+
+
+def rescale_fit(f, sigma: float, load_after: float):
+    """The same motion with every force scaled by ``sigma`` (and the mass with it).
+
+    ``m d'' = P − F0 − k d − …`` with the mass, the spring law and every damping and friction
+    force multiplied by ``sigma`` is the same equation once the threshold is moved so that
+    ``P − F0`` scales too (``F0' = P − sigma (P − F0)``; the load ``P`` [N] is known): the
+    trajectory, hence the residual, the information criterion and the energy shares, are
+    unchanged. A restitution and a stop position are not forces. FitResults only; others as given.
+    """
+    from dataclasses import replace
+    if not _ok(f):
+        return f
+    sh = f.shoe
+    shoe = replace(sh, equivalent_mass=sh.equivalent_mass * sigma, stiffness=sh.stiffness * sigma,
+                   threshold_force=load_after - sigma * (load_after - sh.threshold_force),
+                   cubic_stiffness=sh.cubic_stiffness * sigma, viscous_damping=sh.viscous_damping * sigma,
+                   quadratic_damping=sh.quadratic_damping * sigma, coulomb_friction=sh.coulomb_friction * sigma,
+                   stiction_force=None if sh.stiction_force is None else sh.stiction_force * sigma)
+
+    def sc(d, strip=""):
+        out = {}
+        for k, v in d.items():
+            base = k[:-len(strip)] if strip and k.endswith(strip) else k
+            if base in _UNSCALED:
+                out[k] = v
+            elif isinstance(v, (list, tuple)):
+                out[k] = [x * sigma for x in v]
+            else:
+                out[k] = v * sigma
+        return out
+
+    return replace(f, shoe=shoe, params=sc(f.params), stderr=sc(f.stderr, "_stderr"))
+
+
+def rescale_record(rf: RecordFits, stiffness: float, threshold_force: float, cubic_stiffness: float = 0.0):
+    """A record's fits carried to the plate stiffness ``stiffness`` [N/m] and threshold
+    ``threshold_force`` [N] without refitting (:func:`rescale_fit`: one record cannot tell a force
+    scale, so every fit is as good at the new one); its analysis' starting values scaled too.
+    ``cubic_stiffness`` [N/m³] becomes the start of later cubic fits."""
+    from dataclasses import replace
+    rec = rf.rec
+    sigma = stiffness / rec.base["k"]
+    P = rec.load_after
+    init = dict(rec.init)
+    for e in ("viscous_damping", "coulomb_friction", "quadratic_damping", "stiction"):
+        init[e] = init[e] * sigma
+    init["cubic_stiffness"] = cubic_stiffness
+    dec = dict(rec.dec)
+    for key in ("coulomb_N", "quadratic"):
+        if key in dec:
+            dec[key] = dec[key] * sigma
+    new_rec = replace(rec, stiffness=stiffness, base={"k": stiffness, "F0": threshold_force, "k3": 0.0},
+                      init=init, dec=dec)
+    fits = {s: rescale_fit(f, sigma, P) for s, f in rf.fits.items()}
+    return replace(rf, rec=new_rec, fits=fits)
