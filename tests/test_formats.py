@@ -181,6 +181,15 @@ def test_campaign_marker_choice_rules_6_and_7(tmp_path):
     for v, want in zip(vids, places + [150.0]):
         c = ch[v]
         assert c.polarity == "bright" and abs(c.u - 200.2) <= 2 and abs(c.v - want) <= 2   # integer crossing
+    # a record whose first frame shows only the rig's screws (the marker hidden): not chosen,
+    # left to the tracker's search of the plate's region (before, exit 2: the screws compete)
+    hidden = _record(tmp_path / "hidden", 150.0, noise_seed=12)
+    img = np.full((300, 400), 90.0)
+    for cu, cv_ in ((40.3, 40.1), (360.2, 40.4), (40.1, 260.3)):
+        _plus(img, cu, cv_, 12, 3, 20)
+    cv2.imwrite(str(hidden / "f_0.png"), np.clip(img, 0, 255).astype(np.uint8))
+    ch = choose_markers(vids[:5] + [hidden])
+    assert ch[hidden] is None and all(ch[v] is not None for v in vids[:5])
     # two moving markers alike: the rule cannot decide, exit 2 naming the record and frame
     twin = [_record(tmp_path / f"t{k}", v, extra=[(200.2, v + 60, 20, 230)], noise_seed=k)
             for k, v in enumerate(places[:3])]

@@ -196,9 +196,10 @@ def track_campaign(camp: Campaign, cal: Calibration | None, *, progress: bool = 
     :mod:`shoerig.vision.detect`, rules 1-7), and the tracker starts in a
     window around that choice: the whole-image search is done once per
     record, not again inside the tracker, and an ambiguous record exits 2
-    before the others are tracked. A record with a ``marker_roi_px`` (its own
-    or the camera's), or whose first frame shows no marker, is searched by
-    the tracker itself.
+    before the others are tracked. A record whose first frame shows no marker
+    (or only the rig's paint) is searched by the tracker in the region the
+    other records' markers span, widened by three arms; a record with a
+    ``marker_roi_px`` (its own or the camera's) is searched there.
 
     Returns (static tracks by record index, dynamic tracks by name, every track by file stem).
     """
@@ -208,9 +209,23 @@ def track_campaign(camp: Campaign, cal: Calibration | None, *, progress: bool = 
     recs = [r for r in (*camp.static, *camp.dynamic) if r.video is not None]
     choices = choose_markers([r.video for r in recs if (r.marker_roi_px or roi0) is None], marker=marker)
 
+    decided = [c for c in choices.values() if c is not None]
+
     def track(rec, **kw):
         roi = rec.marker_roi_px or roi0
         choice = choices.get(rec.video) if roi is None else None
+        if roi is None and choice is None and len(decided) >= 2:
+            # not found in this record's first frame: the tracker searches the
+            # region the other records' markers span, widened by three arms
+            L = float(np.median([c.half_length for c in decided]))
+            u0, v0 = min(c.u for c in decided) - 3 * L, min(c.v for c in decided) - 3 * L
+            u1, v1 = max(c.u for c in decided) + 3 * L, max(c.v for c in decided) + 3 * L
+            try:
+                return track_video(rec.video, cal, roi=(int(u0), int(v0), int(u1 - u0) + 1, int(v1 - v0) + 1),
+                                   progress=progress, maps=maps, marker=marker, **kw)
+            except ShoerigInputError as e:
+                if "found in frames" not in str(e):
+                    raise
         if choice is not None:
             L = choice.half_length
             win = (int(choice.u - 2 * L), int(choice.v - 2 * L), int(4 * L) + 1, int(4 * L) + 1)
@@ -249,7 +264,8 @@ def choose_markers(videos, *, marker=None, progress: bool = False) -> dict:
     -------
     dict
         Video -> :class:`~shoerig.vision.detect.MarkerCandidate`, or None where
-        the first frame shows no ``+`` (the tracker then searches the next frames).
+        the first frame shows no ``+``, or only the rig's paint in a campaign
+        whose marker moves (the tracker then searches the next frames).
 
     Raises
     ------
@@ -268,13 +284,16 @@ def choose_markers(videos, *, marker=None, progress: bool = False) -> dict:
     # two threads: decoding, thresholds, labelling and the compiled kernels release the GIL
     with ThreadPoolExecutor(max_workers=2) as ex:
         firsts = dict(zip(videos, ex.map(first, videos)))
-    choices, kept, open_ = {}, {}, {}
+    choices, kept, open_, only_scenery = {}, {}, {}, set()
     for v in videos:
         own = firsts[v]
         if not own:
             continue
         others = [firsts[o] for o in videos if o != v and firsts[o] is not None]
-        kept[v] = not_scenery(own, others) or own   # rule 6
+        moving = not_scenery(own, others)           # rule 6
+        kept[v] = moving or own
+        if not moving:
+            only_scenery.add(v)
         try:                                        # rules 2-5
             choices[v] = select_marker(kept[v])
         except AmbiguousMarkerError as e:
@@ -285,6 +304,12 @@ def choose_markers(videos, *, marker=None, progress: bool = False) -> dict:
         if c is not None and on_path([c], decided) != []:
             continue   # agrees with the campaign (or there is no path to go by)
         pool = on_path(kept[v], decided)
+        if pool == [] and v in only_scenery:
+            # the rig's paint alone, in a campaign whose marker moves: this first
+            # frame does not show it (the tracker searches the plate's path)
+            choices[v] = None
+            open_.pop(v, None)
+            continue
         try:
             if pool:
                 choices[v] = select_marker(pool)
