@@ -250,7 +250,7 @@ def track_campaign(camp: Campaign, cal: Calibration | None, *, progress: bool = 
     return static_tracks, dynamic_tracks, tracks
 
 
-def choose_markers(videos, *, marker=None, progress: bool = False) -> dict:
+def choose_markers(videos, *, marker=None) -> dict:
     """The marker chosen in each video's first frame (rules 1-7 of :mod:`shoerig.vision.detect`).
 
     Parameters
@@ -277,6 +277,7 @@ def choose_markers(videos, *, marker=None, progress: bool = False) -> dict:
     from .vision.detect import find_candidates, not_scenery, on_path, select_marker
 
     polarity = marker.polarity if marker is not None and marker.polarity != "auto" else "auto"
+
     def first(v):
         g = read_first_frame(v)
         return None if g is None else find_candidates(g, polarity=polarity)

@@ -46,11 +46,13 @@ Selection rule (:func:`select_marker`)
        plate moves along one path and the marker keeps its paint and size, so
        the choices made mark the marker's polarity, arm and region. Where a
        record is left ambiguous, or its choice disagrees (another polarity,
-       an arm more than twice or less than half the choices' median, or off the plate's
-       path: more than two arms from the line through the choices' places),
+       an arm more than twice or less than half the choices' median, or off
+       the plate's path: more than two arms from the line through the
+       choices' places),
        only its candidates that agree compete (:func:`on_path`): one wins
-       alone, several go through rules 2-5, none leaves an ambiguous record
-       ambiguous (exit 2) and a decided one as decided.
+       alone, several go through rules 2-5; where none agrees, a record that
+       shows only the rig's paint is left to the tracker's search of the
+       plate's region, any other exits 2.
 
 Pure functions: arrays in, candidates out; pixels ``(u, v)`` = (column,
 row), angles in radians.
@@ -165,11 +167,13 @@ def _worth_fitting(lab, dt, ids, left, top, width, height, cs, sn):
     For blob ``ids[j]`` (box ``left, top, width, height`` [px] in the label
     image ``lab``), every pixel that is a local maximum of the distance
     transform ``dt`` [px] within the blob and at least 0.7 of its largest
-    value (of a plateau, one pixel) is tried as a crossing point: from it, rays along ``cs, sn`` (every
-    5°) give the run inside the blob, and four arms 90° apart must reach 3 px
+    value is tried as a crossing point: from it, rays along ``cs, sn``
+    (every 5°) give the run inside the blob, and four arms 90° apart must reach 3 px
     (:func:`_fit_plus`'s first test, with its second clause's DT taken 10 %
-    low). A blob none of whose maxima passes cannot be a ``+``: this test only
-    rejects what the full fit would reject, at a fraction of its cost.
+    low). A blob none of whose maxima passes is not fitted. The test is looser
+    than the fit's (every maximum, not three) but not exactly its superset:
+    ``dt`` is the whole mask's, equal to the blob's own where blobs are apart,
+    and of a plateau only its first pixel is tried.
     """
     H, W = lab.shape
     n = cs.size
@@ -384,7 +388,7 @@ def find_candidates(gray, roi=None, *, polarity: str = "auto", expected_half_len
         seen = set()   # a blob found again at another threshold (same box) is fitted once
         for bw in _masks(blur, pol):
             bw = cv2.morphologyEx(bw, cv2.MORPH_CLOSE, k3)
-            n, lab, stats, _ = cv2.connectedComponentsWithStats(bw, connectivity=8)
+            _, lab, stats, _ = cv2.connectedComponentsWithStats(bw, connectivity=8)
             # the tests on a blob's box and area, for all blobs at once (most are texture)
             A = stats[1:, cv2.CC_STAT_AREA].astype(np.int64)
             W, H = stats[1:, cv2.CC_STAT_WIDTH], stats[1:, cv2.CC_STAT_HEIGHT]
