@@ -86,7 +86,10 @@ NOT_YET = {
                                      "own pixels is 5.3 µm 2-D rms (3.8 µm per axis, bench_vision.py --crlb), so no "
                                      "unbiased estimator meets 5 µm (the profile fit is at 1.5x the bound)"),
     "arm 5 px": (replace(B, half_length=5 * PIX, half_width=0.2 * 5 * PIX), {},
-                 "not detected: below the detector's 4 px arm and 12 px box minimum"),
+                 "not detected: the smoothing before thresholding widens its 2 px bars to 4 px, and the "
+                 "width test (half width <= 0.3 arm) refuses it; allowing 0.5 px more lets a 5 px blob beside "
+                 "the screws pass as a '+' (test_vision), and given the candidate the tracker measures no "
+                 "frame (about 2 px of bar beyond the crossing)"),
 }
 
 
