@@ -362,6 +362,29 @@ def _drift(q, ref, tmax):
     return abs(q[0] - ref[0]) + abs(q[1] - ref[1]) * tmax + abs(q[2] - ref[2]) + 6.0 * max(grow, 0.0)
 
 
+
+@njit(cache=True, nogil=True)
+def _trial_shape(t, n, wt, qn, q, ref, tmax, act, gen, gen_n, a, b, gz, gw, Cn, Dn):
+    """The bars' edge model at the trial parameters ``qn`` (its blur variance clamped against ``q``'s).
+
+    Where the trial has drifted from ``ref`` by the flat margin, the pixels
+    near an edge (``act``) are found again and ``gen`` counts it; the model is
+    evaluated on those pixels only when they were found for the current
+    generation (``gen_n == gen``), on all pixels otherwise. Returns the
+    (possibly new) ``act``, ``gen`` and ``gen_n``.
+    """
+    qn[3] = _clamp_var(qn[3], q[3])
+    if _drift(qn, ref, tmax) >= FLAT_MARGIN:
+        ref[:] = qn
+        act = _active_pixels(t, n, wt, ref, a, b, FLAT_MARGIN)
+        gen += 1
+    if gen_n == gen:
+        _shape_on(t, n, wt, qn, a, b, gz, gw, Cn, Dn, act)
+    else:
+        _shape(t, n, wt, qn, a, b, gz, gw, Cn, Dn)
+        gen_n = gen
+    return act, gen, gen_n
+
 @njit(cache=True, nogil=True)
 def _shape_on(t, n, wt, q, a, b, gz, gw, C, D, idx):
     """:func:`_shape` on the pixels ``idx`` only (the others left as they are)."""
@@ -544,16 +567,7 @@ def _lm_stations(t, n, y, wt, st, S, q, a, b, gz, gw, max_iter):
                 Hd[u, u] = H[u, u] * (1.0 + lam) + 1e-12
             step = _spd_solve(Hd, g)
             qn = q + step
-            qn[3] = _clamp_var(qn[3], q[3])
-            if _drift(qn, ref, tmax) >= FLAT_MARGIN:
-                ref[:] = qn
-                act = _active_pixels(t, n, wt, ref, a, b, FLAT_MARGIN)
-                gen += 1
-            if gen_n == gen:
-                _shape_on(t, n, wt, qn, a, b, gz, gw, Cn, Dn, act)
-            else:
-                _shape(t, n, wt, qn, a, b, gz, gw, Cn, Dn)
-                gen_n = gen
+            act, gen, gen_n = _trial_shape(t, n, wt, qn, q, ref, tmax, act, gen, gen_n, a, b, gz, gw, Cn, Dn)
             ssn = _station_levels(n, y, wt, st, S, Cn, bn, An, Ln, pdn)
             if ssn <= ss:
                 q[:] = qn
@@ -677,16 +691,7 @@ def _lm_light(t, n, y, wt, st, S, q, a, b, gz, gw, max_iter):
                 Hd[u, u] = H[u, u] * (1.0 + lam) + 1e-12
             step = _spd_solve(Hd, g)
             qn = q + step
-            qn[3] = _clamp_var(qn[3], q[3])
-            if _drift(qn, ref, tmax) >= FLAT_MARGIN:
-                ref[:] = qn
-                act = _active_pixels(t, n, wt, ref, a, b, FLAT_MARGIN)
-                gen += 1
-            if gen_n == gen:
-                _shape_on(t, n, wt, qn, a, b, gz, gw, Cn, Dn, act)
-            else:
-                _shape(t, n, wt, qn, a, b, gz, gw, Cn, Dn)
-                gen_n = gen
+            act, gen, gen_n = _trial_shape(t, n, wt, qn, q, ref, tmax, act, gen, gen_n, a, b, gz, gw, Cn, Dn)
             en = np.zeros((S, 2))
             ssn = _station_light(n, y, wt, st, S, Cn, qn[4], en)
             if ssn <= ss:
