@@ -173,13 +173,8 @@ def _edge(x, var, a, b, gz, gw):
     sharp camera's fit ends), dE/d(σ²) does not, so the fit reaches it in a
     step instead of halving toward it.
     """
-    sig = math.sqrt(max(var, 0.0))
-    uniform = b < 1e-6 * a
-    if uniform:
-        h1, h2, i2ab, iab = 0.5 * a, 0.5 * a, 1.0 / a, 0.0
-    else:
-        h1, h2, i2ab, iab = 0.5 * (a + b), 0.5 * (a - b), 1.0 / (2.0 * a * b), 1.0 / (a * b)
-    return _edge_k(x, sig, 0.5 * (a + b) + 6.0 * sig, a, h1, h2, i2ab, iab, uniform, gz, gw)
+    sig, reach, uniform, h1, h2, i2ab, iab = _edge_consts(var, a, b)
+    return _edge_k(x, sig, reach, a, h1, h2, i2ab, iab, uniform, gz, gw)
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -301,17 +296,24 @@ def _lm(t, n, y, wt, p, a, b, gz, gw, max_iter):
     return max_iter
 
 
-@njit(cache=True, nogil=True)
-def _shape(t, n, wt, q, a, b, gz, gw, C, D):
-    """The bar's coverage C and its derivatives D (N, 4) by n0, slope, w, σ² at ``q``."""
-    n0, sl, w = q[0], q[1], q[2]
-    sig = math.sqrt(max(q[3], 0.0))
+@njit(cache=True, nogil=True, inline="always")
+def _edge_consts(var, a, b):
+    """The blur σ [px] of variance ``var`` [px²], the edges' reach [px] and :func:`_edge_k`'s footprint constants."""
+    sig = math.sqrt(max(var, 0.0))
     reach = 0.5 * (a + b) + 6.0 * sig
     uniform = b < 1e-6 * a
     if uniform:
         h1, h2, i2ab, iab = 0.5 * a, 0.5 * a, 1.0 / a, 0.0
     else:
         h1, h2, i2ab, iab = 0.5 * (a + b), 0.5 * (a - b), 1.0 / (2.0 * a * b), 1.0 / (a * b)
+    return sig, reach, uniform, h1, h2, i2ab, iab
+
+
+@njit(cache=True, nogil=True)
+def _shape(t, n, wt, q, a, b, gz, gw, C, D):
+    """The bar's coverage C and its derivatives D (N, 4) by n0, slope, w, σ² at ``q``."""
+    n0, sl, w = q[0], q[1], q[2]
+    sig, reach, uniform, h1, h2, i2ab, iab = _edge_consts(q[3], a, b)
     for i in range(t.size):
         if wt[i] <= 0.0:
             C[i] = 0.0
@@ -362,7 +364,6 @@ def _drift(q, ref, tmax):
     return abs(q[0] - ref[0]) + abs(q[1] - ref[1]) * tmax + abs(q[2] - ref[2]) + 6.0 * max(grow, 0.0)
 
 
-
 @njit(cache=True, nogil=True)
 def _trial_shape(t, n, wt, qn, q, ref, tmax, act, gen, gen_n, a, b, gz, gw, Cn, Dn):
     """The bars' edge model at the trial parameters ``qn`` (its blur variance clamped against ``q``'s).
@@ -385,17 +386,16 @@ def _trial_shape(t, n, wt, qn, q, ref, tmax, act, gen, gen_n, a, b, gz, gw, Cn, 
         gen_n = gen
     return act, gen, gen_n
 
+
 @njit(cache=True, nogil=True)
 def _shape_on(t, n, wt, q, a, b, gz, gw, C, D, idx):
-    """:func:`_shape` on the pixels ``idx`` only (the others left as they are)."""
+    """:func:`_shape` on the pixels ``idx`` only (the others left as they are).
+
+    (The per-pixel lines are :func:`_shape`'s, written out again: as a shared
+    inlined function they cost 5-10 % of the tracker's time.)
+    """
     n0, sl, w = q[0], q[1], q[2]
-    sig = math.sqrt(max(q[3], 0.0))
-    reach = 0.5 * (a + b) + 6.0 * sig
-    uniform = b < 1e-6 * a
-    if uniform:
-        h1, h2, i2ab, iab = 0.5 * a, 0.5 * a, 1.0 / a, 0.0
-    else:
-        h1, h2, i2ab, iab = 0.5 * (a + b), 0.5 * (a - b), 1.0 / (2.0 * a * b), 1.0 / (a * b)
+    sig, reach, uniform, h1, h2, i2ab, iab = _edge_consts(q[3], a, b)
     for j in range(idx.size):
         i = idx[j]
         d = n[i] - (n0 + sl * t[i])
