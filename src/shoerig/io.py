@@ -436,8 +436,10 @@ class FrameSource:
         grey (OpenCV's luma weights). A file that cannot be read, or a video
         that decodes fewer frames than its container says (truncated), is a
         :class:`ShoerigInputError` naming the file and the last good frame.
-    prefetch : int
-        Frames decoded ahead [-].
+    prefetch : int, optional
+        Frames decoded ahead [-]. Default: as many as fit in 64 MiB of grey
+        frames (at least 16), so that decoding runs on while the caller
+        searches the first frame for its marker.
     keep_depth : bool
         Yield 16-bit frames as they are (uint16) instead of scaling them to
         8 bits, so that sub-LSB motion is not lost.
@@ -452,9 +454,8 @@ class FrameSource:
         ``(width, height)`` [px].
     """
 
-    def __init__(self, path, prefetch: int = 16, keep_depth: bool = False):
+    def __init__(self, path, prefetch: int | None = None, keep_depth: bool = False):
         self.path = Path(path)
-        self.prefetch = prefetch
         self.keep_depth = keep_depth
         if not self.path.exists():
             raise ShoerigInputError(f"{self.path}: video not found")
@@ -484,6 +485,9 @@ class FrameSource:
             self.count = n if n > 0 else None
             self.size = (frame.shape[1], frame.shape[0])
             cap.release()
+        if prefetch is None:
+            prefetch = max(16, (64 << 20) // max(1, self.size[0] * self.size[1] * (2 if self.keep_depth else 1)))
+        self.prefetch = int(prefetch)
 
     def _decode(self):
         if self.files is not None:

@@ -61,6 +61,7 @@ row), angles in radians.
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import cv2
@@ -144,23 +145,6 @@ def _sdf_plus(x, y, L, w):
 
 
 @njit(cache=True, nogil=True)
-def _runs_kernel(mask, cu, cv, cs, sn, nr):
-    """First sample [px] outside ``mask`` along each ray (cos ``cs``, sin ``sn``), every 0.7 px."""
-    h, w = mask.shape
-    res = np.empty(cs.size)
-    for i in range(cs.size):
-        res[i] = (nr - 1) * 0.7   # never outside: the last sample
-        for k in range(nr):
-            r = k * 0.7
-            u = int(np.rint(cu + cs[i] * r))
-            v = int(np.rint(cv - sn[i] * r))
-            if u < 0 or u >= w or v < 0 or v >= h or not mask[v, u]:
-                res[i] = r
-                break
-    return res
-
-
-@njit(cache=True, nogil=True)
 def _worth_fitting(lab, dt, ids, left, top, width, height, cs, sn):
     """Which blobs could hold a ``+``: the coarse test of :func:`_fit_plus` at every DT maximum.
 
@@ -229,45 +213,90 @@ def _worth_fitting(lab, dt, ids, left, top, width, height, cs, sn):
     return out
 
 
-def _runs(mask, cu, cv, rmax, step=1):
-    """Run length [px] inside ``mask`` from (cu, cv) along every ``step``-th ray of :data:`_RAY_ANGLES`.
+@njit(cache=True, nogil=True)
+def _arms_kernel(mask, cu, cv, dt_val, nr, cs, sn, runs):
+    """The ray tests of :func:`_fit_plus`: (status, k, f5max).
 
-    The rays are sampled every 0.7 px out to ``rmax`` (the image's diagonal);
-    a ray is done at its first sample outside the paint.
+    Fills ``runs`` [px] (the run inside ``mask`` from (cu, cv) along every ray
+    of ``cs, sn``, every 0.7 px out to ``(nr - 1) · 0.7``), first along every
+    fifth ray (the coarse look), then all of them. ``status`` is 0 where the
+    coarse look finds no four arms, 1 with ``k`` the index (within a quarter
+    turn) of the arms' direction, and 2 where that index's rounding is a tie
+    to 1e-6 (the caller decides it exactly as numpy's circular mean does).
     """
-    nr = int(math.ceil(rmax / 0.7))
-    return _runs_kernel(np.ascontiguousarray(mask, dtype=np.bool_), float(cu), float(cv),
-                        _COS[::step].copy(), _SIN[::step].copy(), nr)
+    h, w = mask.shape
+    n = cs.size
+    q = n // 4
+
+    def run(i):
+        for s in range(nr):
+            r = s * 0.7
+            u = int(np.rint(cu + cs[i] * r))
+            v = int(np.rint(cv - sn[i] * r))
+            if u < 0 or u >= w or v < 0 or v >= h or not mask[v, u]:
+                return r
+        return (nr - 1) * 0.7
+
+    # coarse look (every 5°, arms are at least ~5° wide seen from the crossing): four arms at all?
+    cmax, f5max = 0.0, 0.0
+    for i in range(0, n, 5):
+        runs[i] = run(i)
+        cmax = max(cmax, runs[i])
+    for i in range(0, q, 5):
+        f5max = max(f5max, min(min(runs[i], runs[i + q]), min(runs[i + 2 * q], runs[i + 3 * q])))
+    # (or, when other paint leaves the crossing — a line through it, two rays far
+    # longer than the arms — four arms much longer than the bars are wide: a
+    # streak, a disc or a square, seen from inside, has none longer than √2·w)
+    if f5max < 3.0 or (f5max < 0.4 * cmax and f5max < 2.5 * dt_val):
+        return 0, 0, f5max
+    for i in range(n):
+        if i % 5:
+            runs[i] = run(i)
+    # a run longer than the longest direction in which all four arms exist is other
+    # paint leaving the crossing (a line through it): capped, so that its two long
+    # rays cannot outweigh the four arms in the sum below
+    cap = 1.5 * f5max
+    four = np.empty(q)
+    for i in range(q):
+        four[i] = ((min(runs[i], cap) + min(runs[i + q], cap)) + min(runs[i + 2 * q], cap)) + min(runs[i + 3 * q], cap)
+    # smooth over ±1° so that one lucky ray does not decide
+    sm = np.empty(q)
+    for i in range(q):
+        sm[i] = (four[(i - 1) % q] + four[i] + four[(i + 1) % q]) / 3.0
+    # a thick bar gives full runs over ±atan(w/L) about its axis: the arms lie in
+    # the middle of the plateau of longest runs (circular mean, period 90°)
+    top = sm.max() * 0.97
+    re, im, m = 0.0, 0.0, 0
+    for i in range(q):
+        if sm[i] >= top:
+            re += math.cos(2 * np.pi * i / q)
+            im += math.sin(2 * np.pi * i / q)
+            m += 1
+    x = math.atan2(im / m, re / m) / (2 * np.pi) * q
+    frac = x - math.floor(x)
+    if abs(frac - 0.5) < 1e-6:
+        return 2, 0, f5max
+    return 1, int(round(x)) % q, f5max
 
 
 def _fit_plus(mask, cu, cv, dt_val):
     """Fit an ideal '+' from a possible crossing point; (score, angle, L, w, cu, cv) or None."""
     h, w = mask.shape
     rmax = float(math.hypot(h, w))
-    # coarse look (every 5°, arms are at least ~5° wide seen from the crossing): four arms at all?
-    coarse = _runs(mask, cu, cv, rmax, step=5)
-    q5 = len(coarse) // 4
-    f5 = np.minimum.reduce([coarse[:q5], coarse[q5:2 * q5], coarse[2 * q5:3 * q5], coarse[3 * q5:]])
-    # (or, when other paint leaves the crossing — a line through it, two rays far
-    # longer than the arms — four arms much longer than the bars are wide: a
-    # streak, a disc or a square, seen from inside, has none longer than √2·w)
-    if f5.max() < 3.0 or (f5.max() < 0.4 * coarse.max() and f5.max() < 2.5 * dt_val):
+    runs = np.empty(_COS.size)
+    status, k, f5max = _arms_kernel(np.ascontiguousarray(mask, dtype=np.bool_), float(cu), float(cv),
+                                    float(dt_val), int(math.ceil(rmax / 0.7)), _COS, _SIN, runs)
+    if status == 0:
         return None
-    runs = _runs(mask, cu, cv, rmax)
     n = len(runs)
     q = n // 4
-    # a run longer than the longest direction in which all four arms exist is other
-    # paint leaving the crossing (a line through it): capped, so that its two long
-    # rays cannot outweigh the four arms in the sum below
-    cr = np.minimum(runs, 1.5 * float(f5.max()))
-    four = cr[:q] + cr[q:2 * q] + cr[2 * q:3 * q] + cr[3 * q:]
-    # smooth over ±1° so that one lucky ray does not decide
-    four = (np.roll(four, 1) + four + np.roll(four, -1)) / 3.0
-    # a thick bar gives full runs over ±atan(w/L) about its axis: the arms lie in
-    # the middle of the plateau of longest runs (circular mean, period 90°)
-    top = np.nonzero(four >= 0.97 * four.max())[0]
-    ph = np.exp(1j * 2 * np.pi * top / q).mean()
-    k = int(round(np.angle(ph) / (2 * np.pi) * q)) % q
+    if status == 2:   # a tie to 1e-6: numpy's circular mean decides, as before the kernel
+        cr = np.minimum(runs, 1.5 * f5max)
+        four = cr[:q] + cr[q:2 * q] + cr[2 * q:3 * q] + cr[3 * q:]
+        four = (np.roll(four, 1) + four + np.roll(four, -1)) / 3.0
+        top = np.nonzero(four >= 0.97 * four.max())[0]
+        ph = np.exp(1j * 2 * np.pi * top / q).mean()
+        k = int(round(np.angle(ph) / (2 * np.pi) * q)) % q
     arms = np.array([runs[(k + j * q) % n] for j in range(4)])
     L = float(np.median(arms))
     if arms.min() < MIN_ARM_BALANCE * arms.max() or L < 4.0:
@@ -310,19 +339,27 @@ def _fit_plus(mask, cu, cv, dt_val):
     return best[0], -ang, L, best[1]
 
 
-def _masks(img, polarity):
+def _noise(img):
+    """Noise [DN] of a smoothed 8-bit image, from its median absolute Laplacian.
+
+    The same for both polarities (the Laplacian of ``255 - img`` is minus
+    this one's, and so is its median).
+    """
+    lap = cv2.Laplacian(img, cv2.CV_32F)
+    return 1.4826 * float(np.median(np.abs(lap - np.median(lap)))) / math.sqrt(20.0)
+
+
+def _masks(img, polarity, sigma):
     """Binary masks of paint of one polarity: global Otsu and local-mean thresholds.
 
     The local-mean thresholds are a ladder of offsets above the noise
-    (3σ, 9σ, 27σ, … up to half the image's range): a low offset finds a faint
-    marker; a high one separates strong paint from a plate that is itself
-    lighter or darker than the scene around it (at a low offset the plate's
-    edge passes the threshold too and the marker merges with it).
+    ``sigma`` [DN] (3σ, 9σ, 27σ, … up to half the image's range): a low
+    offset finds a faint marker; a high one separates strong paint from a
+    plate that is itself lighter or darker than the scene around it (at a low
+    offset the plate's edge passes the threshold too and the marker merges
+    with it).
     """
     g = img if polarity == "bright" else 255 - img
-    # noise of the smoothed image from the median absolute Laplacian
-    lap = cv2.Laplacian(g, cv2.CV_32F)
-    sigma = 1.4826 * float(np.median(np.abs(lap - np.median(lap)))) / math.sqrt(20.0)
     c0 = max(2.0, 3.0 * sigma)
     lo, hi = np.percentile(g, (1, 99.9))
     offsets = [c0]
@@ -332,90 +369,61 @@ def _masks(img, polarity):
     _, bw = cv2.threshold(g, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
     masks.append(bw)
     h, w = g.shape
+    gf = g.astype(np.float32)
     for frac in (8, 3, 1.2):
         b = int(min(h, w) / frac) | 1
         if b < 15:
             continue
         mean = cv2.blur(g, (b, b), borderType=cv2.BORDER_REPLICATE).astype(np.float32)
-        gf = g.astype(np.float32)
         for c in offsets:
-            masks.append(((gf > mean + c) * 255).astype(np.uint8))
+            # (OpenCV's compare of the float32 image: the same test as numpy's, 3× faster)
+            masks.append(cv2.compare(gf, cv2.add(mean, float(c)), cv2.CMP_GT))
     return masks
 
 
-def find_candidates(gray, roi=None, *, polarity: str = "auto", expected_half_length=None,
-                    min_half_length: float = 4.0) -> list:
-    """Every ``+``-shaped candidate in an 8-bit grey image, best first.
-
-    Parameters
-    ----------
-    gray : ndarray (H, W) uint8
-        The frame.
-    roi : tuple of int, optional
-        ``(x, y, w, h)`` search window [px]; candidates cut by its border are
-        ignored.
-    polarity : str
-        ``"auto"`` (both), ``"bright"`` or ``"dark"``: paint lighter or darker
-        than the plate.
-    expected_half_length : float, optional
-        Known arm half length [px]; candidates more than 35 % off are ignored.
-    min_half_length : float
-        Shortest arm half length considered [px].
-
-    Returns
-    -------
-    list of MarkerCandidate
-        Sorted by score, highest first; one per place (a marker found at
-        several thresholds appears once, with its best fit).
-    """
-    x0, y0 = 0, 0
-    img = gray
-    if roi is not None:
-        x0, y0, w, h = (int(v) for v in roi)
-        x0, y0 = max(0, x0), max(0, y0)
-        img = gray[y0:y0 + h, x0:x0 + w]
-    if img.size == 0 or min(img.shape) < 8:
-        return []
-    blur = cv2.GaussianBlur(img, (5, 5), 1.0)
-    pols = ("bright", "dark") if polarity == "auto" else (polarity,)
+def _polarity_candidates(blur, pol, sigma, min_half_length, expected_half_length, x0, y0):
+    """The ``+``-shaped candidates of one polarity in a smoothed image (see :func:`find_candidates`)."""
     found = []
+    shape = blur.shape
     k3 = np.ones((3, 3), np.uint8)
-    # every blob of a plausible box, at every threshold, both polarities (each
-    # '+' in view is returned, however small beside the largest: rule 6 compares
-    # whole lists across records)
+    # every blob of a plausible box, at every threshold (each '+' in view is
+    # returned, however small beside the largest: rule 6 compares whole lists
+    # across records)
     blobs = []
-    for pol in pols:
-        seen = set()   # a blob found again at another threshold (same box) is fitted once
-        for bw in _masks(blur, pol):
-            bw = cv2.morphologyEx(bw, cv2.MORPH_CLOSE, k3)
-            _, lab, stats, _ = cv2.connectedComponentsWithStats(bw, connectivity=8)
-            # the tests on a blob's box and area, for all blobs at once (most are texture)
-            A = stats[1:, cv2.CC_STAT_AREA].astype(np.int64)
-            W, H = stats[1:, cv2.CC_STAT_WIDTH], stats[1:, cv2.CC_STAT_HEIGHT]
-            Lf, Tp = stats[1:, cv2.CC_STAT_LEFT], stats[1:, cv2.CC_STAT_TOP]
-            big, small = np.maximum(W, H), np.minimum(W, H)
-            fill = A / (W * H)
-            touches = (Lf == 0) | (Tp == 0) | (Lf + W >= img.shape[1]) | (Tp + H >= img.shape[0])
-            ok = ((A >= MIN_AREA_PX) & (small >= 2 * min_half_length) & (A <= 0.25 * img.size)
-                  & (fill > 0.03) & (fill < 0.8) & ~(touches & (A < 400))
-                  # (a '+' alone has a squarish box; see below)
-                  & ((A >= 400) | (small >= 0.6 * big)))
-            ids = (np.nonzero(ok)[0] + 1).astype(np.int32)
-            if not ids.size:
-                continue
-            dtf = None
-            for k in ids:
-                key = (int(stats[k, 0]), int(stats[k, 1]), int(stats[k, 2]), int(stats[k, 3]))
-                if key in seen:
-                    continue
-                seen.add(key)
-                if dtf is None:
-                    dtf = cv2.distanceTransform(bw, cv2.DIST_L2, 5)
-                blobs.append((max(key[2], key[3]), pol, lab, dtf, int(k), key, int(stats[k, cv2.CC_STAT_AREA])))
-    for big, pol, lab, dtf, k, (ls, ts, bw_k, bh_k), area in blobs:
-        if not _worth_fitting(lab, dtf, np.array([k], np.int32), np.array([ls]), np.array([ts]),
-                              np.array([bw_k]), np.array([bh_k]), _COS5, _SIN5)[0]:
+    seen = set()   # a blob found again at another threshold (same box) is fitted once
+    for bw in _masks(blur, pol, sigma):
+        bw = cv2.morphologyEx(bw, cv2.MORPH_CLOSE, k3)
+        _, lab, stats, _ = cv2.connectedComponentsWithStats(bw, connectivity=8)
+        # the tests on a blob's box and area, for all blobs at once (most are texture)
+        A = stats[1:, cv2.CC_STAT_AREA].astype(np.int64)
+        W, H = stats[1:, cv2.CC_STAT_WIDTH], stats[1:, cv2.CC_STAT_HEIGHT]
+        Lf, Tp = stats[1:, cv2.CC_STAT_LEFT], stats[1:, cv2.CC_STAT_TOP]
+        big, small = np.maximum(W, H), np.minimum(W, H)
+        fill = A / (W * H)
+        touches = (Lf == 0) | (Tp == 0) | (Lf + W >= shape[1]) | (Tp + H >= shape[0])
+        ok = ((A >= MIN_AREA_PX) & (small >= 2 * min_half_length) & (A <= 0.25 * blur.size)
+              & (fill > 0.03) & (fill < 0.8) & ~(touches & (A < 400))
+              # (a '+' alone has a squarish box; see below)
+              & ((A >= 400) | (small >= 0.6 * big)))
+        ids = (np.nonzero(ok)[0] + 1).astype(np.int32)
+        if not ids.size:
             continue
+        new = []
+        for k in ids:
+            key = tuple(stats[k, :4].tolist())
+            if key not in seen:
+                seen.add(key)
+                new.append(k)
+        if not new:
+            continue
+        new = np.array(new, np.int32)
+        st = stats[new]
+        # the coarse ray test, all of this mask's new blobs at once (most are texture)
+        worth = _worth_fitting(lab, cv2.distanceTransform(bw, cv2.DIST_L2, 5), new,
+                               st[:, 0], st[:, 1], st[:, 2], st[:, 3], _COS5, _SIN5)
+        for k, row in zip(new[worth].tolist(), st[worth].tolist()):
+            blobs.append((max(row[2], row[3]), lab, k, tuple(row[:4]), row[cv2.CC_STAT_AREA]))
+    for big, lab, k, (ls, ts, bw_k, bh_k), area in blobs:
         sub = np.zeros((bh_k + 4, bw_k + 4), np.uint8)
         sub[2:-2, 2:-2] = lab[ts:ts + bh_k, ls:ls + bw_k] == k
         dt = cv2.distanceTransform(sub, cv2.DIST_L2, 5)
@@ -458,12 +466,64 @@ def find_candidates(gray, roi=None, *, polarity: str = "auto", expected_half_len
         # a blob may run out of the window (a line painted across the plate),
         # the '+' itself may not
         cu_, cv2_ = pu_ + ls - 2, pv_ + ts - 2
-        if cu_ - L < 1 or cv2_ - L < 1 or cu_ + L > img.shape[1] - 2 or cv2_ + L > img.shape[0] - 2:
+        if cu_ - L < 1 or cv2_ - L < 1 or cu_ + L > shape[1] - 2 or cv2_ + L > shape[0] - 2:
             continue
         if expected_half_length and abs(L / expected_half_length - 1) > 0.35:
             continue
         found.append(MarkerCandidate(float(pu_ + ls - 2 + x0), float(pv_ + ts - 2 + y0), L, hw, ang,
                                      area, float(score), pol))
+    return found
+
+
+def find_candidates(gray, roi=None, *, polarity: str = "auto", expected_half_length=None,
+                    min_half_length: float = 4.0, threads: bool = True) -> list:
+    """Every ``+``-shaped candidate in an 8-bit grey image, best first.
+
+    Parameters
+    ----------
+    gray : ndarray (H, W) uint8
+        The frame.
+    roi : tuple of int, optional
+        ``(x, y, w, h)`` search window [px]; candidates cut by its border are
+        ignored.
+    polarity : str
+        ``"auto"`` (both), ``"bright"`` or ``"dark"``: paint lighter or darker
+        than the plate.
+    expected_half_length : float, optional
+        Known arm half length [px]; candidates more than 35 % off are ignored.
+    min_half_length : float
+        Shortest arm half length considered [px].
+    threads : bool
+        Search the two polarities in two threads (the result is the same).
+
+    Returns
+    -------
+    list of MarkerCandidate
+        Sorted by score, highest first; one per place (a marker found at
+        several thresholds appears once, with its best fit).
+    """
+    x0, y0 = 0, 0
+    img = gray
+    if roi is not None:
+        x0, y0, w, h = (int(v) for v in roi)
+        x0, y0 = max(0, x0), max(0, y0)
+        img = gray[y0:y0 + h, x0:x0 + w]
+    if img.size == 0 or min(img.shape) < 8:
+        return []
+    blur = cv2.GaussianBlur(img, (5, 5), 1.0)
+    pols = ("bright", "dark") if polarity == "auto" else (polarity,)
+    sigma = _noise(blur)
+
+    def one(pol):
+        return _polarity_candidates(blur, pol, sigma, min_half_length, expected_half_length, x0, y0)
+
+    if len(pols) == 2 and threads:
+        # the polarities are independent: two threads (labelling, distance
+        # transforms and the compiled kernels release the GIL)
+        with ThreadPoolExecutor(max_workers=2) as ex:
+            found = [c for part in ex.map(one, pols) for c in part]
+    else:
+        found = [c for pol in pols for c in one(pol)]
     # one candidate per place: the best-scoring fit
     found.sort(key=lambda c: -c.iou)
     out = []
