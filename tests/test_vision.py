@@ -322,3 +322,56 @@ def test_measure_plus_takes_a_window_or_its_pixel_list():
     assert r2 is not None and r1 is not None
     assert (r1["x"], r1["y"]) == (r2["x"], r2["y"])
     assert abs(r2["x"] - 97.3) < 0.01 and abs(r2["y"] - 81.6) < 0.01
+
+
+def _blob_scenes():
+    """Smoothed first frames of three random looks and the paper's, and their blobs at every threshold."""
+    from shoerig.rig.looks import PAPER, random_look, render_look_frames
+    from shoerig.vision import detect as D
+
+    for look in (PAPER, random_look(2), random_look(7, envelope=True), random_look(13)):
+        g = render_look_frames(look, [0.0], size=(640, 480))[0][0]
+        yield look, g, cv2.GaussianBlur(g, (5, 5), 1.0), D
+
+
+def test_compiled_distance_transform_is_opencvs():
+    # _plus_possible's chamfer transform must be OpenCV's to the bit, or its screen
+    # could drop a blob the fit would keep: every blob up to the screened size
+    checked = 0
+    for _, _, blur, D in _blob_scenes():
+        for pol in ("bright", "dark"):
+            for bw in D._masks(blur, pol, D._noise(blur))[::3]:
+                n, lab, st, _ = cv2.connectedComponentsWithStats(bw, connectivity=8)
+                for k in range(1, n):
+                    l, t, w, h = st[k, :4]
+                    if max(w, h) > D._POSSIBLE_MAX_PX or w * h < 4:
+                        continue
+                    sub = np.zeros((h + 4, w + 4), np.uint8)
+                    sub[2:-2, 2:-2] = lab[t:t + h, l:l + w] == k
+                    assert np.array_equal(D._chamfer5(sub), cv2.distanceTransform(sub, cv2.DIST_L2, 5))
+                    checked += 1
+    assert checked > 1000
+
+
+def test_histogram_noise_and_percentiles_are_numpys():
+    # the detector's noise and range from histograms, equal to numpy's median and percentile
+    for _, g, blur, D in _blob_scenes():
+        for img in (blur, 255 - blur, g):
+            assert D._percentiles_u8(img, (1, 99.9)) == list(np.percentile(img, (1, 99.9)))
+        lap = cv2.Laplacian(blur, cv2.CV_32F)
+        ref = 1.4826 * float(np.median(np.abs(lap - np.median(lap)))) / math.sqrt(20.0)
+        assert D._noise(blur) == ref
+
+
+def test_blob_screen_drops_only_what_the_fit_would_drop(monkeypatch):
+    # the compiled screen (_plus_possible) and the compiled ray tests (_arms_kernel) change
+    # nothing: with the screen passing every blob the candidates are the same, to the bit
+    from shoerig.vision import detect as D
+
+    for look, g, _, _ in _blob_scenes():
+        fast = find_candidates(g, threads=False)
+        with monkeypatch.context() as m:
+            m.setattr(D, "_plus_possible", lambda lab, ids, *a: np.ones(ids.size, bool))
+            slow = find_candidates(g, threads=False)
+        assert fast == slow and fast, look.name
+        assert find_candidates(g, threads=True) == fast    # the two polarities' threads: the same list

@@ -279,6 +279,135 @@ def _arms_kernel(mask, cu, cv, dt_val, nr, cs, sn, runs):
     return 1, int(round(x)) % q, f5max
 
 
+@njit(cache=True, nogil=True)
+def _chamfer5(src):
+    """OpenCV's ``distanceTransform(src, DIST_L2, 5)`` [px] of a small 8-bit mask, compiled.
+
+    The two-pass chamfer transform with OpenCV's 5×5 weights (1, 1.4,
+    2.1969) in float32, pixels beyond the border infinitely far. Equal to
+    OpenCV's to the bit on the blobs of up to :data:`_POSSIBLE_MAX_PX` checked
+    (``tests/test_vision.py``); used only by :func:`_plus_possible`.
+    """
+    h, w = src.shape
+    hv, dg, lg = np.float32(1.0), np.float32(1.4), np.float32(2.1969)
+    far = np.float32(1e30)
+    t = np.full((h + 4, w + 4), far, np.float32)
+    for i in range(2, h + 2):
+        for j in range(2, w + 2):
+            if src[i - 2, j - 2] == 0:
+                t[i, j] = np.float32(0.0)
+            else:
+                t0 = min(t[i - 2, j - 1] + lg, t[i - 2, j + 1] + lg)
+                t0 = min(t0, t[i - 1, j - 2] + lg)
+                t0 = min(t0, t[i - 1, j - 1] + dg)
+                t0 = min(t0, t[i - 1, j] + hv)
+                t0 = min(t0, t[i - 1, j + 1] + dg)
+                t0 = min(t0, t[i - 1, j + 2] + lg)
+                t[i, j] = min(t0, t[i, j - 1] + hv)
+    out = np.empty((h, w), np.float32)
+    for i in range(h + 1, 1, -1):
+        for j in range(w + 1, 1, -1):
+            t0 = t[i, j]
+            if t0 > hv:
+                t0 = min(t0, t[i + 2, j + 1] + lg)
+                t0 = min(t0, t[i + 2, j - 1] + lg)
+                t0 = min(t0, t[i + 1, j + 2] + lg)
+                t0 = min(t0, t[i + 1, j + 1] + dg)
+                t0 = min(t0, t[i + 1, j] + hv)
+                t0 = min(t0, t[i + 1, j - 1] + dg)
+                t0 = min(t0, t[i + 1, j - 2] + lg)
+                t0 = min(t0, t[i, j + 1] + hv)
+                t[i, j] = t0
+            out[i - 2, j - 2] = t0
+    return out
+
+
+_POSSIBLE_MAX_PX = 200   # boxes up to this size [px] are screened by _plus_possible (its DT checked to there)
+
+
+@njit(cache=True, nogil=True)
+def _plus_possible(lab, ids, left, top, width, height, area, cs, sn, balance, max_tilt):
+    """Which blobs could give a fit at all: the per-blob loop's tests and :func:`_fit_plus`'s
+    before its score, at every crossing point the loop could try.
+
+    For blob ``ids[j]`` (box ``left, top, width, height`` [px] and ``area``
+    [px²] in the label image ``lab``): the blob's own mask padded by 2 px, its
+    distance transform (:func:`_chamfer5`, OpenCV's), the loop's tests on the
+    box and the DT's maximum, then at *every* local maximum of the DT within
+    0.75 of its largest (the loop tries the three strongest that are apart)
+    the ray tests (:func:`_arms_kernel`), the arm balance, the bar width and
+    the tilt. A blob none of whose maxima passes cannot give a candidate
+    whichever three the loop takes, so it is dropped before the loop.
+    Thresholds are taken loose where float32 and float64 could round apart:
+    the test never drops a blob the loop would keep. Boxes larger than
+    :data:`_POSSIBLE_MAX_PX` are kept unscreened.
+    """
+    n = cs.size
+    q = n // 4
+    out = np.zeros(ids.size, np.bool_)
+    runs = np.empty(n)
+    arms = np.empty(4)
+    for j in range(ids.size):
+        k, l0, t0, ww, hh = ids[j], left[j], top[j], width[j], height[j]
+        big, small = max(ww, hh), min(ww, hh)
+        if big > _POSSIBLE_MAX_PX:
+            out[j] = True
+            continue
+        sub = np.zeros((hh + 4, ww + 4), np.uint8)
+        for v in range(hh):
+            for u in range(ww):
+                if lab[t0 + v, l0 + u] == k:
+                    sub[v + 2, u + 2] = 1
+        dt = _chamfer5(sub)
+        dmax = float(dt.max())
+        if dmax < 0.7 or big < 3.5 * dmax:
+            continue
+        if area[j] < 400 and (small < 0.6 * big or area[j] > 10 * dmax * big):
+            continue
+        thr = 0.75 * dmax
+        thr = min(thr, float(np.float32(thr)))   # (numpy compares the float32 DT with it in float32)
+        H, W = sub.shape
+        nr = int(math.ceil(math.hypot(H, W) / 0.7))
+        for v in range(H):
+            if out[j]:
+                break
+            for u in range(W):
+                d0 = dt[v, u]
+                if d0 < thr:
+                    continue
+                peak = True
+                for dv in range(-1, 2):
+                    for du in range(-1, 2):
+                        vv, uu = v + dv, u + du
+                        if 0 <= vv < H and 0 <= uu < W and dt[vv, uu] > d0:
+                            peak = False
+                if not peak:
+                    continue
+                status, kk, f5 = _arms_kernel(sub, float(u), float(v), float(d0), nr, cs, sn, runs)
+                if status == 0:
+                    continue
+                if status == 2:
+                    out[j] = True
+                    break
+                for a in range(4):
+                    arms[a] = runs[(kk + a * q) % n]
+                srt = np.sort(arms)
+                L = (srt[1] + srt[2]) / 2.0
+                if srt[0] < balance * srt[3] or L < 4.0:
+                    continue
+                hw = float(d0) / math.sqrt(2.0)
+                if hw < 0.5 or hw > 0.3 * L:
+                    continue
+                ang = (kk % 90) * math.pi / 180.0
+                if ang >= math.pi / 4:
+                    ang -= math.pi / 2
+                if abs(ang) > max_tilt + 1e-9:
+                    continue
+                out[j] = True
+                break
+    return out
+
+
 def _fit_plus(mask, cu, cv, dt_val):
     """Fit an ideal '+' from a possible crossing point; (score, angle, L, w, cu, cv) or None."""
     h, w = mask.shape
@@ -297,9 +426,9 @@ def _fit_plus(mask, cu, cv, dt_val):
         top = np.nonzero(four >= 0.97 * four.max())[0]
         ph = np.exp(1j * 2 * np.pi * top / q).mean()
         k = int(round(np.angle(ph) / (2 * np.pi) * q)) % q
-    arms = np.array([runs[(k + j * q) % n] for j in range(4)])
-    L = float(np.median(arms))
-    if arms.min() < MIN_ARM_BALANCE * arms.max() or L < 4.0:
+    arms = sorted(float(runs[(k + j * q) % n]) for j in range(4))
+    L = (arms[1] + arms[2]) / 2.0   # (their median)
+    if arms[0] < MIN_ARM_BALANCE * arms[3] or L < 4.0:
         return None
     hw = dt_val / math.sqrt(2.0)
     if hw < 0.5 or hw > 0.3 * L:
@@ -339,14 +468,41 @@ def _fit_plus(mask, cu, cv, dt_val):
     return best[0], -ang, L, best[1]
 
 
+def _order_stats(vals, n):
+    """Order statistics ``(n - 1) // 2`` and ``n // 2`` of ``n`` non-negative integers (a histogram, no sort)."""
+    cum = np.cumsum(np.bincount(vals.ravel()))
+    return int(np.searchsorted(cum, (n - 1) // 2, side="right")), int(np.searchsorted(cum, n // 2, side="right"))
+
+
 def _noise(img):
     """Noise [DN] of a smoothed 8-bit image, from its median absolute Laplacian.
 
     The same for both polarities (the Laplacian of ``255 - img`` is minus
-    this one's, and so is its median).
+    this one's, and so is its median). The Laplacian of an 8-bit image is an
+    integer (|·| ≤ 1020), so both medians come from histograms; they equal
+    numpy's ``median`` exactly (the mean of the two middle values).
     """
-    lap = cv2.Laplacian(img, cv2.CV_32F)
-    return 1.4826 * float(np.median(np.abs(lap - np.median(lap)))) / math.sqrt(20.0)
+    lap = cv2.Laplacian(img, cv2.CV_16S).astype(np.int64)
+    a, b = _order_stats(lap + 1020, lap.size)
+    twice_m = a + b - 2 * 1020                      # twice the median of the Laplacian
+    a, b = _order_stats(np.abs(2 * lap - twice_m), lap.size)
+    return 1.4826 * ((a + b) / 4.0) / math.sqrt(20.0)
+
+
+def _percentiles_u8(img, qs):
+    """``np.percentile(img, qs)`` (its linear method, to the bit) of an 8-bit image, from its histogram."""
+    n = img.size
+    cum = np.cumsum(np.bincount(img.ravel(), minlength=256))
+    out = []
+    for q in qs:
+        vi = (n - 1) * (q / 100.0)
+        lo = int(math.floor(vi))
+        hi = min(lo + 1, n - 1)
+        g = vi - lo
+        a = float(np.searchsorted(cum, lo, side="right"))
+        b = float(np.searchsorted(cum, hi, side="right"))
+        out.append(b - (b - a) * (1 - g) if g >= 0.5 else a + (b - a) * g)
+    return out
 
 
 def _masks(img, polarity, sigma):
@@ -361,7 +517,7 @@ def _masks(img, polarity, sigma):
     """
     g = img if polarity == "bright" else 255 - img
     c0 = max(2.0, 3.0 * sigma)
-    lo, hi = np.percentile(g, (1, 99.9))
+    lo, hi = _percentiles_u8(g, (1, 99.9))
     offsets = [c0]
     while offsets[-1] * 3 < 0.5 * (hi - lo):
         offsets.append(offsets[-1] * 3)
@@ -418,10 +574,10 @@ def _polarity_candidates(blur, pol, sigma, min_half_length, expected_half_length
             continue
         new = np.array(new, np.int32)
         st = stats[new]
-        # the coarse ray test, all of this mask's new blobs at once (most are texture)
-        worth = _worth_fitting(lab, cv2.distanceTransform(bw, cv2.DIST_L2, 5), new,
-                               st[:, 0], st[:, 1], st[:, 2], st[:, 3], _COS5, _SIN5)
-        for k, row in zip(new[worth].tolist(), st[worth].tolist()):
+        # every test before the score, at every crossing point the loop below could try
+        possible = _plus_possible(lab, new, st[:, 0], st[:, 1], st[:, 2], st[:, 3], st[:, 4], _COS, _SIN,
+                                  MIN_ARM_BALANCE, MAX_TILT)
+        for k, row in zip(new[possible].tolist(), st[possible].tolist()):
             blobs.append((max(row[2], row[3]), lab, k, tuple(row[:4]), row[cv2.CC_STAT_AREA]))
     for big, lab, k, (ls, ts, bw_k, bh_k), area in blobs:
         sub = np.zeros((bh_k + 4, bw_k + 4), np.uint8)
