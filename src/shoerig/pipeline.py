@@ -188,7 +188,16 @@ class AmbiguousMarkerInput(ShoerigInputError):
         self.candidates = list(candidates)
 
 
-def track_campaign(camp: Campaign, cal: Calibration | None, *, progress: bool = False):
+def campaign_marker_choices(camp: Campaign) -> dict:
+    """:func:`choose_markers` for the campaign's records that have a video and no ``marker_roi_px``."""
+    marker = camp.camera.marker if camp.camera is not None else None
+    roi0 = camp.camera.marker_roi_px if camp.camera is not None else None
+    recs = [r for r in (*camp.static, *camp.dynamic) if r.video is not None]
+    return choose_markers([r.video for r in recs if (r.marker_roi_px or roi0) is None], marker=marker)
+
+
+def track_campaign(camp: Campaign, cal: Calibration | None, *, progress: bool = False, choices=None,
+                   workers: int = 2):
     """Track every record of a campaign (records that give a ``track`` CSV are read, not tracked).
 
     The marker is chosen once per record, in its first frame, before any
@@ -201,13 +210,19 @@ def track_campaign(camp: Campaign, cal: Calibration | None, *, progress: bool = 
     other records' markers span, widened by three arms; a record with a
     ``marker_roi_px`` (its own or the camera's) is searched there.
 
+    ``choices`` are :func:`campaign_marker_choices`' result if already made.
+    Records are tracked ``workers`` at a time (threads: decoding, the frame
+    folders' image reads and the tracker's compiled kernels release the GIL);
+    the results, and the first error in the records' order, are those of a
+    one-by-one run.
+
     Returns (static tracks by record index, dynamic tracks by name, every track by file stem).
     """
     maps = cal.plate_maps() if cal is not None else None
     marker = camp.camera.marker if camp.camera is not None else None
     roi0 = camp.camera.marker_roi_px if camp.camera is not None else None
-    recs = [r for r in (*camp.static, *camp.dynamic) if r.video is not None]
-    choices = choose_markers([r.video for r in recs if (r.marker_roi_px or roi0) is None], marker=marker)
+    if choices is None:
+        choices = campaign_marker_choices(camp)
 
     decided = [c for c in choices.values() if c is not None]
 
@@ -238,14 +253,27 @@ def track_campaign(camp: Campaign, cal: Calibration | None, *, progress: bool = 
                     raise
         return track_video(rec.video, cal, roi=roi, progress=progress, maps=maps, marker=marker, **kw)
 
+    def one(item):
+        kind, rec = item
+        if rec.video is None:
+            return read_track(rec.track)
+        return track(rec) if kind == "static" else track(rec, timestamps=rec.timestamps)
+
+    items = [("static", r) for r in camp.static] + [("dynamic", r) for r in camp.dynamic]
+    with ThreadPoolExecutor(max_workers=max(1, int(workers))) as ex:
+        futures = [ex.submit(one, it) for it in items]
+        try:
+            results = [f.result() for f in futures]     # (the first error in the records' order)
+        except BaseException:
+            for f in futures:
+                f.cancel()
+            raise
     static_tracks, dynamic_tracks, tracks = {}, {}, {}
-    for rec in camp.static:
-        tr = read_track(rec.track) if rec.video is None else track(rec)
-        static_tracks[rec.index] = tr
-        tracks[Path(rec.video or rec.track).stem] = tr
-    for rec in camp.dynamic:
-        tr = read_track(rec.track) if rec.video is None else track(rec, timestamps=rec.timestamps)
-        dynamic_tracks[rec.name] = tr
+    for (kind, rec), tr in zip(items, results):
+        if kind == "static":
+            static_tracks[rec.index] = tr
+        else:
+            dynamic_tracks[rec.name] = tr
         tracks[Path(rec.video or rec.track).stem] = tr
     return static_tracks, dynamic_tracks, tracks
 
@@ -280,7 +308,7 @@ def choose_markers(videos, *, marker=None) -> dict:
 
     def first(v):
         g = read_first_frame(v)
-        return None if g is None else find_candidates(g, polarity=polarity)
+        return None if g is None else find_candidates(g, polarity=polarity, threads=False)
 
     # two threads: decoding, thresholds, labelling and the compiled kernels release the GIL
     with ThreadPoolExecutor(max_workers=2) as ex:
@@ -352,8 +380,20 @@ def identify_campaign(camp: Campaign, *, progress: bool = False):
 
     prov = campaign_provenance(camp)  # a broken truth file is reported before any work
     videos = any(r.video is not None for r in (*camp.static, *camp.dynamic))
-    cal = calibrate_campaign(camp) if videos else None
-    static_tracks, dynamic_tracks, tracks = track_campaign(camp, cal, progress=progress)
+    cal, choices = None, {}
+    if videos:
+        # the camera is calibrated while the markers are chosen (neither needs the other);
+        # a calibration error is reported first, as when they ran one after the other
+        with ThreadPoolExecutor(max_workers=1) as ex:
+            fcal = ex.submit(calibrate_campaign, camp)
+            try:
+                choices, err = campaign_marker_choices(camp), None
+            except ShoerigInputError as e:
+                err = e
+            cal = fcal.result()
+        if err is not None:
+            raise err
+    static_tracks, dynamic_tracks, tracks = track_campaign(camp, cal, progress=progress, choices=choices)
     data = identify_tracks(camp, static_tracks, dynamic_tracks)
     camera = calibration_to_json(cal) if cal is not None else {}
     return Identification(data, camera, {k: tr.to_pandas() for k, tr in tracks.items()}, prov)
