@@ -375,3 +375,25 @@ def test_blob_screen_drops_only_what_the_fit_would_drop(monkeypatch):
             slow = find_candidates(g, threads=False)
         assert fast == slow and fast, look.name
         assert find_candidates(g, threads=True) == fast    # the two polarities' threads: the same list
+
+
+def test_more_blobs_than_16_bit_labels_hold(monkeypatch):
+    # over 65535 blobs the 16-bit labelling raises and the 32-bit one takes over: the same
+    # candidates (OpenCV's own overflow error, forced here: a real frame needs ~10^5 blobs
+    # after the smoothing and closing, which no scene in the tests has)
+    from shoerig.vision import detect as D
+
+    _, g, _, _ = next(iter(_blob_scenes()))
+    ref = find_candidates(g, threads=False)
+    real = cv2.connectedComponentsWithStats
+    calls = []
+
+    def overflowing(img, connectivity=8, ltype=cv2.CV_32S):
+        calls.append(ltype)
+        if ltype == cv2.CV_16U:
+            raise cv2.error("label type overflow")
+        return real(img, connectivity=connectivity, ltype=ltype)
+
+    monkeypatch.setattr(D.cv2, "connectedComponentsWithStats", overflowing)
+    assert find_candidates(g, threads=False) == ref and ref
+    assert calls.count(cv2.CV_32S) == calls.count(cv2.CV_16U) > 0

@@ -549,7 +549,10 @@ def _polarity_candidates(blur, pol, sigma, min_half_length, expected_half_length
     seen = set()   # a blob found again at another threshold (same box) is fitted once
     for bw in _masks(blur, pol, sigma):
         bw = cv2.morphologyEx(bw, cv2.MORPH_CLOSE, k3)
-        _, lab, stats, _ = cv2.connectedComponentsWithStats(bw, connectivity=8)
+        try:    # 16-bit labels: OpenCV's serial labelling, faster than its parallel 32-bit one
+            _, lab, stats, _ = cv2.connectedComponentsWithStats(bw, connectivity=8, ltype=cv2.CV_16U)
+        except cv2.error:   # (more than 65535 blobs)
+            _, lab, stats, _ = cv2.connectedComponentsWithStats(bw, connectivity=8)
         # the tests on a blob's box and area, for all blobs at once (most are texture)
         A = stats[1:, cv2.CC_STAT_AREA].astype(np.int64)
         W, H = stats[1:, cv2.CC_STAT_WIDTH], stats[1:, cv2.CC_STAT_HEIGHT]
