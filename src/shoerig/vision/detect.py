@@ -222,7 +222,8 @@ def _arms_kernel(mask, cu, cv, dt_val, nr, cs, sn, runs):
     fifth ray (the coarse look), then all of them. ``status`` is 0 where the
     coarse look finds no four arms, 1 with ``k`` the index (within a quarter
     turn) of the arms' direction, and 2 where that index's rounding is a tie
-    to 1e-6 (the caller decides it exactly as numpy's circular mean does).
+    to 1e-6: it is ``k`` or ``k + 1`` (the caller decides it exactly as
+    numpy's circular mean does).
     """
     h, w = mask.shape
     n = cs.size
@@ -275,7 +276,7 @@ def _arms_kernel(mask, cu, cv, dt_val, nr, cs, sn, runs):
     x = math.atan2(im / m, re / m) / (2 * np.pi) * q
     frac = x - math.floor(x)
     if abs(frac - 0.5) < 1e-6:
-        return 2, 0, f5max
+        return 2, int(math.floor(x)) % q, f5max   # (the index is this or the next)
     return 1, int(round(x)) % q, f5max
 
 
@@ -383,28 +384,27 @@ def _plus_possible(lab, ids, left, top, width, height, area, cs, sn, balance, ma
                             peak = False
                 if not peak:
                     continue
-                status, kk, f5 = _arms_kernel(sub, float(u), float(v), float(d0), nr, cs, sn, runs)
-                if status == 0:
-                    continue
-                if status == 2:
+                status, k0, f5 = _arms_kernel(sub, float(u), float(v), float(d0), nr, cs, sn, runs)
+                # (a tie: either index may be numpy's, so either passing keeps the blob)
+                for kk in range(k0, k0 + status):
+                    kk %= q
+                    for a in range(4):
+                        arms[a] = runs[(kk + a * q) % n]
+                    srt = np.sort(arms)
+                    L = (srt[1] + srt[2]) / 2.0
+                    if srt[0] < balance * srt[3] or L < 4.0:
+                        continue
+                    hw = float(d0) / math.sqrt(2.0)
+                    if hw < 0.5 or hw > 0.3 * L:
+                        continue
+                    ang = (kk % 90) * math.pi / 180.0
+                    if ang >= math.pi / 4:
+                        ang -= math.pi / 2
+                    if abs(ang) > max_tilt + 1e-9:
+                        continue
                     out[j] = True
+                if out[j]:
                     break
-                for a in range(4):
-                    arms[a] = runs[(kk + a * q) % n]
-                srt = np.sort(arms)
-                L = (srt[1] + srt[2]) / 2.0
-                if srt[0] < balance * srt[3] or L < 4.0:
-                    continue
-                hw = float(d0) / math.sqrt(2.0)
-                if hw < 0.5 or hw > 0.3 * L:
-                    continue
-                ang = (kk % 90) * math.pi / 180.0
-                if ang >= math.pi / 4:
-                    ang -= math.pi / 2
-                if abs(ang) > max_tilt + 1e-9:
-                    continue
-                out[j] = True
-                break
     return out
 
 
