@@ -263,3 +263,25 @@ def test_stiction_practical_value_is_the_middle_of_its_interval():
     small = SimpleNamespace(params={"coulomb_friction_N": 0.4, "stiction_force_N": 0.45,
                                     "stiction_force_N_interval": [0.42, 0.48]}, stderr={})
     assert practical_measure(small, "stiction", step, 0.07)[0] < PRACTICAL["stiction"][0]
+
+
+def test_a_shoe_that_never_shows_a_full_period_is_identified():
+    # heavy viscous + quadratic damping and 0.65 N of friction (the draw behind set 11 of the
+    # through-video run, refused before): no record shows a full period, so no record's
+    # frequency can start the others; the half periods between extrema start the fits
+    from shoerig.identify.signal import locate_change, noise_level, oscillation_frequency
+
+    effects = ("viscous_damping", "coulomb_friction", "quadratic_damping")
+    cfg = draw_config(5452, effects)
+    camp, st, dy, truth = campaign_tracks(cfg, 5452, durations=DURATIONS)
+    for tr in dy.values():
+        d = -tr.y
+        assert np.isnan(oscillation_frequency(tr.time, d, locate_change(tr.time, d, noise_level(d))[0])[0])
+    out = identify_records(camp, st, dy)
+    assert tuple(out["selection"]["effects"]) == expected_effects(cfg, truth) == effects
+    f_true = np.sqrt(cfg.shoe.stiffness / cfg.shoe.equivalent_mass) / (2 * np.pi)
+    for r in out["dynamic"]:
+        # 5× the goal for f_n (0.01 %): each record fits its own mass, and the smallest
+        # (a 2.3 N step, one extremum) measured 0.011 %, the others 0.0004 %; a fit started in
+        # the wrong half period lands percent off
+        assert abs(r["natural_frequency_Hz"] / f_true - 1) < 5e-4, r["name"]

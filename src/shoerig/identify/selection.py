@@ -36,7 +36,7 @@ from ..shoegear import EFFECT_PARAMETER, EFFECTS, decay_time, natural_frequency
 from .diagnosis import diagnose
 from .fitting import (FailedFit, FitResult, _cubic_starts, _dense_decay, _ordered, _start_from, _starts,
                       _stiction_fits, _stiction_from_static, fit_candidate)
-from .signal import correlation_time, decrement_analysis, locate_change, noise_level, oscillation_frequency, \
+from .signal import correlation_time, decrement_analysis, extrema, locate_change, noise_level, oscillation_frequency, \
     still_scatter
 from .significance import (BIC_MARGIN, PRACTICAL, UNEXPLAINED_FACTOR, ErrorModel, criterion, param_significant,
                            practical_measure, scale_stderr)
@@ -157,7 +157,15 @@ def _analyse(t, d, stiffness, threshold_force, load_after, cubic_stiffness, w_hi
     if w_hint is not None and (not np.isfinite(f_osc) or len(periods) < 3):
         w0 = float(w_hint)
     elif not np.isfinite(f_osc):
-        raise ValueError("fewer than two oscillation cycles after the load change")
+        # under a full period (heavy damping or friction stops the plate) and no other record
+        # has shown one: the half periods between the extrema start the fit, or, with one
+        # extremum, the time to it (dry friction leaves the half period as it is; viscous
+        # damping lengthens it by 1/√(1-ζ²), which the fit then takes out)
+        et, _ = extrema(t, d, tc0)
+        half = float(np.mean(np.diff(et))) if et.size >= 2 else (float(et[0] - tc0) if et.size else 0.0)
+        if not half > 0:
+            raise ValueError("no oscillation after the load change (not one extremum)")
+        w0 = math.pi / half
     else:
         w0 = 2 * math.pi * f_osc
     m0 = stiffness / w0**2
