@@ -227,8 +227,9 @@ def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: 
     ``joint``: a :class:`~.joint.JointFit` of the campaign, whose shared parameters restart the
     fits a record leaves poor (:func:`~.selection.joint_starts`).
 
-    A record that shows no free vibration (the plate never leaves its rest, or stops before two
-    cycles and no other record gives its frequency) is left out while another record remains:
+    A record that shows no free vibration (the plate never leaves its rest, or shows not one
+    extremum after the change) is left out while another record remains; one under a full
+    period starts from another record's frequency, or, with none, from its own half periods:
     ``left_out`` (a list) receives ``{"name", "reason"}`` for each; with none left, the first
     record's reason is the error.
 
