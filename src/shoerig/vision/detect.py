@@ -20,7 +20,11 @@ Candidates (:func:`find_candidates`)
     angle, length and width: the score is the intersection over union
     *within a band around the ideal ``+``*, so that paint touching it (a ring
     crossing the arms, a box, a crossing line) costs only the small overlap
-    near the bars, while a disc, a square or a blob scores low.
+    near the bars, while a disc, a square or a blob scores low. Everything
+    before the score runs compiled on every blob first (:func:`_plus_possible`,
+    with OpenCV's distance transform re-written to the bit), so only blobs
+    that could score reach the numpy fit; the result is the same as without
+    that screen.
 
 Selection rule (:func:`select_marker`)
     1. Only ``+``-shaped candidates count (score ≥ :data:`MIN_SCORE`, four
@@ -130,7 +134,6 @@ class AmbiguousMarkerError(LookupError):
 _RAY_ANGLES = np.radians(np.arange(0.0, 360.0, 1.0))
 _COS = np.cos(_RAY_ANGLES)
 _SIN = np.sin(_RAY_ANGLES)
-_COS5, _SIN5 = _COS[::5].copy(), _SIN[::5].copy()
 
 
 def _sdf_plus(x, y, L, w):
@@ -142,75 +145,6 @@ def _sdf_plus(x, y, L, w):
         return np.hypot(ox, oy) + np.minimum(np.maximum(qx, qy), 0.0)
 
     return np.minimum(box(ax - L, ay - w), box(ax - w, ay - L))
-
-
-@njit(cache=True, nogil=True)
-def _worth_fitting(lab, dt, ids, left, top, width, height, cs, sn):
-    """Which blobs could hold a ``+``: the coarse test of :func:`_fit_plus` at every DT maximum.
-
-    For blob ``ids[j]`` (box ``left, top, width, height`` [px] in the label
-    image ``lab``), every pixel that is a local maximum of the distance
-    transform ``dt`` [px] within the blob and at least 0.7 of its largest
-    value is tried as a crossing point: from it, rays along ``cs, sn``
-    (every 5°) give the run inside the blob, and four arms 90° apart must reach 3 px
-    (:func:`_fit_plus`'s first test, with its second clause's DT taken 10 %
-    low). A blob none of whose maxima passes is not fitted. The test is looser
-    than the fit's (every maximum, not three) but not exactly its superset:
-    ``dt`` is the whole mask's, equal to the blob's own where blobs are apart,
-    and of a plateau only its first pixel is tried.
-    """
-    H, W = lab.shape
-    n = cs.size
-    q = n // 4
-    out = np.zeros(ids.size, np.bool_)
-    for j in range(ids.size):
-        k = ids[j]
-        l0, t0, ww, hh = left[j], top[j], width[j], height[j]
-        dmax = 0.0
-        for v in range(t0, t0 + hh):
-            for u in range(l0, l0 + ww):
-                if lab[v, u] == k and dt[v, u] > dmax:
-                    dmax = dt[v, u]
-        if dmax < 0.7:
-            continue
-        nr = int(math.ceil(math.hypot(hh + 4, ww + 4) / 0.7))
-        runs = np.empty(n)
-        for v in range(t0, t0 + hh):
-            if out[j]:
-                break
-            for u in range(l0, l0 + ww):
-                d0 = dt[v, u]
-                if lab[v, u] != k or d0 < 0.7 * dmax:
-                    continue
-                peak = True
-                for dv in range(-1, 2):
-                    for du in range(-1, 2):
-                        vv, uu = v + dv, u + du
-                        if 0 <= vv < H and 0 <= uu < W and lab[vv, uu] == k:
-                            # (of a plateau of equal values, its first pixel in scan order)
-                            if dt[vv, uu] > d0 or (dt[vv, uu] == d0 and (dv < 0 or (dv == 0 and du < 0))):
-                                peak = False
-                if not peak:
-                    continue
-                for i in range(n):
-                    runs[i] = (nr - 1) * 0.7
-                    for s in range(nr):
-                        r = s * 0.7
-                        uu = int(np.rint(u + cs[i] * r))
-                        vv = int(np.rint(v - sn[i] * r))
-                        if uu < 0 or uu >= W or vv < 0 or vv >= H or lab[vv, uu] != k:
-                            runs[i] = r
-                            break
-                f5max, cmax = 0.0, 0.0
-                for i in range(q):
-                    f = min(min(runs[i], runs[i + q]), min(runs[i + 2 * q], runs[i + 3 * q]))
-                    f5max = max(f5max, f)
-                for i in range(n):
-                    cmax = max(cmax, runs[i])
-                if not (f5max < 3.0 or (f5max < 0.4 * cmax and f5max < 2.5 * 0.9 * d0)):
-                    out[j] = True
-                    break
-    return out
 
 
 @njit(cache=True, nogil=True)
