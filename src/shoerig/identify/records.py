@@ -24,7 +24,7 @@ from .fitting import _dense_decay, _simulate_record
 from .joint import JointRecord, joint_fit, start_from_records
 from .selection import (backward_starts, campaign_friction, cross_starts, fit_record, joint_starts, record_result,
                         rescale_record, select)
-from .signal import locate_change, noise_level, oscillation_frequency
+from .signal import last_moving_time, locate_change, noise_level, oscillation_frequency
 from .static import StaticPoint, against_law, identify_static
 
 __all__ = ["DecayStiffness", "stiffness_from_decays", "published_model", "identify_records", "fit_json"]
@@ -252,7 +252,8 @@ def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: 
         d = S.stop_height - tr.y[ok]
         t = tr.time[ok]
         try:
-            f, periods = (oscillation_frequency(t, d, locate_change(t, d, max(noise_level(d), 1e-7))[0])
+            nl = max(noise_level(d), 1e-7)
+            f, periods = (oscillation_frequency(t, d, locate_change(t, d, nl)[0], last_moving_time(t, d, nl))
                           if ok.sum() >= 30 and np.ptp(d) > 0 else (float("nan"), []))
         except ValueError as e:
             failed.append((rec, str(e)))

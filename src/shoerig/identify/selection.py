@@ -36,8 +36,8 @@ from ..shoegear import EFFECT_PARAMETER, EFFECTS, decay_time, natural_frequency
 from .diagnosis import diagnose
 from .fitting import (FailedFit, FitResult, _cubic_starts, _dense_decay, _ordered, _start_from, _starts,
                       _stiction_fits, _stiction_from_static, fit_candidate)
-from .signal import correlation_time, decrement_analysis, extrema, locate_change, noise_level, oscillation_frequency, \
-    still_scatter
+from .signal import (correlation_time, decrement_analysis, extrema, last_moving_time, locate_change, noise_level,
+                     oscillation_frequency, still_scatter)
 from .significance import (BIC_MARGIN, PRACTICAL, UNEXPLAINED_FACTOR, ErrorModel, criterion, param_significant,
                            practical_measure, scale_stderr)
 
@@ -153,7 +153,8 @@ def _analyse(t, d, stiffness, threshold_force, load_after, cubic_stiffness, w_hi
     pre = t < tc0 - 0.02
     if pre.sum() >= 10:  # at rest before the change: the frames' own scatter is the noise
         noise = max(float(np.std(d[pre])), 1e-7)
-    f_osc, periods = oscillation_frequency(t, d, tc0)
+    t_still = last_moving_time(t, d, noise)   # (the record's stop: the frequency is the moving part's)
+    f_osc, periods = oscillation_frequency(t, d, tc0, t_still)
     if w_hint is not None and (not np.isfinite(f_osc) or len(periods) < 3):
         w0 = float(w_hint)
     elif not np.isfinite(f_osc):
@@ -162,6 +163,7 @@ def _analyse(t, d, stiffness, threshold_force, load_after, cubic_stiffness, w_hi
         # extremum, the time to it (dry friction leaves the half period as it is; viscous
         # damping lengthens it by 1/√(1-ζ²), which the fit then takes out)
         et, _ = extrema(t, d, tc0)
+        et = et[et <= t_still + 2.0 * float(np.median(np.diff(t)))]
         half = float(np.mean(np.diff(et))) if et.size >= 2 else (float(et[0] - tc0) if et.size else 0.0)
         if not half > 0:
             raise ValueError("no oscillation after the load change (not one extremum)")
@@ -170,10 +172,6 @@ def _analyse(t, d, stiffness, threshold_force, load_after, cubic_stiffness, w_hi
         w0 = 2 * math.pi * f_osc
     m0 = stiffness / w0**2
     dec = decrement_analysis(t, d, tc0, stiffness, m0)
-    # when the record stops moving (5 noise levels, at least 20 µm, from where it ends)
-    tail = float(np.median(d[t >= t[-1] - 0.3]))
-    moving = np.flatnonzero(np.abs(d - tail) > max(5 * noise, 20e-6))
-    t_still = float(t[moving[-1]]) if moving.size else float(t[-1])
     init = {"w": w0, "w_measured": w0, "tc": tc0, "t_still": t_still,
             "viscous_damping": max(2 * dec.get("zeta", 0.02) * math.sqrt(stiffness * m0), 0.05),
             "coulomb_friction": max(dec.get("coulomb_N", 0.2), 0.05),

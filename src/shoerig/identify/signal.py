@@ -19,7 +19,7 @@ import math
 import numpy as np
 from scipy import stats
 
-__all__ = ["noise_level", "locate_change", "extrema", "oscillation_frequency", "decrement_analysis", "ljung_box",
+__all__ = ["noise_level", "locate_change", "extrema", "last_moving_time", "oscillation_frequency", "decrement_analysis", "ljung_box",
            "correlation_time", "still_scatter"]
 
 
@@ -88,13 +88,29 @@ def extrema(t, d, t_from):
     return np.array(et), np.array(ed)
 
 
-def oscillation_frequency(t, d, t_change):
+def last_moving_time(t, d, noise) -> float:
+    """Time [s] of the last frame still moving: off the record's final level (the median of its
+    last 0.3 s) by more than 5 noise levels and at least 20 µm; the record's end if none is."""
+    tail = float(np.median(d[t >= t[-1] - 0.3]))
+    moving = np.flatnonzero(np.abs(d - tail) > max(5 * noise, 20e-6))
+    return float(t[moving[-1]]) if moving.size else float(t[-1])
+
+
+def oscillation_frequency(t, d, t_change, t_still=None):
     """Frequency [Hz] from the first three complete cycles, and the periods [s].
 
     Crossings of the mid-level between successive extrema, linearly
     interpolated between frames (paper §5: 0.474, 0.470, 0.472 s).
+    ``t_still`` [s] (:func:`last_moving_time`): only extrema up to two
+    frames after it count; after a plate has stopped (dry friction,
+    stiction), a camera's correlated error still wanders by a few µm above
+    the frames' scatter, and its wiggles are no cycles (a stiction record
+    measured 0.48 Hz for 2.29 Hz from them).
     """
     et, ed = extrema(t, d, t_change)
+    if t_still is not None and et.size:
+        keep = et <= t_still + 2.0 * float(np.median(np.diff(t)))
+        et, ed = et[keep], ed[keep]
     cross = []
     for k in range(len(et) - 1):
         level = 0.5 * (ed[k] + ed[k + 1])
