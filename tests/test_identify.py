@@ -209,3 +209,31 @@ def test_oscillation_frequency_from_crossings():
     assert len(periods) == 3
     # damped frequency, crossings interpolated linearly between 10 ms frames
     assert fo == pytest.approx(math.sqrt((2 * np.pi * f) ** 2 - 0.3**2) / (2 * np.pi), rel=1e-3)
+
+
+def test_frequency_from_the_moving_part_only():
+    # a plate that sticks at its first reversal (a small release with stiction), filmed by a
+    # camera whose correlated error wanders by a few µm (AR(1), 0.2 s): those wiggles pass the
+    # frames' own scatter but are no cycles; the frequency comes from the motion alone
+    from shoerig.identify.selection import _analyse
+    from shoerig.identify.signal import last_moving_time, locate_change, noise_level
+
+    fps, w = 100.0, 2 * math.pi * 2.29          # [1/s], [rad/s] (set 27, draw 1 of the video run)
+    t = np.arange(500) / fps
+    tc, amp = 0.5, 5.5e-3                       # [s], [m]: half the 11 mm swing
+    s = np.clip(t - tc, 0.0, math.pi / w)       # at rest, half a cycle, stuck at the reversal
+    d = 0.1 + amp * (1 - np.cos(w * s))
+    rng = np.random.default_rng(27)
+    wander = np.zeros_like(t)
+    for i in range(1, t.size):                  # AR(1), correlation time 0.2 s, 3 µm rms
+        wander[i] = 0.95 * wander[i - 1] + rng.normal(0, 3e-6 * math.sqrt(1 - 0.95**2))
+    d = d + wander + rng.normal(0, 0.5e-6, t.size)
+    t0 = locate_change(t, d, noise_level(d))[0]
+    f_all, p_all = oscillation_frequency(t, d, t0)
+    assert p_all and abs(f_all / 2.29 - 1) > 0.2       # the wiggles, counted as cycles: far off
+    t_still = last_moving_time(t, d, noise_level(d))
+    assert abs(t_still - (tc + math.pi / w)) < 0.02    # the stop, within two frames
+    assert np.isnan(oscillation_frequency(t, d, t0, t_still)[0])   # under a full period: none
+    # the fit then starts from the time to the one extremum: a half period
+    rec = _analyse(t, d, 240.0, 121.0, 131.0, 0.0)[0]
+    assert abs(rec.w0 / w - 1) < 0.05                  # (stuck a frame or two after the reversal)
