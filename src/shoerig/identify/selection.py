@@ -36,8 +36,8 @@ from ..shoegear import EFFECT_PARAMETER, EFFECTS, decay_time, natural_frequency
 from .diagnosis import diagnose
 from .fitting import (FailedFit, FitResult, _cubic_starts, _dense_decay, _ordered, _start_from, _starts,
                       _stiction_fits, _stiction_from_static, fit_candidate)
-from .signal import (correlation_time, decrement_analysis, extrema, last_moving_time, locate_change, noise_level,
-                     oscillation_frequency, still_scatter)
+from .signal import (correlation_time, decrement_analysis, last_moving_time, locate_change, moving_extrema,
+                     noise_level, oscillation_frequency, still_scatter)
 from .significance import (BIC_MARGIN, PRACTICAL, UNEXPLAINED_FACTOR, ErrorModel, criterion, param_significant,
                            practical_measure, scale_stderr)
 
@@ -162,8 +162,7 @@ def _analyse(t, d, stiffness, threshold_force, load_after, cubic_stiffness, w_hi
         # has shown one: the half periods between the extrema start the fit, or, with one
         # extremum, the time to it (dry friction leaves the half period as it is; viscous
         # damping lengthens it by 1/√(1-ζ²), which the fit then takes out)
-        et, _ = extrema(t, d, tc0)
-        et = et[et <= t_still + 2.0 * float(np.median(np.diff(t)))]
+        et, _ = moving_extrema(t, d, tc0, t_still)
         half = float(np.mean(np.diff(et))) if et.size >= 2 else (float(et[0] - tc0) if et.size else 0.0)
         if not half > 0:
             raise ValueError("no oscillation after the load change (not one extremum)")

@@ -19,7 +19,7 @@ import math
 import numpy as np
 from scipy import stats
 
-__all__ = ["noise_level", "locate_change", "extrema", "last_moving_time", "oscillation_frequency", "decrement_analysis", "ljung_box",
+__all__ = ["noise_level", "locate_change", "extrema", "moving_extrema", "last_moving_time", "oscillation_frequency", "decrement_analysis", "ljung_box",
            "correlation_time", "still_scatter"]
 
 
@@ -88,6 +88,16 @@ def extrema(t, d, t_from):
     return np.array(et), np.array(ed)
 
 
+def moving_extrema(t, d, t_change, t_still=None):
+    """:func:`extrema` after ``t_change`` [s] while the plate moves: those up to ``t_still`` [s]
+    and the first after it (the reversal where it stopped); all of them without ``t_still``."""
+    et, ed = extrema(t, d, t_change)
+    if t_still is not None:
+        n = min(int(np.searchsorted(et, t_still, side="right")) + 1, et.size)
+        et, ed = et[:n], ed[:n]
+    return et, ed
+
+
 def last_moving_time(t, d, noise) -> float:
     """Time [s] of the last frame still moving: off the record's final level (the median of its
     last 0.3 s) by more than 5 noise levels and at least 20 µm; the record's end if none is."""
@@ -101,16 +111,14 @@ def oscillation_frequency(t, d, t_change, t_still=None):
 
     Crossings of the mid-level between successive extrema, linearly
     interpolated between frames (paper §5: 0.474, 0.470, 0.472 s).
-    ``t_still`` [s] (:func:`last_moving_time`): only extrema up to two
-    frames after it count; after a plate has stopped (dry friction,
-    stiction), a camera's correlated error still wanders by a few µm above
-    the frames' scatter, and its wiggles are no cycles (a stiction record
-    measured 0.48 Hz for 2.29 Hz from them).
+    ``t_still`` [s] (:func:`last_moving_time`): only the extrema up to it
+    and the first after it (the reversal where the plate stopped) count;
+    after a plate has stopped (dry friction, stiction), a camera's
+    correlated error still wanders by a few µm above the frames' scatter,
+    and its wiggles are no cycles (a stiction record measured 0.48 Hz for
+    2.29 Hz from them).
     """
-    et, ed = extrema(t, d, t_change)
-    if t_still is not None and et.size:
-        keep = et <= t_still + 2.0 * float(np.median(np.diff(t)))
-        et, ed = et[keep], ed[keep]
+    et, ed = moving_extrema(t, d, t_change, t_still)
     cross = []
     for k in range(len(et) - 1):
         level = 0.5 * (ed[k] + ed[k + 1])
