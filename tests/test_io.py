@@ -64,3 +64,13 @@ def test_atomic_dir_all_or_nothing(tmp_path):
     assert (out / "notes.txt").read_text() == "keep"  # only the campaign's own entries are replaced
     assert '"a": 2' in (out / "truth.json").read_text()
     assert sorted(p.name for p in out.iterdir()) == ["notes.txt", "truth.json"]
+
+
+def test_first_frame_of_a_folder_is_the_trackers_first(tmp_path):
+    # frames numbered without padding: the marker is chosen in the frame the tracker starts from
+    from shoerig.io import FrameSource, read_first_frame
+
+    for i in (9, 10, 11):
+        cv2.imwrite(str(tmp_path / f"{i}.png"), np.full((8, 8), 10 * i, np.uint8))
+    first = next(iter(FrameSource(tmp_path)))
+    assert int(first[0, 0]) == int(read_first_frame(tmp_path)[0, 0]) == 90

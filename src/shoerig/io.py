@@ -420,6 +420,12 @@ def _last_good(i):
     return f"last good frame {i - 1}" if i > 0 else "no frame readable"
 
 
+def frame_files(folder) -> list:
+    """A folder's image frames in numeric order (``frame_9`` before ``frame_10``)."""
+    return sorted((p for p in Path(folder).iterdir() if p.suffix.lower() in _IMAGE_EXT),
+                  key=lambda p: [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", p.name)])
+
+
 class FrameSource:
     """Frames of a video file or of a folder of numbered images, as 8-bit grey.
 
@@ -461,8 +467,7 @@ class FrameSource:
             raise ShoerigInputError(f"{self.path}: video not found")
         if self.path.is_dir():
             # numbered frames in numeric order (frame_9 before frame_10)
-            self.files = sorted((p for p in self.path.iterdir() if p.suffix.lower() in _IMAGE_EXT),
-                                key=lambda p: [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", p.name)])
+            self.files = frame_files(self.path)
             if not self.files:
                 raise ShoerigInputError(f"{self.path}: folder holds no image frames")
             raw = cv2.imread(str(self.files[0]), cv2.IMREAD_GRAYSCALE | cv2.IMREAD_ANYDEPTH)
@@ -679,7 +684,7 @@ def read_first_frame(video):
     """The first frame of a video or frame folder as 8-bit grey, or None if it cannot be read."""
     p = Path(video)
     if p.is_dir():
-        files = sorted(q for q in p.iterdir() if q.suffix.lower() in _IMAGE_EXT)
+        files = frame_files(p)
         if not files:
             return None
         img = read_image_gray(files[0])

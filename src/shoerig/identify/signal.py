@@ -19,8 +19,8 @@ import math
 import numpy as np
 from scipy import stats
 
-__all__ = ["noise_level", "locate_change", "extrema", "moving_extrema", "last_moving_time", "oscillation_frequency", "decrement_analysis", "ljung_box",
-           "correlation_time", "still_scatter"]
+__all__ = ["noise_level", "locate_change", "extrema", "moving_extrema", "last_moving_time", "oscillation_frequency",
+           "decrement_analysis", "ljung_box", "correlation_time", "still_scatter"]
 
 
 # --------------------------------------------------------------- signal bits
