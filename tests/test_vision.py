@@ -397,3 +397,28 @@ def test_more_blobs_than_16_bit_labels_hold(monkeypatch):
     monkeypatch.setattr(D.cv2, "connectedComponentsWithStats", overflowing)
     assert find_candidates(g, threads=False) == ref and ref
     assert calls.count(cv2.CV_32S) == calls.count(cv2.CV_16U) > 0
+
+
+def test_rule_7_has_no_path_when_the_polarities_tie():
+    # as many bright as dark choices mark no polarity: no path to go by (a tie once went to
+    # whichever polarity the process's string hashing put first, and so did the choice)
+    from shoerig.vision.detect import MarkerCandidate, on_path
+
+    def c(u, v, pol, L=20.0):
+        return MarkerCandidate(u, v, L, 3.0, 0.0, 400, 0.9, pol)
+
+    marker = [c(400, 100 + 40 * k, "bright") for k in range(3)]
+    assert on_path([c(400, 200, "bright"), c(400, 200, "dark")], marker) == [c(400, 200, "bright")]
+    tied = marker[:2] + [c(700, 100, "dark"), c(700, 180, "dark")]
+    assert on_path([c(400, 300, "bright"), c(700, 140, "dark")], tied) is None
+    import os
+    import subprocess
+    import sys
+    for seed in ("0", "1", "2", "3"):   # the same answer whatever the hash seed
+        code = ("from shoerig.vision.detect import MarkerCandidate as M, on_path as o; "
+                "c = lambda u, v, p: M(u, v, 20.0, 3.0, 0.0, 400, 0.9, p); "
+                "print(o([c(400, 300, 'bright')], [c(400, 100, 'bright'), c(400, 140, 'bright'), "
+                "c(700, 100, 'dark'), c(700, 180, 'dark')]))")
+        out = subprocess.run([sys.executable, "-c", code], env={**os.environ, "PYTHONHASHSEED": seed},
+                             capture_output=True, text=True, check=True).stdout.strip()
+        assert out == "None", seed

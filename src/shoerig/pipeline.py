@@ -333,7 +333,7 @@ def choose_markers(videos, *, marker=None) -> dict:
         if c is not None and on_path([c], decided) != []:
             continue   # agrees with the campaign (or there is no path to go by)
         pool = on_path(kept[v], decided)
-        if pool == [] and v in only_scenery:
+        if not pool and v in only_scenery:
             # the rig's paint alone, in a campaign whose marker moves: this first
             # frame does not show it (the tracker searches the plate's path)
             choices[v] = None

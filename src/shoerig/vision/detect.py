@@ -725,14 +725,19 @@ def on_path(candidates, decided, *, band_arms: float = 2.0, size_ratio: float = 
         ``size_ratio`` of their median, that lie within ``band_arms`` arms
         of the straight line fitted through their places (total least
         squares) and within their span along it, widened by half of it on
-        each side. None when there is no path to go by: fewer than two
-        decided markers alike in polarity and size, or places that do not
-        spread by an arm's length (a plate that did not move).
+        each side. None when there is no path to go by: as many decided
+        markers of each polarity (a tie broken by chance made the choice
+        depend on the process's string hashing), fewer than two alike in
+        polarity and size, or places that do not spread by an arm's length
+        (a plate that did not move).
     """
     if len(decided) < 2:
         return None
     pols = [c.polarity for c in decided]
-    pol = max(set(pols), key=pols.count)
+    ranked = sorted(set(pols), key=lambda p: (-pols.count(p), p))
+    if len(ranked) > 1 and pols.count(ranked[0]) == pols.count(ranked[1]):
+        return None   # (as many of each polarity: the choices mark no polarity, so no path)
+    pol = ranked[0]
     L = float(np.median([c.half_length for c in decided if c.polarity == pol]))
     def alike_size(c):
         return max(c.half_length / L, L / c.half_length) <= size_ratio
