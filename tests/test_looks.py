@@ -125,14 +125,13 @@ RANDOM_TOL = 10e-6
 # seed 2 (a ring crossing the arms and a box, tilted 25°): measured since the level
 # fits' spread is taken about the residuals' median (the ring covers a fifth of the
 # level ring); 6.9 µm
-RANDOM_SEEDS = [0, 1, 2, 3, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15]
+# seed 4 (a box 0.2 mm beyond the arm tips under a 47 % lighting gradient): its last frame was lost
+# (the bar-line fit refused the arm-end bins, the box's paint); measured since a frame the still-paint
+# fit loses is measured again as smeared paint (these frames jump 3.6 mm): 4.81 µm rms
+RANDOM_SEEDS = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15]
 # seed 11 (a ring crossing the arms near their ends, a box 1.4 arms out): measured since
 # the detector's thresholds are a ladder of offsets (3.8 µm); it was lost after its first frame
-RANDOM_KNOWN_BAD = {4: "last of six frames lost (the five others at 1.8 µm rms): a box 0.2 mm (1 px) beyond "
-                       "the arm tips under a 47 % lighting gradient; since the detector's threshold ladder the "
-                       "first frame's candidate (arm 22.0 instead of 23.1 px, width 2.3 instead of 1.8 px) starts "
-                       "the tracker in a state where the last frame's bar-line fit refuses the arm-end bins "
-                       "(the box's paint); lost, never misplaced"}
+RANDOM_KNOWN_BAD = {}
 
 
 @pytest.mark.parametrize("seed", RANDOM_SEEDS + sorted(RANDOM_KNOWN_BAD))
@@ -170,3 +169,29 @@ def test_polarity_is_decided_per_record():
     dark, _, _ = render_look_frames(replace(B, polarity="dark", marker_value=0.1, plate_value=0.7), [0.0])
     assert find_candidates(bright[0])[0].polarity == "bright"
     assert find_candidates(dark[0])[0].polarity == "dark"
+
+
+@pytest.mark.parametrize("polarity", ["bright", "dark"])
+def test_a_marker_smeared_by_a_fast_plate_is_tracked(polarity):
+    """A plate swinging 40 mm at 5 Hz (up to 0.63 m/s, 28 px a frame) through a 2 ms exposure at
+    100 fps smears its thinnest bars (stroke 8 % of the arm: 3.3 px) over 6 px. Before the
+    smeared-paint measurement the tracker lost 2 (bright) and 16 (dark) of the 40 frames, those
+    of the fastest motion: the very frames that show an impact on the stop (issue #12's missed
+    stops through video)."""
+    fps, f, amp, shutter, k = 100.0, 5.0, 0.020, 0.2, 7
+    t = np.arange(40) / fps
+    sub = t[:, None] + (np.arange(k) / (k - 1) - 0.5)[None, :] * shutter / fps   # sub-exposure instants
+    d = amp - amp * np.cos(2 * math.pi * f * sub)
+    L = 0.0045
+    look = replace(Look(name="smeared"), half_length=L, half_width=0.08 * L)
+    if polarity == "dark":
+        look = replace(look, polarity="dark", marker_value=0.1, plate_value=0.64)
+    frames, maps, truth = render_look_frames(look, d, size=(288, 420), offset_px=(0.0, -80.0), seed=2)
+    res = track_frames(frames, maps)
+    assert np.all(res.quality >= 0.5)   # identification's MIN_QUALITY: every frame is used
+    e = res.y - truth[:, 1]
+    e = e - e.mean()
+    # measured 3.95 / 5.08 µm rms, worst 11.1 / 18.6 µm (the smeared bars' centroid against the
+    # exposure's mean centre; still frames of this look: about 1 µm): twice that
+    assert math.sqrt(np.mean(e ** 2)) < 10e-6
+    assert np.max(np.abs(e)) < 40e-6

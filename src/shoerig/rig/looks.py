@@ -303,7 +303,10 @@ def render_look_frames(look: Look, deflections, *, size=(288, 352), focal=1800.0
     ----------
     look : Look
     deflections : array_like
-        Plate deflections, one frame each [m] (no motion blur).
+        Plate deflections, one frame each [m] (no motion blur); or a 2-D
+        array, one row a frame: the deflections at equally spaced instants
+        of its exposure (motion blur; the truth is then the exposure's mean
+        centre).
     size : tuple of int
         ``(width, height)`` [px].
     focal : float
@@ -365,11 +368,14 @@ def render_look_frames(look: Look, deflections, *, size=(288, 352), focal=1800.0
     d = np.asarray(deflections, float)
     frames = []
     for dk in d:
-        f = r.frame([dk], 0.0, rng)
+        f = r.frame(list(np.atleast_1d(dk)), 0.0, rng)
         if look.codec == "mjpg" or (look.codec is None and look.jpeg_quality is not None):
             q = look.jpeg_quality if look.jpeg_quality is not None else 85
             f = cv2.imdecode(cv2.imencode(".jpg", f, [cv2.IMWRITE_JPEG_QUALITY, int(q)])[1], cv2.IMREAD_GRAYSCALE)
         frames.append(f)
+    if d.ndim == 2:   # the exposure's mean centre
+        px, py, _ = r.plate_pose(d.ravel())
+        return frames, (X, Y, A), np.column_stack([px.reshape(d.shape).mean(1), py.reshape(d.shape).mean(1)])
     px, py, _ = r.plate_pose(d)
     return frames, (X, Y, A), np.column_stack([px, py])
 

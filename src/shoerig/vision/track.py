@@ -650,6 +650,18 @@ def _bar_line(t, n, cov, area, lo_t, hi_t, width_ref, pix, half, ext, levels=Non
     return n0, slope, paint, width, ngood, total, sel, om
 
 
+#: exposures tried for a smeared marker, as fractions of the frame interval (a 1/1000 s shutter at
+#: 250 fps, 1/500 s at 100 fps, half open, open): the footage does not say which
+SHUTTER_FRACTIONS = (0.25, 0.5, 1.0)
+
+
+#: a measurement of a moving marker as still paint with a lower quality (one the identification
+#: leaves out, ``identify.records.MIN_QUALITY``) is tried again as smeared paint. Not higher: a
+#: shadow or an occluder lowers a still marker's quality too, and measured as smeared paint it
+#: comes out wrong by 22 µm (test_looks, soft shadow)
+SMEAR_QUALITY = 0.5
+
+
 #: length of a station along a bar, over which the profile fit's levels are its own [px]:
 #: four levels need some tens of pixels (a station's band is 2(w + 2.5 px) wide), and
 #: light that changes over a few pixels along the bar (a shadow's penumbra, a
@@ -659,7 +671,7 @@ STATION_PX = 4.0
 
 def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=None, jacobian=None,
                  max_iter=12, local_levels=False, zero=0.0, close=False, clip=None, profile=True,
-                 blur=None):
+                 blur=None, smear=None):
     """Centre of a ``+`` from its two bars alone, in the plate plane.
 
     Parameters
@@ -709,6 +721,14 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
         (:func:`shoerig.vision.profile.fit_bar_profile`).
     blur : float, optional
         Start of the profile fit's blur [m] (the last frame's).
+    smear : tuple of float, optional
+        Motion blur: how far paint may be smeared beyond each bar's edges
+        (horizontal, vertical bar) [m], e.g. half the plate's displacement
+        over a frame interval projected on each bar's normal (an exposure
+        never lasts longer than the frame interval). Each bar's band and the
+        level ring widen by it; the bars' paint width is then this frame's
+        own (``width_ref`` is ignored), because a smeared bar's plateau no
+        longer reaches the paint level.
 
     Returns
     -------
@@ -752,10 +772,15 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
     jpad = 2.0 * pix  # and off the other bar at the crossing (its edge, tilted on the grid)
     cx, cy = centre
     x0, y0 = cx, cy
+    sm_h, sm_v = (0.0, 0.0) if smear is None else (float(smear[0]), float(smear[1]))
+    sm = max(sm_h, sm_v)
+    if smear is not None:
+        width_ref = None   # (a smeared bar's paint width is this frame's own)
+        profile = False    # (and its profile is no longer the still edge's)
     # only the pixels that can matter: within the level ring of the '+', with room
     # for the estimate to move by 3 px while it converges
     c, s = math.cos(phi), math.sin(phi)
-    mk = m + 7 * pix
+    mk = m + sm + 7 * pix
     if X.ndim == 1:  # 1-D pixel lists: as a window of one row
         X, Y, A, g = X[None, :], Y[None, :], A[None, :], np.asarray(g)[None, :]
     X, Y, A, g = _nb_select_plus(X, Y, A, g, float(cx), float(cy), c, s, L, w, mk)
@@ -779,7 +804,7 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
         b = -s * dx + c * dy
         if it == 0:  # the level planes, in plate coordinates about the first guess (they hardly move)
             d = _sdf_plus_m(a, b, L, w)
-            ring = np.flatnonzero((d >= m) & (d <= m + 4 * pix))
+            ring = np.flatnonzero((d >= m + sm) & (d <= m + sm + 4 * pix))
             ring = ring[::max(1, ring.size // 600)]   # a plane needs no more than some hundreds
             # (a quadratic surface instead, in the marker's axes: the highlight
             # 6.4 -> 5.3 µm, the shadow unchanged, a crossing ring 3.3 -> 3.9 µm)
@@ -812,6 +837,12 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
         # clipping adds is the same on both sides of a bar (no bias at convergence)
         cov = cov_all
         half = w + m
+        half_h, half_v = half + sm_h, half + sm_v
+        # the part of each bar's length left to measure, against still paint's (the other bar's
+        # smear covers the crossing's neighbourhood)
+        span = L - m_end - (w + jpad)
+        usable = ((max(L - m_end - (w + sm_v + jpad), 0.0) / span, max(L - m_end - (w + sm_h + jpad), 0.0) / span)
+                  if span > 0 else (1.0, 1.0))
         ref_h = width_ref[0] if width_ref is not None else None
         ref_v = width_ref[1] if width_ref is not None else None
         if jacobian is None:
@@ -824,9 +855,9 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
         lv_h = lv_v = None
         if local_levels:
             lv_h = lv_v = (g, lo_v, lo_v + den, w, sig, zero)
-        hb = _bar_line(a, b, cov, A, w + jpad, L - m_end, ref_h, pix, half, ext_h, lv_h,
+        hb = _bar_line(a, b, cov, A, w + sm_v + jpad, L - m_end, ref_h, pix, half_h, ext_h, lv_h,
                        sig / contrast if margins else None)
-        vb = _bar_line(b, a, cov, A, w + jpad, L - m_end, ref_v, pix, half, ext_v, lv_v,
+        vb = _bar_line(b, a, cov, A, w + sm_h + jpad, L - m_end, ref_v, pix, half_v, ext_v, lv_v,
                        sig / contrast if margins else None)
         if hb is None or vb is None:
             return None
@@ -881,9 +912,9 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
         phi += 0.5 * (math.atan(sh) - math.atan(sv))
         # the bars' half width from their slices' paint (band 2(w + m) wide)
         w_new = 0.25 * (hb[3] + vb[3]) * 2 * half
-        if width_ref is None and 0.5 * w < w_new < 2 * w:
+        if width_ref is None and smear is None and 0.5 * w < w_new < 2 * w:
             w = w_new
-        out = {"x": cx, "y": cy, "phi": phi, "half_width": w, "coverage": (hb[2], vb[2]),
+        out = {"x": cx, "y": cy, "phi": phi, "half_width": w, "coverage": (hb[2], vb[2]), "usable": usable,
                "width": (hb[3], vb[3]), "slices": ((hb[4], hb[5]), (vb[4], vb[5])), "contrast": contrast,
                "noise": sig, "iterations": it + 1, "profile": refitted, "blur": fitted_blur}
         step = math.hypot(a_star, b_star)
@@ -894,8 +925,11 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
         # under 0.001 px (0.2 µm at 0.22 mm/px). (Stopping at 0.05 px saves 0.2
         # iterations a frame but costs up to 0.4 µm rms on noisy or textured looks.)
         if (step < 0.02 * pix and margins and not profile) or refitted:
+            out["converged"] = True
             break
         margins = margins or step < 0.3 * pix
+    if out is not None and smear is not None and not out.get("converged"):
+        return None   # (smeared paint: only a converged estimate is one)
     return out
 
 
@@ -952,6 +986,8 @@ class MarkerTracker:
         self.pred_err = [0.0, math.inf]
         self.blur = None   # the camera's blur from the last profile fit [m]
         self.patch = None  # the marker's neighbourhood in the last frame measured (float32) and its centre [px]
+        self.last_motion = None  # its displacement over a frame interval, last measured [px]
+        self.shutter = None      # the exposure's fraction of the frame interval that measured smeared paint
         self.X = plate_x
         self.Y = plate_y
         self.A = plate_area
@@ -1192,9 +1228,19 @@ class MarkerTracker:
             c = find_marker(g8, None, expected_half_length=exp, polarity=pol)
         return c
 
-    def _measure_at(self, gf, u, v, centre_m=None):
-        """Measure the '+' around pixel (u, v) (or plate point ``centre_m``); Measurement or None."""
+    def _measure_at(self, gf, u, v, centre_m=None, motion=None, smeared=False):
+        """Measure the '+' around pixel (u, v) (or plate point ``centre_m``); Measurement or None.
+
+        ``motion``: the marker's displacement over a frame interval [px] (du, dv), or None. Where
+        it is over two pixels, the bars are also measured as paint smeared by it
+        (:func:`measure_plus` ``smear``: a fast plate, an impact on the stop): from the still
+        measurement's centre where that measured less than ``SMEAR_QUALITY`` of the marker (the
+        better kept), and, with ``smeared``, from (u, v) where there is no still measurement
+        (a position a detection or the patch found: a prediction can be pixels off at an
+        impact, and smeared bands that start there can settle off the marker).
+        """
         pix = self._pixel_scale(u, v)
+        sm_px = 0.0 if motion is None else 0.5 * math.hypot(motion[0], motion[1])
         R = self.Lm / pix + self.wm / pix + 10
         u0, v0 = int(max(0, math.floor(u - R))), int(max(0, math.floor(v - R)))
         u1, v1 = int(min(self.W, math.ceil(u + R) + 1)), int(min(self.H, math.ceil(v + R) + 1))
@@ -1215,9 +1261,30 @@ class MarkerTracker:
             centre_m = (float(self.X[i, j]), float(self.Y[i, j]))
         i, j = min(max(int(round(v)), 1), self.H - 2), min(max(int(round(u)), 1), self.W - 2)
         jac = np.array(self._jacobian(i, j)).reshape(2, 2)
-        r = measure_plus(g, X, Y, A, centre_m, self.phi, self.Lm, self.wm, width_ref=self.width_ref,
-                         jacobian=jac, zero=self._zero, close=guess_given, clip=(0.0, self._top),
-                         blur=self.blur)
+        r = None
+        if not smeared:
+            r = measure_plus(g, X, Y, A, centre_m, self.phi, self.Lm, self.wm, width_ref=self.width_ref,
+                             jacobian=jac, zero=self._zero, close=guess_given, clip=(0.0, self._top),
+                             blur=self.blur)
+        q = None if r is None else self._plus_quality(r)
+        if sm_px > 1.0 and self.ref_bars is not None and (smeared or (q is not None and q < SMEAR_QUALITY)):
+            # smeared paint: the plate moves by ``motion`` over a frame interval and by the
+            # exposure's fraction of it while the shutter is open, which the footage does not
+            # say: fractions from a short shutter to an open one are tried, the one that last
+            # worked first; the smear reaches half the blur beyond each bar's edges
+            start, close = (centre_m, guess_given) if r is None else ((r["x"], r["y"]), True)
+            dx, dy = jac @ np.asarray(motion, float)
+            c, s = math.cos(self.phi), math.sin(self.phi)
+            across = (abs(-s * dx + c * dy), abs(c * dx + s * dy))
+            for frac in sorted(SHUTTER_FRACTIONS, key=lambda f: f != self.shutter):
+                smear = (0.5 * frac * across[0] + 0.5 * pix, 0.5 * frac * across[1] + 0.5 * pix)
+                r2 = measure_plus(g, X, Y, A, start, self.phi, self.Lm, self.wm, jacobian=jac, zero=self._zero,
+                                  close=close, clip=(0.0, self._top), smear=smear)
+                q2 = None if r2 is None else self._plus_quality(r2)
+                if q2 is not None and (q is None or q2 > q):
+                    r, q = r2, q2
+                    self.shutter = frac
+                    break
         if r is None:
             return None
         # the crossing's pixel position (for the next frame's window): the local
@@ -1234,6 +1301,23 @@ class MarkerTracker:
         if not (0 <= cu < self.W and 0 <= cv_ < self.H):
             return None
         return r, cu, cv_
+
+    def _plus_quality(self, r):
+        """A measurement's quality (module docstring) against the reference paint, or None when
+        too little of the marker was measured; 1.0 while there is no reference yet."""
+        if self.ref_bars is None:
+            return 1.0
+        # (against the paint a smeared marker leaves to measure: measure_plus ``usable``)
+        uh, uv = r["usable"]
+        ratio = sum(r["coverage"]) / (self.ref_bars[0] * uh + self.ref_bars[1] * uv)
+        rb = min(r["coverage"][0] / (self.ref_bars[0] * max(uh, 1e-9)),
+                 r["coverage"][1] / (self.ref_bars[1] * max(uv, 1e-9)))
+        if ratio < 0.3 or rb < 0.2:
+            return None
+        q = min(ratio, 1.0 / ratio) ** 2
+        if rb < 0.5:
+            q *= 0.5
+        return q
 
     def _jacobian(self, i, j):
         """``d(x, y)/d(u, v)`` of the maps at pixel (row i, column j) by central differences, row-major [m/px]."""
@@ -1313,14 +1397,24 @@ class MarkerTracker:
             guess = (self.plate_pos[0] + self.plate_vel[0], self.plate_pos[1] + self.plate_vel[1])
             if self.plate_acc is not None and self.pred_err[1] < self.pred_err[0]:
                 guess = (guess[0] + self.plate_acc[0], guess[1] + self.plate_acc[1])
-        got = self._measure_at(gf, pred[0], pred[1], guess)
+        got = self._measure_at(gf, pred[0], pred[1], guess, motion=self.last_motion)
+
+        def motion_to(at):
+            # the displacement over a frame interval on the way to ``at`` [px], or the last
+            # measured one if larger (a plate that rebounds can land near where it was lost)
+            mv = (np.asarray(at, float) - self.pos) / (self.misses + 1)
+            if self.last_motion is not None and math.hypot(*self.last_motion) > math.hypot(*mv):
+                return self.last_motion
+            return mv
+
+        at = None
         if got is None and self.patch is not None:
             # not where predicted (a jump, the first frames with no velocity yet):
             # where the last frame's neighbourhood of the marker went, by normalized
             # cross-correlation (other paint on the plate moves with it and helps)
             at = self._follow_patch(gf, pred)
             if at is not None:
-                got = self._measure_at(gf, at[0], at[1])
+                got = self._measure_at(gf, at[0], at[1], motion=motion_to(at))
         if got is None:
             # not where predicted: look again in a window, then everywhere
             L = self.cand.half_length
@@ -1331,7 +1425,11 @@ class MarkerTracker:
             except AmbiguousMarkerError:
                 c = None
             if c is not None:
-                got = self._measure_at(gf, c.u, c.v)
+                got = self._measure_at(gf, c.u, c.v, motion=motion_to((c.u, c.v)))
+            at = (c.u, c.v) if c is not None else at
+            if got is None and at is not None:
+                # found but not measurable as still paint: as paint smeared by the motion
+                got = self._measure_at(gf, at[0], at[1], motion=motion_to(at), smeared=True)
         if got is None:
             self.misses += 1
             if self.misses > 2:
@@ -1348,15 +1446,12 @@ class MarkerTracker:
         cov = sum(r["coverage"])
         if self.ref_weight is None:
             self.ref_weight, self.ref_bars = cov, r["coverage"]
-        ratio = cov / self.ref_weight
-        rb = min(r["coverage"][0] / self.ref_bars[0], r["coverage"][1] / self.ref_bars[1])
-        if ratio < 0.3 or rb < 0.2:
+        q = self._plus_quality(r)
+        if q is None:
             self.misses += 1
             return None
-        q = min(ratio, 1.0 / ratio) ** 2
-        if rb < 0.5:
-            q *= 0.5
         new = np.array([cu, cv_])
+        self.last_motion = (new - self.pos) / (self.misses + 1)
         self.vel = new - self.pos if self.misses == 0 else np.zeros(2)
         self.pos = new
         if self.misses == 0 and self.plate_pos is not None:
