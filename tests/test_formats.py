@@ -165,6 +165,34 @@ def _record(folder, marker_v, *, extra=(), noise_seed=0, n=2):
     return folder
 
 
+def test_rule_7_leaves_paint_that_stays_put_while_the_marker_moves(tmp_path):
+    # three records whose plate rests at its stop (the marker out of view) show one scene: the
+    # screws and a large dark '+' painted on the rig; three others show the bright marker moving
+    # (issue #12, set 12 of draw 2: as many dark as bright choices, so no path, and two records
+    # refused). The moving polarity marks the path; the resting records are left to the tracker.
+    from shoerig.pipeline import choose_markers
+
+    places = [100.0, 150.0, 200.0]
+    moving = [_record(tmp_path / f"m{k}", v, noise_seed=k) for k, v in enumerate(places)]
+    resting = []
+    for k in range(3):
+        folder = tmp_path / f"s{k}"
+        folder.mkdir()
+        rng = np.random.RandomState(20 + k)
+        img = np.full((300, 400), 90.0)
+        for cu, cv_ in ((40.3, 40.1), (360.2, 40.4), (40.1, 260.3)):
+            _plus(img, cu, cv_, 12, 3, 20)
+        _plus(img, 330.0, 230.0, 45, 3, 20)
+        for j in range(2):
+            cv2.imwrite(str(folder / f"f_{j}.png"),
+                        np.clip(img + rng.normal(0, 1, img.shape), 0, 255).astype(np.uint8))
+        resting.append(folder)
+    ch = choose_markers(moving + resting)
+    for v, want in zip(moving, places):
+        assert ch[v].polarity == "bright" and abs(ch[v].v - want) <= 2   # integer crossing
+    assert all(ch[v] is None for v in resting)
+
+
 def test_campaign_marker_choice_rules_6_and_7(tmp_path):
     # the screws score as well as the marker in a frame alone (rule 3 cannot choose); across
     # records they stay put (rule 6) and the marker moves along one path (rule 7)

@@ -411,6 +411,10 @@ def test_rule_7_has_no_path_when_the_polarities_tie():
     assert on_path([c(400, 200, "bright"), c(400, 200, "dark")], marker) == [c(400, 200, "bright")]
     tied = marker[:2] + [c(700, 100, "dark"), c(700, 180, "dark")]
     assert on_path([c(400, 300, "bright"), c(700, 140, "dark")], tied) is None
+    # a tie where only one polarity's choices move (the other's: paint in records that show
+    # one scene): the moving one marks the path
+    still = [c(700, 100, "dark"), c(700.5, 100.2, "dark")]
+    assert on_path([c(400, 130, "bright"), c(700, 100, "dark")], marker[:2] + still) == [c(400, 130, "bright")]
     import os
     import subprocess
     import sys

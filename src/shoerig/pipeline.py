@@ -333,9 +333,14 @@ def choose_markers(videos, *, marker=None) -> dict:
         if c is not None and on_path([c], decided) != []:
             continue   # agrees with the campaign (or there is no path to go by)
         pool = on_path(kept[v], decided)
-        if not pool and v in only_scenery:
-            # the rig's paint alone, in a campaign whose marker moves: this first
-            # frame does not show it (the tracker searches the plate's path)
+        stays = (pool == [] and c is not None
+                 and not not_scenery([c], [firsts[o] for o in videos if o != v and firsts[o] is not None],
+                                     share=1.0 / max(1, len(videos) - 1), min_others=1))
+        if not pool and (v in only_scenery or stays):
+            # the rig's paint alone, in a campaign whose marker moves, or a choice off the
+            # plate's path that sits at its place in another record too (paint that stays
+            # put: records whose plate rests at the stop show one scene): this first frame
+            # does not show the marker (the tracker searches the plate's path)
             choices[v] = None
             open_.pop(v, None)
             continue

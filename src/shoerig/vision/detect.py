@@ -55,8 +55,13 @@ Selection rule (:func:`select_marker`)
        choices' places),
        only its candidates that agree compete (:func:`on_path`): one wins
        alone, several go through rules 2-5; where none agrees, a record that
-       shows only the rig's paint is left to the tracker's search of the
-       plate's region, any other exits 2.
+       shows only the rig's paint, or whose choice sits at its place in
+       another record's first frame too (paint that stays put while the
+       marker moves along the path: records whose plate rests at the stop
+       show the same scene), is left to the tracker's search of the plate's
+       region; any other exits 2. As many choices of each polarity mark the
+       marker's polarity only where one polarity's choices move (spread by an
+       arm) and the other's do not.
 
 Pure functions: arrays in, candidates out; pixels ``(u, v)`` = (column,
 row), angles in radians.
@@ -727,31 +732,45 @@ def on_path(candidates, decided, *, band_arms: float = 2.0, size_ratio: float = 
         squares) and within their span along it, widened by half of it on
         each side. None when there is no path to go by: as many decided
         markers of each polarity (a tie broken by chance made the choice
-        depend on the process's string hashing), fewer than two alike in
+        depend on the process's string hashing) unless only one polarity's
+        places spread by an arm's length (the plate moves; paint chosen in
+        records that show one scene does not), fewer than two alike in
         polarity and size, or places that do not spread by an arm's length
         (a plate that did not move).
     """
     if len(decided) < 2:
         return None
+
+    def path(pol):
+        # (median arm, the alike-sized choices' line: mean, axes, span) of one polarity, or None
+        L = float(np.median([c.half_length for c in decided if c.polarity == pol]))
+        alike = [c for c in decided if c.polarity == pol and max(c.half_length / L, L / c.half_length) <= size_ratio]
+        if len(alike) < 2:
+            return None
+        P = np.array([(c.u, c.v) for c in alike], float)
+        m = P.mean(axis=0)
+        _, _, vt = np.linalg.svd(P - m)
+        t = (P - m) @ vt[0]
+        span = float(t.max() - t.min())
+        return None if span < L else (L, m, vt, t, span)
+
     pols = [c.polarity for c in decided]
     ranked = sorted(set(pols), key=lambda p: (-pols.count(p), p))
     if len(ranked) > 1 and pols.count(ranked[0]) == pols.count(ranked[1]):
-        return None   # (as many of each polarity: the choices mark no polarity, so no path)
+        # as many of each polarity: the one whose places move, if only one does
+        moving = [p for p in ranked[:2] if path(p) is not None]
+        if len(moving) != 1:
+            return None   # (the choices mark no polarity, so no path)
+        ranked = moving
     pol = ranked[0]
-    L = float(np.median([c.half_length for c in decided if c.polarity == pol]))
+    found = path(pol)
+    if found is None:
+        return None
+    L, m, vt, t, span = found
+
     def alike_size(c):
         return max(c.half_length / L, L / c.half_length) <= size_ratio
 
-    alike = [c for c in decided if c.polarity == pol and alike_size(c)]
-    if len(alike) < 2:
-        return None
-    P = np.array([(c.u, c.v) for c in alike], float)
-    m = P.mean(axis=0)
-    _, _, vt = np.linalg.svd(P - m)
-    t = (P - m) @ vt[0]
-    span = float(t.max() - t.min())
-    if span < L:
-        return None
     lo, hi = t.min() - 0.5 * span, t.max() + 0.5 * span
     out = []
     for c in candidates:
