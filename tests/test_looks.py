@@ -191,7 +191,29 @@ def test_a_marker_smeared_by_a_fast_plate_is_tracked(polarity):
     assert np.all(res.quality >= 0.5)   # identification's MIN_QUALITY: every frame is used
     e = res.y - truth[:, 1]
     e = e - e.mean()
-    # measured 3.95 / 5.08 µm rms, worst 11.1 / 18.6 µm (the smeared bars' centroid against the
-    # exposure's mean centre; still frames of this look: about 1 µm): twice that
+    # measured 1.95 / 4.45 µm rms, worst 4.8 / 19.6 µm (the smeared bars' centroid against the
+    # exposure's mean centre; 3.3 px bars under 6 px of smear): twice that
     assert math.sqrt(np.mean(e ** 2)) < 10e-6
     assert np.max(np.abs(e)) < 40e-6
+
+
+@pytest.mark.parametrize("polarity", ["bright", "dark"])
+def test_an_accelerating_smear_is_measured_to_the_bar(polarity):
+    """A 30 mm swing at 5 Hz through a 6 ms exposure at 100 fps: the plate moves up to 2.8 mm
+    (13 px) while the shutter is open, and accelerates, so the smear is uneven. The bars' profile
+    fit (a blurred edge) was then off by tens of µm (51 µm rms, worst 148 µm): a bar whose profile
+    is blurred beyond the camera's own is measured by its edge integrals over a band widened by
+    the smear its blur shows."""
+    fps, f, amp, shutter, k = 100.0, 5.0, 0.015, 0.6, 7
+    t = np.arange(40) / fps
+    sub = t[:, None] + (np.arange(k) / (k - 1) - 0.5)[None, :] * shutter / fps
+    d = amp - amp * np.cos(2 * math.pi * f * sub)
+    look = PAPER if polarity == "bright" else replace(Look(name="g"), polarity="dark", marker_value=0.1,
+                                                      plate_value=0.7)
+    frames, maps, truth = render_look_frames(look, d, size=(288, 400), offset_px=(0.0, -60.0), seed=2)
+    res = track_frames(frames, maps)
+    assert np.all(res.quality >= 0.5)
+    e = res.y - truth[:, 1]
+    e = e - e.mean()
+    assert math.sqrt(np.mean(e ** 2)) <= BAR_RMS   # the issue's bar (measured 2.53 / 2.46 µm)
+    assert np.max(np.abs(e)) < 15e-6               # measured 6.0 / 6.5 µm: twice that and more

@@ -650,6 +650,13 @@ def _bar_line(t, n, cov, area, lo_t, hi_t, width_ref, pix, half, ext, levels=Non
     return n0, slope, paint, width, ngood, total, sel, om
 
 
+#: a bar whose profile fit finds it blurred this much more [px] (standard deviation) than the sharpest
+#: bar seen is smeared by motion: its edge integrals stand (:func:`measure_plus` ``blur_limit``). A box
+#: smear of length l adds l²/12 to the blur's variance: over a 0.5 px camera blur, 0.3 px more is a
+#: smear of about 2.4 px, where an accelerating plate's uneven smear starts to pull the profile fit
+SMEAR_BLUR_PX = 0.3
+
+
 #: exposures tried for a smeared marker, as fractions of the frame interval (a 1/1000 s shutter at
 #: 250 fps, 1/500 s at 100 fps, half open, open): the footage does not say which
 SHUTTER_FRACTIONS = (0.25, 0.5, 1.0)
@@ -671,7 +678,7 @@ STATION_PX = 4.0
 
 def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=None, jacobian=None,
                  max_iter=12, local_levels=False, zero=0.0, close=False, clip=None, profile=True,
-                 blur=None, smear=None):
+                 blur=None, smear=None, blur_limit=None):
     """Centre of a ``+`` from its two bars alone, in the plate plane.
 
     Parameters
@@ -729,6 +736,14 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
         level ring widen by it; the bars' paint width is then this frame's
         own (``width_ref`` is ignored), because a smeared bar's plateau no
         longer reaches the paint level.
+    blur_limit : float, optional
+        Largest blur [m] (standard deviation) a bar's profile fit may find
+        and stand: beyond it the bar is smeared by motion during the
+        exposure, whose profile is not a blurred edge's (a plate that
+        accelerates smears it unevenly, and the profile fit's line is then
+        off by tens of µm where the edge integrals' is within a few); the
+        edge integrals' lines then stand, and ``smeared_blur`` reports the
+        blur found. None: no limit but half the bar's half width.
 
     Returns
     -------
@@ -736,9 +751,12 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
         ``x, y`` [m], ``phi`` [rad], ``half_width`` [m], ``coverage``
         (paint of the accepted slices, per bar) [m^2], ``width`` (mean band
         coverage per bar) [-], ``slices`` (accepted, total per bar),
-        ``contrast`` [DN], ``profile`` (the profile fit's lines were used)
-        and ``blur`` (its blur, standard deviation [m], or None); None when
-        no ``+`` can be measured there.
+        ``contrast`` [DN], ``profile`` (the profile fit's lines were used),
+        ``blur`` (its blur, standard deviation [m], or None),
+        ``sharpest_blur`` (the sharper bar's) and ``smeared_blur`` (per bar,
+        the blur beyond ``blur_limit`` found, or None), ``usable`` (each
+        bar's length measured against still paint's, for ``smear``); None
+        when no ``+`` can be measured there.
 
     Notes
     -----
@@ -797,6 +815,8 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
             censored = None   # nothing clipped near the marker
     refitted = False
     fitted_blur = None
+    sharpest = None
+    smeared_blur = [None, None]   # a bar's profile blur beyond blur_limit (horizontal, vertical) [m]
     for it in range(max_iter):
         c, s = math.cos(phi), math.sin(phi)
         dx, dy = X - cx, Y - cy
@@ -895,8 +915,10 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
                 # a fit that lands off the edge integrals' line by more than half a pixel,
                 # or with a blur beyond half the bar's half width (its edges' feet would
                 # overlap), has found something else: not used
+                if f is not None and blur_limit is not None and f["blur"] > blur_limit:
+                    smeared_blur[len(fits)] = f["blur"]
                 if (f is None or abs(f["n0"] - bar[0]) > 0.5 * pix or not 0.5 * w < f["half_width"] < 2 * w
-                        or f["blur"] > 0.5 * w):
+                        or f["blur"] > 0.5 * w or (blur_limit is not None and f["blur"] > blur_limit)):
                     f = None
                 fits.append(f)
             profile = False
@@ -904,6 +926,7 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
                 b0, sh, a0, sv = fits[0]["n0"], fits[0]["slope"], fits[1]["n0"], fits[1]["slope"]
                 refitted = True
                 fitted_blur = 0.5 * (fits[0]["blur"] + fits[1]["blur"])
+                sharpest = min(fits[0]["blur"], fits[1]["blur"])
         den2 = 1.0 - sv * sh
         a_star = (a0 + sv * b0) / den2
         b_star = b0 + sh * a_star
@@ -916,7 +939,8 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
             w = w_new
         out = {"x": cx, "y": cy, "phi": phi, "half_width": w, "coverage": (hb[2], vb[2]), "usable": usable,
                "width": (hb[3], vb[3]), "slices": ((hb[4], hb[5]), (vb[4], vb[5])), "contrast": contrast,
-               "noise": sig, "iterations": it + 1, "profile": refitted, "blur": fitted_blur}
+               "noise": sig, "iterations": it + 1, "profile": refitted, "blur": fitted_blur, "sharpest_blur": sharpest,
+               "smeared_blur": tuple(smeared_blur)}
         step = math.hypot(a_star, b_star)
         if step > 0.5 * L:
             return None  # wandered off: not this marker
@@ -988,6 +1012,7 @@ class MarkerTracker:
         self.patch = None  # the marker's neighbourhood in the last frame measured (float32) and its centre [px]
         self.last_motion = None  # its displacement over a frame interval, last measured [px]
         self.shutter = None      # the exposure's fraction of the frame interval that measured smeared paint
+        self.blur_floor = None   # the sharpest bar's blur seen (the camera's own, without motion) [m]
         self.X = plate_x
         self.Y = plate_y
         self.A = plate_area
@@ -1265,8 +1290,29 @@ class MarkerTracker:
         if not smeared:
             r = measure_plus(g, X, Y, A, centre_m, self.phi, self.Lm, self.wm, width_ref=self.width_ref,
                              jacobian=jac, zero=self._zero, close=guess_given, clip=(0.0, self._top),
-                             blur=self.blur)
+                             blur=self.blur,
+                             blur_limit=None if self.blur_floor is None else self.blur_floor + SMEAR_BLUR_PX * pix)
         q = None if r is None else self._plus_quality(r)
+        if r is not None and self.blur_floor is not None and any(b is not None for b in r["smeared_blur"]):
+            # a bar smeared by motion, by how much its profile says: a box smear of length l
+            # adds l²/12 to the camera's blur variance; measured again with its band widened
+            # by (a quarter more than) half of it. Over a frame's motion, l is the exposure's
+            # fraction of the frame interval: kept to start the smeared search of a lost marker
+            ls = [0.0 if b is None else math.sqrt(12.0 * max(b * b - self.blur_floor ** 2, 0.0))
+                  for b in r["smeared_blur"]]
+            if motion is not None:
+                dx, dy = jac @ np.asarray(motion, float)
+                c, s = math.cos(self.phi), math.sin(self.phi)
+                across = (abs(-s * dx + c * dy), abs(c * dx + s * dy))
+                k = int(across[1] > across[0])
+                if across[k] > 2 * pix and ls[k] > 0:
+                    self.shutter = min(1.0, ls[k] / across[k])
+            smear = (0.625 * ls[0] + 0.5 * pix, 0.625 * ls[1] + 0.5 * pix)
+            r2 = measure_plus(g, X, Y, A, (r["x"], r["y"]), self.phi, self.Lm, self.wm, jacobian=jac,
+                              zero=self._zero, close=True, clip=(0.0, self._top), smear=smear)
+            q2 = None if r2 is None else self._plus_quality(r2)
+            if q2 is not None:
+                r, q = r2, q2
         if sm_px > 1.0 and self.ref_bars is not None and (smeared or (q is not None and q < SMEAR_QUALITY)):
             # smeared paint: the plate moves by ``motion`` over a frame interval and by the
             # exposure's fraction of it while the shutter is open, which the footage does not
@@ -1276,7 +1322,9 @@ class MarkerTracker:
             dx, dy = jac @ np.asarray(motion, float)
             c, s = math.cos(self.phi), math.sin(self.phi)
             across = (abs(-s * dx + c * dy), abs(c * dx + s * dy))
-            for frac in sorted(SHUTTER_FRACTIONS, key=lambda f: f != self.shutter):
+            fracs = SHUTTER_FRACTIONS if self.shutter in SHUTTER_FRACTIONS or self.shutter is None else \
+                (self.shutter,) + SHUTTER_FRACTIONS
+            for frac in sorted(fracs, key=lambda f: f != self.shutter):
                 smear = (0.5 * frac * across[0] + 0.5 * pix, 0.5 * frac * across[1] + 0.5 * pix)
                 r2 = measure_plus(g, X, Y, A, start, self.phi, self.Lm, self.wm, jacobian=jac, zero=self._zero,
                                   close=close, clip=(0.0, self._top), smear=smear)
@@ -1438,6 +1486,9 @@ class MarkerTracker:
         r, cu, cv_ = got
         if r["blur"] is not None:
             self.blur = r["blur"]
+        if r.get("sharpest_blur") is not None:   # the camera's own blur: its sharpest bar seen
+            self.blur_floor = (r["sharpest_blur"] if self.blur_floor is None
+                               else min(self.blur_floor, r["sharpest_blur"]))
         self._keep_patch(gf, cu, cv_)
         if self.width_ref is None:
             self.width_ref = r["width"]
