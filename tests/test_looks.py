@@ -215,5 +215,5 @@ def test_an_accelerating_smear_is_measured_to_the_bar(polarity):
     assert np.all(res.quality >= 0.5)
     e = res.y - truth[:, 1]
     e = e - e.mean()
-    assert math.sqrt(np.mean(e ** 2)) <= BAR_RMS   # the bar (measured 2.53 / 2.46 µm)
-    assert np.max(np.abs(e)) < 15e-6               # measured 6.0 / 6.5 µm: twice that and more
+    assert math.sqrt(np.mean(e ** 2)) <= BAR_RMS   # the bar (measured 2.51 / 2.49 µm)
+    assert np.max(np.abs(e)) < 15e-6               # measured 6.1 / 6.9 µm: twice that and more

@@ -652,9 +652,11 @@ def _bar_line(t, n, cov, area, lo_t, hi_t, width_ref, pix, half, ext, levels=Non
 
 #: a bar whose profile fit finds it blurred this much more [px] (standard deviation) than the sharpest
 #: bar seen is smeared by motion: its edge integrals stand (:func:`measure_plus` ``blur_limit``). A box
-#: smear of length l adds l²/12 to the blur's variance: over a 0.5 px camera blur, 0.3 px more is a
-#: smear of about 2.4 px, where an accelerating plate's uneven smear starts to pull the profile fit
-SMEAR_BLUR_PX = 0.3
+#: smear of length l adds l²/12 to the blur's variance: over a 0.5 px camera blur, 0.6 px more is a
+#: smear of about 3.4 px, where an accelerating plate's uneven smear starts to pull the profile fit by
+#: more than the edge integrals' lower precision costs (four campaigns' dynamic records: frames moving
+#: 0.5-2 mm a frame 4.08 µm rms at 0.6 px, 4.83 at 0.3; 4-9 mm a frame 6.8 at either, 18.8 without)
+SMEAR_BLUR_PX = 0.6
 
 
 #: exposures tried for a smeared marker, as fractions of the frame interval (a 1/1000 s shutter at
@@ -1311,7 +1313,7 @@ class MarkerTracker:
             r2 = measure_plus(g, X, Y, A, (r["x"], r["y"]), self.phi, self.Lm, self.wm, jacobian=jac,
                               zero=self._zero, close=True, clip=(0.0, self._top), smear=smear)
             q2 = None if r2 is None else self._plus_quality(r2)
-            if q2 is not None:
+            if q2 is not None and (q2 >= SMEAR_QUALITY or q is None or q2 >= q):   # (never a usable frame lost)
                 r, q = r2, q2
         if sm_px > 1.0 and self.ref_bars is not None and (smeared or (q is not None and q < SMEAR_QUALITY)):
             # smeared paint: the plate moves by ``motion`` over a frame interval and by the
