@@ -285,3 +285,28 @@ def test_a_shoe_that_never_shows_a_full_period_is_identified():
         # (a 2.3 N step, one extremum) measured 0.011 %, the others 0.0004 %; a fit started in
         # the wrong half period lands percent off
         assert abs(r["natural_frequency_Hz"] / f_true - 1) < 5e-4, r["name"]
+
+
+def test_a_cubic_term_of_opposite_signs_is_no_property_of_the_shoe():
+    # through video (set 9 of draw 1, a viscous + Coulomb shoe), the three records' fits each
+    # found a "significant" cubic term: +46 ± 8, -407 ± 86 and -5.8 ± 2.4 N/m³, and the sum of
+    # their BIC named it. The shoe is the same in every record: opposite signs, each three
+    # standard errors from zero, are the records' own errors.
+    from types import SimpleNamespace
+
+    from shoerig.identify.selection import signs_disagree
+
+    def fit(v, se, e="cubic_stiffness", key="cubic_stiffness_N_per_m3"):
+        return SimpleNamespace(params={key: v}, stderr={key + "_stderr": se},
+                               effects=("viscous_damping", e), impacts=0)
+
+    seen = [fit(46.0, 8.4), fit(-407.1, 86.4), fit(-5.77, 2.41)]
+    assert signs_disagree(seen, "cubic_stiffness")
+    assert not signs_disagree([fit(46.0, 8.4), fit(-5.77, 2.41), None], "cubic_stiffness")  # -5.77: 2.4 σ
+    assert not signs_disagree([fit(-3000.0, 90.0), fit(-2800.0, 400.0)], "cubic_stiffness")   # one sign
+    # a value the fit held (standard error 0: the campaign's law kept in a record that shows no
+    # curvature; set 13 of draw 0, a true cubic, k3 -2824: -2798 ± 2.6, +528 held, -2817 ± 1.4)
+    assert not signs_disagree([fit(-2798.2, 2.6), fit(528.4, 0.0), fit(-2816.7, 1.4)], "cubic_stiffness")
+    # the other effects' parameters are ≥ 0 by their laws: never a sign to disagree on
+    assert not signs_disagree([fit(1.0, 0.1, "viscous_damping", "viscous_damping_N_s_per_m"),
+                               fit(-1.0, 0.1, "viscous_damping", "viscous_damping_N_s_per_m")], "viscous_damping")

@@ -327,12 +327,35 @@ def _bounds(free, init, base):
     return x0, lo, hi
 
 
+#: a direction of the scaled Jacobian whose singular value is under this fraction of the largest
+#: is one the record does not determine
+_NULL_RCOND = 1e-9
+
+
 def _stderr(J, rss, n, p):
-    """Standard errors from the Jacobian at the solution (white-residual scale)."""
+    """Standard errors from the Jacobian at the solution (white-residual scale).
+
+    The columns are scaled to unit norm first (ω, a force and a cubic term differ by orders of
+    magnitude); a parameter the record does not determine (a zero column, or weight on a
+    direction whose singular value is under :data:`_NULL_RCOND` of the largest) gets an infinite
+    standard error. A pseudo-inverse gives such a direction zero variance instead: a cubic term
+    held by nothing in a small release read 528 ± 8e-7 N/m³, "significant".
+    """
     try:
         s2 = rss / max(n - p, 1)
-        cov = s2 * np.linalg.pinv(J.T @ J)
-        return np.sqrt(np.abs(np.diag(cov)))
+        J = np.asarray(J, float)
+        norms = np.linalg.norm(J, axis=0)
+        se = np.full(J.shape[1], np.inf)
+        live = np.isfinite(norms) & (norms > 0)
+        if not live.any():
+            return se
+        _, S, Vt = np.linalg.svd(J[:, live] / norms[live], full_matrices=False)
+        good = S > _NULL_RCOND * S.max()
+        cov = (Vt[good].T / S[good] ** 2) @ Vt[good]
+        out = np.sqrt(np.abs(np.diag(cov)) * s2) / norms[live]
+        out[(Vt[~good] ** 2).sum(axis=0) > 1e-6] = np.inf
+        se[live] = out
+        return se
     except (np.linalg.LinAlgError, ValueError):
         return np.full(p, np.nan)
 

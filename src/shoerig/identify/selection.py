@@ -34,7 +34,7 @@ import numpy as np
 
 from ..shoegear import EFFECT_PARAMETER, EFFECTS, decay_time, natural_frequency
 from .diagnosis import diagnose
-from .fitting import (FailedFit, FitResult, _cubic_starts, _dense_decay, _ordered, _start_from, _starts,
+from .fitting import (_PARAMS, FailedFit, FitResult, _cubic_starts, _dense_decay, _ordered, _start_from, _starts,
                       _stiction_fits, _stiction_from_static, fit_candidate)
 from .signal import (correlation_time, decrement_analysis, last_moving_time, locate_change, moving_extrema,
                      noise_level, oscillation_frequency, still_scatter)
@@ -42,6 +42,7 @@ from .significance import (BIC_MARGIN, PRACTICAL, UNEXPLAINED_FACTOR, ErrorModel
                            practical_measure, scale_stderr)
 
 __all__ = ["DynamicResult", "RecordFits", "Selection", "NotFitted", "effect_sets", "fit_record", "select",
+           "signs_disagree", "SIGNED_EFFECTS",
            "cross_starts", "joint_starts", "rescale_fit", "rescale_record",
            "record_result", "identify_dynamic", "BIC_MARGIN", "DAMPING_LAWS"]
 
@@ -728,11 +729,34 @@ def _drop(eff, e):
     return tuple(x for x in eff if x != e and not (e == "coulomb_friction" and x == "stiction"))
 
 
+#: effects whose parameter may take either sign (the others are ≥ 0 by their law)
+SIGNED_EFFECTS = ("cubic_stiffness",)
+
+
+def signs_disagree(fits, e) -> bool:
+    """Records that measure effect ``e``'s parameter significantly (three correlation-scaled
+    standard errors) with opposite signs: the shoe is the same in every record, so such a term
+    is each record's own error (the camera's lens-model residual, its smear over a fast swing),
+    not a property of the shoe. A value the fit held (a record that shows no curvature keeps the
+    campaign's law: standard error 0) is not a measurement. Only for :data:`SIGNED_EFFECTS`;
+    ``fits`` may hold None."""
+    if e not in SIGNED_EFFECTS:
+        return False
+    name = _PARAMS[e][0]
+    signs = {math.copysign(1.0, f.params[name]) for f in fits
+             if f is not None and e in f.effects and f.stderr.get(name + "_stderr", 0.0) > 0  # (measured, not held)
+             and param_significant(f, e)}
+    return len(signs) > 1
+
+
 def _admissible(records, eff):
-    """Every effect of ``eff`` significant on at least one record that can show it."""
+    """Every effect of ``eff`` significant on at least one record that can show it, and a signed one
+    with one sign wherever it is (:func:`signs_disagree`)."""
     for e in eff:
         shown = [r.fit(eff) for r in records]
         if not any(f is not None and e in f.effects and param_significant(f, e) for f in shown):
+            return False
+        if signs_disagree(shown, e):
             return False
     return bool(set(eff) & set(DAMPING_LAWS))
 

@@ -1295,6 +1295,11 @@ class MarkerTracker:
                              blur=self.blur,
                              blur_limit=None if self.blur_floor is None else self.blur_floor + SMEAR_BLUR_PX * pix)
         q = None if r is None else self._plus_quality(r)
+        if r is not None and guess_given and sm_px > 1.0 and (q is None or q < SMEAR_QUALITY):
+            # a moving marker measured poorly where the prediction put it: the prediction may be an
+            # arm off (a plate that accelerates), and the bars found there another paint's; the
+            # caller finds the place again (the patch, a detection) before anything is kept
+            return None
         if r is not None and self.blur_floor is not None and any(b is not None for b in r["smeared_blur"]):
             # a bar smeared by motion, by how much its profile says: a box smear of length l
             # adds l²/12 to the camera's blur variance; measured again with its band widened
@@ -1312,6 +1317,7 @@ class MarkerTracker:
             smear = (0.625 * ls[0] + 0.5 * pix, 0.625 * ls[1] + 0.5 * pix)
             r2 = measure_plus(g, X, Y, A, (r["x"], r["y"]), self.phi, self.Lm, self.wm, jacobian=jac,
                               zero=self._zero, close=True, clip=(0.0, self._top), smear=smear)
+            r2 = self._near(r2, (r["x"], r["y"]))
             q2 = None if r2 is None else self._plus_quality(r2)
             if q2 is not None and (q2 >= SMEAR_QUALITY or q is None or q2 >= q):   # (never a usable frame lost)
                 r, q = r2, q2
@@ -1330,6 +1336,7 @@ class MarkerTracker:
                 smear = (0.5 * frac * across[0] + 0.5 * pix, 0.5 * frac * across[1] + 0.5 * pix)
                 r2 = measure_plus(g, X, Y, A, start, self.phi, self.Lm, self.wm, jacobian=jac, zero=self._zero,
                                   close=close, clip=(0.0, self._top), smear=smear)
+                r2 = self._near(r2, start)
                 q2 = None if r2 is None else self._plus_quality(r2)
                 if q2 is not None and (q is None or q2 > q):
                     r, q = r2, q2
@@ -1351,6 +1358,14 @@ class MarkerTracker:
         if not (0 <= cu < self.W and 0 <= cv_ < self.H):
             return None
         return r, cu, cv_
+
+    def _near(self, r, start):
+        """A smeared-paint measurement, or None where it settled more than a quarter arm from where it
+        started (a still measurement or a detection, within a pixel or two): widened bands can slide
+        along a bar onto other paint (a ring past the arm tips: a whole arm off, set 5 of draw 0)."""
+        if r is None or math.hypot(r["x"] - start[0], r["y"] - start[1]) > 0.25 * self.Lm:
+            return None
+        return r
 
     def _plus_quality(self, r):
         """A measurement's quality (module docstring) against the reference paint, or None when
