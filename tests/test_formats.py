@@ -174,23 +174,33 @@ def test_rule_7_leaves_paint_that_stays_put_while_the_marker_moves(tmp_path):
 
     places = [100.0, 150.0, 200.0]
     moving = [_record(tmp_path / f"m{k}", v, noise_seed=k) for k, v in enumerate(places)]
-    resting = []
-    for k in range(3):
-        folder = tmp_path / f"s{k}"
-        folder.mkdir()
-        rng = np.random.RandomState(20 + k)
-        img = np.full((300, 400), 90.0)
-        for cu, cv_ in ((40.3, 40.1), (360.2, 40.4), (40.1, 260.3)):
-            _plus(img, cu, cv_, 12, 3, 20)
-        _plus(img, 330.0, 230.0, 45, 3, 20)
-        for j in range(2):
-            cv2.imwrite(str(folder / f"f_{j}.png"),
-                        np.clip(img + rng.normal(0, 1, img.shape), 0, 255).astype(np.uint8))
-        resting.append(folder)
+    def rest(name, paints):
+        out = []
+        for k in range(3):
+            folder = tmp_path / f"{name}{k}"
+            folder.mkdir()
+            rng = np.random.RandomState(20 + k)
+            img = np.full((300, 400), 90.0)
+            for cu, cv_ in ((40.3, 40.1), (360.2, 40.4), (40.1, 260.3)):
+                _plus(img, cu, cv_, 12, 3, 20)
+            for cu, cv_ in paints:
+                _plus(img, cu, cv_, 45, 3, 20)
+            for j in range(2):
+                cv2.imwrite(str(folder / f"f_{j}.png"),
+                            np.clip(img + rng.normal(0, 1, img.shape), 0, 255).astype(np.uint8))
+            out.append(folder)
+        return out
+
+    resting = rest("s", [(330.0, 230.0)])
     ch = choose_markers(moving + resting)
     for v, want in zip(moving, places):
         assert ch[v].polarity == "bright" and abs(ch[v].v - want) <= 2   # integer crossing
     assert all(ch[v] is None for v in resting)
+    # two such paints alike, so each resting record is ambiguous on its own (set 13 of draw 2):
+    # every one of its candidates stays put off the path, so it is left to the tracker too
+    resting = rest("a", [(330.0, 230.0), (330.0, 90.0)])
+    ch = choose_markers(moving + resting)
+    assert all(ch[v] is None for v in resting) and all(ch[v] is not None for v in moving)
 
 
 def test_campaign_marker_choice_rules_6_and_7(tmp_path):

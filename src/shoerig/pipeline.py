@@ -333,12 +333,12 @@ def choose_markers(videos, *, marker=None) -> dict:
         if c is not None and on_path([c], decided) != []:
             continue   # agrees with the campaign (or there is no path to go by)
         pool = on_path(kept[v], decided)
-        stays = (pool == [] and c is not None
-                 and not not_scenery([c], [firsts[o] for o in videos if o != v and firsts[o] is not None],
-                                     share=1.0 / max(1, len(videos) - 1), min_others=1))
+        others = [firsts[o] for o in videos if o != v and firsts[o] is not None]
+        stays = (pool == [] and bool(kept[v])
+                 and not not_scenery(kept[v], others, share=1.0 / max(1, len(others)), min_others=1))
         if not pool and (v in only_scenery or stays):
-            # the rig's paint alone, in a campaign whose marker moves, or a choice off the
-            # plate's path that sits at its place in another record too (paint that stays
+            # the rig's paint alone, in a campaign whose marker moves, or candidates all off the
+            # plate's path that each sit at their place in another record too (paint that stays
             # put: records whose plate rests at the stop show one scene): this first frame
             # does not show the marker (the tracker searches the plate's path)
             choices[v] = None

@@ -55,9 +55,9 @@ Selection rule (:func:`select_marker`)
        choices' places),
        only its candidates that agree compete (:func:`on_path`): one wins
        alone, several go through rules 2-5; where none agrees, a record that
-       shows only the rig's paint, or whose choice sits at its place in
-       another record's first frame too (paint that stays put while the
-       marker moves along the path: records whose plate rests at the stop
+       shows only the rig's paint, or whose candidates each sit at their
+       place in another record's first frame too (paint that stays put while
+       the marker moves along the path: records whose plate rests at the stop
        show the same scene), is left to the tracker's search of the plate's
        region; any other exits 2. As many choices of each polarity mark the
        marker's polarity only where one polarity's choices move (spread by an
