@@ -235,12 +235,18 @@ def track_campaign(camp: Campaign, cal: Calibration | None, *, progress: bool = 
             L = float(np.median([c.half_length for c in decided]))
             u0, v0 = min(c.u for c in decided) - 3 * L, min(c.v for c in decided) - 3 * L
             u1, v1 = max(c.u for c in decided) + 3 * L, max(c.v for c in decided) + 3 * L
+            box = (int(u0), int(v0), int(u1 - u0) + 1, int(v1 - v0) + 1)
             try:
-                return track_video(rec.video, cal, roi=(int(u0), int(v0), int(u1 - u0) + 1, int(v1 - v0) + 1),
-                                   progress=progress, maps=maps, marker=marker, **kw)
+                return track_video(rec.video, cal, roi=box, progress=progress, maps=maps, marker=marker, **kw)
             except ShoerigInputError as e:
                 if "found in frames" not in str(e):
                     raise
+                # (the whole image holds only what rule 7 set aside: paint off the plate's path)
+                raise ShoerigInputError(
+                    f"{rec.video}: the marker is not in this record's first frame and no '+' like the "
+                    f"campaign's was found in the region its other records' markers span ({box[0]}, {box[1]}, "
+                    f"{box[2]}, {box[3]}) px in frames 0-9 (a marker tilted past 36° in the image is not "
+                    "found); add marker_roi_px = [x, y, w, h] around the marker") from None
         if choice is not None:
             L = choice.half_length
             win = (int(choice.u - 2 * L), int(choice.v - 2 * L), int(4 * L) + 1, int(4 * L) + 1)
