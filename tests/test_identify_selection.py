@@ -9,6 +9,7 @@ combinations by seeds the analysis never sees.
 """
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -310,3 +311,37 @@ def test_a_cubic_term_of_opposite_signs_is_no_property_of_the_shoe():
     # the other effects' parameters are ≥ 0 by their laws: never a sign to disagree on
     assert not signs_disagree([fit(1.0, 0.1, "viscous_damping", "viscous_damping_N_s_per_m"),
                                fit(-1.0, 0.1, "viscous_damping", "viscous_damping_N_s_per_m")], "viscous_damping")
+
+
+def test_a_static_record_whose_marker_is_never_measured_is_left_out():
+    # through video, sets 16 and 28 of draw 3, 13 of draw 2 and 17 of draw 1 were refused because one
+    # static record's marker was measured in no frame (tilted past the detector's reach at that load,
+    # or too faint): the other static records fix k and F0 as well, so it is left out and said so
+    from dataclasses import replace
+
+    from shoerig.errors import ShoerigInputError
+    from shoerig.identify.records import MIN_STATIC_RECORDS
+    from shoerig.rig.virtual import preset
+
+    cfg = preset("paper")
+    camp, st, dy, truth = campaign_tracks(cfg, 7, durations=(3.5,))
+    full = identify_records(camp, st, dy)
+    lost = camp.static[-1]
+    n = len(st[lost.index].y)
+    st2 = dict(st)
+    st2[lost.index] = replace(st[lost.index], y=np.full(n, np.nan), quality=np.zeros(n))
+    out = identify_records(camp, st2, dy)
+    assert [r["name"] for r in out["static"]["records_left_out"]] == [Path(str(lost.video)).name]
+    assert "not found in any frame" in out["static"]["records_left_out"][0]["reason"]
+    assert full["static"]["records_left_out"] == []
+    # k from one record fewer: the paper preset's static records are exact to ~1e-4 (their
+    # scatter is the camera's noise), so 0.1 % is far outside what one record can move
+    k, k0 = out["static"]["plate_stiffness_N_per_m"], full["static"]["plate_stiffness_N_per_m"]
+    assert abs(k / k0 - 1) < 1e-3
+    assert out["selection"]["effects"] == full["selection"]["effects"]
+    # too few left: the error names the record
+    for rec in camp.static[:len(camp.static) - MIN_STATIC_RECORDS + 1]:
+        st2[rec.index] = replace(st[rec.index], y=np.full(len(st[rec.index].y), np.nan),
+                                 quality=np.zeros(len(st[rec.index].y)))
+    with pytest.raises(ShoerigInputError, match="not found in any frame"):
+        identify_records(camp, st2, dy)

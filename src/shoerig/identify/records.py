@@ -14,6 +14,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from pathlib import Path
+
 import numpy as np
 
 from .. import paper as P
@@ -185,19 +187,36 @@ def fit_json(f, decay) -> dict:
     return out
 
 
-def static_points(camp, static_tracks: dict, min_quality: float = MIN_QUALITY):
-    """One :class:`StaticPoint` per static record: the median height [m] of its good frames."""
-    pts = []
+#: fewest static records with a measured frame the static identification needs (a threshold and a
+#: slope: two loads at rest on the stop or above it, and one more to see the bend)
+MIN_STATIC_RECORDS = 3
+
+
+def static_points(camp, static_tracks: dict, min_quality: float = MIN_QUALITY, left_out=None):
+    """One :class:`StaticPoint` per static record: the median height [m] of its good frames.
+
+    A record none of whose frames was measured (the marker not found, or too little of it) is an
+    error; with a list ``left_out`` it is left out instead and ``{"name", "reason"}`` appended,
+    while :data:`MIN_STATIC_RECORDS` records remain (a marker the camera loses at one load should
+    not cost the campaign).
+    """
+    pts, lost = [], []
     for rec in camp.static:
         tr = static_tracks[rec.index]
         ok = np.isfinite(tr.y) & (tr.quality >= min_quality)
         if ok.sum() < 1:
-            raise ShoerigInputError(f"{rec.video}: the marker was not found in any frame")
+            lost.append((rec, f"{rec.video}: the marker was not found in any frame"))
+            continue
         y = tr.y[ok]
         pts.append(StaticPoint(rec.load, rec.direction, float(np.median(y)), float(np.std(y)), int(ok.sum())))
-    if not pts:
+    if not camp.static:
         raise ShoerigInputError(f"{camp.folder}: no static records: the plate stiffness and the stop "
                                 "position come from them")
+    if lost and (left_out is None or len(pts) < MIN_STATIC_RECORDS):
+        extra = "" if left_out is None else f" (and {len(pts)} static records left, under {MIN_STATIC_RECORDS})"
+        raise ShoerigInputError(lost[0][1] + extra)
+    if left_out is not None:
+        left_out.extend({"name": Path(str(rec.video)).name, "reason": why} for rec, why in lost)
     return pts
 
 
@@ -466,9 +485,11 @@ def identify_records(camp, static_tracks: dict, dynamic_tracks: dict, *, min_qua
         Frames with a lower tracking quality are left out [-].
     """
     lever = Lever(camp.rig.pivot_to_plate, camp.rig.pivot_to_spring)
-    pts = static_points(camp, static_tracks, min_quality)
+    static_left_out = []   # static records none of whose frames was measured
+    pts = static_points(camp, static_tracks, min_quality, left_out=static_left_out)
     S = identify_static(pts, lever)
     st = static_json(S)
+    st["records_left_out"] = static_left_out
     out = {"campaign": camp.name, "static": st, "dynamic": []}
     left_out = []  # records that show no free vibration, with the reason
     prepared = []
