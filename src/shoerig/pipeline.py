@@ -60,7 +60,7 @@ def pixel_maps(size):
 
 
 def track_video(video, cal: Calibration | None, *, timestamps=None, roi=None, progress: bool = False,
-                maps=None, shape: str = "plus", polarity: str = "auto", marker=None) -> TrackResult:
+                maps=None, shape: str = "plus", polarity: str = "auto", marker=None, region=None) -> TrackResult:
     """Track the marker in one video (file or folder of frames).
 
     Parameters
@@ -80,6 +80,8 @@ def track_video(video, cal: Calibration | None, *, timestamps=None, roi=None, pr
     marker : MarkerSpec, optional
         ``[camera] marker``: its polarity (unless ``"auto"``) replaces
         ``polarity``; its arm and stroke [m] are passed to the tracker.
+    region : tuple of int, optional
+        ``(x, y, w, h)`` [px] where a lost marker is searched again (default: the whole image).
 
     With ``cal=None`` the track's x, y are image pixels (x right, y down).
     """
@@ -101,7 +103,7 @@ def track_video(video, cal: Calibration | None, *, timestamps=None, roi=None, pr
             hl = marker.arm
             hw = 0.5 * marker.stroke if marker.stroke is not None else None
         res = track_frames(src, maps, times=times, roi=roi, progress=bar.update, shape=shape, polarity=polarity,
-                           half_length=hl, half_width=hw)
+                           half_length=hl, half_width=hw, region=region)
     except AmbiguousMarkerError as e:
         raise AmbiguousMarkerInput(f"{video}: {e}", e.candidates) from None
     except LookupError as e:
@@ -237,7 +239,10 @@ def track_campaign(camp: Campaign, cal: Calibration | None, *, progress: bool = 
             u1, v1 = max(c.u for c in decided) + 3 * L, max(c.v for c in decided) + 3 * L
             box = (int(u0), int(v0), int(u1 - u0) + 1, int(v1 - v0) + 1)
             try:
-                return track_video(rec.video, cal, roi=box, progress=progress, maps=maps, marker=marker, **kw)
+                # (lost, it is searched again there too: the rest of the image holds only what rule 7
+                # set aside; a whole-image search found the rig's paint, set 13 of draw 2)
+                return track_video(rec.video, cal, roi=box, progress=progress, maps=maps, marker=marker,
+                                   region=box, **kw)
             except ShoerigInputError as e:
                 if "found in frames" not in str(e):
                     raise

@@ -989,10 +989,13 @@ class MarkerTracker:
         The marker's arm half length and bar half width if known [m]
         (``[camera] marker``'s ``arm_mm``, ``stroke_mm``/2); candidates more
         than 35 % off the arm are ignored.
+    region : tuple of int, optional
+        ``(x, y, w, h)`` [px] where a lost marker is searched again (the
+        plate's path); the whole image by default.
     """
 
     def __init__(self, plate_x, plate_y, plate_area, roi=None, shape: str = "plus", polarity: str = "auto",
-                 half_length=None, half_width=None):
+                 half_length=None, half_width=None, region=None):
         if shape not in ("plus", "any") or polarity not in ("bright", "dark", "auto"):
             raise ValueError("shape must be 'plus' or 'any', polarity 'auto', 'bright' or 'dark'")
         self.shape = shape
@@ -1000,6 +1003,7 @@ class MarkerTracker:
         self.invert = polarity == "dark"
         self.known_L = half_length
         self.known_w = half_width
+        self.region = region   # (x, y, w, h) [px] a lost marker is searched again in (None: the whole image)
         self.Lm = None        # arm half length [m]
         self.wm = None        # bar half width [m]
         self.width_ref = None
@@ -1252,7 +1256,7 @@ class MarkerTracker:
             exp = self.cand.half_length
         c = find_marker(g8, roi, expected_half_length=exp, polarity=pol)
         if c is None and roi is not None and self.cand is not None:
-            c = find_marker(g8, None, expected_half_length=exp, polarity=pol)
+            c = find_marker(g8, self.region, expected_half_length=exp, polarity=pol)
         return c
 
     def _measure_at(self, gf, u, v, centre_m=None, motion=None, smeared=False):
@@ -1576,7 +1580,7 @@ class TrackResult:
 
 def track_frames(frames, plate_maps, *, times=None, roi=None, first_search=10, progress=None,
                  shape: str = "plus", polarity: str = "auto", half_length=None,
-                 half_width=None) -> TrackResult:
+                 half_width=None, region=None) -> TrackResult:
     """Track the marker through an iterable of 8-bit grey frames.
 
     Parameters
@@ -1597,6 +1601,8 @@ def track_frames(frames, plate_maps, *, times=None, roi=None, first_search=10, p
         Target kind (see :class:`MarkerTracker`).
     half_length, half_width : float, optional
         The marker's arm half length and bar half width if known [m].
+    region : tuple of int, optional
+        ``(x, y, w, h)`` [px] where a lost marker is searched again (default: the whole image).
 
     Returns
     -------
@@ -1612,7 +1618,7 @@ def track_frames(frames, plate_maps, *, times=None, roi=None, first_search=10, p
     if shape == "any" and polarity == "auto":
         polarity = "bright"
     tr = MarkerTracker(*plate_maps, roi=roi, shape=shape, polarity=polarity, half_length=half_length,
-                       half_width=half_width)
+                       half_width=half_width, region=region)
     rows = []
     for i, g in enumerate(frames):
         if tr.cand is None and i >= first_search:
