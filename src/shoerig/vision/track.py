@@ -1262,13 +1262,13 @@ class MarkerTracker:
     def _measure_at(self, gf, u, v, centre_m=None, motion=None, smeared=False):
         """Measure the '+' around pixel (u, v) (or plate point ``centre_m``); Measurement or None.
 
-        ``motion``: the marker's displacement over a frame interval [px] (du, dv), or None. Where
-        it is over two pixels, the bars are also measured as paint smeared by it
-        (:func:`measure_plus` ``smear``: a fast plate, an impact on the stop): from the still
-        measurement's centre where that measured less than ``SMEAR_QUALITY`` of the marker (the
-        better kept), and, with ``smeared``, from (u, v) where there is no still measurement
-        (a position a detection or the patch found: a prediction can be pixels off at an
-        impact, and smeared bands that start there can settle off the marker).
+        ``motion``: the marker's displacement over a frame interval [px] (du, dv), or None.
+        A bar whose profile fit shows it smeared (``blur_limit``) is measured again over a band
+        widened by that smear. Where the displacement is over two pixels, a measurement under
+        ``SMEAR_QUALITY`` is not kept from a prediction (None: the caller finds the place again),
+        and from a place a detection or the patch found it is measured again as paint smeared by
+        the motion; with ``smeared`` only so (no still measurement at (u, v)). Smeared results
+        must stay within a quarter arm of where they start (:meth:`_near`).
         """
         pix = self._pixel_scale(u, v)
         sm_px = 0.0 if motion is None else 0.5 * math.hypot(motion[0], motion[1])
@@ -1312,9 +1312,7 @@ class MarkerTracker:
             ls = [0.0 if b is None else math.sqrt(12.0 * max(b * b - self.blur_floor ** 2, 0.0))
                   for b in r["smeared_blur"]]
             if motion is not None:
-                dx, dy = jac @ np.asarray(motion, float)
-                c, s = math.cos(self.phi), math.sin(self.phi)
-                across = (abs(-s * dx + c * dy), abs(c * dx + s * dy))
+                across = self._across(jac, motion)
                 k = int(across[1] > across[0])
                 if across[k] > 2 * pix and ls[k] > 0:
                     self.shutter = min(1.0, ls[k] / across[k])
@@ -1331,9 +1329,7 @@ class MarkerTracker:
             # say: fractions from a short shutter to an open one are tried, the one that last
             # worked first; the smear reaches half the blur beyond each bar's edges
             start, close = (centre_m, guess_given) if r is None else ((r["x"], r["y"]), True)
-            dx, dy = jac @ np.asarray(motion, float)
-            c, s = math.cos(self.phi), math.sin(self.phi)
-            across = (abs(-s * dx + c * dy), abs(c * dx + s * dy))
+            across = self._across(jac, motion)
             fracs = SHUTTER_FRACTIONS if self.shutter in SHUTTER_FRACTIONS or self.shutter is None else \
                 (self.shutter,) + SHUTTER_FRACTIONS
             for frac in sorted(fracs, key=lambda f: f != self.shutter):
@@ -1362,6 +1358,13 @@ class MarkerTracker:
         if not (0 <= cu < self.W and 0 <= cv_ < self.H):
             return None
         return r, cu, cv_
+
+    def _across(self, jac, motion):
+        """A displacement ``motion`` [px] in the plate plane, across the horizontal and the vertical
+        bar (its components along their normals, absolute) [m]; ``jac`` the local d(x, y)/d(u, v)."""
+        dx, dy = jac @ np.asarray(motion, float)
+        c, s = math.cos(self.phi), math.sin(self.phi)
+        return abs(-s * dx + c * dy), abs(c * dx + s * dy)
 
     def _near(self, r, start):
         """A smeared-paint measurement, or None where it settled more than a quarter arm from where it
