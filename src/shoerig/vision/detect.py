@@ -741,10 +741,13 @@ def on_path(candidates, decided, *, band_arms: float = 2.0, size_ratio: float = 
     if len(decided) < 2:
         return None
 
+    def alike_size(c, L):
+        return max(c.half_length / L, L / c.half_length) <= size_ratio
+
     def path(pol):
         # (median arm, the alike-sized choices' line: mean, axes, span) of one polarity, or None
         L = float(np.median([c.half_length for c in decided if c.polarity == pol]))
-        alike = [c for c in decided if c.polarity == pol and max(c.half_length / L, L / c.half_length) <= size_ratio]
+        alike = [c for c in decided if c.polarity == pol and alike_size(c, L)]
         if len(alike) < 2:
             return None
         P = np.array([(c.u, c.v) for c in alike], float)
@@ -767,15 +770,11 @@ def on_path(candidates, decided, *, band_arms: float = 2.0, size_ratio: float = 
     if found is None:
         return None
     L, m, vt, t, span = found
-
-    def alike_size(c):
-        return max(c.half_length / L, L / c.half_length) <= size_ratio
-
     lo, hi = t.min() - 0.5 * span, t.max() + 0.5 * span
     out = []
     for c in candidates:
         d = np.array([c.u, c.v]) - m
-        if (c.polarity == pol and alike_size(c)
+        if (c.polarity == pol and alike_size(c, L)
                 and abs(float(d @ vt[1])) <= band_arms * L and lo <= float(d @ vt[0]) <= hi):
             out.append(c)
     return out

@@ -1330,9 +1330,8 @@ class MarkerTracker:
             # worked first; the smear reaches half the blur beyond each bar's edges
             start, close = (centre_m, guess_given) if r is None else ((r["x"], r["y"]), True)
             across = self._across(jac, motion)
-            fracs = SHUTTER_FRACTIONS if self.shutter in SHUTTER_FRACTIONS or self.shutter is None else \
-                (self.shutter,) + SHUTTER_FRACTIONS
-            for frac in sorted(fracs, key=lambda f: f != self.shutter):
+            # (the fraction measured or last used first, then the ladder)
+            for frac in dict.fromkeys(((self.shutter,) if self.shutter is not None else ()) + SHUTTER_FRACTIONS):
                 smear = (0.5 * frac * across[0] + 0.5 * pix, 0.5 * frac * across[1] + 0.5 * pix)
                 r2 = measure_plus(g, X, Y, A, start, self.phi, self.Lm, self.wm, jacobian=jac, zero=self._zero,
                                   close=close, clip=(0.0, self._top), smear=smear)
