@@ -482,6 +482,44 @@ def _w_scan(eff, start, t, d, base, load_after, d_start, grid, n_best=2):
     return [float(grid[n]) for n in minima[:n_best]]
 
 
+def _stop_starts(eff, start, t, d, base, load_after, d_start, n_best=2):
+    """Starting values for a set with the cable stop: the ``n_best`` deepest minima of the residual
+    over a grid of ω (0.8–1.2 of the start's) and restitution (0.05–0.95), the other parameters
+    held at ``start``.
+
+    With dry friction the plate stops at a reversal that the restitution decides, and a bounce
+    too weak or too strong moves every later swing by a half period: a step the optimiser cannot
+    climb (issue #12, set 16 of draw 3, two impacts, e = 0.64: started at 0.5 the fit ends 1.85 mm
+    rms off, at 0.64 or 0.8 15 µm). The bounces also shorten the period the record shows, so
+    ω is scanned with it. 21 × 10 simulations (each well under a millisecond) against the
+    fits (~100 simulations each) it saves. Starts are returned best first; ``start`` itself is not
+    among them."""
+    if "end_stop" not in eff:
+        return []
+    ws = np.linspace(0.8, 1.2, 21) * start["w"]
+    es = np.linspace(0.05, 0.95, 10)
+    cost = np.full((ws.size, es.size), np.inf)
+    for i, w in enumerate(ws):
+        for j, e in enumerate(es):
+            x = [w, start["tc"], start.get("dF", 0.0)] + [float(e if x == "end_stop" else start.get(x, 0.1))
+                                                        for x in eff]
+            try:
+                shoe, tc = _unpack(np.array(x), eff, base)
+                r = _simulate_record(shoe, tc, d_start, load_after, t) - d
+            except (ValueError, RuntimeError):
+                continue
+            cost[i, j] = float(r @ r)
+    pad = np.pad(cost, 1, constant_values=np.inf)
+    core = pad[1:-1, 1:-1]
+    minima = np.isfinite(core)
+    for di in (-1, 0, 1):
+        for dj in (-1, 0, 1):
+            if di or dj:
+                minima &= core <= pad[1 + di:pad.shape[0] - 1 + di, 1 + dj:pad.shape[1] - 1 + dj]
+    idx = sorted(zip(*np.nonzero(minima)), key=lambda ij: cost[ij])
+    return [dict(start, w=float(ws[i]), end_stop=float(es[j])) for i, j in idx[:n_best]]
+
+
 def _cubic_starts(eff3, start, t, d, base, load_after, d_start, kt, par, n_best=2):
     """Starting values for a cubic-spring fit: ω scanned from 0.85 of the parent's
     linear or the tangent frequency at rest (the lower) to 1.15 of the higher, the

@@ -35,10 +35,12 @@ import numpy as np
 from ..shoegear import EFFECT_PARAMETER, EFFECTS, decay_time, natural_frequency
 from .diagnosis import diagnose
 from .fitting import (_PARAMS, FailedFit, FitResult, _cubic_starts, _dense_decay, _ordered, _start_from, _starts,
+                      _stop_starts,
                       _stiction_fits, _stiction_from_static, fit_candidate)
 from .signal import (correlation_time, decrement_analysis, last_moving_time, locate_change, moving_extrema,
                      noise_level, oscillation_frequency, still_scatter)
-from .significance import (BIC_MARGIN, PRACTICAL, UNEXPLAINED_FACTOR, ErrorModel, criterion, param_significant,
+from .significance import (BIC_MARGIN, PRACTICAL, SIGNED_EFFECTS, UNEXPLAINED_FACTOR, ErrorModel, criterion,
+                           param_significant, pooled_measure,
                            practical_measure, scale_stderr)
 
 __all__ = ["DynamicResult", "RecordFits", "Selection", "NotFitted", "effect_sets", "fit_record", "select",
@@ -294,7 +296,12 @@ def _fit_linear_laws(rec: _Record, sets, reaches_stop, fits):
             starts = []
         if subs:
             starts.append(_warm(rec, min(subs, key=lambda f: f.rms)))
-        fits[eff] = _fit_set(rec, eff, starts or [rec.init])
+        starts = starts or [rec.init]
+        if "end_stop" in eff:
+            # the restitution decides at which reversal a dry-friction plate stops (_stop_starts)
+            starts += _stop_starts(eff, starts[-1], rec.t, rec.d, rec.base, rec.load_after, rec.d_start,
+                                   n_best=2 if len(eff) == 2 else 1)
+        fits[eff] = _fit_set(rec, eff, starts)
 
 
 def _fit_cubic_springs(rec: _Record, sets, fits, cubic_stiffness, kt, shows_curvature):
@@ -560,7 +567,7 @@ def cross_starts(records) -> int:
                 if o is r:
                     continue
                 g = o.fit(eff) or o.fit(tuple(x for x in eff if x != "end_stop"))
-                if g is not None and g.rms <= 1.5 * max(o.err.level, o.rec.noise):
+                if g is not None and g.rms <= 1.5 * _explained_level(o):
                     donors.append(g)
             if not donors:
                 continue
@@ -585,16 +592,33 @@ def cross_starts(records) -> int:
                 if "stiction_force_N_interval" not in g.params:
                     continue
                 fixed = {"stiction_force": g.shoe.breakaway_force}
-            start = _start_from(g, r.rec.init, w=math.sqrt(g.shoe.stiffness / g.shoe.equivalent_mass),
-                                tc=f.t_change if _ok(f) else r.rec.tc0,
-                                dF=(f.shoe.threshold_force if _ok(f) else g.shoe.threshold_force) - r.rec.base["F0"])
-            new = _fit_set(r.rec, eff, [start], fixed)
+            w = math.sqrt(g.shoe.stiffness / g.shoe.equivalent_mass)
+            # from the donor's shoe at this record's located change, and (the poor fit may have moved
+            # its change time: 7.5 ms late on set 16 of draw 3, where its swing is then 1.8 mm off)
+            # at the poor fit's change time and centre
+            starts = [_start_from(g, r.rec.init, w=w, tc=r.rec.tc0, dF=g.shoe.threshold_force - r.rec.base["F0"])]
+            if _ok(f):
+                starts.append(_start_from(g, r.rec.init, w=w, tc=f.t_change,
+                                          dF=f.shoe.threshold_force - r.rec.base["F0"]))
+            new = _fit_set(r.rec, eff, starts, fixed)
             if _ok(new) and (not _ok(f) or new.rms < f.rms):
                 scale_stderr(new, r.err)
                 r.fits[eff] = new
                 improved += 1
         _update_error(r)
     return improved
+
+
+def _explained_level(o: RecordFits) -> float:
+    """The residual [m] of a fit that explains record ``o`` as well as the data allow: its error
+    level (still scatter, frame noise), or its best fit's residual where that is larger but still
+    within ``UNEXPLAINED_FACTOR`` of it. A moving marker is measured worse than a still one (its
+    smear, the lens-model residual over the swing: 7 µm rms where the still frames scatter by
+    2 µm, issue #12 set 16 of draw 3), so the still scatter alone would refuse every fit of
+    such a record as a donor of starting values."""
+    level = max(o.err.level, o.rec.noise)
+    best = min((f.rms for f in o.fits.values() if _ok(f)), default=float("inf"))
+    return best if level < best <= UNEXPLAINED_FACTOR * level else level
 
 
 def _cross_stiction(rec: _Record, eff, donor: FitResult, cur):
@@ -729,9 +753,6 @@ def _drop(eff, e):
     return tuple(x for x in eff if x != e and not (e == "coulomb_friction" and x == "stiction"))
 
 
-#: effects whose parameter may take either sign (the others are ≥ 0 by their law)
-SIGNED_EFFECTS = ("cubic_stiffness",)
-
 
 def signs_disagree(fits, e) -> bool:
     """Records that measure effect ``e``'s parameter significantly (three correlation-scaled
@@ -785,6 +806,8 @@ def _practical(records, best, crit, travel):
             if not vals:
                 continue
             value, bound = max(v[0] for v in vals), max(v[1] for v in vals)
+            if e in SIGNED_EFFECTS and (pooled := pooled_measure([r.fit(best) for r in records], e, travel)):
+                value, bound = pooled
             thr = PRACTICAL[e][0]
             sub = _drop(best, e)
             if value < thr and sub in crit and set(sub) & set(DAMPING_LAWS):

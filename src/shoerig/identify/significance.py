@@ -35,8 +35,9 @@ import numpy as np
 
 from .fitting import _PARAMS, FitResult
 
-__all__ = ["ErrorModel", "criterion", "scale_stderr", "PRACTICAL", "practical_measure", "param_significant", "BIC_MARGIN",
-           "UNEXPLAINED_FACTOR"]
+__all__ = ["ErrorModel", "criterion", "scale_stderr", "PRACTICAL", "practical_measure", "pooled_measure",
+           "SIGNED_EFFECTS",
+           "param_significant", "BIC_MARGIN", "UNEXPLAINED_FACTOR"]
 
 #: ΔBIC_eff by which a richer model must win to be preferred ("very strong"
 #: evidence on the Kass–Raftery scale)
@@ -44,6 +45,11 @@ BIC_MARGIN = 10.0
 #: the best model's residual is "unexplained" when its RMS exceeds this many
 #: times the record's error level and it is not white
 UNEXPLAINED_FACTOR = 3.0
+
+#: effects whose parameter may take either sign (the others are ≥ 0 by their law): one signed
+#: number of the shoe, pooled over the records for practical significance (:func:`pooled_measure`)
+#: and refused where records measure it with opposite signs (:func:`.selection.signs_disagree`)
+SIGNED_EFFECTS = ("cubic_stiffness",)
 
 #: practical thresholds: effect -> (threshold, what is compared)
 PRACTICAL = {
@@ -173,6 +179,36 @@ def practical_measure(fit: FitResult, e, load_step: float, travel: float):
         v = p["restitution"]
         return v, v + 2 * _se(se, "restitution")
     raise KeyError(e)
+
+
+def pooled_measure(fits, e, travel: float):
+    """The practical measure of a signed effect (:data:`SIGNED_EFFECTS`) over a campaign's fits of
+    it, from their precision-weighted mean: ``(value, upper bound)`` as :func:`practical_measure`,
+    or None when no fit measures it (every standard error zero or infinite).
+
+    The spring is the same in every record, so its cubic term is one number, and each record's
+    estimate is that number plus the record's own error. A small swing measures ``k3`` over its
+    own few millimetres, where the camera's systematic error (its lens-model residual, the smear
+    of a moving marker) is a large share of the curvature, and then stands for the whole travel:
+    issue #12, set 19 of draw 0, a 14 mm release gave −520 ± 141 N/m³ (1.1 % of the spring force
+    over the 75 mm travel, "practical") where the 65 mm step gave −19 ± 3 (0.04 %). The weighted
+    mean, −20 N/m³, is the shoe's. ``fits`` may hold None."""
+    name = _PARAMS[e][0]
+    vals, ws, k = [], [], None
+    for f in fits:
+        if f is None or e not in f.effects:
+            continue
+        s = f.stderr.get(name + "_stderr", 0.0)
+        if np.isfinite(s) and s > 0:
+            vals.append(f.params[name])
+            ws.append(s**-2)
+            k = f.shoe.stiffness
+    if not vals:
+        return None
+    w = np.asarray(ws)
+    mean = float(np.dot(w, vals) / w.sum())
+    se = float(w.sum() ** -0.5)
+    return abs(mean) * travel**2 / k, (abs(mean) + 2 * se) * travel**2 / k
 
 
 def _se(se, name):
