@@ -345,3 +345,51 @@ def test_a_static_record_whose_marker_is_never_measured_is_left_out():
                                  quality=np.zeros(len(st[rec.index].y)))
     with pytest.raises(ShoerigInputError, match="not found in any frame"):
         identify_records(camp, st2, dy)
+
+
+def test_a_dry_friction_plate_bouncing_off_its_stop_is_fitted_to_its_noise():
+    # set 16 of draw 3 through video: Coulomb friction + the stop (restitution 0.64), released
+    # from 72.7 mm under 143.1 N; the plate meets the stop twice. Started at restitution 0.5 (and
+    # at the frequency the bounces shorten) every stop set ended 1.85 mm rms off — the plate
+    # stopping at another reversal — and a cubic term was named to make up for it
+    from shoerig.shoegear import Shoegear, free_response
+
+    shoe = Shoegear(equivalent_mass=1.5658, stiffness=310.374, threshold_force=136.1396,
+                    coulomb_friction=0.69885, restitution=0.6422)
+    t = np.arange(0.0, 5.0, 0.01)
+    rng = np.random.default_rng(16)
+    d = free_response(shoe, 143.1, 0.5, 0.0726930, t) + rng.normal(0, 5e-6, t.size)
+    rf = fit_record(t, d, stiffness=shoe.stiffness, threshold_force=shoe.threshold_force, load_before=159.4,
+                    load_after=143.1)
+    f = rf.fits[("coulomb_friction", "end_stop")]
+    assert f.impacts == 2
+    assert f.rms < 1.5 * 5e-6  # the noise drawn (5 µm): the right motion leaves only it
+    assert abs(f.params["restitution"] - 0.6422) < 0.01  # 1.5 % of it: 500 frames at 5 µm fix it to ~0.1 %
+    assert abs(f.params["coulomb_friction_N"] / 0.69885 - 1) < 0.01
+
+
+def test_a_cubic_term_is_judged_by_the_shoes_value_not_a_small_swings():
+    # set 19 of draw 0 through video (no cubic spring): the 14 mm release measured
+    # -520 ± 141 N/m³, the 65 mm step -19 ± 3. Over the 75 mm travel the first moves the spring
+    # force by 1.1 % (over the 0.5 % threshold), the second by 0.04 %; the shoe has one spring,
+    # whose term is their precision-weighted mean
+    from types import SimpleNamespace
+
+    from shoerig.identify.significance import pooled_measure, practical_measure
+
+    def fit(v, se):
+        return SimpleNamespace(params={"cubic_stiffness_N_per_m3": v},
+                               stderr={"cubic_stiffness_N_per_m3_stderr": se},
+                               effects=("viscous_damping", "cubic_stiffness"), shoe=SimpleNamespace(stiffness=265.26))
+
+    fits = [fit(-519.7, 141.0), fit(-19.2, 3.14), None]
+    travel = 0.075
+    assert max(practical_measure(f, "cubic_stiffness", 10.0, travel)[0] for f in fits if f) > PRACTICAL["cubic_stiffness"][0]
+    value, bound = pooled_measure(fits, "cubic_stiffness", travel)
+    w = np.array([141.0, 3.14]) ** -2.0
+    mean = (w[0] * -519.7 + w[1] * -19.2) / w.sum()
+    assert value == pytest.approx(abs(mean) * travel**2 / 265.26, rel=1e-12)
+    assert bound == pytest.approx((abs(mean) + 2 * w.sum() ** -0.5) * travel**2 / 265.26, rel=1e-12)
+    assert bound < PRACTICAL["cubic_stiffness"][0]
+    # a term no record measures (held at the campaign's law: standard error 0) has no pooled value
+    assert pooled_measure([fit(528.4, 0.0), None], "cubic_stiffness", travel) is None
