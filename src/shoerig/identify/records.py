@@ -235,6 +235,41 @@ def static_json(S) -> dict:
     return st
 
 
+def _fit_one(kw):
+    """:func:`~.selection.fit_record` on one record's keywords; the ValueError it raises is returned."""
+    try:
+        return fit_record(**kw)
+    except ValueError as e:
+        return e
+
+
+def fit_records(jobs, workers=None):
+    """:func:`~.selection.fit_record` on each of ``jobs`` (keyword dicts), side by side on
+    ``workers`` processes (default: the CPUs this process may use, at most one per record).
+
+    The records of a campaign are independent until the joint selection: each fit costs seconds
+    (a few hundred output-error fits), and the machine's other cores are idle. Forked processes
+    (the compiled model and the records' arrays are inherited, not pickled); a pool that cannot
+    start or breaks falls back to one process. Returns the RecordFits, or the ValueError a record
+    raised, in the order of ``jobs``."""
+    import os
+
+    if workers is None:
+        workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    workers = min(int(workers), len(jobs))
+    if workers <= 1:
+        return [_fit_one(j) for j in jobs]
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
+
+    try:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork")) as ex:
+            return list(ex.map(_fit_one, jobs))
+    except (BrokenProcessPool, OSError):
+        return [_fit_one(j) for j in jobs]
+
+
 def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: float = MIN_QUALITY, k3=None,
                              joint=None, left_out=None, previous=None, keep=None):
     """Every dynamic record identified with plate stiffness ``k`` [N/m] and threshold ``F0`` [N].
@@ -281,20 +316,28 @@ def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: 
     # the records with the most cycles first: their frequency starts the short-lived ones'
     order = sorted(range(len(data)), key=lambda i: -data[i][0])
     prepared, w_hint = [None] * len(data), None
-    for i in order:
+    law = S.cubic_stiffness if k3 is None else k3
+
+    def job(i, hint):
         _, rec, tr, ok, d = data[i]
-        try:
-            rf = fit_record(tr.time[ok], d, stiffness=k, threshold_force=F0, load_before=rec.load_before,
-                            load_after=rec.load_after,
-                            cubic_stiffness=S.cubic_stiffness if k3 is None else k3, w_hint=w_hint)
-        except ValueError as e:
-            failed.append((rec, str(e)))
+        return dict(t=tr.time[ok], d=d, stiffness=k, threshold_force=F0, load_before=rec.load_before,
+                    load_after=rec.load_after, cubic_stiffness=law, w_hint=hint)
+
+    # a record with three cycles or more measures its own frequency (the hint is not used): those
+    # are fitted side by side, the others after them with the first's frequency
+    own = [i for i in order if data[i][0] >= 3]
+    done = dict(zip(own, fit_records([job(i, None) for i in own])))
+    for i in order:
+        rf = done[i] if i in done else _fit_one(job(i, w_hint))
+        rec = data[i][1]
+        if isinstance(rf, ValueError):
+            failed.append((rec, str(rf)))
             continue
         if w_hint is None:
             best = min((f for f in rf.fits.values() if getattr(f, "status", "fitted") == "fitted"),
                        key=lambda f: f.rms)
             w_hint = math.sqrt(best.shoe.stiffness / best.shoe.equivalent_mass)
-        prepared[i] = (rec, tr, ok, d, rf)
+        prepared[i] = data[i][1:] + (rf,)
     prepared = [p for p in prepared if p is not None]
     if failed and (not prepared or left_out is None):
         rec, why = failed[0]
@@ -369,12 +412,14 @@ def _share_curvature(prepared, k, F0, w_hint):
     if not cubic:
         return
     k3 = min(cubic, key=lambda f: f.rms).shoe.cubic_stiffness
-    for i, (rec, tr, ok, d, rf) in enumerate(prepared):
-        if rf.shows_curvature:
-            continue
-        new = fit_record(tr.time[ok], d, stiffness=k, threshold_force=F0, load_before=rec.load_before,
-                         load_after=rec.load_after, cubic_stiffness=k3, w_hint=w_hint, curvature=True)
-        prepared[i] = (rec, tr, ok, d, new)
+    redo = [i for i, p in enumerate(prepared) if not p[4].shows_curvature]
+    jobs = [dict(t=tr.time[ok], d=d, stiffness=k, threshold_force=F0, load_before=rec.load_before,
+                 load_after=rec.load_after, cubic_stiffness=k3, w_hint=w_hint, curvature=True)
+            for rec, tr, ok, d, _ in (prepared[i] for i in redo)]
+    for i, new in zip(redo, fit_records(jobs)):
+        if isinstance(new, ValueError):
+            raise new
+        prepared[i] = prepared[i][:4] + (new,)
 
 
 def _source(rec):

@@ -294,14 +294,22 @@ def _fit_linear_laws(rec: _Record, sets, reaches_stop, fits):
             starts = list(_starts(eff, rec.init, rec.dec, rec.stiffness))
         else:
             starts = []
-        if subs:
-            starts.append(_warm(rec, min(subs, key=lambda f: f.rms)))
-        starts = starts or [rec.init]
+        best_sub = min(subs, key=lambda f: f.rms) if subs else None
+        if best_sub is not None:
+            starts.append(_warm(rec, best_sub))
         if "end_stop" in eff:
-            # the restitution decides at which reversal a dry-friction plate stops (_stop_starts)
-            starts += _stop_starts(eff, starts[-1], rec.t, rec.d, rec.base, rec.load_after, rec.d_start,
+            # from the same law without the stop too (its parameters fit the swings between the
+            # impacts), and from a scan of ω and the restitution there (the restitution decides at
+            # which reversal a dry-friction plate stops, _stop_starts): the best subset alone can
+            # be another stop set in a wrong basin (set 33 of draw 0: viscous + Coulomb + stop
+            # warm from Coulomb + stop ended 0.73 mm off, from viscous + Coulomb 1.2 µm)
+            law = fits.get(tuple(x for x in eff if x != "end_stop"))
+            base = _warm(rec, law) if _ok(law) else (starts[-1] if starts else rec.init)
+            if _ok(law) and law is not best_sub:
+                starts.append(base)
+            starts += _stop_starts(eff, base, rec.t, rec.d, rec.base, rec.load_after, rec.d_start,
                                    n_best=2 if len(eff) == 2 else 1)
-        fits[eff] = _fit_set(rec, eff, starts)
+        fits[eff] = _fit_set(rec, eff, starts or [rec.init])
 
 
 def _fit_cubic_springs(rec: _Record, sets, fits, cubic_stiffness, kt, shows_curvature):
@@ -553,7 +561,7 @@ def cross_starts(records) -> int:
         plain = [f.rms for s, f in r.fits.items() if "stiction" not in s and _ok(f)]
         # the stiction search from another record's shoe only where no set without stiction explains
         # this record, on the parents the other records rank best
-        explained = bool(plain) and min(plain) <= 3 * level
+        explained = bool(plain) and min(plain) <= 1.5 * level
         ranked = {s for o in records if o is not r
                   for s in sorted((s for s in o.fits if "coulomb_friction" in s and "stiction" not in s
                                    and o.value(s) is not None), key=o.value)[:CROSS_STICTION_PARENTS]}
