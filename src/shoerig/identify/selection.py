@@ -579,7 +579,11 @@ def cross_starts(records) -> int:
                     donors.append(g)
             if not donors:
                 continue
-            g = min(donors, key=lambda x: x.rms)
+            # a donor that fitted this very set (or it without the stop) before one whose set stands
+            # for it there (set 37 of draw 0: the step's viscous + Coulomb + stiction + cubic, 5.8 µm,
+            # not the small release's viscous + Coulomb + cubic, 4.1 µm, where stiction cannot show)
+            same = (tuple(eff), tuple(x for x in eff if x != "end_stop"))
+            g = min(donors, key=lambda x: (tuple(x.effects) not in same, x.rms))
             fixed = None
             if "stiction" in eff and "stiction" not in g.effects:
                 if explained or tuple(x for x in eff if x != "stiction") not in ranked:
@@ -608,6 +612,10 @@ def cross_starts(records) -> int:
             if _ok(f):
                 starts.append(_start_from(g, r.rec.init, w=w, tc=f.t_change,
                                           dF=f.shoe.threshold_force - r.rec.base["F0"]))
+            if "end_stop" in eff and "end_stop" not in g.effects:
+                # a donor that never met the stop says nothing of the restitution (_stop_starts)
+                starts += _stop_starts(eff, starts[0], r.rec.t, r.rec.d, r.rec.base, r.rec.load_after,
+                                       r.rec.d_start, n_best=1)
             new = _fit_set(r.rec, eff, starts, fixed)
             if _ok(new) and (not _ok(f) or new.rms < f.rms):
                 scale_stderr(new, r.err)
