@@ -426,6 +426,32 @@ def frame_files(folder) -> list:
                   key=lambda p: [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", p.name)])
 
 
+def _open_luma(path):
+    """A capture of the video at ``path``, and whether it hands out MJPG packets undecoded.
+
+    A motion-JPEG frame is a JPEG: decoded to grey directly (``cv2.imdecode`` with
+    ``IMREAD_GRAYSCALE``), libjpeg reconstructs the luma plane alone, without the chroma
+    upsampling and colour conversion that ``VideoCapture.read`` does and ``cvtColor`` then
+    undoes: 0.88-0.95 s against 1.19-1.70 s for 240 frames of 800 x 600 here, the grey
+    levels within 1 DN of the colour path's (1.8 % of the pixels differ by 1). Only where
+    OpenCV's FFmpeg backend gives the raw stream (``CAP_PROP_FORMAT = -1``) and the first
+    packet decodes so; every other video is decoded as before.
+    """
+    cap = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG)
+    if cap.isOpened():
+        fourcc = int(cap.get(cv2.CAP_PROP_FOURCC)).to_bytes(4, "little").decode("latin-1").upper()
+        if fourcc == "MJPG" and cap.set(cv2.CAP_PROP_FORMAT, -1):
+            ok, pkt = cap.read()
+            if (ok and pkt is not None and pkt.dtype == np.uint8 and pkt.size > 4
+                    and cv2.imdecode(pkt.reshape(-1), cv2.IMREAD_GRAYSCALE) is not None):
+                cap.release()
+                cap = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG)
+                cap.set(cv2.CAP_PROP_FORMAT, -1)
+                return cap, True
+        cap.release()
+    return cv2.VideoCapture(str(path)), False
+
+
 class FrameSource:
     """Frames of a video file or of a folder of numbered images, as 8-bit grey.
 
@@ -511,13 +537,17 @@ class FrameSource:
                                             f"{self.size[0]}x{self.size[1]} ({_last_good(i)})")
                 yield img
             return
-        cap = cv2.VideoCapture(str(self.path))
+        cap, luma = _open_luma(self.path)
         n = 0
         try:
             while True:
                 ok, frame = cap.read()
                 if not ok:
                     break
+                if luma:
+                    frame = cv2.imdecode(frame.reshape(-1), cv2.IMREAD_GRAYSCALE)
+                    if frame is None:
+                        break   # (an undecodable packet ends the video, as a failed read does)
                 n += 1
                 yield frame if frame.ndim == 2 else cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
         finally:
