@@ -817,11 +817,16 @@ def _practical(records, best, crit, travel):
     while True:
         worst = None
         for e in best:
-            vals = [practical_measure(f, e, r.load_step, travel) for r in records
-                    if (f := r.fit(best)) is not None and e in f.effects]
+            fits = [(f, r) for r in records if (f := r.fit(best)) is not None and e in f.effects]
+            vals = [practical_measure(f, e, r.load_step, travel) for f, r in fits]
             if not vals:
                 continue
-            value, bound = max(v[0] for v in vals), max(v[1] for v in vals)
+            # the size that matters is the size where the effect is measured: a record that shows it
+            # significantly (set 18 of draw 0: viscous damping 0.017 ± 0.001 N s/m in the large
+            # release, a fraction of a percent of its energy, and 0.26 ± 0.27 in the small one,
+            # 2 % "there" but not measured)
+            shown = [v for v, (f, r) in zip(vals, fits) if param_significant(f, e)]
+            value, bound = max(v[0] for v in (shown or vals)), max(v[1] for v in vals)
             if e in SIGNED_EFFECTS and (pooled := pooled_measure([r.fit(best) for r in records], e, travel)):
                 value, bound = pooled
             thr = PRACTICAL[e][0]

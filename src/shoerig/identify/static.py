@@ -247,8 +247,9 @@ def against_law(res: StaticResult, stiffness, threshold_force, cubic_stiffness=0
     (``F0 + k d + k3 d³``: ``threshold_force`` [N], ``stiffness`` [N/m],
     ``cubic_stiffness`` [N/m³]) each point's net force ``P - F_s(d)`` [N] is known
     to its own scatter (tangent stiffness × height scatter / √frames). Returns a
-    copy with ``rest_forces``, ``rest_forces_stderr`` and ``cubic_supported``
-    (True when the law has a cubic term) replaced; the rest is unchanged.
+    copy with ``rest_forces``, ``rest_forces_stderr``, ``cubic_supported``
+    (True when the law has a cubic term) and ``stick_slip`` (judged against this law)
+    replaced; the rest is unchanged.
     """
     from dataclasses import replace
 
@@ -257,7 +258,19 @@ def against_law(res: StaticResult, stiffness, threshold_force, cubic_stiffness=0
     P = np.array([p["load_N"] for p in pts])
     kt = stiffness + 3 * cubic_stiffness * d**2
     sc = np.array([max(p["scatter_mm"] * 1e-3, 1e-7) / math.sqrt(max(p["frames"], 1)) for p in pts])
-    return replace(res, rest_forces=P - (threshold_force + stiffness * d + cubic_stiffness * d**3),
-                   rest_forces_stderr=np.abs(kt) * sc,
+    rest = P - (threshold_force + stiffness * d + cubic_stiffness * d**3)
+    rest_se = np.abs(kt) * sc
+    stick = res.stick_slip
+    if stick and rest.size >= 3:
+        # stick-slip judged against this law: with sliding friction alone every point rests at the band's
+        # edge, +Fc loading and -Fc unloading. A spring that is not linear leaves a straight line's
+        # residual growing over the travel, which is no scatter inside the band (set 13 of draw 2, a
+        # softening spring: the band 2.31, 2.40, 2.58 mm wide at 19, 38, 58 mm, stick-slip read from
+        # the line, and a stiction the shoe has not named from it)
+        sign = np.array([1.0 if p["direction"] == "loading" else -1.0 for p in pts])
+        fc = float(np.mean(sign * rest))
+        rms = float(np.sqrt(np.mean((rest - sign * fc) ** 2)))
+        stick = bool(rms > max(STICK_SLIP_MIN, 10 * float(np.sqrt(np.mean(rest_se**2)))))
+    return replace(res, rest_forces=rest, rest_forces_stderr=rest_se, stick_slip=stick,
                    cubic_supported=bool(res.cubic_supported or cubic_stiffness != 0.0))
 
