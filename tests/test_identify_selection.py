@@ -393,3 +393,64 @@ def test_a_cubic_term_is_judged_by_the_shoes_value_not_a_small_swings():
     assert bound < PRACTICAL["cubic_stiffness"][0]
     # a term no record measures (held at the campaign's law: standard error 0) has no pooled value
     assert pooled_measure([fit(528.4, 0.0), None], "cubic_stiffness", travel) is None
+
+
+def test_stick_slip_is_judged_against_the_spring_law():
+    # set 13 of draw 2 (a softening spring, k3 = -3203 N/m³, sliding friction only): the static
+    # band is 2.31, 2.40 and 2.58 mm wide at 19, 38 and 58 mm, a straight line leaves that as a
+    # residual, and "stick-slip" then named a stiction the shoe does not have
+    from scipy.optimize import brentq
+
+    from shoerig.identify.static import StaticPoint, against_law, identify_static
+    from shoerig.shoegear import Lever
+
+    k, F0, k3, fc, top = 278.878, 130.137, -3202.8, 0.3223, 0.035
+
+    def at_rest(P, direction, inside=0.0):
+        # loading: the spring holds P - Fc; unloading P + Fc (``inside``: resting that share of the
+        # band short of its edge, as stick-slip leaves it)
+        f = P - fc * (1 - inside) if direction == "loading" else P + fc * (1 - inside)
+        d = 0.0 if f <= F0 else brentq(lambda x: F0 + k * x + k3 * x**3 - f, 0.0, 0.2)
+        return StaticPoint(P, direction, top - d, 1e-6, 20)
+
+    loads = (120.1, 129.1, 135.4, 140.6, 145.8)
+    pts = [at_rest(P, s) for P in loads for s in ("loading", "unloading")]
+    S = identify_static(pts, Lever(0.428, 0.065))
+    assert not S.cubic_supported and S.stick_slip   # three loads off the stop: no F-test, the line's residual
+    assert not against_law(S, k, F0, k3).stick_slip  # every point at its band's edge under the true law
+    # points that rest inside the band (up to 60 % of it short of the edge) stay stick-slip
+    inside = (0.0, 0.6, 0.3, 0.5, 0.1)
+    pts = [at_rest(P, s, i if s == "unloading" else 0.0) for P, i in zip(loads, inside) for s in ("loading", "unloading")]
+    S2 = identify_static(pts, Lever(0.428, 0.065))
+    assert S2.stick_slip and against_law(S2, k, F0, k3).stick_slip
+
+
+def test_an_effect_matters_where_a_record_measures_it():
+    # set 18 of draw 0 (Coulomb + quadratic + stop, no viscous damping): the large release measured
+    # a viscous term of 0.017 ± 0.001 N s/m, 0.4 % of its energy; the small release 0.26 ± 0.27,
+    # 2.4 % of its energy but not measured. Named from the pair it took the significance of one and
+    # the size of the other
+    from types import SimpleNamespace
+
+    from shoerig.identify.selection import _practical
+
+    best = ("viscous_damping", "coulomb_friction", "quadratic_damping", "end_stop")
+    sub = ("coulomb_friction", "quadratic_damping", "end_stop")
+
+    def record(c, se, share):
+        f = SimpleNamespace(params={"viscous_damping_N_s_per_m": c, "coulomb_friction_N": 0.756,
+                                    "quadratic_damping_N_s2_per_m2": 4.35, "restitution": 0.31},
+                            stderr={"viscous_damping_N_s_per_m_stderr": se, "coulomb_friction_N_stderr": 1e-4,
+                                    "quadratic_damping_N_s2_per_m2_stderr": 0.002, "restitution_stderr": 5e-5},
+                            effects=best, energy_share={"viscous_damping": share, "quadratic_damping": 0.6},
+                            impacts=1)
+        return SimpleNamespace(fit=lambda eff, f=f: f if eff == best else None, load_step=-13.1)
+
+    kept, negligible = _practical([record(0.0168, 0.0011, 0.004), record(0.258, 0.269, 0.024)], best,
+                                  {best: -10.0, sub: -9.0}, 0.08)
+    assert kept == sub
+    assert negligible[0]["effect"] == "viscous_damping" and negligible[0]["value"] == 0.004
+    # measured where it is large, it matters
+    kept, _ = _practical([record(0.0168, 0.0011, 0.004), record(0.258, 0.02, 0.024)], best,
+                         {best: -10.0, sub: -9.0}, 0.08)
+    assert kept == best
