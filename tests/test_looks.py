@@ -51,6 +51,13 @@ GRID = [
     ("stroke 8 % of arm", replace(B, half_width=0.04 * L8), {}),
     ("stroke 40 % of arm", replace(B, half_width=0.2 * L8), {}),
     ("arm 12 px", replace(B, half_length=12 * PIX, half_width=0.2 * 12 * PIX), {}),
+    # arms under 8 px: found by the image fit of blobs the masks' width test refuses, measured by
+    # the fit of the whole '+' image (shoerig.vision.small; the profile fits measured no frame):
+    # 1.26, 1.15 and 3.73 µm
+    ("arm 5 px", replace(B, half_length=5 * PIX, half_width=0.2 * 5 * PIX), {}),
+    ("arm 5 px tilted 28°", replace(B, half_length=5 * PIX, half_width=0.2 * 5 * PIX, tilt=0.5), {}),
+    ("arm 6 px, dark, stroke 16 %", replace(B, polarity="dark", marker_value=0.1, plate_value=0.7,
+                                            half_length=6 * PIX, half_width=0.08 * 6 * PIX), {}),
     ("arm 150 px", replace(B, half_length=150 * PIX, half_width=0.15 * 150 * PIX),
      {"size": (400, 420), "travel": 0.004}),
     ("ring crossing the arms", replace(B, ring=(0.7 * L8, 0.6e-3)), {}),
@@ -85,11 +92,6 @@ NOT_YET = {
                                      "bar below the Cramér–Rao bound: 8.0 µm rms here; the bound from the marker's "
                                      "own pixels is 5.3 µm 2-D rms (3.8 µm per axis, bench_vision.py --crlb), so no "
                                      "unbiased estimator meets 5 µm (the profile fit is at 1.5x the bound)"),
-    "arm 5 px": (replace(B, half_length=5 * PIX, half_width=0.2 * 5 * PIX), {},
-                 "not detected: the smoothing before thresholding widens its 2 px bars to 4 px, and the "
-                 "width test (half width <= 0.3 arm) refuses it; allowing 0.5 px more lets a 5 px blob beside "
-                 "the screws pass as a '+' (test_vision), and given the candidate the tracker measures no "
-                 "frame (about 2 px of bar beyond the crossing)"),
 }
 
 

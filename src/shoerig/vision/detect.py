@@ -26,6 +26,19 @@ Candidates (:func:`find_candidates`)
     that could score reach the numpy fit; the result is the same as without
     that screen.
 
+Small candidates (:func:`_small_candidates`)
+    Where no candidate has an arm of :data:`~shoerig.vision.small.SMALL_ARM_PX`
+    pixels or more (and none of that size is expected), the image is also
+    searched for small ``+``: the smoothing widens bars of 1–3 px so that the
+    masks' width test refuses them. Blobs of a small squarish box are ranked by
+    their image's correlation with an ideal ``+``, and the best are verified by
+    fitting a ``+``'s image to the unsmoothed pixels
+    (:func:`shoerig.vision.small.verify_small_plus`: two thin bars, their
+    crossing, a residual at the noise; a disc, a square, a ring, a ``T`` or an
+    ``L`` fails it). Their score is the same band intersection over union. A
+    candidate of the usual size makes any small one lose by rule 2, so the
+    search is skipped when one is found.
+
 Selection rule (:func:`select_marker`)
     1. Only ``+``-shaped candidates count (score ≥ :data:`MIN_SCORE`, four
        balanced arms, tilt within ±36°).
@@ -76,6 +89,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 from numba import njit
+
+from .small import SMALL_ARM_PX, verify_small_plus
 
 __all__ = ["MarkerCandidate", "AmbiguousMarkerError", "find_candidates", "select_marker", "not_scenery", "on_path",
            "MIN_SCORE",
@@ -573,6 +588,87 @@ def _polarity_candidates(blur, pol, sigma, min_half_length, expected_half_length
     return found
 
 
+def _plus_correlation(g, u, v, L):
+    """Best normalised correlation [-] of the image ``g`` about pixel ``(u, v)`` with an ideal ``+`` of
+    half length ``L`` [px] and half width 0.15 L (at least 0.7 px), tilted 0, ±15° or ±30°."""
+    H, W = g.shape
+    R = int(math.ceil(L + 3))
+    i0, i1 = max(0, int(round(v)) - R), min(H, int(round(v)) + R + 1)
+    j0, j1 = max(0, int(round(u)) - R), min(W, int(round(u)) + R + 1)
+    win = g[i0:i1, j0:j1]
+    if win.size < 25:
+        return 0.0
+    vv, uu = np.mgrid[i0:i1, j0:j1]
+    du, dv = uu - u, vv - v
+    a = win - win.mean()
+    na = math.sqrt(float((a * a).sum()))
+    if na == 0:
+        return 0.0
+    w = max(0.15 * L, 0.7)
+    best = 0.0
+    for t in np.radians((-30.0, -15.0, 0.0, 15.0, 30.0)):
+        c, s = math.cos(t), math.sin(t)
+        x, y = np.abs(c * du + s * dv), np.abs(-s * du + c * dv)
+        ideal = (((x <= L) & (y <= w)) | ((x <= w) & (y <= L))).astype(np.float64)
+        b = ideal - ideal.mean()
+        nb = math.sqrt(float((b * b).sum()))
+        if nb > 0:
+            best = max(best, float((a * b).sum()) / (na * nb))
+    return best
+
+
+def _small_candidates(img, blur, pols, sigma, min_half_length, expected_half_length, x0, y0, most=8):
+    """Small ``+`` candidates (arm under :data:`~shoerig.vision.small.SMALL_ARM_PX`): blobs of a small,
+    squarish box at the thresholds of :func:`_masks`, each verified by a fit of a ``+``'s image to the
+    unsmoothed pixels (:func:`shoerig.vision.small.verify_small_plus`).
+
+    The smoothing before thresholding widens bars of 1–3 px to 3–5 px, so the masks' width test
+    (half width ≤ 0.3 arm) refuses a small ``+``; its image says what the mask cannot: two thin
+    bars and where they cross. Blobs are ranked by their image's correlation with an ideal ``+``
+    (:func:`_plus_correlation`; 0.5 at least) and the ``most`` best of each polarity fitted.
+    """
+    noise = max(_noise(img), 0.5)
+    shape = img.shape
+    out = []
+    big_max = 2.8 * SMALL_ARM_PX + 4
+    for pol in pols:
+        g = (img if pol == "bright" else 255 - img).astype(np.float64)
+        blobs = []
+        for bw in _masks(blur, pol, sigma):
+            _, _, stats, cents = cv2.connectedComponentsWithStats(bw, connectivity=8)
+            A = stats[1:, cv2.CC_STAT_AREA]
+            W, H = stats[1:, cv2.CC_STAT_WIDTH], stats[1:, cv2.CC_STAT_HEIGHT]
+            Lf, Tp = stats[1:, cv2.CC_STAT_LEFT], stats[1:, cv2.CC_STAT_TOP]
+            big, small = np.maximum(W, H), np.minimum(W, H)
+            ok = ((A >= MIN_AREA_PX) & (big >= 2 * min_half_length) & (big <= big_max) & (small >= 0.6 * big)
+                  & (A < 0.75 * W * H) & (Lf > 0) & (Tp > 0) & (Lf + W < shape[1]) & (Tp + H < shape[0]))
+            for k in np.nonzero(ok)[0]:
+                cu, cv_ = cents[k + 1]
+                if all(abs(cu - b[1]) + abs(cv_ - b[2]) > 2.0 for b in blobs):
+                    blobs.append((int(A[k]), float(cu), float(cv_), float(big[k])))
+        # most blobs of a scene are texture: each ranked by its image's best correlation with an
+        # ideal '+' of its box's size (five tilts), and only the '+'-like ones fitted
+        ranked = []
+        for area, cu, cv_, big in blobs:
+            r = _plus_correlation(g, cu, cv_, 0.45 * big)
+            if r >= 0.5:
+                ranked.append((r, area, cu, cv_, big))
+        ranked.sort(key=lambda b: -b[0])
+        for _, area, cu, cv_, big in ranked[:most]:
+            f = verify_small_plus(g, cu, cv_, 0.45 * big, noise=noise)
+            if f is None:
+                continue
+            u, v, L, hw, ang, score = f
+            if (score < MIN_SCORE or L < min_half_length or L >= 1.35 * SMALL_ARM_PX or abs(ang) > MAX_TILT
+                    or u - L < 1 or v - L < 1 or u + L > shape[1] - 2 or v + L > shape[0] - 2):
+                continue
+            if expected_half_length and abs(L / expected_half_length - 1) > 0.35:
+                continue
+            out.append(MarkerCandidate(float(u + x0), float(v + y0), float(L), float(hw), float(ang), area,
+                                       float(score), pol))
+    return out
+
+
 def find_candidates(gray, roi=None, *, polarity: str = "auto", expected_half_length=None,
                     min_half_length: float = 4.0, threads: bool = True) -> list:
     """Every ``+``-shaped candidate in an 8-bit grey image, best first.
@@ -622,6 +718,10 @@ def find_candidates(gray, roi=None, *, polarity: str = "auto", expected_half_len
             found = [c for part in ex.map(one, pols) for c in part]
     else:
         found = [c for pol in pols for c in one(pol)]
+    if ((expected_half_length is None or expected_half_length < 1.35 * SMALL_ARM_PX)
+            and not any(c.half_length >= SMALL_ARM_PX for c in found)):
+        # no '+' of the profile fits' size in view: small ones, verified by their image (rule 0)
+        found += _small_candidates(img, blur, pols, sigma, min_half_length, expected_half_length, x0, y0)
     # one candidate per place: the best-scoring fit
     found.sort(key=lambda c: -c.iou)
     out = []

@@ -51,6 +51,7 @@ from numba import njit
 
 from .detect import AmbiguousMarkerError, MarkerCandidate, find_candidates, select_marker
 from .profile import _backward, _cholesky, _forward, fit_bar_profile
+from .small import SMALL_ARM_PX, fit_plus_image
 
 __all__ = ["MarkerCandidate", "AmbiguousMarkerError", "find_marker", "MarkerTracker", "TrackResult",
            "track_frames", "measure_plus"]
@@ -680,7 +681,7 @@ STATION_PX = 4.0
 
 def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=None, jacobian=None,
                  max_iter=12, local_levels=False, zero=0.0, close=False, clip=None, profile=True,
-                 blur=None, smear=None, blur_limit=None):
+                 blur=None, smear=None, blur_limit=None, warm=None):
     """Centre of a ``+`` from its two bars alone, in the plate plane.
 
     Parameters
@@ -746,6 +747,10 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
         off by tens of µm where the edge integrals' is within a few); the
         edge integrals' lines then stand, and ``smeared_blur`` reports the
         blur found. None: no limit but half the bar's half width.
+    warm : dict, optional
+        A small marker's (arm under :data:`~shoerig.vision.small.SMALL_ARM_PX`
+        pixels) last image fit, ``image_fit`` of an earlier result: its levels
+        start this one's.
 
     Returns
     -------
@@ -787,6 +792,9 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
     """
     pix = math.sqrt(float(A.mean()))   # the pixel size near the marker (A varies smoothly)
     L, w = float(half_length), float(half_width)
+    if L < SMALL_ARM_PX * pix:
+        # arms a few pixels past the crossing: too few stations for the bars' lines
+        return _measure_small(g, X, Y, centre, phi, L, w, jacobian, blur, pix, warm)
     m = 2.5 * pix                       # band margin beyond the edge: edge blur and sampling
     m_end = min(2.0 * pix, 0.25 * L)    # keep off the arm ends
     jpad = 2.0 * pix  # and off the other bar at the crossing (its edge, tilted on the grid)
@@ -959,6 +967,23 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
     return out
 
 
+def _measure_small(g, X, Y, centre, phi, L, w, jacobian, blur, pix, warm=None):
+    """A small '+' measured by the fit of its whole image (:func:`shoerig.vision.small.fit_plus_image`),
+    in :func:`measure_plus`'s terms: each bar's ``coverage`` is the fitted paint signal (contrast ×
+    bar area [DN·m²]: a frame that fits other paint, or lost light, compares badly with the first's),
+    nothing smeared or censored."""
+    jac = np.array([[pix, 0.0], [0.0, pix]]) if jacobian is None else np.asarray(jacobian, float)
+    f = fit_plus_image(g, X, Y, centre, phi, L, w, jacobian=jac, blur=blur, warm=warm)
+    if (f is None or abs(f["half_length"] / L - 1) > 0.25 or abs(f["half_width"] / w - 1) > 0.5
+            or f["rms"] > 0.15 * f["contrast"]):
+        return None   # not this marker: another size, or a residual of another shape
+    paint = f["contrast"] * 4.0 * f["half_length"] * f["half_width"]
+    return {"x": f["x"], "y": f["y"], "phi": f["phi"], "half_width": f["half_width"], "coverage": (paint, paint),
+            "usable": (1.0, 1.0), "width": (1.0, 1.0), "slices": ((1, 1), (1, 1)), "contrast": f["contrast"],
+            "noise": f["rms"], "iterations": f["evaluations"], "profile": False, "blur": f["blur"],
+            "sharpest_blur": None, "smeared_blur": (None, None), "converged": True, "image_fit": f}
+
+
 @dataclass
 class Measurement:
     """One frame's marker measurement (plate plane [m], image [px])."""
@@ -1015,6 +1040,7 @@ class MarkerTracker:
         self.plate_acc = None
         self.pred_err = [0.0, math.inf]
         self.blur = None   # the camera's blur from the last profile fit [m]
+        self.warm = None   # a small marker's last image fit (its levels start the next frame's)
         self.patch = None  # the marker's neighbourhood in the last frame measured (float32) and its centre [px]
         self.last_motion = None  # its displacement over a frame interval, last measured [px]
         self.shutter = None      # the exposure's fraction of the frame interval that measured smeared paint
@@ -1296,7 +1322,7 @@ class MarkerTracker:
         if not smeared:
             r = measure_plus(g, X, Y, A, centre_m, self.phi, self.Lm, self.wm, width_ref=self.width_ref,
                              jacobian=jac, zero=self._zero, close=guess_given, clip=(0.0, self._top),
-                             blur=self.blur,
+                             blur=self.blur, warm=self.warm,
                              blur_limit=None if self.blur_floor is None else self.blur_floor + SMEAR_BLUR_PX * pix)
         q = None if r is None else self._plus_quality(r)
         if r is not None and guess_given and sm_px > 1.0 and (q is None or q < SMEAR_QUALITY):
@@ -1517,6 +1543,7 @@ class MarkerTracker:
             self.width_ref = r["width"]
             self.wm = r["half_width"]
         self.phi = r["phi"]
+        self.warm = r.get("image_fit")
         cov = sum(r["coverage"])
         if self.ref_weight is None:
             self.ref_weight, self.ref_bars = cov, r["coverage"]

@@ -1,0 +1,347 @@
+"""A small ``+`` measured by fitting a model of its whole image (arms of a few pixels).
+
+The profile fits of :func:`shoerig.vision.track.measure_plus` measure each bar
+across stations beyond the crossing; a marker whose arms reach only a few
+pixels past the crossing (half length under ~8 px, bars 1–3 px wide) leaves
+one or two stations per arm, too few to fit. Such a marker is measured from
+all its pixels at once: the image of a ``+`` of half length ``L`` and half
+width ``w`` at ``(cx, cy)``, turned by ``phi``, seen through a Gaussian blur
+of standard deviation ``s`` (optics, focus; its variance is the parameter) and integrated over each pixel
+(the pixel's footprint on the plate, from the local Jacobian of the
+pixel-to-plate map), on a plate level that may vary linearly across the
+marker (lighting gradient):
+
+    g(p) = lo + gx (x - cx) / L0 + gy (y - cy) / L0 + (hi - lo) M(u, v)
+
+with ``(u, v)`` the plate point in the marker's axes and ``M`` the blurred
+``+``'s coverage. A Gaussian blur of a rectangle is a product of error
+functions in the rectangle's own axes, and the ``+`` is two rectangles less
+their common square, so ``M`` is exact:
+
+    M = B(L, w) + B(w, L) - B(w, w),
+    B(a, b) = ¼ [erf((u + a) r) - erf((u - a) r)] [erf((v + b) r) - erf((v - b) r)],
+    r = 1 / (√2 s_eff).
+
+The pixel's integral is the mean of ``n × n`` samples across its footprint,
+with ``s_eff² = s² + (0.6 / n)²`` px²: a kernel wider than the samples'
+spacing keeps the sum smooth in the centre (a sum of samples of a sharp edge
+is a staircase in its position: pixel locking), and a symmetric kernel does
+not move the centre of a symmetric ``+``. Ten parameters, Levenberg–Marquardt
+with the analytic Jacobian, compiled.
+
+Measured (``tests/test_looks.py``, the grid's ``arm 5 px``: 5 px arms, 2 px
+bars, the paper's scale 0.22 mm/px): 1.4 µm rms against truth over an 18 mm
+travel, where the profile fits measure no frame.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = ["fit_plus_image", "SMALL_ARM_PX"]
+
+#: arm half length [px] under which a ``+`` is measured by :func:`fit_plus_image`
+SMALL_ARM_PX = 8.0
+
+_SQPI = 2.0 / math.sqrt(math.pi)
+
+
+@njit(cache=True, nogil=True)
+def _erf_exp(x):
+    """erf(x) and exp(-x²) from one exponential (Abramowitz & Stegun 7.1.26: |error| < 1.5e-7,
+    a 140 DN step's 2e-5 DN), 0 and ±1 beyond |x| = 5 (erfc(5) = 1.5e-12)."""
+    ax = abs(x)
+    if ax > 5.0:
+        return (1.0 if x > 0 else -1.0), 0.0
+    e = math.exp(-x * x)
+    t = 1.0 / (1.0 + 0.3275911 * ax)
+    y = 1.0 - t * (0.254829592 + t * (-0.284496736 + t * (1.421413741 + t * (-1.453152027 + t * 1.061405429)))) * e
+    return (y if x >= 0 else -y), e
+
+
+@njit(cache=True, nogil=True)
+def _pair(z, a, r):
+    """erf((z+a) r) - erf((z-a) r) and its derivatives in z, a and r."""
+    zp, zm = (z + a) * r, (z - a) * r
+    fp, ep = _erf_exp(zp)
+    fm, em = _erf_exp(zm)
+    P = fp - fm
+    dz = _SQPI * r * (ep - em)
+    da = _SQPI * r * (ep + em)
+    dr = _SQPI * ((z + a) * ep - (z - a) * em)
+    return P, dz, da, dr
+
+
+@njit(cache=True, nogil=True)
+def _model(p, xs, ys, L0, s0, with_jac):
+    """Pixel values (mean of each row of samples) and, with ``with_jac``, their Jacobian (N, 10)."""
+    cx, cy, phi, L, w, q2, lo, hi, gx, gy = p
+    c, sn = math.cos(phi), math.sin(phi)
+    # the blur's variance beyond the samples' kernel, q2 = s², is the parameter: smooth through
+    # zero (the deviation s is not: its derivative vanishes there and Gauss-Newton stalls)
+    se = math.sqrt(max(q2 + s0 * s0, 0.25 * s0 * s0))
+    r = 1.0 / (math.sqrt(2.0) * se)
+    dr_ds = -r / (2.0 * se * se)
+    N, K = xs.shape
+    out = np.zeros(N)
+    J = np.zeros((N, 10)) if with_jac else np.zeros((1, 10))
+    amp = hi - lo
+    for i in range(N):
+        acc = 0.0
+        jm = np.zeros(10)
+        for k in range(K):
+            dx, dy = xs[i, k] - cx, ys[i, k] - cy
+            u = dx * c + dy * sn
+            v = -dx * sn + dy * c
+            # B(L, w), B(w, L), B(w, w): each ¼ P(u; a) Q(v; b)
+            Pl, Pl_u, Pl_a, Pl_r = _pair(u, L, r)
+            Pw, Pw_u, Pw_a, Pw_r = _pair(u, w, r)
+            Ql, Ql_v, Ql_b, Ql_r = _pair(v, L, r)
+            Qw, Qw_v, Qw_b, Qw_r = _pair(v, w, r)
+            M = 0.25 * (Pl * Qw + Pw * Ql - Pw * Qw)
+            acc += lo + gx * dx / L0 + gy * dy / L0 + amp * M
+            if with_jac:
+                M_u = 0.25 * (Pl_u * Qw + Pw_u * Ql - Pw_u * Qw)
+                M_v = 0.25 * (Pl * Qw_v + Pw * Ql_v - Pw * Qw_v)
+                M_L = 0.25 * (Pl_a * Qw + Pw * Ql_b)
+                M_w = 0.25 * (Pl * Qw_b + Pw_a * Ql - Pw_a * Qw - Pw * Qw_b)
+                M_r = 0.25 * (Pl_r * Qw + Pl * Qw_r + Pw_r * Ql + Pw * Ql_r - Pw_r * Qw - Pw * Qw_r)
+                # du/dcx = -c, du/dcy = -sn, dv/dcx = sn, dv/dcy = -c; du/dphi = v, dv/dphi = -u
+                jm[0] += amp * (-c * M_u + sn * M_v) - gx / L0
+                jm[1] += amp * (-sn * M_u - c * M_v) - gy / L0
+                jm[2] += amp * (v * M_u - u * M_v)
+                jm[3] += amp * M_L
+                jm[4] += amp * M_w
+                jm[5] += amp * M_r * dr_ds
+                jm[6] += 1.0 - M
+                jm[7] += M
+                jm[8] += dx / L0
+                jm[9] += dy / L0
+        out[i] = acc / K
+        if with_jac:
+            for q in range(10):
+                J[i, q] = jm[q] / K
+    return out, J
+
+
+@njit(cache=True, nogil=True)
+def _lm(p, g, xs, ys, L0, s0, scale, max_iter, tol, free):
+    """Levenberg–Marquardt on the scaled parameters, those where ``free`` is False held; (parameters,
+    residual, evaluations, normal matrix)."""
+    m, J = _model(p, xs, ys, L0, s0, True)
+    res = m - g
+    cost = res @ res
+    lam = 1e-3
+    it = 0
+    n = p.size
+    small = False
+    calls = 1
+    for it in range(max_iter):
+        Js = J * scale
+        A = Js.T @ Js
+        b = Js.T @ res
+        # a parameter held at its bound (a blur the floor of the samples' kernel, a lost bar's
+        # width) whose descent pushes it further out is frozen for this step (projected
+        # Gauss-Newton: clipping its step instead leaves the others crawling)
+        for q in range(n):
+            held = not free[q]
+            if 3 <= q <= 5:
+                lowest = 0.15 * L0 if q == 3 else (1e-3 * L0 if q == 4 else -0.75 * s0 * s0)
+                held = held or (p[q] <= lowest * (1.0 + 1e-9) + 1e-30 and b[q] > 0)
+            if held:
+                for k in range(n):
+                    A[q, k] = 0.0
+                    A[k, q] = 0.0
+                A[q, q] = 1.0
+                b[q] = 0.0
+        improved = False
+        for _ in range(10):
+            Ad = A.copy()
+            # (Marquardt's scaling, floored: a parameter the image does not move yet — a blur
+            # at zero — is damped like the others, not thrown)
+            floor = 1e-6 * np.max(np.diag(A)) + 1e-12
+            for q in range(n):
+                Ad[q, q] += lam * max(A[q, q], floor)
+            step = -np.linalg.solve(Ad, b) * scale
+            pn = p + step
+            pn[3] = max(pn[3], 0.15 * L0)
+            pn[4] = max(pn[4], 1e-3 * L0)
+            pn[5] = max(pn[5], -0.75 * s0 * s0)
+            mn, Jn = _model(pn, xs, ys, L0, s0, True)
+            calls += 1
+            rn = mn - g
+            cn = rn @ rn
+            if cn < cost:
+                p, J, res, m = pn, Jn, rn, mn
+                # converged: a small step taken as Gauss-Newton's (a damped step is small
+                # because it is damped)
+                small = lam < 0.1 and (abs(cost - cn) <= tol * cost
+                                       or max(abs(step[0] / scale[0]), abs(step[1] / scale[1])) < 1e-3)
+                cost = cn
+                lam = max(lam * 0.3, 1e-7)
+                improved = True
+                break
+            lam *= 10.0
+        if not improved or small:
+            break
+    Js = J * scale
+    return p, res, calls, Js.T @ Js
+
+
+def fit_plus_image(g, X, Y, centre, phi, half_length, half_width, *, jacobian, blur=None, warm=None, n_sub=4,
+                   max_iter=30):
+    """The ``+``'s centre from a fit of its whole image (module docstring).
+
+    Parameters
+    ----------
+    g : ndarray (H, W) float
+        Intensities of a window around the marker, paint brighter than the
+        plate (a dark marker's image inverted) [DN].
+    X, Y : ndarray (H, W) float
+        Plate-frame coordinates of the same pixels' centres [m].
+    centre : tuple of float
+        First guess of the crossing point ``(x, y)`` [m] (within about a
+        bar's width).
+    phi : float
+        First guess of the arms' orientation in the plate frame [rad].
+    half_length, half_width : float
+        First guesses of the arm half length and bar half width [m].
+    jacobian : ndarray (2, 2)
+        ``d(x, y)/d(u, v)`` of the pixel-to-plate map near the marker [m/px]:
+        each pixel's footprint on the plate.
+    blur : float, optional
+        First guess of the blur's standard deviation [m].
+    warm : dict, optional
+        An earlier frame's result: its levels and gradient start this fit
+        (its shape, ``phi``, ``half_length``, ``half_width`` and ``blur``,
+        are the arguments'), and ``blur`` is then held, not fitted.
+    n_sub : int
+        Samples across a pixel along each axis [-].
+    max_iter : int
+        Iterations at most [-].
+
+    Returns
+    -------
+    dict or None
+        ``x, y`` [m] and their standard errors ``x_stderr, y_stderr`` [m]
+        (from the residual's scatter), ``phi`` [rad], ``half_length``,
+        ``half_width`` [m], ``blur`` (standard deviation [m]), ``levels``
+        ``(plate, paint)`` at the centre [DN], ``gradient`` (the plate level's
+        change over ``half_length`` along x and y) [DN], ``contrast`` [DN], ``rms`` (residual [DN]),
+        ``pixels`` used, ``evaluations`` (of the model); None when the fit leaves the
+        window or loses the marker (contrast ≤ 0, arm under a pixel).
+    """
+    J = np.asarray(jacobian, float).reshape(2, 2)
+    pix = math.sqrt(abs(np.linalg.det(J)))
+    L, w = float(half_length), float(half_width)
+    # the pixels within the arms' reach (plus three pixels of blur and level)
+    reach = L + 3.0 * pix
+    sel = (np.abs(X - centre[0]) <= reach) & (np.abs(Y - centre[1]) <= reach)
+    if sel.sum() < 30:
+        return None
+    gs = np.asarray(g, float)[sel]
+    o = (np.arange(n_sub) + 0.5) / n_sub - 0.5
+    du, dv = (a.ravel() for a in np.meshgrid(o, o))
+    xs = X[sel].astype(float)[:, None] + J[0, 0] * du + J[0, 1] * dv
+    ys = Y[sel].astype(float)[:, None] + J[1, 0] * du + J[1, 1] * dv
+    if warm is not None:
+        (lo0, hi0), (gx0, gy0) = warm["levels"], warm["gradient"]
+    else:
+        lo0, hi0 = np.percentile(gs, (30, 99))
+        gx0 = gy0 = 0.0
+    s_start = 0.5 * pix if blur is None else float(blur)
+    p0 = np.array([centre[0], centre[1], phi, L, w, s_start**2, lo0, max(hi0, lo0 + 1.0), gx0, gy0])
+    scale = np.array([pix, pix, 0.1, pix, pix, 0.1 * pix * pix, 10.0, 10.0, 10.0, 10.0])
+    s0 = 0.6 * pix / n_sub
+    # the blur is the camera's: fitted from a first frame, then held (its variance is the one
+    # parameter the image pins loosely, and its crawl would cost a frame's fit tens of steps)
+    free = np.ones(p0.size, np.bool_)
+    free[5] = warm is None
+    p, res, it, A = _lm(p0, gs, xs, ys, L, s0, scale, max_iter, 1e-7, free)
+    cx, cy, ph, Lf, wf, q2, lo, hi, gx, gy = (float(v) for v in p)
+    sf = math.sqrt(max(q2, 0.0))
+    contrast = hi - lo
+    if (not np.all(np.isfinite(p)) or contrast <= 0 or Lf < pix or wf <= 0 or wf > Lf
+            or math.hypot(cx - centre[0], cy - centre[1]) > 0.5 * L):
+        return None
+    dof = max(gs.size - p.size, 1)
+    rms = float(math.sqrt(res @ res / gs.size))
+    try:
+        cov = np.linalg.inv(A) * (res @ res / dof)
+        se = np.sqrt(np.abs(np.diag(cov))) * scale
+    except np.linalg.LinAlgError:
+        se = np.full(p.size, math.inf)
+    return {"x": cx, "y": cy, "x_stderr": float(se[0]), "y_stderr": float(se[1]), "phi": ph,
+            "half_length": Lf, "half_width": wf, "blur": abs(sf), "levels": (lo, hi), "gradient": (gx, gy),
+            "contrast": contrast,
+            "rms": rms, "pixels": int(gs.size), "evaluations": int(it)}
+
+
+def verify_small_plus(img, u, v, half_length, *, noise, n_sub=2, max_iter=20):
+    """Is the blob about pixel ``(u, v)`` a small ``+``? The image fit of a ``+`` from there.
+
+    Parameters
+    ----------
+    img : ndarray (H, W) float
+        The image, paint brighter than the plate (a dark polarity inverted) [DN],
+        not smoothed.
+    u, v : float
+        The blob's centre [px] (column, row).
+    half_length : float
+        First guess of the arm half length [px] (from the blob's box).
+    noise : float
+        The image's noise [DN] (standard deviation).
+    n_sub, max_iter : int
+        As :func:`fit_plus_image` (two samples a pixel suffice to decide).
+
+    Returns
+    -------
+    tuple or None
+        ``(u, v, half_length, half_width, angle, score)`` [px, px, px, px, rad, -]
+        with ``angle`` the arms' orientation in the image (v down), and
+        ``score`` the band intersection over union of the image's paint
+        (above the fitted mid level) with the fitted ``+`` (the detector's
+        score, :mod:`shoerig.vision.detect`), or None when the fit finds no
+        ``+``: no contrast above 4 noise, bars wider than 0.3 of the arm
+        (a disc, a square, a blob) or under a tenth of a pixel, an arm under
+        3 px, or a residual above 3 noise and a tenth of the contrast (another
+        shape).
+    """
+    H, W = img.shape
+    R = int(math.ceil(1.5 * half_length + 4))
+    i0, i1 = max(0, int(v) - R), min(H, int(v) + R + 1)
+    j0, j1 = max(0, int(u) - R), min(W, int(u) + R + 1)
+    if i1 - i0 < 7 or j1 - j0 < 7:
+        return None
+    vv, uu = np.mgrid[i0:i1, j0:j1].astype(float)
+    g = np.asarray(img[i0:i1, j0:j1], float)
+    best = None
+    for phi0 in (0.0, 0.3, -0.3):
+        # (plate frame = image columns and rows; the fit's phi turns +u towards +v)
+        f = fit_plus_image(g, uu, vv, (float(u), float(v)), phi0, float(half_length), 0.15 * half_length,
+                           jacobian=np.eye(2), n_sub=n_sub, max_iter=max_iter)
+        if f is not None and (best is None or f["rms"] < best["rms"]):
+            best = f
+    f = best
+    if f is None:
+        return None
+    L, w = f["half_length"], f["half_width"]
+    if (f["contrast"] < 4 * noise or w > 0.3 * L or w < 0.1 or L < 3.0
+            or f["rms"] > max(3 * noise, 0.1 * f["contrast"])):
+        return None
+    ang = (f["phi"] + math.pi / 4) % (math.pi / 2) - math.pi / 4
+    # the detector's score: paint above the fitted mid level against the ideal '+' within a band
+    c, s = math.cos(ang), math.sin(ang)
+    du, dv = uu - f["x"], vv - f["y"]
+    a, b = np.abs(c * du + s * dv), np.abs(-s * du + c * dv)
+    d = np.minimum(np.maximum(a - L, b - w), np.maximum(a - w, b - L))   # (inside: ≤ 0)
+    paint = g > 0.5 * (f["levels"][0] + f["levels"][1])
+    ideal = d <= 0
+    m = paint & (d <= max(1.5, w))
+    union = np.count_nonzero(m | ideal)
+    score = np.count_nonzero(m & ideal) / union if union else 0.0
+    # (v down in the image: the angle's sign as the detector's MarkerCandidate)
+    return f["x"], f["y"], L, w, ang, float(score)

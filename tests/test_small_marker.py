@@ -1,0 +1,130 @@
+"""A small ``+`` (arms of a few pixels) measured and recognised from its whole image.
+
+The frames here are drawn by code independent of the virtual rig's renderer:
+shapes painted on a grid 16 times finer than the pixels, blurred there by a
+Gaussian (the optics) and averaged over each pixel (its area), plus seeded
+Gaussian noise.
+"""
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from shoerig.vision.small import fit_plus_image, verify_small_plus
+
+PIX = 2.2e-4   # the paper's scale [m/px]
+SUB = 16       # sub-samples a pixel along each axis
+
+
+def _draw(inside, size=40, blur_px=0.6, lo=60.0, hi=200.0, noise=1.0, seed=0):
+    """An image of the shape ``inside(u, v)`` (u, v in px, a boolean array) [DN]."""
+    o = (np.arange(size * SUB) + 0.5) / SUB - 0.5
+    u, v = np.meshgrid(o, o)
+    fine = np.where(inside(u, v), hi, lo).astype(np.float32)
+    if blur_px > 0:
+        fine = cv2.GaussianBlur(fine, (0, 0), blur_px * SUB)
+    img = fine.reshape(size, SUB, size, SUB).mean(axis=(1, 3))
+    return img + noise * np.random.default_rng(seed).standard_normal(img.shape)
+
+
+def _plus(cu, cv, L, w, tilt):
+    def inside(u, v):
+        c, s = math.cos(tilt), math.sin(tilt)
+        a, b = np.abs(c * (u - cu) + s * (v - cv)), np.abs(-s * (u - cu) + c * (v - cv))
+        return ((a <= L) & (b <= w)) | ((a <= w) & (b <= L))
+    return inside
+
+
+@pytest.mark.parametrize("L,w,blur_px", [(5.0, 1.0, 0.0), (5.0, 1.0, 0.8), (7.0, 0.8, 0.5), (4.0, 1.2, 0.6)])
+def test_a_small_plus_is_measured_from_its_image(L, w, blur_px):
+    rng = np.random.default_rng(7)
+    errs = []
+    for k in range(8):
+        cu, cv = 20 + rng.uniform(-0.5, 0.5), 20 + rng.uniform(-0.5, 0.5)
+        tilt = rng.uniform(-0.5, 0.5)
+        img = _draw(_plus(cu, cv, L, w, tilt), blur_px=blur_px, seed=k)
+        vv, uu = np.mgrid[0:40, 0:40].astype(float)
+        # the plate frame: x along the columns, y up (rows down), PIX a pixel
+        X, Y = uu * PIX, -vv * PIX
+        J = np.array([[PIX, 0.0], [0.0, -PIX]])
+        start = ((cu + rng.uniform(-1, 1)) * PIX, -(cv + rng.uniform(-1, 1)) * PIX)
+        f = fit_plus_image(img, X, Y, start, -tilt + rng.uniform(-0.1, 0.1), L * PIX * 1.1, w * PIX * 0.8,
+                           jacobian=J)
+        assert f is not None
+        errs.append((f["x"] / PIX - cu, -f["y"] / PIX - cv))
+        assert f["half_length"] / PIX == pytest.approx(L, abs=0.1)   # the arm: to a fiftieth of it
+    e = np.array(errs)
+    # 1 DN of noise on a 140 DN step: the fit's own standard error is 0.002-0.004 px and the
+    # scatter measured 0.004-0.0065 px (the samples' kernel is not the pixel's box); 0.012 px
+    # (2.6 µm at the paper's scale) is twice the worst
+    assert np.sqrt((e ** 2).sum(1).mean()) < 0.012
+
+
+def test_the_standard_error_is_the_scatter():
+    # the fit's standard error against the scatter of repeated noisy frames of one '+'
+    vv, uu = np.mgrid[0:40, 0:40].astype(float)
+    X, Y, J = uu * PIX, -vv * PIX, np.array([[PIX, 0.0], [0.0, -PIX]])
+    xs, ses = [], []
+    for k in range(30):
+        img = _draw(_plus(20.3, 19.8, 5.0, 1.0, 0.2), blur_px=0.6, noise=3.0, seed=100 + k)
+        f = fit_plus_image(img, X, Y, (20.3 * PIX, -19.8 * PIX), -0.2, 5 * PIX, PIX, jacobian=J)
+        xs.append(f["x"])
+        ses.append(f["x_stderr"])
+    # 30 frames: the sample standard deviation is within ±26 % of the truth at 2σ
+    assert np.std(xs, ddof=1) == pytest.approx(np.mean(ses), rel=0.35)
+
+
+def _shapes():
+    c = 20.2
+
+    def disc(u, v):
+        return np.hypot(u - c, v - c) <= 5
+
+    def square(u, v):
+        return (np.abs(u - c) <= 4) & (np.abs(v - c) <= 4)
+
+    def tee(u, v):
+        return (((np.abs(u - c) <= 5) & (np.abs(v - (c - 4)) <= 1)) | ((np.abs(u - c) <= 1) & (v >= c - 5) & (v <= c + 5)))
+
+    def ell(u, v):
+        return (((u >= c - 1) & (u <= c + 8) & (np.abs(v - c) <= 1)) | ((np.abs(u - c) <= 1) & (v >= c - 8) & (v <= c + 1)))
+
+    def ring(u, v):
+        r = np.hypot(u - c, v - c)
+        return (r >= 3.5) & (r <= 5.5)
+
+    return {"disc": disc, "square": square, "T": tee, "L": ell, "ring": ring}
+
+
+@pytest.mark.parametrize("name", list(_shapes()))
+def test_other_small_paint_is_no_plus(name):
+    img = _draw(_shapes()[name], blur_px=0.6, noise=1.0)
+    assert verify_small_plus(img, 20.2, 20.2, 5.0, noise=1.0) is None
+
+
+def test_a_small_plus_is_recognised():
+    img = _draw(_plus(20.2, 19.7, 5.0, 1.0, 0.3), blur_px=0.6, noise=1.0)
+    got = verify_small_plus(img, 20.0, 20.0, 5.5, noise=1.0)
+    assert got is not None
+    u, v, L, w, ang, score = got
+    assert (u, v) == pytest.approx((20.2, 19.7), abs=0.05)    # a detection: to a twentieth of a pixel
+    assert L == pytest.approx(5.0, abs=0.2) and w == pytest.approx(1.0, abs=0.2)
+    # the detector's angle: a '+' turned by +0.3 rad in (u, v) (v down) has angle +0.3
+    assert ang == pytest.approx(0.3, abs=0.02)
+    assert score >= 0.62                                          # the detector's MIN_SCORE
+
+
+def test_a_small_plus_is_found_among_small_paint():
+    from shoerig.vision.detect import find_candidates, select_marker
+
+    sh = _shapes()
+    parts = [_plus(40.3, 39.6, 5.0, 1.0, -0.2)]
+    for name, (du, dv) in (("disc", (-25, -25)), ("square", (25, -25)), ("T", (-25, 25)), ("ring", (25, 25))):
+        parts.append(lambda u, v, f=sh[name], du=du, dv=dv: f(u - du - 20, v - dv - 20))
+    img = _draw(lambda u, v: np.any([p(u, v) for p in parts], axis=0), size=80, noise=1.5, seed=3)
+    c = select_marker(find_candidates(np.clip(np.rint(img), 0, 255).astype(np.uint8)))
+    assert c is not None
+    assert (c.u, c.v) == pytest.approx((40.3, 39.6), abs=0.1)   # the '+' (a tenth of a pixel: a detection)
+    assert c.half_length == pytest.approx(5.0, abs=0.3)
