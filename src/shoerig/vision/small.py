@@ -41,10 +41,19 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["fit_plus_image", "SMALL_ARM_PX"]
+__all__ = ["fit_plus_image", "verify_small_plus", "SMALL_ARM_PX", "MEASURE_ARM_PX", "THIN_BAR_PX"]
 
-#: arm half length [px] under which a ``+`` is measured by :func:`fit_plus_image`
+#: arm half length [px] under which the detector's masks miss a ``+`` (:mod:`shoerig.vision.detect`:
+#: small candidates are verified by :func:`verify_small_plus`)
 SMALL_ARM_PX = 8.0
+#: arm half length [px] under which the tracker measures a ``+`` by :func:`fit_plus_image`: past
+#: the crossing and clear of the arm's end such an arm leaves the profile fits one or two 4 px
+#: stations, and with bars of 1-2 px they measured it 12-46 µm off at the paper's scale
+#: (``benchmarks/RESULTS.md``, session 10)
+MEASURE_ARM_PX = 13.0
+#: bar half width [px] under which a marker with arms under twice MEASURE_ARM_PX is measured by
+#: :func:`fit_plus_image` too (bars under 3 px on short arms: the same few stations)
+THIN_BAR_PX = 1.5
 
 _SQPI = 2.0 / math.sqrt(math.pi)
 
@@ -76,8 +85,9 @@ def _pair(z, a, r):
 
 
 @njit(cache=True, nogil=True)
-def _model(p, xs, ys, L0, s0, with_jac):
-    """Pixel values (mean of each row of samples) and, with ``with_jac``, their Jacobian (N, 10)."""
+def _model(p, xs, ys, ks, L0, s0, with_jac):
+    """Pixel values (mean of each row's first ``ks`` samples) and, with ``with_jac``, their Jacobian
+    (N, 10)."""
     cx, cy, phi, L, w, q2, lo, hi, gx, gy = p
     c, sn = math.cos(phi), math.sin(phi)
     # the blur's variance beyond the samples' kernel, q2 = s², is the parameter: smooth through
@@ -85,13 +95,14 @@ def _model(p, xs, ys, L0, s0, with_jac):
     se = math.sqrt(max(q2 + s0 * s0, 0.25 * s0 * s0))
     r = 1.0 / (math.sqrt(2.0) * se)
     dr_ds = -r / (2.0 * se * se)
-    N, K = xs.shape
+    N = xs.shape[0]
     out = np.zeros(N)
     J = np.zeros((N, 10)) if with_jac else np.zeros((1, 10))
     amp = hi - lo
     for i in range(N):
         acc = 0.0
         jm = np.zeros(10)
+        K = ks[i]
         for k in range(K):
             dx, dy = xs[i, k] - cx, ys[i, k] - cy
             u = dx * c + dy * sn
@@ -128,10 +139,10 @@ def _model(p, xs, ys, L0, s0, with_jac):
 
 
 @njit(cache=True, nogil=True)
-def _lm(p, g, xs, ys, L0, s0, scale, max_iter, tol, free):
+def _lm(p, g, xs, ys, ks, L0, s0, scale, max_iter, tol, free):
     """Levenberg–Marquardt on the scaled parameters, those where ``free`` is False held; (parameters,
     residual, evaluations, normal matrix)."""
-    m, J = _model(p, xs, ys, L0, s0, True)
+    m, J = _model(p, xs, ys, ks, L0, s0, True)
     res = m - g
     cost = res @ res
     lam = 1e-3
@@ -170,7 +181,7 @@ def _lm(p, g, xs, ys, L0, s0, scale, max_iter, tol, free):
             pn[3] = max(pn[3], 0.15 * L0)
             pn[4] = max(pn[4], 1e-3 * L0)
             pn[5] = max(pn[5], -0.75 * s0 * s0)
-            mn, Jn = _model(pn, xs, ys, L0, s0, True)
+            mn, Jn = _model(pn, xs, ys, ks, L0, s0, True)
             calls += 1
             rn = mn - g
             cn = rn @ rn
@@ -243,24 +254,38 @@ def fit_plus_image(g, X, Y, centre, phi, half_length, half_width, *, jacobian, b
     if sel.sum() < 30:
         return None
     gs = np.asarray(g, float)[sel]
+    Xs, Ys = X[sel].astype(float), Y[sel].astype(float)
     o = (np.arange(n_sub) + 0.5) / n_sub - 0.5
     du, dv = (a.ravel() for a in np.meshgrid(o, o))
-    xs = X[sel].astype(float)[:, None] + J[0, 0] * du + J[0, 1] * dv
-    ys = Y[sel].astype(float)[:, None] + J[1, 0] * du + J[1, 1] * dv
+    xs = Xs[:, None] + J[0, 0] * du + J[0, 1] * dv
+    ys = Ys[:, None] + J[1, 0] * du + J[1, 1] * dv
     if warm is not None:
         (lo0, hi0), (gx0, gy0) = warm["levels"], warm["gradient"]
     else:
         lo0, hi0 = np.percentile(gs, (30, 99))
         gx0 = gy0 = 0.0
     s_start = 0.5 * pix if blur is None else float(blur)
-    p0 = np.array([centre[0], centre[1], phi, L, w, s_start**2, lo0, max(hi0, lo0 + 1.0), gx0, gy0])
-    scale = np.array([pix, pix, 0.1, pix, pix, 0.1 * pix * pix, 10.0, 10.0, 10.0, 10.0])
     s0 = 0.6 * pix / n_sub
+    p = np.array([centre[0], centre[1], phi, L, w, s_start**2, lo0, max(hi0, lo0 + 1.0), gx0, gy0])
+    scale = np.array([pix, pix, 0.1, pix, pix, 0.1 * pix * pix, 10.0, 10.0, 10.0, 10.0])
     # the blur is the camera's: fitted from a first frame, then held (its variance is the one
     # parameter the image pins loosely, and its crawl would cost a frame's fit tens of steps)
-    free = np.ones(p0.size, np.bool_)
+    free = np.ones(p.size, np.bool_)
     free[5] = warm is None
-    p, res, it, A = _lm(p0, gs, xs, ys, L, s0, scale, max_iter, 1e-7, free)
+    it = 0
+    for _ in range(3):
+        # a pixel no edge crosses (its centre more than half its diagonal, three blurs and a
+        # pixel's margin from the '+' outline) is smooth: its centre is its mean (exact for the
+        # plane levels); only pixels an edge crosses are sampled n x n
+        ks = _samples_needed(Xs, Ys, p, pix, s0, n_sub)
+        start = p.copy()
+        p, res, calls, A = _lm(p, gs, xs, ys, ks, L, s0, scale, max_iter, 1e-7, free)
+        it += calls
+        # (no edge moved by more than the margin: the samples were where they were needed)
+        moved = (math.hypot(p[0] - start[0], p[1] - start[1]) + abs(p[2] - start[2]) * p[3]
+                 + abs(p[3] - start[3]) + abs(p[4] - start[4]))
+        if moved <= 0.8 * pix:
+            break
     cx, cy, ph, Lf, wf, q2, lo, hi, gx, gy = (float(v) for v in p)
     sf = math.sqrt(max(q2, 0.0))
     contrast = hi - lo
@@ -278,6 +303,21 @@ def fit_plus_image(g, X, Y, centre, phi, half_length, half_width, *, jacobian, b
             "half_length": Lf, "half_width": wf, "blur": abs(sf), "levels": (lo, hi), "gradient": (gx, gy),
             "contrast": contrast,
             "rms": rms, "pixels": int(gs.size), "evaluations": int(it)}
+
+
+def _samples_needed(X, Y, p, pix, s0, n_sub):
+    """Samples per pixel [-]: ``n_sub²`` where an edge of the '+' of parameters ``p`` may cross the
+    pixel (within half its diagonal, three blurs and a pixel of the outline), else 1."""
+    cx, cy, phi, L, w, q2 = p[:6]
+    c, s = math.cos(phi), math.sin(phi)
+    dx, dy = X - cx, Y - cy
+    a, b = np.abs(dx * c + dy * s), np.abs(-dx * s + dy * c)
+    def box(hu, hw):
+        qu, qw = a - hu, b - hw
+        return np.hypot(np.maximum(qu, 0), np.maximum(qw, 0)) + np.minimum(np.maximum(qu, qw), 0)
+    d = np.abs(np.minimum(box(L, w), box(w, L)))
+    se = math.sqrt(max(q2 + s0 * s0, 0.25 * s0 * s0))
+    return np.where(d <= (0.71 + 1.0) * pix + 3 * se, n_sub * n_sub, 1).astype(np.int64)
 
 
 def verify_small_plus(img, u, v, half_length, *, noise, n_sub=2, max_iter=20):

@@ -51,7 +51,7 @@ from numba import njit
 
 from .detect import AmbiguousMarkerError, MarkerCandidate, find_candidates, select_marker
 from .profile import _backward, _cholesky, _forward, fit_bar_profile
-from .small import SMALL_ARM_PX, fit_plus_image
+from .small import MEASURE_ARM_PX, THIN_BAR_PX, fit_plus_image
 
 __all__ = ["MarkerCandidate", "AmbiguousMarkerError", "find_marker", "MarkerTracker", "TrackResult",
            "track_frames", "measure_plus"]
@@ -681,7 +681,7 @@ STATION_PX = 4.0
 
 def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=None, jacobian=None,
                  max_iter=12, local_levels=False, zero=0.0, close=False, clip=None, profile=True,
-                 blur=None, smear=None, blur_limit=None, warm=None):
+                 blur=None, smear=None, blur_limit=None, warm=None, image=None):
     """Centre of a ``+`` from its two bars alone, in the plate plane.
 
     Parameters
@@ -748,9 +748,13 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
         edge integrals' lines then stand, and ``smeared_blur`` reports the
         blur found. None: no limit but half the bar's half width.
     warm : dict, optional
-        A small marker's (arm under :data:`~shoerig.vision.small.SMALL_ARM_PX`
+        A small marker's (arm under :data:`~shoerig.vision.small.MEASURE_ARM_PX`
         pixels) last image fit, ``image_fit`` of an earlier result: its levels
         start this one's.
+    image : bool, optional
+        Measure by the fit of the whole ``+`` image
+        (:func:`shoerig.vision.small.fit_plus_image`) or not; None: where the
+        arm is under :data:`~shoerig.vision.small.MEASURE_ARM_PX` pixels.
 
     Returns
     -------
@@ -792,7 +796,7 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
     """
     pix = math.sqrt(float(A.mean()))   # the pixel size near the marker (A varies smoothly)
     L, w = float(half_length), float(half_width)
-    if L < SMALL_ARM_PX * pix:
+    if image or (image is None and L < MEASURE_ARM_PX * pix):
         # arms a few pixels past the crossing: too few stations for the bars' lines
         return _measure_small(g, X, Y, centre, phi, L, w, jacobian, blur, pix, warm)
     m = 2.5 * pix                       # band margin beyond the edge: edge blur and sampling
@@ -974,8 +978,11 @@ def _measure_small(g, X, Y, centre, phi, L, w, jacobian, blur, pix, warm=None):
     nothing smeared or censored."""
     jac = np.array([[pix, 0.0], [0.0, pix]]) if jacobian is None else np.asarray(jacobian, float)
     f = fit_plus_image(g, X, Y, centre, phi, L, w, jacobian=jac, blur=blur, warm=warm)
-    if (f is None or abs(f["half_length"] / L - 1) > 0.25 or abs(f["half_width"] / w - 1) > 0.5
-            or f["rms"] > 0.15 * f["contrast"]):
+    # (the detector's sizes are its smoothed masks': bars of 1-2 px read 1-2 px wider, arms a
+    # pixel or two longer; once measured, the marker keeps its size)
+    if (f is None or abs(f["half_length"] / L - 1) > (0.25 if warm is not None else 0.4)
+            or (warm is not None and abs(f["half_width"] / w - 1) > 0.5)
+            or f["half_width"] > 0.45 * f["half_length"] or f["rms"] > 0.15 * f["contrast"]):
         return None   # not this marker: another size, or a residual of another shape
     paint = f["contrast"] * 4.0 * f["half_length"] * f["half_width"]
     return {"x": f["x"], "y": f["y"], "phi": f["phi"], "half_width": f["half_width"], "coverage": (paint, paint),
@@ -1041,6 +1048,7 @@ class MarkerTracker:
         self.pred_err = [0.0, math.inf]
         self.blur = None   # the camera's blur from the last profile fit [m]
         self.warm = None   # a small marker's last image fit (its levels start the next frame's)
+        self.image = None  # measured by the whole '+' image (a small or thin-barred marker), decided once
         self.patch = None  # the marker's neighbourhood in the last frame measured (float32) and its centre [px]
         self.last_motion = None  # its displacement over a frame interval, last measured [px]
         self.shutter = None      # the exposure's fraction of the frame interval that measured smeared paint
@@ -1319,9 +1327,20 @@ class MarkerTracker:
         i, j = min(max(int(round(v)), 1), self.H - 2), min(max(int(round(u)), 1), self.W - 2)
         jac = np.array(self._jacobian(i, j)).reshape(2, 2)
         r = None
+        if self.image is None and not smeared:
+            # how this marker is measured, decided once: the whole '+' image where its arm is under
+            # MEASURE_ARM_PX pixels, or under twice that with bars under THIN_BAR_PX (the profile
+            # fits' stations then see a pixel or two of paint across a bar: 13-23 µm off at arms of
+            # 12-16 px, benchmarks/RESULTS.md session 10); the bars' profiles otherwise
+            Lp = self.Lm / pix
+            self.image = Lp < MEASURE_ARM_PX
+            if not self.image and Lp < 2 * MEASURE_ARM_PX:
+                t = measure_plus(g, X, Y, A, centre_m, self.phi, self.Lm, self.wm, jacobian=jac, blur=self.blur,
+                                 image=True)
+                self.image = t is not None and t["half_width"] < THIN_BAR_PX * pix
         if not smeared:
             r = measure_plus(g, X, Y, A, centre_m, self.phi, self.Lm, self.wm, width_ref=self.width_ref,
-                             jacobian=jac, zero=self._zero, close=guess_given, clip=(0.0, self._top),
+                             image=self.image, jacobian=jac, zero=self._zero, close=guess_given, clip=(0.0, self._top),
                              blur=self.blur, warm=self.warm,
                              blur_limit=None if self.blur_floor is None else self.blur_floor + SMEAR_BLUR_PX * pix)
         q = None if r is None else self._plus_quality(r)
@@ -1344,7 +1363,7 @@ class MarkerTracker:
                     self.shutter = min(1.0, ls[k] / across[k])
             smear = (0.625 * ls[0] + 0.5 * pix, 0.625 * ls[1] + 0.5 * pix)
             r2 = measure_plus(g, X, Y, A, (r["x"], r["y"]), self.phi, self.Lm, self.wm, jacobian=jac,
-                              zero=self._zero, close=True, clip=(0.0, self._top), smear=smear)
+                              zero=self._zero, close=True, clip=(0.0, self._top), smear=smear, image=self.image)
             r2 = self._near(r2, (r["x"], r["y"]))
             q2 = None if r2 is None else self._plus_quality(r2)
             if q2 is not None and (q2 >= SMEAR_QUALITY or q is None or q2 >= q):   # (never a usable frame lost)
@@ -1360,7 +1379,8 @@ class MarkerTracker:
             for frac in dict.fromkeys(((self.shutter,) if self.shutter is not None else ()) + SHUTTER_FRACTIONS):
                 smear = (0.5 * frac * across[0] + 0.5 * pix, 0.5 * frac * across[1] + 0.5 * pix)
                 r2 = measure_plus(g, X, Y, A, start, self.phi, self.Lm, self.wm, jacobian=jac, zero=self._zero,
-                                  close=close, clip=(0.0, self._top), smear=smear)
+                                  close=close, clip=(0.0, self._top), smear=smear, image=self.image,
+                                  warm=self.warm, blur=self.blur)
                 r2 = self._near(r2, start)
                 q2 = None if r2 is None else self._plus_quality(r2)
                 if q2 is not None and (q is None or q2 > q):
@@ -1542,6 +1562,8 @@ class MarkerTracker:
         if self.width_ref is None:
             self.width_ref = r["width"]
             self.wm = r["half_width"]
+            if r.get("image_fit") is not None and self.known_L is None:
+                self.Lm = r["image_fit"]["half_length"]   # (the image fit measures the arm too)
         self.phi = r["phi"]
         self.warm = r.get("image_fit")
         cov = sum(r["coverage"])
