@@ -163,3 +163,17 @@ def test_cli_writes_png_campaign(tmp_path, capsys, monkeypatch):
     camp = load_campaign(tmp_path / "c")
     assert camp.dynamic[0].video.is_dir()
     assert camp.dynamic[0].timestamps is not None  # a folder of frames carries no frame rate
+
+
+def test_every_softening_draw_reaches_its_loads():
+    # the unloading records start above the top load; a soft spring drawn with a strong softening
+    # term peaked below it (seeds 6276 and 5252 of the through-video benchmark had no
+    # equilibrium there and could not be rendered): every draw must have one
+    from shoerig.rig.virtual import ALL_EFFECT_SETS, static_protocol
+
+    soft = [e for e in ALL_EFFECT_SETS if "cubic_stiffness" in e]
+    for seed in (6276, 5252, *range(3000, 3400)):
+        for e in soft[:2] + soft[-1:]:
+            cfg = draw_config(seed, e)
+            for t in cfg.static_tests:
+                static_protocol(cfg, t)      # raises ParameterError where there is no equilibrium

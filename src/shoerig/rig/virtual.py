@@ -323,6 +323,14 @@ def draw_config(seed: int, effects=None, *, base: RigConfig | None = None, magni
         p["quadratic_damping"] = drawn["quadratic_damping"]
     if "cubic_stiffness" in effects:
         p["cubic_stiffness"] = drawn["cubic_frac"] * k / 0.08**2
+        if p["cubic_stiffness"] < 0:
+            # a softening spring's force peaks at (2/3) k d* (d* = √(k / 3|k3|)) above the
+            # threshold: it must reach the unloading records' start (the top load plus the
+            # approach, against the break-away force) with a newton to spare, |k3| ≤ 4 k³ / 27 F²
+            # (a soft k with a strong softening drawn together had no equilibrium there:
+            # seeds 6276 and 5252)
+            need = 0.075 * k + max(5.0, base.approach) + p.get("stiction_force", p.get("coulomb_friction", 0.0)) + 1.0
+            p["cubic_stiffness"] = max(p["cubic_stiffness"], -4.0 * k**3 / (27.0 * need**2))
     if "end_stop" in effects:
         p["restitution"] = drawn["restitution"]
     p.update(magnitudes or {})
