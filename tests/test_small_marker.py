@@ -86,10 +86,12 @@ def _shapes():
         return (np.abs(u - c) <= 4) & (np.abs(v - c) <= 4)
 
     def tee(u, v):
-        return (((np.abs(u - c) <= 5) & (np.abs(v - (c - 4)) <= 1)) | ((np.abs(u - c) <= 1) & (v >= c - 5) & (v <= c + 5)))
+        top = (np.abs(u - c) <= 5) & (np.abs(v - (c - 4)) <= 1)
+        return top | ((np.abs(u - c) <= 1) & (v >= c - 5) & (v <= c + 5))
 
     def ell(u, v):
-        return (((u >= c - 1) & (u <= c + 8) & (np.abs(v - c) <= 1)) | ((np.abs(u - c) <= 1) & (v >= c - 8) & (v <= c + 1)))
+        foot = (u >= c - 1) & (u <= c + 8) & (np.abs(v - c) <= 1)
+        return foot | ((np.abs(u - c) <= 1) & (v >= c - 8) & (v <= c + 1))
 
     def ring(u, v):
         r = np.hypot(u - c, v - c)
