@@ -30,8 +30,15 @@ not move the centre of a symmetric ``+``. Ten parameters, Levenberg–Marquardt
 with the analytic Jacobian, compiled.
 
 Measured (``tests/test_looks.py``, the grid's ``arm 5 px``: 5 px arms, 2 px
-bars, the paper's scale 0.22 mm/px): 1.4 µm rms against truth over an 18 mm
+bars, the paper's scale 0.22 mm/px): 1.3 µm rms against truth over an 18 mm
 travel, where the profile fits measure no frame.
+
+Limits: other paint is not modelled (no robust weights yet), so a ring or a box
+touching a small marker raises the residual and the frame is refused; that is
+why thin bars on arms of 13 px and more stay with the profile fits, which leave
+other paint out, though the image fit measures them better on a clean plate
+(0.8-1.9 µm against 13-38 µm, ``benchmarks/RESULTS.md`` session 10): through
+video it lost the static records of a ringed 13 px marker (set 25 of draw 5).
 """
 
 from __future__ import annotations
@@ -41,7 +48,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["fit_plus_image", "verify_small_plus", "SMALL_ARM_PX", "MEASURE_ARM_PX", "THIN_BAR_PX"]
+__all__ = ["fit_plus_image", "verify_small_plus", "SMALL_ARM_PX", "MEASURE_ARM_PX"]
 
 #: arm half length [px] under which the detector's masks miss a ``+`` (:mod:`shoerig.vision.detect`:
 #: small candidates are verified by :func:`verify_small_plus`)
@@ -51,9 +58,6 @@ SMALL_ARM_PX = 8.0
 #: stations, and with bars of 1-2 px they measured it 12-46 µm off at the paper's scale
 #: (``benchmarks/RESULTS.md``, session 10)
 MEASURE_ARM_PX = 13.0
-#: bar half width [px] under which a marker with arms under twice MEASURE_ARM_PX is measured by
-#: :func:`fit_plus_image` too (bars under 3 px on short arms: the same few stations)
-THIN_BAR_PX = 1.5
 
 _SQPI = 2.0 / math.sqrt(math.pi)
 

@@ -51,7 +51,7 @@ from numba import njit
 
 from .detect import AmbiguousMarkerError, MarkerCandidate, find_candidates, select_marker
 from .profile import _backward, _cholesky, _forward, fit_bar_profile
-from .small import MEASURE_ARM_PX, THIN_BAR_PX, fit_plus_image
+from .small import MEASURE_ARM_PX, fit_plus_image
 
 __all__ = ["MarkerCandidate", "AmbiguousMarkerError", "find_marker", "MarkerTracker", "TrackResult",
            "track_frames", "measure_plus"]
@@ -1048,7 +1048,7 @@ class MarkerTracker:
         self.pred_err = [0.0, math.inf]
         self.blur = None   # the camera's blur from the last profile fit [m]
         self.warm = None   # a small marker's last image fit (its levels start the next frame's)
-        self.image = None  # measured by the whole '+' image (a small or thin-barred marker), decided once
+        self.image = None  # measured by the whole '+' image (a small marker), decided once
         self.patch = None  # the marker's neighbourhood in the last frame measured (float32) and its centre [px]
         self.last_motion = None  # its displacement over a frame interval, last measured [px]
         self.shutter = None      # the exposure's fraction of the frame interval that measured smeared paint
@@ -1327,17 +1327,10 @@ class MarkerTracker:
         i, j = min(max(int(round(v)), 1), self.H - 2), min(max(int(round(u)), 1), self.W - 2)
         jac = np.array(self._jacobian(i, j)).reshape(2, 2)
         r = None
-        if self.image is None and not smeared:
+        if self.image is None:
             # how this marker is measured, decided once: the whole '+' image where its arm is under
-            # MEASURE_ARM_PX pixels, or under twice that with bars under THIN_BAR_PX (the profile
-            # fits' stations then see a pixel or two of paint across a bar: 13-23 µm off at arms of
-            # 12-16 px, benchmarks/RESULTS.md session 10); the bars' profiles otherwise
-            Lp = self.Lm / pix
-            self.image = Lp < MEASURE_ARM_PX
-            if not self.image and Lp < 2 * MEASURE_ARM_PX:
-                t = measure_plus(g, X, Y, A, centre_m, self.phi, self.Lm, self.wm, jacobian=jac, blur=self.blur,
-                                 image=True)
-                self.image = t is not None and t["half_width"] < THIN_BAR_PX * pix
+            # MEASURE_ARM_PX pixels, the bars' profiles otherwise
+            self.image = self.Lm / pix < MEASURE_ARM_PX
         if not smeared:
             r = measure_plus(g, X, Y, A, centre_m, self.phi, self.Lm, self.wm, width_ref=self.width_ref,
                              image=self.image, jacobian=jac, zero=self._zero, close=guess_given, clip=(0.0, self._top),
