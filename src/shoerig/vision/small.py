@@ -2,12 +2,12 @@
 
 The profile fits of :func:`shoerig.vision.track.measure_plus` measure each bar
 across stations beyond the crossing; a marker whose arms reach only a few
-pixels past the crossing (half length under ~8 px, bars 1–3 px wide) leaves
-one or two stations per arm, too few to fit. Such a marker is measured from
+pixels past the crossing (half length under 13 px, :data:`MEASURE_ARM_PX`)
+leaves one or two stations per arm, too few to fit. Such a marker is measured from
 all its pixels at once: the image of a ``+`` of half length ``L`` and half
 width ``w`` at ``(cx, cy)``, turned by ``phi``, seen through a Gaussian blur
-of standard deviation ``s`` (optics, focus; its variance is the parameter) and integrated over each pixel
-(the pixel's footprint on the plate, from the local Jacobian of the
+of standard deviation ``s`` (optics, focus; its variance is the parameter)
+and integrated over each pixel (the pixel's footprint on the plate, from the local Jacobian of the
 pixel-to-plate map), on a plate level that may vary linearly across the
 marker (lighting gradient):
 
@@ -22,7 +22,8 @@ their common square, so ``M`` is exact:
     B(a, b) = ¼ [erf((u + a) r) - erf((u - a) r)] [erf((v + b) r) - erf((v - b) r)],
     r = 1 / (√2 s_eff).
 
-The pixel's integral is the mean of ``n × n`` samples across its footprint,
+The pixel's integral is the mean of ``n × n`` samples across its footprint
+where an edge may cross it (its centre elsewhere: the integrand is smooth there),
 with ``s_eff² = s² + (0.6 / n)²`` px²: a kernel wider than the samples'
 spacing keeps the sum smooth in the centre (a sum of samples of a sharp edge
 is a staircase in its position: pixel locking), and a symmetric kernel does
@@ -33,7 +34,8 @@ Measured (``tests/test_looks.py``, the grid's ``arm 5 px``: 5 px arms, 2 px
 bars, the paper's scale 0.22 mm/px): 1.3 µm rms against truth over an 18 mm
 travel, where the profile fits measure no frame.
 
-Limits: other paint is not modelled (no robust weights yet), so a ring or a box
+Limits: the motion blur of a fast plate is not modelled (the fitted blur is held
+after the first frame), and other paint is not modelled (no robust weights yet), so a ring or a box
 touching a small marker raises the residual and the frame is refused; that is
 why thin bars on arms of 13 px and more stay with the profile fits, which leave
 other paint out, though the image fit measures them better on a clean plate
