@@ -769,7 +769,6 @@ def _drop(eff, e):
     return tuple(x for x in eff if x != e and not (e == "coulomb_friction" and x == "stiction"))
 
 
-
 def signs_disagree(fits, e) -> bool:
     """Records that measure effect ``e``'s parameter significantly (three correlation-scaled
     standard errors) with opposite signs: the shoe is the same in every record, so such a term

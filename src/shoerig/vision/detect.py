@@ -90,7 +90,7 @@ import cv2
 import numpy as np
 from numba import njit
 
-from .small import SMALL_ARM_PX, verify_small_plus
+from .small import SMALL_ARM_PX, _sdf_plus, verify_small_plus
 
 __all__ = ["MarkerCandidate", "AmbiguousMarkerError", "find_candidates", "select_marker", "not_scenery", "on_path",
            "MIN_SCORE",
@@ -154,17 +154,6 @@ class AmbiguousMarkerError(LookupError):
 _RAY_ANGLES = np.radians(np.arange(0.0, 360.0, 1.0))
 _COS = np.cos(_RAY_ANGLES)
 _SIN = np.sin(_RAY_ANGLES)
-
-
-def _sdf_plus(x, y, L, w):
-    """Signed distance [px] to a '+' of half length L and half width w (arms along x and y)."""
-    ax, ay = np.abs(x), np.abs(y)
-
-    def box(qx, qy):
-        ox, oy = np.maximum(qx, 0.0), np.maximum(qy, 0.0)
-        return np.hypot(ox, oy) + np.minimum(np.maximum(qx, qy), 0.0)
-
-    return np.minimum(box(ax - L, ay - w), box(ax - w, ay - L))
 
 
 @njit(cache=True, nogil=True)
@@ -491,8 +480,9 @@ def _masks(img, polarity, sigma):
     return masks
 
 
-def _polarity_candidates(blur, pol, sigma, min_half_length, expected_half_length, x0, y0):
-    """The ``+``-shaped candidates of one polarity in a smoothed image (see :func:`find_candidates`)."""
+def _polarity_candidates(blur, pol, sigma, min_half_length, expected_half_length, x0, y0, masks=None):
+    """The ``+``-shaped candidates of one polarity in a smoothed image (see :func:`find_candidates`);
+    ``masks``: that polarity's :func:`_masks`, if already made."""
     found = []
     shape = blur.shape
     k3 = np.ones((3, 3), np.uint8)
@@ -501,7 +491,7 @@ def _polarity_candidates(blur, pol, sigma, min_half_length, expected_half_length
     # across records)
     blobs = []
     seen = set()   # a blob found again at another threshold (same box) is fitted once
-    for bw in _masks(blur, pol, sigma):
+    for bw in (_masks(blur, pol, sigma) if masks is None else masks):
         bw = cv2.morphologyEx(bw, cv2.MORPH_CLOSE, k3)
         try:    # 16-bit labels: OpenCV's serial labelling, faster than its parallel 32-bit one
             _, lab, stats, _ = cv2.connectedComponentsWithStats(bw, connectivity=8, ltype=cv2.CV_16U)
@@ -617,24 +607,24 @@ def _plus_correlation(g, u, v, L):
     return best
 
 
-def _small_candidates(img, blur, pols, sigma, min_half_length, expected_half_length, x0, y0, most=8):
+def _small_candidates(img, masks, min_half_length, expected_half_length, x0, y0, most=8):
     """Small ``+`` candidates (arm under :data:`~shoerig.vision.small.SMALL_ARM_PX`): blobs of a small,
     squarish box at the thresholds of :func:`_masks`, each verified by a fit of a ``+``'s image to the
     unsmoothed pixels (:func:`shoerig.vision.small.verify_small_plus`).
 
     The smoothing before thresholding widens bars of 1–3 px to 3–5 px, so the masks' width test
     (half width ≤ 0.3 arm) refuses a small ``+``; its image says what the mask cannot: two thin
-    bars and where they cross. Blobs are ranked by their image's correlation with an ideal ``+``
+    bars and where they cross. ``masks``: polarity -> its :func:`_masks`. Blobs are ranked by their image's correlation with an ideal ``+``
     (:func:`_plus_correlation`; 0.5 at least) and the ``most`` best of each polarity fitted.
     """
     noise = max(_noise(img), 0.5)
     shape = img.shape
     out = []
     big_max = 2.8 * SMALL_ARM_PX + 4
-    for pol in pols:
+    for pol, pol_masks in masks.items():
         g = (img if pol == "bright" else 255 - img).astype(np.float64)
         blobs = []
-        for bw in _masks(blur, pol, sigma):
+        for bw in pol_masks:
             _, _, stats, cents = cv2.connectedComponentsWithStats(bw, connectivity=8)
             A = stats[1:, cv2.CC_STAT_AREA]
             W, H = stats[1:, cv2.CC_STAT_WIDTH], stats[1:, cv2.CC_STAT_HEIGHT]
@@ -708,8 +698,11 @@ def find_candidates(gray, roi=None, *, polarity: str = "auto", expected_half_len
     pols = ("bright", "dark") if polarity == "auto" else (polarity,)
     sigma = _noise(blur)
 
+    masks = {}   # each polarity's masks, made once (the small search below reads them too)
+
     def one(pol):
-        return _polarity_candidates(blur, pol, sigma, min_half_length, expected_half_length, x0, y0)
+        masks[pol] = _masks(blur, pol, sigma)
+        return _polarity_candidates(blur, pol, sigma, min_half_length, expected_half_length, x0, y0, masks[pol])
 
     if len(pols) == 2 and threads:
         # the polarities are independent: two threads (labelling, distance
@@ -721,7 +714,8 @@ def find_candidates(gray, roi=None, *, polarity: str = "auto", expected_half_len
     if ((expected_half_length is None or expected_half_length < 1.35 * SMALL_ARM_PX)
             and not any(c.half_length >= SMALL_ARM_PX for c in found)):
         # no '+' of the profile fits' size in view: small ones, verified by their image (rule 0)
-        found += _small_candidates(img, blur, pols, sigma, min_half_length, expected_half_length, x0, y0)
+        found += _small_candidates(img, {pol: masks[pol] for pol in pols}, min_half_length, expected_half_length,
+                                   x0, y0)
     # one candidate per place: the best-scoring fit
     found.sort(key=lambda c: -c.iou)
     out = []

@@ -152,11 +152,10 @@ def _lm(p, g, xs, ys, ks, L0, s0, scale, max_iter, tol, free):
     res = m - g
     cost = res @ res
     lam = 1e-3
-    it = 0
     n = p.size
     small = False
     calls = 1
-    for it in range(max_iter):
+    for _ in range(max_iter):
         Js = J * scale
         A = Js.T @ Js
         b = Js.T @ res
@@ -192,7 +191,7 @@ def _lm(p, g, xs, ys, ks, L0, s0, scale, max_iter, tol, free):
             rn = mn - g
             cn = rn @ rn
             if cn < cost:
-                p, J, res, m = pn, Jn, rn, mn
+                p, J, res = pn, Jn, rn
                 # converged: a small step taken as Gauss-Newton's (a damped step is small
                 # because it is damped)
                 small = lam < 0.1 and (abs(cost - cn) <= tol * cost
@@ -311,17 +310,24 @@ def fit_plus_image(g, X, Y, centre, phi, half_length, half_width, *, jacobian, b
             "rms": rms, "pixels": int(gs.size), "evaluations": int(it)}
 
 
+def _sdf_plus(x, y, L, w):
+    """Signed distance [length of x, y] to a '+' of half length L and half width w (arms along x and y)."""
+    ax, ay = np.abs(x), np.abs(y)
+
+    def box(qx, qy):
+        ox, oy = np.maximum(qx, 0.0), np.maximum(qy, 0.0)
+        return np.hypot(ox, oy) + np.minimum(np.maximum(qx, qy), 0.0)
+
+    return np.minimum(box(ax - L, ay - w), box(ax - w, ay - L))
+
+
 def _samples_needed(X, Y, p, pix, s0, n_sub):
     """Samples per pixel [-]: ``n_sub²`` where an edge of the '+' of parameters ``p`` may cross the
     pixel (within half its diagonal, three blurs and a pixel of the outline), else 1."""
     cx, cy, phi, L, w, q2 = p[:6]
     c, s = math.cos(phi), math.sin(phi)
     dx, dy = X - cx, Y - cy
-    a, b = np.abs(dx * c + dy * s), np.abs(-dx * s + dy * c)
-    def box(hu, hw):
-        qu, qw = a - hu, b - hw
-        return np.hypot(np.maximum(qu, 0), np.maximum(qw, 0)) + np.minimum(np.maximum(qu, qw), 0)
-    d = np.abs(np.minimum(box(L, w), box(w, L)))
+    d = np.abs(_sdf_plus(dx * c + dy * s, -dx * s + dy * c, L, w))
     se = math.sqrt(max(q2 + s0 * s0, 0.25 * s0 * s0))
     return np.where(d <= (0.71 + 1.0) * pix + 3 * se, n_sub * n_sub, 1).astype(np.int64)
 
