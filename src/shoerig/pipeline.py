@@ -6,6 +6,7 @@ functions, and turns their failures into input errors that name the file.
 
 from __future__ import annotations
 
+import math
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -60,7 +61,8 @@ def pixel_maps(size):
 
 
 def track_video(video, cal: Calibration | None, *, timestamps=None, roi=None, progress: bool = False,
-                maps=None, shape: str = "plus", polarity: str = "auto", marker=None, region=None) -> TrackResult:
+                maps=None, shape: str = "plus", polarity: str = "auto", marker=None, region=None, start=None,
+                max_tilt=None) -> TrackResult:
     """Track the marker in one video (file or folder of frames).
 
     Parameters
@@ -82,6 +84,11 @@ def track_video(video, cal: Calibration | None, *, timestamps=None, roi=None, pr
         ``polarity``; its arm and stroke [m] are passed to the tracker.
     region : tuple of int, optional
         ``(x, y, w, h)`` [px] where a lost marker is searched again (default: the whole image).
+    start : MarkerCandidate, optional
+        The marker as chosen in the first frame (:func:`choose_markers`): measured there, not searched for.
+    max_tilt : float, optional
+        Largest tilt of the arms from the image axes a search accepts [rad]
+        (default :data:`shoerig.vision.detect.MAX_TILT`).
 
     With ``cal=None`` the track's x, y are image pixels (x right, y down).
     """
@@ -102,8 +109,9 @@ def track_video(video, cal: Calibration | None, *, timestamps=None, roi=None, pr
             polarity = marker.polarity if marker.polarity != "auto" else polarity
             hl = marker.arm
             hw = 0.5 * marker.stroke if marker.stroke is not None else None
+        kw = {} if max_tilt is None else {"max_tilt": max_tilt}
         res = track_frames(src, maps, times=times, roi=roi, progress=bar.update, shape=shape, polarity=polarity,
-                           half_length=hl, half_width=hw, region=region)
+                           half_length=hl, half_width=hw, region=region, start=start, **kw)
     except AmbiguousMarkerError as e:
         raise AmbiguousMarkerInput(f"{video}: {e}", e.candidates) from None
     except LookupError as e:
@@ -227,41 +235,50 @@ def track_campaign(camp: Campaign, cal: Calibration | None, *, progress: bool = 
         choices = campaign_marker_choices(camp)
 
     decided = [c for c in choices.values() if c is not None]
+    from .vision.detect import MAX_TILT, plate_path
+
+    path = plate_path(decided)
+    # a marker whose arms come within 6° of the detector's tilt limit in some record may turn past it
+    # in another: the tracker's searches for it (where it was, on its path) then take any tilt
+    tilt = (math.pi / 4 if decided and max(abs(c.angle) for c in decided) > MAX_TILT - math.radians(6.0)
+            else MAX_TILT)
 
     def track(rec, **kw):
         roi = rec.marker_roi_px or roi0
         choice = choices.get(rec.video) if roi is None else None
+        kw["max_tilt"] = tilt
         if roi is None and choice is None and len(decided) >= 2:
             # not found in this record's first frame: the tracker searches the
-            # region the other records' markers span, widened by three arms
-            L = float(np.median([c.half_length for c in decided]))
-            u0, v0 = min(c.u for c in decided) - 3 * L, min(c.v for c in decided) - 3 * L
-            u1, v1 = max(c.u for c in decided) + 3 * L, max(c.v for c in decided) + 3 * L
-            box = (int(u0), int(v0), int(u1 - u0) + 1, int(v1 - v0) + 1)
+            # region of the plate's path (or the other records' markers span), widened by three
+            # arms, for paint of their polarity
+            if path is not None:
+                box = path.region()
+            else:
+                L = float(np.median([c.half_length for c in decided]))
+                u0, v0 = min(c.u for c in decided) - 3 * L, min(c.v for c in decided) - 3 * L
+                u1, v1 = max(c.u for c in decided) + 3 * L, max(c.v for c in decided) + 3 * L
+                box = (int(u0), int(v0), int(u1 - u0) + 1, int(v1 - v0) + 1)
+            pol = path.polarity if path is not None and (marker is None or marker.polarity == "auto") else "auto"
             try:
                 # (lost, it is searched again there too: the rest of the image holds only what rule 7
                 # set aside; a whole-image search found the rig's paint, set 13 of draw 2)
                 return track_video(rec.video, cal, roi=box, progress=progress, maps=maps, marker=marker,
-                                   region=box, **kw)
+                                   region=box, polarity=pol, **kw)
             except ShoerigInputError as e:
                 if "found in frames" not in str(e):
                     raise
                 # (the whole image holds only what rule 7 set aside: paint off the plate's path)
                 raise ShoerigInputError(
                     f"{rec.video}: the marker is not in this record's first frame and no '+' like the "
-                    f"campaign's was found in the region its other records' markers span ({box[0]}, {box[1]}, "
-                    f"{box[2]}, {box[3]}) px in frames 0-9 (a marker tilted past 36° in the image is not "
-                    "found); add marker_roi_px = [x, y, w, h] around the marker") from None
+                    f"campaign's was found in the region of its other records' markers ({box[0]}, {box[1]}, "
+                    f"{box[2]}, {box[3]}) px in frames 0-9; add marker_roi_px = [x, y, w, h] around the "
+                    "marker") from None
         if choice is not None:
+            # measured where it was chosen in the first frame; searched again (lost) in a window about it
             L = choice.half_length
             win = (int(choice.u - 2 * L), int(choice.v - 2 * L), int(4 * L) + 1, int(4 * L) + 1)
-            try:
-                return track_video(rec.video, cal, roi=win, progress=progress, maps=maps, marker=marker, **kw)
-            except AmbiguousMarkerInput:
-                pass   # (other paint inside the window as well: the tracker's own search decides)
-            except ShoerigInputError as e:
-                if "found in frames" not in str(e):
-                    raise
+            return track_video(rec.video, cal, roi=win, progress=progress, maps=maps, marker=marker,
+                               start=choice, **kw)
         return track_video(rec.video, cal, roi=roi, progress=progress, maps=maps, marker=marker, **kw)
 
     def one(item):
@@ -313,7 +330,7 @@ def choose_markers(videos, *, marker=None) -> dict:
         record, the frame and the competitors' positions.
     """
     from .io import read_first_frame
-    from .vision.detect import find_candidates, not_scenery, on_path, select_marker
+    from .vision.detect import find_candidates, not_scenery, plate_path, select_marker
 
     polarity = marker.polarity if marker is not None and marker.polarity != "auto" else "auto"
 
@@ -339,40 +356,59 @@ def choose_markers(videos, *, marker=None) -> dict:
         except AmbiguousMarkerError as e:
             open_[v] = e
     decided = list(choices.values())
-    for v in kept:                                  # rule 7
+    path = plate_path(decided)
+    if path is not None:
+        trusted = {v: c for v, c in choices.items() if path.contains(c) and path.angle_ok(c)}
+
+    def like_marker(v, cands):
+        # rule 7: candidates of the marker's look on its path, at the angle the other choices
+        # predict there, and not paint that another record's first frame shows at the same place
+        # while its marker is elsewhere (the marker is in one place at a time)
+        def elsewhere(c):
+            for w, cw in trusted.items():
+                if w == v or math.hypot(cw.u - c.u, cw.v - c.v) <= cw.half_length:
+                    continue
+                if any(math.hypot(o.u - c.u, o.v - c.v) <= 2.0 and o.polarity == c.polarity
+                       and abs(o.half_length / c.half_length - 1) <= 0.25 for o in (firsts[w] or [])):
+                    return True
+            return False
+        return [c for c in cands if path.contains(c) and path.angle_ok(c) and not elsewhere(c)]
+
+    def along_path(v):
+        # rule 7's second look: the first frame searched again in the path's region for the
+        # campaign's marker, tilted up to 45° in the image (a marker painted at 30° turns with the
+        # lever)
+        g = read_first_frame(v)
+        if g is None:
+            return []
+        cands = find_candidates(g, path.region(shape=g.shape), polarity=path.polarity, threads=False,
+                                max_tilt=math.pi / 4)
+        return like_marker(v, cands)
+
+    for v in videos:                                # rule 7
         c = choices.get(v)
-        if c is not None and on_path([c], decided) != []:
-            continue   # agrees with the campaign (or there is no path to go by)
-        pool = on_path(kept[v], decided)
-        others = [firsts[o] for o in videos if o != v and firsts[o] is not None]
-        stays = (pool == [] and bool(kept[v])
-                 and not not_scenery(kept[v], others, share=1.0 / max(1, len(others)), min_others=1))
-        if not pool and (v in only_scenery or stays):
-            # the rig's paint alone, in a campaign whose marker moves, or candidates all off the
-            # plate's path that each sit at their place in another record too (paint that stays
-            # put: records whose plate rests at the stop show one scene): this first frame
-            # does not show the marker (the tracker searches the plate's path)
-            choices[v] = None
-            open_.pop(v, None)
-            continue
-        try:
-            if pool:
+        if path is None:
+            if v in open_ and v in only_scenery:
+                choices[v] = None   # (the rig's paint alone: the tracker searches the next frames)
+            elif v in open_:
+                e = open_[v]
+                raise AmbiguousMarkerInput(f"{v}: frame 0: {e}", e.candidates)
+            continue   # (no path to go by: the choices of rules 1-6 stand)
+        if c is not None and like_marker(v, [c]):
+            continue   # agrees with the campaign
+        pool = like_marker(v, kept.get(v, []))
+        if not pool:
+            # nothing in this first frame looks and sits like the campaign's marker (its
+            # candidates, if any, are other paint): searched again along the path, tilted
+            # further; where that finds nothing, the tracker searches the path's region
+            pool = along_path(v)
+        open_.pop(v, None)
+        choices[v] = None
+        if pool:
+            try:
                 choices[v] = select_marker(pool)
-        except AmbiguousMarkerError as e:
-            open_[v] = e
-            choices.pop(v, None)
-        else:
-            if pool:
-                open_.pop(v, None)
-            elif c is not None:
-                raise AmbiguousMarkerInput(
-                    f"{v}: frame 0: the only '+' chosen, at ({c.u:.0f}, {c.v:.0f}) px ({c.polarity}, arm "
-                    f"{c.half_length:.0f} px), is unlike the marker of the campaign's other records (another "
-                    "polarity, size or place off the plate's path); add marker_roi_px = [x, y, w, h] around "
-                    "the marker", [c])
-        if v in open_:
-            e = open_[v]
-            raise AmbiguousMarkerInput(f"{v}: frame 0: {e}", e.candidates)
+            except AmbiguousMarkerError as e:
+                raise AmbiguousMarkerInput(f"{v}: frame 0: {e}", e.candidates) from None
     for v in videos:
         choices.setdefault(v, None)
     return choices

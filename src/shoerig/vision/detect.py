@@ -93,6 +93,7 @@ from numba import njit
 from .small import SMALL_ARM_PX, _sdf_plus, verify_small_plus
 
 __all__ = ["MarkerCandidate", "AmbiguousMarkerError", "find_candidates", "select_marker", "not_scenery", "on_path",
+           "PlatePath", "plate_path", "PATH_TILT_TOL",
            "MIN_SCORE",
            "SCORE_MARGIN", "MAX_TILT"]
 
@@ -100,6 +101,12 @@ __all__ = ["MarkerCandidate", "AmbiguousMarkerError", "find_candidates", "select
 #: the ±30° a marker may be tilted and the 45° of a painted ``×``,
 #: less a margin for the perspective that shears a ``×``
 MAX_TILT = math.radians(36.0)
+#: how far [rad] the arms of a candidate tilted past :data:`MAX_TILT` may be from the angle the
+#: campaign's other choices predict at its place (:meth:`PlatePath.angle_at`): the detector's
+#: angle is good to about 2° (1° rays, the fit's ±atan(w/L) plateau) and the lever turns the plate
+#: by under 1° over a tenth of the path's extent; a ``×`` at 45° beside a marker predicted at 38°
+#: is 7° off
+PATH_TILT_TOL = math.radians(6.0)
 #: band-IoU with the ideal ``+`` a candidate needs [-]
 MIN_SCORE = 0.62
 #: lead in score that decides between two candidates [-]
@@ -351,7 +358,7 @@ def _plus_possible(lab, ids, left, top, width, height, area, cs, sn, balance, ma
     return out
 
 
-def _fit_plus(mask, cu, cv, dt_val):
+def _fit_plus(mask, cu, cv, dt_val, max_tilt=MAX_TILT):
     """Fit an ideal '+' from a possible crossing point; (score, angle, L, w, cu, cv) or None."""
     h, w = mask.shape
     rmax = float(math.hypot(h, w))
@@ -379,7 +386,7 @@ def _fit_plus(mask, cu, cv, dt_val):
     ang = math.radians(k % 90)
     if ang >= math.pi / 4:
         ang -= math.pi / 2
-    if abs(ang) > MAX_TILT:
+    if abs(ang) > max_tilt:
         return None
     # image angle: rays are counter-clockwise with v up; arms measured from +u
     # only the neighbourhood of the ideal '+' matters
@@ -405,7 +412,7 @@ def _fit_plus(mask, cu, cv, dt_val):
     best = max((score(a_, hw), a_) for a_ in ang + np.linspace(-span, span, 7))
     ang = best[1]
     best = max((score(ang, hw * f), hw * f) for f in (0.8, 1.0, 1.25))
-    if abs(ang) > MAX_TILT:
+    if abs(ang) > max_tilt:
         return None
     # image angle convention of MarkerCandidate: v down, so the sign flips
     return best[0], -ang, L, best[1]
@@ -480,7 +487,8 @@ def _masks(img, polarity, sigma):
     return masks
 
 
-def _polarity_candidates(blur, pol, sigma, min_half_length, expected_half_length, x0, y0, masks=None):
+def _polarity_candidates(blur, pol, sigma, min_half_length, expected_half_length, x0, y0, masks=None,
+                         max_tilt=MAX_TILT):
     """The ``+``-shaped candidates of one polarity in a smoothed image (see :func:`find_candidates`);
     ``masks``: that polarity's :func:`_masks`, if already made."""
     found = []
@@ -523,7 +531,7 @@ def _polarity_candidates(blur, pol, sigma, min_half_length, expected_half_length
         st = stats[new]
         # every test before the score, at every crossing point the loop below could try
         possible = _plus_possible(lab, new, st[:, 0], st[:, 1], st[:, 2], st[:, 3], st[:, 4], _COS, _SIN,
-                                  MIN_ARM_BALANCE, MAX_TILT)
+                                  MIN_ARM_BALANCE, max_tilt)
         for k, row in zip(new[possible].tolist(), st[possible].tolist()):
             blobs.append((max(row[2], row[3]), lab, k, tuple(row[:4]), row[cv2.CC_STAT_AREA]))
     for big, lab, k, (ls, ts, bw_k, bh_k), area in blobs:
@@ -556,7 +564,7 @@ def _polarity_candidates(blur, pol, sigma, min_half_length, expected_half_length
                     break
         best = None
         for j in taken:
-            fit = _fit_plus(sub, float(pu[j]), float(pv[j]), float(dt[pv[j], pu[j]]))
+            fit = _fit_plus(sub, float(pu[j]), float(pv[j]), float(dt[pv[j], pu[j]]), max_tilt)
             if fit is None:
                 continue
             if best is None or fit[0] > best[0][0]:
@@ -607,7 +615,7 @@ def _plus_correlation(g, u, v, L):
     return best
 
 
-def _small_candidates(img, masks, min_half_length, expected_half_length, x0, y0, most=8):
+def _small_candidates(img, masks, min_half_length, expected_half_length, x0, y0, most=8, max_tilt=MAX_TILT):
     """Small ``+`` candidates (arm under :data:`~shoerig.vision.small.SMALL_ARM_PX`): blobs of a small,
     squarish box at the thresholds of :func:`_masks`, each verified by a fit of a ``+``'s image to the
     unsmoothed pixels (:func:`shoerig.vision.small.verify_small_plus`).
@@ -649,7 +657,7 @@ def _small_candidates(img, masks, min_half_length, expected_half_length, x0, y0,
             if f is None:
                 continue
             u, v, L, hw, ang, score = f
-            if (score < MIN_SCORE or L < min_half_length or L >= 1.35 * SMALL_ARM_PX or abs(ang) > MAX_TILT
+            if (score < MIN_SCORE or L < min_half_length or L >= 1.35 * SMALL_ARM_PX or abs(ang) > max_tilt
                     or u - L < 1 or v - L < 1 or u + L > shape[1] - 2 or v + L > shape[0] - 2):
                 continue
             if expected_half_length and abs(L / expected_half_length - 1) > 0.35:
@@ -660,7 +668,7 @@ def _small_candidates(img, masks, min_half_length, expected_half_length, x0, y0,
 
 
 def find_candidates(gray, roi=None, *, polarity: str = "auto", expected_half_length=None,
-                    min_half_length: float = 4.0, threads: bool = True) -> list:
+                    min_half_length: float = 4.0, threads: bool = True, max_tilt: float = MAX_TILT) -> list:
     """Every ``+``-shaped candidate in an 8-bit grey image, best first.
 
     Parameters
@@ -679,6 +687,10 @@ def find_candidates(gray, roi=None, *, polarity: str = "auto", expected_half_len
         Shortest arm half length considered [px].
     threads : bool
         Search the two polarities in two threads (the result is the same).
+    max_tilt : float
+        Largest tilt of the arms from the image axes [rad], at most π/4
+        (:data:`MAX_TILT` unless the campaign says where a marker tilted
+        further must be: :func:`shoerig.pipeline.choose_markers`).
 
     Returns
     -------
@@ -702,7 +714,8 @@ def find_candidates(gray, roi=None, *, polarity: str = "auto", expected_half_len
 
     def one(pol):
         masks[pol] = _masks(blur, pol, sigma)
-        return _polarity_candidates(blur, pol, sigma, min_half_length, expected_half_length, x0, y0, masks[pol])
+        return _polarity_candidates(blur, pol, sigma, min_half_length, expected_half_length, x0, y0, masks[pol],
+                                    max_tilt)
 
     if len(pols) == 2 and threads:
         # the polarities are independent: two threads (labelling, distance
@@ -715,7 +728,7 @@ def find_candidates(gray, roi=None, *, polarity: str = "auto", expected_half_len
             and not any(c.half_length >= SMALL_ARM_PX for c in found)):
         # no '+' of the profile fits' size in view: small ones, verified by their image (rule 0)
         found += _small_candidates(img, {pol: masks[pol] for pol in pols}, min_half_length, expected_half_length,
-                                   x0, y0)
+                                   x0, y0, max_tilt=max_tilt)
     # one candidate per place: the best-scoring fit
     found.sort(key=lambda c: -c.iou)
     out = []
@@ -800,37 +813,111 @@ def not_scenery(candidates, others, *, tolerance_px: float = 2.0, share: float =
 
 
 
-def on_path(candidates, decided, *, band_arms: float = 2.0, size_ratio: float = 2.0):
-    """Rule 7: the candidates that look and sit like the marker chosen in the other records.
+@dataclass(frozen=True)
+class PlatePath:
+    """The line the marker's choices lie along across a campaign's records (rule 7).
+
+    Attributes
+    ----------
+    polarity : str
+        The marker's polarity.
+    half_length : float
+        Median arm half length of the choices of that polarity [px].
+    centre : ndarray (2,)
+        Mean of the inliers' places [px].
+    axis, normal : ndarray (2,)
+        Unit vectors along and across the line.
+    lo, hi : float
+        Extent along ``axis`` from ``centre`` [px]: the inliers' span,
+        widened by twice as much on each side (the records whose marker the
+        detector missed, tilted further by a deeper load, lie past the
+        choices' span: in a campaign that lost the deepest three of eight
+        records, 1.4 spans past).
+    band : float
+        Half width of the band about the line [px].
+    angle0, angle_rate : float
+        Arm angle at ``centre`` [rad] and its change along the line [rad/px]
+        (the plate turns with the lever as it moves), fitted to the inliers.
+    angle_tol : float
+        How far [rad] a candidate's angle may be from that line's:
+        :data:`PATH_TILT_TOL`, or three times the inliers' rms residual if larger.
+    """
+
+    polarity: str
+    half_length: float
+    centre: np.ndarray
+    axis: np.ndarray
+    normal: np.ndarray
+    lo: float
+    hi: float
+    band: float
+    angle0: float
+    angle_rate: float
+    angle_tol: float = PATH_TILT_TOL
+
+    def contains(self, c, size_ratio: float = 2.0) -> bool:
+        """Whether a candidate looks and sits like the marker: its polarity, an arm within
+        ``size_ratio`` of the median either way, inside the band and the extent."""
+        d = np.array([c.u, c.v]) - self.centre
+        return (c.polarity == self.polarity
+                and max(c.half_length / self.half_length, self.half_length / c.half_length) <= size_ratio
+                and abs(float(d @ self.normal)) <= self.band and self.lo <= float(d @ self.axis) <= self.hi)
+
+    def angle_at(self, u: float, v: float) -> float:
+        """The arm angle the line predicts at pixel (u, v) [rad] (not folded)."""
+        return self.angle0 + self.angle_rate * float((np.array([u, v]) - self.centre) @ self.axis)
+
+    def angle_ok(self, c) -> bool:
+        """Whether a candidate's arms are at the angle the line predicts at its place (within ``angle_tol``)."""
+        return abs(_wrap_quarter(c.angle - self.angle_at(c.u, c.v))) <= self.angle_tol
+
+    def region(self, margin_arms: float = 3.0, shape=None):
+        """``(x, y, w, h)`` [px] holding the band's extent, widened by ``margin_arms`` arms."""
+        ends = np.array([self.centre + self.lo * self.axis, self.centre + self.hi * self.axis])
+        r = self.band + margin_arms * self.half_length
+        x0, y0 = np.floor(ends.min(axis=0) - r)
+        x1, y1 = np.ceil(ends.max(axis=0) + r)
+        x0, y0 = max(0, int(x0)), max(0, int(y0))
+        if shape is not None:
+            x1, y1 = min(int(x1), shape[1]), min(int(y1), shape[0])
+        return x0, y0, int(x1) - x0, int(y1) - y0
+
+
+def _wrap_quarter(a):
+    """An angle difference folded into [-π/4, π/4) [rad]: arms repeat every 90°."""
+    return (a + math.pi / 4) % (math.pi / 2) - math.pi / 4
+
+
+def plate_path(decided, *, band_arms: float = 2.0, size_ratio: float = 2.0):
+    """The plate's path through the markers chosen in a campaign's records (rule 7), or None.
+
+    The line is the one through two choices that the most choices of the
+    marker's polarity and size lie within ``band_arms`` arms of (a choice
+    made on other paint in a few records does not tilt it), refitted to
+    those inliers by total least squares.
 
     Parameters
     ----------
-    candidates : list of MarkerCandidate
-        One record's candidates.
     decided : list of MarkerCandidate
         The marker as chosen in the campaign's records' first frames.
     band_arms : float
-        Half width of the band about the plate's path [arm half lengths].
+        Half width of the band about the path [arm half lengths].
     size_ratio : float
-        Largest ratio [-] of arm half length to the decided markers' median,
-        either way: a ring or a box that merges with the arms at some
-        thresholds lengthens the fitted arm by up to ~60 %; paint of another
-        size is at least twice or half the marker's.
+        Largest ratio [-] of arm half length to the choices' median, either
+        way: a ring or a box that merges with the arms at some thresholds
+        lengthens the fitted arm by up to ~60 %; paint of another size is at
+        least twice or half the marker's.
 
     Returns
     -------
-    list of MarkerCandidate or None
-        Those of the decided markers' (majority) polarity, with an arm within
-        ``size_ratio`` of their median, that lie within ``band_arms`` arms
-        of the straight line fitted through their places (total least
-        squares) and within their span along it, widened by half of it on
-        each side. None when there is no path to go by: as many decided
-        markers of each polarity (a tie broken by chance made the choice
-        depend on the process's string hashing) unless only one polarity's
-        places spread by an arm's length (the plate moves; paint chosen in
-        records that show one scene does not), fewer than two alike in
-        polarity and size, or places that do not spread by an arm's length
-        (a plate that did not move).
+    PlatePath or None
+        None when there is no path to go by: as many choices of each
+        polarity (a tie broken by chance made the choice depend on the
+        process's string hashing) unless only one polarity's places spread by
+        an arm's length (the plate moves; paint chosen in records that show
+        one scene does not), fewer than two alike in polarity and size, or
+        places that do not spread by an arm's length (a plate that did not
+        move).
     """
     if len(decided) < 2:
         return None
@@ -839,17 +926,41 @@ def on_path(candidates, decided, *, band_arms: float = 2.0, size_ratio: float = 
         return max(c.half_length / L, L / c.half_length) <= size_ratio
 
     def path(pol):
-        # (median arm, the alike-sized choices' line: mean, axes, span) of one polarity, or None
         L = float(np.median([c.half_length for c in decided if c.polarity == pol]))
         alike = [c for c in decided if c.polarity == pol and alike_size(c, L)]
         if len(alike) < 2:
             return None
         P = np.array([(c.u, c.v) for c in alike], float)
-        m = P.mean(axis=0)
-        _, _, vt = np.linalg.svd(P - m)
-        t = (P - m) @ vt[0]
+        band = band_arms * L
+        best, inl = None, None
+        for i in range(len(P)):
+            for j in range(i + 1, len(P)):
+                d = P[j] - P[i]
+                n = float(np.hypot(*d))
+                if n < L:
+                    continue
+                e = np.array([-d[1], d[0]]) / n
+                off = np.abs((P - P[i]) @ e)
+                key = (int(np.count_nonzero(off <= band)), -float(off[off <= band].sum()))
+                if best is None or key > best:
+                    best, inl = key, off <= band
+        if inl is None or np.count_nonzero(inl) < 2:
+            return None
+        Q = P[inl]
+        m = Q.mean(axis=0)
+        _, _, vt = np.linalg.svd(Q - m)
+        t = (Q - m) @ vt[0]
         span = float(t.max() - t.min())
-        return None if span < L else (L, m, vt, t, span)
+        if span < L:
+            return None
+        # the arm angle along the line (unwrapped about the inliers' median)
+        a = np.array([c.angle for c, k in zip(alike, inl) if k], float)
+        a = float(np.median(a)) + np.array([_wrap_quarter(x - float(np.median(a))) for x in a])
+        rate = float(np.polyfit(t, a, 1)[0]) if len(a) >= 3 else 0.0
+        a0 = float(np.mean(a) - rate * np.mean(t))
+        rms = float(np.sqrt(np.mean((a - a0 - rate * t) ** 2)))
+        return PlatePath(pol, L, m, vt[0], vt[1], float(t.min() - 2 * span), float(t.max() + 2 * span),
+                         band, a0, rate, max(PATH_TILT_TOL, 3.0 * rms))
 
     pols = [c.polarity for c in decided]
     ranked = sorted(set(pols), key=lambda p: (-pols.count(p), p))
@@ -859,16 +970,31 @@ def on_path(candidates, decided, *, band_arms: float = 2.0, size_ratio: float = 
         if len(moving) != 1:
             return None   # (the choices mark no polarity, so no path)
         ranked = moving
-    pol = ranked[0]
-    found = path(pol)
-    if found is None:
+    return path(ranked[0])
+
+
+def on_path(candidates, decided, *, band_arms: float = 2.0, size_ratio: float = 2.0):
+    """Rule 7: the candidates that look and sit like the marker chosen in the other records.
+
+    Parameters
+    ----------
+    candidates : list of MarkerCandidate
+        One record's candidates.
+    decided : list of MarkerCandidate or PlatePath
+        The marker as chosen in the campaign's records' first frames, or the
+        path already made from them (:func:`plate_path`).
+    band_arms, size_ratio : float
+        See :func:`plate_path`.
+
+    Returns
+    -------
+    list of MarkerCandidate or None
+        Those of the path's polarity, with an arm within ``size_ratio`` of
+        the choices' median, inside its band and extent; None when there is
+        no path to go by (:func:`plate_path`).
+    """
+    path = decided if isinstance(decided, PlatePath) else plate_path(decided, band_arms=band_arms,
+                                                                       size_ratio=size_ratio)
+    if path is None:
         return None
-    L, m, vt, t, span = found
-    lo, hi = t.min() - 0.5 * span, t.max() + 0.5 * span
-    out = []
-    for c in candidates:
-        d = np.array([c.u, c.v]) - m
-        if (c.polarity == pol and alike_size(c, L)
-                and abs(float(d @ vt[1])) <= band_arms * L and lo <= float(d @ vt[0]) <= hi):
-            out.append(c)
-    return out
+    return [c for c in candidates if path.contains(c, size_ratio)]

@@ -49,7 +49,7 @@ import cv2
 import numpy as np
 from numba import njit
 
-from .detect import AmbiguousMarkerError, MarkerCandidate, find_candidates, select_marker
+from .detect import MAX_TILT, AmbiguousMarkerError, MarkerCandidate, find_candidates, select_marker
 from .profile import _backward, _cholesky, _forward, fit_bar_profile
 from .small import MEASURE_ARM_PX, fit_plus_image
 
@@ -58,7 +58,7 @@ __all__ = ["MarkerCandidate", "AmbiguousMarkerError", "find_marker", "MarkerTrac
 
 
 def find_marker(gray, roi=None, *, expected_half_length=None, shape: str = "plus",
-                polarity: str = "auto") -> MarkerCandidate | None:
+                polarity: str = "auto", max_tilt: float = MAX_TILT) -> MarkerCandidate | None:
     """Find the painted ``+`` in an 8-bit grey image (:mod:`shoerig.vision.detect`).
 
     Parameters
@@ -75,6 +75,8 @@ def find_marker(gray, roi=None, *, expected_half_length=None, shape: str = "plus
         of other point-symmetric targets; needs a ROI to mean anything).
     polarity : str
         ``"auto"``, ``"bright"`` or ``"dark"`` (for ``shape="plus"``).
+    max_tilt : float
+        Largest tilt of the arms from the image axes [rad] (for ``shape="plus"``).
 
     Returns
     -------
@@ -94,7 +96,8 @@ def find_marker(gray, roi=None, *, expected_half_length=None, shape: str = "plus
         if img.size == 0:
             return None
         return _nearest_component(cv2.GaussianBlur(img, (3, 3), 0), x0, y0)
-    cands = find_candidates(gray, roi, polarity=polarity, expected_half_length=expected_half_length)
+    cands = find_candidates(gray, roi, polarity=polarity, expected_half_length=expected_half_length,
+                            max_tilt=max_tilt)
     return select_marker(cands, roi)
 
 
@@ -1027,7 +1030,7 @@ class MarkerTracker:
     """
 
     def __init__(self, plate_x, plate_y, plate_area, roi=None, shape: str = "plus", polarity: str = "auto",
-                 half_length=None, half_width=None, region=None):
+                 half_length=None, half_width=None, region=None, start=None, max_tilt=MAX_TILT):
         if shape not in ("plus", "any") or polarity not in ("bright", "dark", "auto"):
             raise ValueError("shape must be 'plus' or 'any', polarity 'auto', 'bright' or 'dark'")
         self.shape = shape
@@ -1036,6 +1039,8 @@ class MarkerTracker:
         self.known_L = half_length
         self.known_w = half_width
         self.region = region   # (x, y, w, h) [px] a lost marker is searched again in (None: the whole image)
+        self.start = start     # the marker as already chosen in the first frame (a MarkerCandidate), or None
+        self.max_tilt = max_tilt   # largest tilt of the arms from the image axes a search accepts [rad]
         self.Lm = None        # arm half length [m]
         self.wm = None        # bar half width [m]
         self.width_ref = None
@@ -1288,9 +1293,12 @@ class MarkerTracker:
         exp = expected
         if exp is None and self.cand is not None:
             exp = self.cand.half_length
-        c = find_marker(g8, roi, expected_half_length=exp, polarity=pol)
+        if self.cand is None and self.start is not None:
+            c, self.start = self.start, None   # (chosen in this first frame already: not searched again)
+            return c
+        c = find_marker(g8, roi, expected_half_length=exp, polarity=pol, max_tilt=self.max_tilt)
         if c is None and roi is not None and self.cand is not None:
-            c = find_marker(g8, self.region, expected_half_length=exp, polarity=pol)
+            c = find_marker(g8, self.region, expected_half_length=exp, polarity=pol, max_tilt=self.max_tilt)
         return c
 
     def _measure_at(self, gf, u, v, centre_m=None, motion=None, smeared=False):
@@ -1624,7 +1632,7 @@ class TrackResult:
 
 def track_frames(frames, plate_maps, *, times=None, roi=None, first_search=10, progress=None,
                  shape: str = "plus", polarity: str = "auto", half_length=None,
-                 half_width=None, region=None) -> TrackResult:
+                 half_width=None, region=None, start=None, max_tilt=MAX_TILT) -> TrackResult:
     """Track the marker through an iterable of 8-bit grey frames.
 
     Parameters
@@ -1647,6 +1655,11 @@ def track_frames(frames, plate_maps, *, times=None, roi=None, first_search=10, p
         The marker's arm half length and bar half width if known [m].
     region : tuple of int, optional
         ``(x, y, w, h)`` [px] where a lost marker is searched again (default: the whole image).
+    start : MarkerCandidate, optional
+        The marker as already found in the first frame (it is measured
+        there, not searched for again).
+    max_tilt : float
+        Largest tilt of the arms from the image axes a search accepts [rad].
 
     Returns
     -------
@@ -1662,7 +1675,7 @@ def track_frames(frames, plate_maps, *, times=None, roi=None, first_search=10, p
     if shape == "any" and polarity == "auto":
         polarity = "bright"
     tr = MarkerTracker(*plate_maps, roi=roi, shape=shape, polarity=polarity, half_length=half_length,
-                       half_width=half_width, region=region)
+                       half_width=half_width, region=region, start=start, max_tilt=max_tilt)
     rows = []
     for i, g in enumerate(frames):
         if tr.cand is None and i >= first_search:

@@ -1,0 +1,132 @@
+"""Rule 7 across a campaign: the plate's path, the marker's angle along it, and a marker that the
+lever turns past the detector's tilt limit.
+
+The scenes are drawn here by code independent of the virtual rig's renderer (polygons filled at
+8x and averaged down, a Gaussian blur, seeded noise), so nothing of the rig's look is assumed.
+"""
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from shoerig.pipeline import choose_markers, track_video
+from shoerig.vision.detect import MAX_TILT, MarkerCandidate, find_candidates, on_path, plate_path
+
+SS = 8  # supersampling of the drawings [-]
+
+
+def _cross_poly(u, v, L, w, angle):
+    """The two bars of a '+' at (u, v) [px], arm L, half width w, arms at ``angle`` [rad] from the
+    image axes (image coordinates: u right, v down), as two rectangles' corners [px]."""
+    c, s = math.cos(angle), math.sin(angle)
+    out = []
+    for a, b in ((L, w), (w, L)):
+        pts = [(-a, -b), (a, -b), (a, b), (-a, b)]
+        out.append([(u + x * c - y * s, v + x * s + y * c) for x, y in pts])
+    return out
+
+
+def _scene(marker_at, marker_angle, seed, size=(600, 800), L=18.0, w=2.6):
+    """One frame [uint8]: a mid-grey textured plate, a bright '+' (the marker), a bright 'x' painted
+    at 45° off the path, and three dark cross-head bolts on light discs (rig scenery)."""
+    rng = np.random.default_rng(seed)
+    H, W = size
+    hi = np.full((H * SS, W * SS), 0.0, np.float32)
+
+    def fill(polys, value):
+        # pixel centres: low-resolution x is high-resolution (x + 0.5)·SS - 0.5 (4 bits of sub-pixel)
+        for p in polys:
+            q = np.round(((np.array(p) + 0.5) * SS - 0.5) * 16).astype(np.int32)
+            cv2.fillPoly(hi, [q], float(value), cv2.LINE_8, shift=4)
+
+    fill([[(0, 0), (W, 0), (W, H), (0, H)]], 90)
+    fill(_cross_poly(120.0, 150.0, 20.0, 4.0, math.pi / 4), 190)            # an 'x' (a '+' at 45°)
+    for bu, bv in ((700.0, 90.0), (70.0, 520.0), (690.0, 470.0)):
+        cv2.circle(hi, (int((bu + 0.5) * SS), int((bv + 0.5) * SS)), 16 * SS, 200.0, -1)
+        fill(_cross_poly(bu, bv, 10.0, 1.8, 0.0), 40)
+    fill(_cross_poly(marker_at[0], marker_at[1], L, w, marker_angle), 200)
+    img = cv2.resize(hi, (W, H), interpolation=cv2.INTER_AREA)
+    img = cv2.GaussianBlur(img, (0, 0), 0.8)
+    img += rng.normal(0.0, 2.0, img.shape).astype(np.float32)
+    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
+
+def _path_pose(k, n):
+    """Marker centre [px] and angle [rad] of record k of n: the plate moves down 340 px and turns
+    from 28° to 44° (a marker painted at 28° on a lever that turns 16°)."""
+    f = k / (n - 1)
+    return (405.0 + 12.0 * math.sin(math.pi * f), 120.0 + 340.0 * f), math.radians(28.0 + 16.0 * f)
+
+
+def test_the_path_keeps_to_the_choices_that_agree_and_predicts_the_angle():
+    def c(u, v, ang, pol="bright", L=20.0):
+        return MarkerCandidate(u, v, L, 3.0, ang, 400, 0.9, pol)
+
+    on = [c(400.0 + 0.02 * v, v, math.radians(28.0 + 0.04 * (v - 100))) for v in range(100, 420, 40)]
+    stray = c(650.0, 470.0, math.radians(31.0))   # a choice made on other paint in one record
+    path = plate_path(on + [stray])
+    # the stray choice does not tilt the line: every true place is inside, the stray one outside
+    # (a least-squares line through all nine passes 25 px from the true ones, two arms is 40 px)
+    assert on_path(on + [stray], path) == on
+    # the angle the lever gives at a place past the last choice (v = 470: 42.8°), to 0.5°: the
+    # choices' angles lie on the line exactly
+    assert math.degrees(path.angle_at(409.4, 470.0)) == pytest.approx(42.8, abs=0.5)
+    assert path.angle_ok(c(409.4, 470.0, math.radians(42.0)))
+    # 45° (a 'x') is within tolerance only because it is also 2.2° from the prediction; 30° is not
+    assert not path.angle_ok(c(409.4, 470.0, math.radians(30.0)))
+    # folded angles: 46° is reported as -44°, still 3.2° from the prediction
+    assert path.angle_ok(c(409.4, 470.0, math.radians(-44.0)))
+
+
+def test_a_marker_turned_past_the_tilt_limit_is_found_along_its_path(tmp_path):
+    n = 8
+    videos, truth = [], []
+    for k in range(n):
+        at, ang = _path_pose(k, n)
+        d = tmp_path / f"rec{k}"
+        d.mkdir()
+        cv2.imwrite(str(d / "frame_00000.png"), _scene(at, ang, seed=k))
+        videos.append(d)
+        truth.append((at, ang))
+    # without the campaign, the last records' marker (41.7° and 44°) is not found: the whole-image
+    # search accepts tilts up to 36° (a 'x' is a '+' at 45°)
+    for k in (n - 2, n - 1):
+        g = cv2.imread(str(videos[k] / "frame_00000.png"), cv2.IMREAD_GRAYSCALE)
+        (u, v), _ = truth[k]
+        assert not any(math.hypot(c.u - u, c.v - v) < 5 for c in find_candidates(g, threads=False))
+        assert math.degrees(truth[k][1]) > math.degrees(MAX_TILT)
+    choices = choose_markers(videos)
+    for k, v in enumerate(videos):
+        c = choices[v]
+        (u0, v0), ang = truth[k]
+        assert c is not None, k
+        # the detector's centre is good to a pixel or two (its ideal '+' is fitted on a mask)
+        assert math.hypot(c.u - u0, c.v - v0) < 2.5, (k, c)
+        # and its angle to about 2° (1° rays, the fit's plateau); -44° is 46° folded
+        assert abs((math.degrees(c.angle - ang) + 45) % 90 - 45) < 3.0, (k, c)
+
+
+def test_the_tracker_follows_a_marker_at_44_degrees_from_its_choice(tmp_path):
+    # a record whose marker is at 44° in the image, moving 0.37 px a frame down and 0.11 px right:
+    # measured from the choice, tracked to a few hundredths of a pixel
+    d = tmp_path / "rec"
+    d.mkdir()
+    (u0, v0), ang = _path_pose(7, 8)
+    steps = [(u0 + 0.11 * i, v0 + 0.37 * i) for i in range(12)]
+    for i, at in enumerate(steps):
+        cv2.imwrite(str(d / f"frame_{i:05d}.png"), _scene(at, ang, seed=100 + i))
+    g = cv2.imread(str(d / "frame_00000.png"), cv2.IMREAD_GRAYSCALE)
+    start = [c for c in find_candidates(g, (u0 - 60, v0 - 60, 120, 120), polarity="bright", threads=False,
+                                        max_tilt=math.pi / 4) if math.hypot(c.u - u0, c.v - v0) < 3][0]
+    L = start.half_length
+    win = (int(u0 - 2 * L), int(v0 - 2 * L), int(4 * L) + 1, int(4 * L) + 1)
+    tr = track_video(d, None, roi=win, start=start, max_tilt=math.pi / 4)
+    got = np.column_stack([tr.x, tr.y])
+    want = np.array(steps)
+    assert np.all(np.isfinite(got))
+    err = np.hypot(*(got - want).T)
+    # 2 DN noise on a 200/90 DN '+' with 18 px arms: the sub-pixel fits reach a few hundredths of
+    # a pixel; 0.1 px is three times what the straight '+' of test_vision meets
+    assert float(np.sqrt(np.mean(err ** 2))) < 0.1, err
