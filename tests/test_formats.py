@@ -233,14 +233,17 @@ def test_campaign_marker_choice_rules_6_and_7(tmp_path):
             for k, v in enumerate(places[:3])]
     with pytest.raises(AmbiguousMarkerInput, match=r"t0.*frame 0.*marker_roi_px"):
         choose_markers(twin)
-    # a marker unlike the campaign's in one record (another polarity, size and place) is refused
+    # a '+' unlike the campaign's marker in one record (another polarity, size and place) is not
+    # chosen: that frame shows other paint, and the tracker searches the plate's path (before
+    # session 11 this exited 2, and records whose marker the detector missed while other paint
+    # showed were refused: sets 11/5, 19/5 and 31/6 of the video benchmark)
     lone = _record(tmp_path / "lone", 150.0, noise_seed=11)
     img = np.full((300, 400), 90.0)      # its first frame: the screws, and only a large dark '+' besides
     for cu, cv_ in ((40.3, 40.1), (360.2, 40.4), (40.1, 260.3)):
         _plus(img, cu, cv_, 12, 3, 20)
     _plus(img, 330.0, 200.0, 45, 3, 20)
     cv2.imwrite(str(lone / "f_0.png"), np.clip(img, 0, 255).astype(np.uint8))
-    with pytest.raises(AmbiguousMarkerInput, match=r"lone.*unlike the marker"):
-        choose_markers(vids[:5] + [lone])
+    ch = choose_markers(vids[:5] + [lone])
+    assert ch[lone] is None and all(ch[v] is not None for v in vids[:5])
     with pytest.raises(AmbiguousMarkerError):
         select_marker(find_candidates(cv2.imread(str(vids[0] / "f_0.png"), cv2.IMREAD_GRAYSCALE)))

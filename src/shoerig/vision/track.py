@@ -1344,6 +1344,15 @@ class MarkerTracker:
                              image=self.image, jacobian=jac, zero=self._zero, close=guess_given, clip=(0.0, self._top),
                              blur=self.blur, warm=self.warm,
                              blur_limit=None if self.blur_floor is None else self.blur_floor + SMEAR_BLUR_PX * pix)
+            if r is None and self.width_ref is None:
+                # nothing measured yet, and the way chosen by the arm's length (a detector's
+                # estimate, a pixel or two off) measures nothing: the other way, kept if it does (an
+                # arm of 12.6 px inside a ring and a box: the image fit models no other paint)
+                r = measure_plus(g, X, Y, A, centre_m, self.phi, self.Lm, self.wm, image=not self.image,
+                                 jacobian=jac, zero=self._zero, close=guess_given, clip=(0.0, self._top),
+                                 blur=self.blur)
+                if r is not None:
+                    self.image = not self.image
         q = None if r is None else self._plus_quality(r)
         if r is not None and guess_given and sm_px > 1.0 and (q is None or q < SMEAR_QUALITY):
             # a moving marker measured poorly where the prediction put it: the prediction may be an
