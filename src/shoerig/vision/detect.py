@@ -61,20 +61,26 @@ Selection rule (:func:`select_marker`)
        between records); rules 2-5 then choose among the rest.
     7. Across a campaign, once every record has been through rules 1-6: the
        plate moves along one path and the marker keeps its paint and size, so
-       the choices made mark the marker's polarity, arm and region. Where a
-       record is left ambiguous, or its choice disagrees (another polarity,
-       an arm more than twice or less than half the choices' median, or off
-       the plate's path: more than two arms from the line through the
-       choices' places),
-       only its candidates that agree compete (:func:`on_path`): one wins
-       alone, several go through rules 2-5; where none agrees, a record that
-       shows only the rig's paint, or whose candidates each sit at their
-       place in another record's first frame too (paint that stays put while
-       the marker moves along the path: records whose plate rests at the stop
-       show the same scene), is left to the tracker's search of the plate's
-       region; any other exits 2. As many choices of each polarity mark the
-       marker's polarity only where one polarity's choices move (spread by an
-       arm) and the other's do not.
+       the choices made mark the marker's polarity, arm, path and angle
+       (:func:`plate_path`: the line through two choices that the most
+       choices of the majority polarity and a like size lie within two arms
+       of, refitted to them, so that a few choices made on other paint do not
+       tilt it; the arms' angle along it, which the lever turns as the plate
+       moves). A record's choice stands where it has that polarity, an arm
+       within twice or half the choices' median, sits within two arms of the
+       line and within its extent, at the angle the line predicts there
+       (:data:`PATH_TILT_TOL`), and is not paint that another record's first
+       frame shows at the same place while that record's marker is elsewhere.
+       Otherwise only its candidates that agree so compete; where none does,
+       its first frame is searched again in the path's region for paint of
+       the marker's polarity tilted up to 45° (a marker painted at 30° turns
+       past :data:`MAX_TILT` with the lever), agreeing as above. One wins
+       alone, several go through rules 2-5 (exit 2 if they cannot decide);
+       where none agrees, the frame shows other paint only, and the record is
+       left to the tracker's search of the path's region (exit 2 if that finds
+       nothing either). As many choices of each polarity mark the marker's
+       polarity only where one polarity's choices move (spread by an arm) and
+       the other's do not; with no path to go by, rules 1-6's choices stand.
 
 Pure functions: arrays in, candidates out; pixels ``(u, v)`` = (column,
 row), angles in radians.
