@@ -865,6 +865,27 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
             else:
                 ph = hi[0]
             contrast = ph[0] - plo[0]
+            if contrast < max(3.0 * sig, 1e-6) and hi is not None and ring.size >= 12:
+                # the level ring's scatter swamps the contrast: other paint covers much of it (a ring
+                # and a box hugging the arms' ends put nearly half of it on paint, set 18/5's
+                # release). Its values split in two (Otsu's threshold on them); the plate is the
+                # part on the far side from the marker's paint (other paint near it is of its kind)
+                # and its plane replaces the ring's, where that gives the contrast its noise allows
+                gr = np.sort(g[ring])
+                n_r = gr.size
+                cs = np.cumsum(gr)
+                k = np.arange(1, n_r)
+                m1, m2 = cs[:-1] / k, (cs[-1] - cs[:-1]) / (n_r - k)
+                kk = int(np.argmax(k * (n_r - k) * (m2 - m1) ** 2)) + 1
+                thr = 0.5 * (gr[kk - 1] + gr[kk])
+                gring = g[ring]
+                part = ring[gring <= thr] if ph[0] > plo[0] else ring[gring > thr]
+                if part.size >= max(12, n_r // 10):
+                    plo2, sig2, ok = _nb_robust_plane(DX, DY, g, part, 3)
+                    if ok and abs(ph[0] - plo2[0]) >= 3.0 * sig2:
+                        plo, sig = plo2, sig2
+                        lo_v = plo[0] + plo[1] * DX + plo[2] * DY
+                        contrast = ph[0] - plo[0]
             if contrast < max(3.0 * sig, 1e-6):
                 return None
             dp = ph - plo
