@@ -1589,12 +1589,22 @@ class MarkerTracker:
         if r.get("sharpest_blur") is not None:   # the camera's own blur: its sharpest bar seen
             self.blur_floor = (r["sharpest_blur"] if self.blur_floor is None
                                else min(self.blur_floor, r["sharpest_blur"]))
-        self._keep_patch(gf, cu, cv_)
         if self.width_ref is None:
             self.width_ref = r["width"]
             self.wm = r["half_width"]
             if r.get("image_fit") is not None and self.known_L is None:
                 self.Lm = r["image_fit"]["half_length"]   # (the image fit measures the arm too)
+            if self.ref_weight is None and r.get("image_fit") is None:
+                # the first frame measured again as every later one is (with the bars' paint width
+                # just found: which slices are the bar alone), so that the quality's reference
+                # coverage is theirs (measured without it, a ring and a box about the arms gave a
+                # coverage 30 % off the next frames', and every frame after the first a quality
+                # under 0.5: set 0 of draw 7)
+                self.phi = r["phi"]
+                again = self._measure_at(gf, cu, cv_, (r["x"], r["y"]))
+                if again is not None:
+                    r, cu, cv_ = again
+        self._keep_patch(gf, cu, cv_)
         self.phi = r["phi"]
         self.warm = r.get("image_fit")
         cov = sum(r["coverage"])
