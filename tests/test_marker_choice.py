@@ -130,3 +130,52 @@ def test_the_tracker_follows_a_marker_at_44_degrees_from_its_choice(tmp_path):
     # 2 DN noise on a 200/90 DN '+' with 18 px arms: the sub-pixel fits reach a few hundredths of
     # a pixel; 0.1 px is three times what the straight '+' of test_vision meets
     assert float(np.sqrt(np.mean(err ** 2))) < 0.1, err
+
+
+def _ringed_scene(at, angle, seed, L=26.0, w=5.0, size=(240, 240)):
+    """A dark '+' inside a dark ring through its arms' ends and a dark box about that [uint8]:
+    nearly half the plate next to the arms is other paint."""
+    rng = np.random.default_rng(seed)
+    H, W = size
+    hi = np.full((H * SS, W * SS), 170.0, np.float32)
+
+    def fill(polys, value):
+        for p in polys:
+            q = np.round(((np.array(p) + 0.5) * SS - 0.5) * 16).astype(np.int32)
+            cv2.fillPoly(hi, [q], float(value), cv2.LINE_8, shift=4)
+
+    u, v = at
+    cc = (int(round(((u + 0.5) * SS - 0.5) * 16)), int(round(((v + 0.5) * SS - 0.5) * 16)))
+    cv2.circle(hi, cc, int(round((L + 1.5) * SS * 16)), 50.0, int(3.0 * SS), cv2.LINE_8, shift=4)
+    c, s = math.cos(angle), math.sin(angle)
+    for r in (1.3 * L, 1.3 * L - 3.0):   # the box: its outer square painted, its inner one plate again
+        sq = [(u + x * c - y * s, v + x * s + y * c) for x, y in ((-r, -r), (r, -r), (r, r), (-r, r))]
+        fill([sq], 50.0 if r == 1.3 * L else 170.0)
+    cv2.circle(hi, cc, int(round((L + 1.5) * SS * 16)), 50.0, int(3.0 * SS), cv2.LINE_8, shift=4)
+    fill(_cross_poly(u, v, L, w, angle), 50.0)
+    img = cv2.resize(hi, (W, H), interpolation=cv2.INTER_AREA)
+    img = cv2.GaussianBlur(img, (0, 0), 0.8)
+    img += rng.normal(0.0, 2.0, img.shape).astype(np.float32)
+    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
+
+def test_a_marker_hugged_by_a_ring_and_a_box_is_measured_in_every_frame(tmp_path):
+    # a ring through the arms' ends and a box about it put nearly half of the level ring around the
+    # '+' on other paint; every frame is measured, at full quality (the first frame's coverage is
+    # measured as the later ones': before, every frame after the first fell under quality 0.5 or
+    # was lost, sets 0/7 and 18/5 of the video benchmark)
+    d = tmp_path / "rec"
+    d.mkdir()
+    steps = [(118.3 + 0.15 * i, 121.6 + 0.3 * i) for i in range(8)]
+    ang = 0.5
+    for i, at in enumerate(steps):
+        cv2.imwrite(str(d / f"frame_{i:05d}.png"), _ringed_scene(at, ang, seed=200 + i))
+    # started from the marker as it is (the detector's arm, which the ring and the box can lengthen
+    # by a few pixels, is not what this test is about)
+    start = MarkerCandidate(steps[0][0], steps[0][1], 26.0, 5.0, ang, 0, 0.9, "dark")
+    tr = track_video(d, None, roi=(60, 60, 120, 120), start=start)
+    got = np.column_stack([tr.x, tr.y])
+    assert np.all(np.isfinite(got)) and np.all(np.asarray(tr.quality) > 0.9), tr.quality
+    err = np.hypot(*(got - np.array(steps)).T)
+    # as the straight '+' above (0.1 px), on a larger, higher-contrast '+'
+    assert float(np.sqrt(np.mean(err ** 2))) < 0.1, err

@@ -1113,9 +1113,7 @@ class MarkerTracker:
             if self.shape == "any":
                 if c.half_length > 3 * c.half_width:  # a bar or an edge, not a blob
                     self.along = "x" if self._long_axis_is_x(gray, roi if roi is not None else self.roi) else "y"
-            # orientation in the plate frame: image arms at c.angle; the plate
-            # frame's y is up, so angles flip sign
-            self.phi = -c.angle
+            self.phi = self._plate_angle(c)
         self.pos = np.array([c.u, c.v])
         self.vel = np.zeros(2)
         return True
@@ -1467,6 +1465,16 @@ class MarkerTracker:
             q *= 0.5
         return q
 
+    def _plate_angle(self, c):
+        """A candidate's arm orientation in the plate frame [rad]: its image direction
+        (cos, sin of ``c.angle``, v down) through the maps' local Jacobian (a calibrated plate
+        frame has y up, so the angle flips sign; image-pixel maps keep it)."""
+        i = min(max(int(round(c.v)), 1), self.H - 2)
+        j = min(max(int(round(c.u)), 1), self.W - 2)
+        a, b, cc, d = self._jacobian(i, j)
+        du, dv = math.cos(c.angle), math.sin(c.angle)
+        return math.atan2(cc * du + d * dv, a * du + b * dv)
+
     def _jacobian(self, i, j):
         """``d(x, y)/d(u, v)`` of the maps at pixel (row i, column j) by central differences, row-major [m/px]."""
         X, Y = self.X, self.Y
@@ -1526,7 +1534,7 @@ class MarkerTracker:
             if first:
                 self.cand = c
                 self.invert = c.polarity == "dark"
-                self.phi = -c.angle
+                self.phi = self._plate_angle(c)
                 pix = self._pixel_scale(c.u, c.v)
                 self.Lm = self.known_L if self.known_L is not None else c.half_length * pix
                 self.wm = self.known_w if self.known_w is not None else c.half_width * pix
