@@ -277,8 +277,11 @@ def track_campaign(camp: Campaign, cal: Calibration | None, *, progress: bool = 
             # measured where it was chosen in the first frame; searched again (lost) in a window about it
             L = choice.half_length
             win = (int(choice.u - 2 * L), int(choice.v - 2 * L), int(4 * L) + 1, int(4 * L) + 1)
+            # (lost, it is searched again there, then in the path's region: the rest of the image
+            # holds the rig's paint, which can look like the marker; set 12 of draw 7 lost its
+            # marker at a release's 30 px a frame and never found it again among bolt heads)
             return track_video(rec.video, cal, roi=win, progress=progress, maps=maps, marker=marker,
-                               start=choice, **kw)
+                               start=choice, region=path.region() if path is not None else None, **kw)
         return track_video(rec.video, cal, roi=roi, progress=progress, maps=maps, marker=marker, **kw)
 
     def one(item):

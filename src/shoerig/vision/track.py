@@ -1392,7 +1392,7 @@ class MarkerTracker:
                     self.shutter = min(1.0, ls[k] / across[k])
             smear = (0.625 * ls[0] + 0.5 * pix, 0.625 * ls[1] + 0.5 * pix)
             r2 = measure_plus(g, X, Y, A, (r["x"], r["y"]), self.phi, self.Lm, self.wm, jacobian=jac,
-                              zero=self._zero, close=True, clip=(0.0, self._top), smear=smear, image=self.image)
+                              zero=self._zero, close=True, clip=(0.0, self._top), smear=smear, image=False)
             r2 = self._near(r2, (r["x"], r["y"]))
             q2 = None if r2 is None else self._plus_quality(r2)
             if q2 is not None and (q2 >= SMEAR_QUALITY or q is None or q2 >= q):   # (never a usable frame lost)
@@ -1408,7 +1408,7 @@ class MarkerTracker:
             for frac in dict.fromkeys(((self.shutter,) if self.shutter is not None else ()) + SHUTTER_FRACTIONS):
                 smear = (0.5 * frac * across[0] + 0.5 * pix, 0.5 * frac * across[1] + 0.5 * pix)
                 r2 = measure_plus(g, X, Y, A, start, self.phi, self.Lm, self.wm, jacobian=jac, zero=self._zero,
-                                  close=close, clip=(0.0, self._top), smear=smear, image=self.image,
+                                  close=close, clip=(0.0, self._top), smear=smear, image=False,
                                   warm=self.warm, blur=self.blur)
                 r2 = self._near(r2, start)
                 q2 = None if r2 is None else self._plus_quality(r2)
