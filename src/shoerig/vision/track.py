@@ -879,8 +879,21 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
                 kk = int(np.argmax(k * (n_r - k) * (m2 - m1) ** 2)) + 1
                 thr = 0.5 * (gr[kk - 1] + gr[kk])
                 gring = g[ring]
-                part = ring[gring <= thr] if ph[0] > plo[0] else ring[gring > thr]
-                if part.size >= max(12, n_r // 10):
+                low = gring <= thr
+                part, other = (ring[low], ring[~low]) if ph[0] > plo[0] else (ring[~low], ring[low])
+                # only where the near part is paint like the marker's (its level the core's, within
+                # a quarter of the parts' difference): an occluder or a shadow over the marker puts
+                # the far part off the plate instead, and those frames stay unmeasured
+                paint_like = False
+                if other.size and part.size:
+                    m_far, m_near = float(np.median(g[part])), float(np.median(g[other]))
+                    # two parts apart by six times their own scatter (a code's quantisation at least:
+                    # a frame hidden behind a uniform occluder has two parts a code apart)
+                    spread = max(1.4826 * float(np.median(np.abs(g[part] - m_far))),
+                                 1.4826 * float(np.median(np.abs(g[other] - m_near))), 0.5)
+                    paint_like = (abs(m_near - m_far) >= 6.0 * spread
+                                  and abs(m_near - float(np.median(g[core]))) <= 0.25 * abs(m_near - m_far))
+                if paint_like and part.size >= max(12, n_r // 10):
                     plo2, sig2, ok = _nb_robust_plane(DX, DY, g, part, 3)
                     if ok and abs(ph[0] - plo2[0]) >= 3.0 * sig2:
                         plo, sig = plo2, sig2
