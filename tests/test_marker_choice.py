@@ -179,3 +179,29 @@ def test_a_marker_hugged_by_a_ring_and_a_box_is_measured_in_every_frame(tmp_path
     err = np.hypot(*(got - np.array(steps)).T)
     # as the straight '+' above (0.1 px), on a larger, higher-contrast '+'
     assert float(np.sqrt(np.mean(err ** 2))) < 0.1, err
+
+
+def test_a_small_marker_the_image_fit_cannot_measure_is_measured_by_its_bars(tmp_path):
+    # a 12 px arm is measured by the fit of its whole image (arms under MEASURE_ARM_PX), which models
+    # no other paint: in a ring and a box it measures nothing. Where the way the arm's length chose
+    # measures nothing in the first frame, the tracker takes the other (set 17 of draw 6: a 12.6 px
+    # arm, every frame of its step record lost before)
+    from shoerig.pipeline import pixel_maps
+    from shoerig.vision.small import MEASURE_ARM_PX
+    from shoerig.vision.track import MarkerTracker, measure_plus
+
+    L, w, ang = 12.0, 1.7, 0.5
+    assert L < MEASURE_ARM_PX
+    steps = [(118.3 + 0.15 * i, 121.6 + 0.3 * i) for i in range(5)]
+    frames = [_ringed_scene(at, ang, seed=300 + i, L=L, w=w) for i, at in enumerate(steps)]
+    X, Y, A = pixel_maps((240, 240))
+    win = np.s_[60:180, 60:180]
+    g = 255.0 - frames[0][win].astype(np.float32)
+    assert measure_plus(g, X[win], Y[win], A[win], steps[0], ang, L, w, image=True, zero=255.0) is None
+    tr = MarkerTracker(X, Y, A, roi=(60, 60, 120, 120), start=MarkerCandidate(*steps[0], L, w, ang, 0, 0.9, "dark"))
+    got = [tr.update(f) for f in frames]
+    assert tr.image is False and all(m is not None for m in got)
+    err = [math.hypot(m.u - s[0], m.v - s[1]) for m, s in zip(got, steps)]
+    # the profile fits on 3.4 px bars with 2 DN noise: within a tenth of a pixel, as above (0.15: the
+    # ring crosses the band's ends on 12 px arms)
+    assert max(err) < 0.15, err
