@@ -212,13 +212,17 @@ def track_campaign(camp: Campaign, cal: Calibration | None, *, progress: bool = 
 
     The marker is chosen once per record, in its first frame, before any
     record is tracked (:func:`choose_markers`: the selection rule of
-    :mod:`shoerig.vision.detect`, rules 1-7), and the tracker starts in a
-    window around that choice: the whole-image search is done once per
-    record, not again inside the tracker, and an ambiguous record exits 2
-    before the others are tracked. A record whose first frame shows no marker
-    (or only the rig's paint) is searched by the tracker in the region the
-    other records' markers span, widened by three arms; a record with a
-    ``marker_roi_px`` (its own or the camera's) is searched there.
+    :mod:`shoerig.vision.detect`, rules 1-7), and the tracker starts from that
+    choice (it is not searched for again); a lost marker is searched for again
+    in a window about where it was, then in the region of the plate's path
+    (:meth:`~shoerig.vision.detect.PlatePath.region`), never among the rig's
+    paint elsewhere. An ambiguous record exits 2 before the others are
+    tracked. A record whose first frame shows no marker (or only other paint)
+    is searched by the tracker in the path's region, for paint of the
+    marker's polarity; a record with a ``marker_roi_px`` (its own or the
+    camera's) is searched there. Where the choices come within 6° of the
+    detector's tilt limit, the tracker's searches accept any tilt up to 45°
+    (the lever turns the marker further in other records).
 
     ``choices`` are :func:`campaign_marker_choices`' result if already made.
     Records are tracked ``workers`` at a time (threads: decoding, the frame
@@ -323,8 +327,10 @@ def choose_markers(videos, *, marker=None) -> dict:
     -------
     dict
         Video -> :class:`~shoerig.vision.detect.MarkerCandidate`, or None where
-        the first frame shows no ``+``, or only the rig's paint in a campaign
-        whose marker moves (the tracker then searches the next frames).
+        the first frame shows no ``+``, or only the rig's paint or other paint
+        unlike the campaign's marker, also when searched again along the
+        plate's path (the tracker then searches the path's region in the
+        next frames).
 
     Raises
     ------

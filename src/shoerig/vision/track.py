@@ -1404,6 +1404,7 @@ class MarkerTracker:
                 if across[k] > 2 * pix and ls[k] > 0:
                     self.shutter = min(1.0, ls[k] / across[k])
             smear = (0.625 * ls[0] + 0.5 * pix, 0.625 * ls[1] + 0.5 * pix)
+            # (by the bars' profiles, whatever the arm: the whole-image fit models no smear)
             r2 = measure_plus(g, X, Y, A, (r["x"], r["y"]), self.phi, self.Lm, self.wm, jacobian=jac,
                               zero=self._zero, close=True, clip=(0.0, self._top), smear=smear, image=False)
             r2 = self._near(r2, (r["x"], r["y"]))
@@ -1417,7 +1418,8 @@ class MarkerTracker:
             # worked first; the smear reaches half the blur beyond each bar's edges
             start, close = (centre_m, guess_given) if r is None else ((r["x"], r["y"]), True)
             across = self._across(jac, motion)
-            # (the fraction measured or last used first, then the ladder)
+            # (the fraction measured or last used first, then the ladder; by the bars' profiles,
+            # whatever the arm: the whole-image fit models no smear)
             for frac in dict.fromkeys(((self.shutter,) if self.shutter is not None else ()) + SHUTTER_FRACTIONS):
                 smear = (0.5 * frac * across[0] + 0.5 * pix, 0.5 * frac * across[1] + 0.5 * pix)
                 r2 = measure_plus(g, X, Y, A, start, self.phi, self.Lm, self.wm, jacobian=jac, zero=self._zero,
