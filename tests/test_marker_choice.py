@@ -68,13 +68,14 @@ def test_the_path_keeps_to_the_choices_that_agree_and_predicts_the_angle():
     stray = c(650.0, 470.0, math.radians(31.0))   # a choice made on other paint in one record
     path = plate_path(on + [stray])
     # the stray choice does not tilt the line: every true place is inside, the stray one outside
-    # (a least-squares line through all nine passes 25 px from the true ones, two arms is 40 px)
+    # (a least-squares line through all nine passes up to 78 px from the true places; two arms is
+    # 40 px, so four of them would fall outside it)
     assert on_path(on + [stray], path) == on
     # the angle the lever gives at a place past the last choice (v = 470: 42.8°), to 0.5°: the
     # choices' angles lie on the line exactly
     assert math.degrees(path.angle_at(409.4, 470.0)) == pytest.approx(42.8, abs=0.5)
     assert path.angle_ok(c(409.4, 470.0, math.radians(42.0)))
-    # 45° (a 'x') is within tolerance only because it is also 2.2° from the prediction; 30° is not
+    # 30° is 12.8° off the prediction there: not the marker (the tolerance is 6°)
     assert not path.angle_ok(c(409.4, 470.0, math.radians(30.0)))
     # folded angles: 46° is reported as -44°, still 3.2° from the prediction
     assert path.angle_ok(c(409.4, 470.0, math.radians(-44.0)))
