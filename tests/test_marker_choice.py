@@ -69,7 +69,7 @@ def test_the_path_keeps_to_the_choices_that_agree_and_predicts_the_angle():
     path = plate_path(on + [stray])
     # the stray choice does not tilt the line: every true place is inside, the stray one outside
     # (a least-squares line through all nine passes up to 78 px from the true places; two arms is
-    # 40 px, so four of them would fall outside it)
+    # 40 px, so three of them would fall outside it)
     assert on_path(on + [stray], path) == on
     # the angle the lever gives at a place past the last choice (v = 470: 42.8°), to 0.5°: the
     # choices' angles lie on the line exactly
@@ -91,9 +91,9 @@ def test_a_marker_turned_past_the_tilt_limit_is_found_along_its_path(tmp_path):
         cv2.imwrite(str(d / "frame_00000.png"), _scene(at, ang, seed=k))
         videos.append(d)
         truth.append((at, ang))
-    # without the campaign, the last records' marker (41.7° and 44°) is not found: the whole-image
+    # without the campaign, the last four records' marker (37.1°–44°) is not found: the whole-image
     # search accepts tilts up to 36° (a 'x' is a '+' at 45°)
-    for k in (n - 2, n - 1):
+    for k in range(4, n):
         g = cv2.imread(str(videos[k] / "frame_00000.png"), cv2.IMREAD_GRAYSCALE)
         (u, v), _ = truth[k]
         assert not any(math.hypot(c.u - u, c.v - v) < 5 for c in find_candidates(g, threads=False))
@@ -111,7 +111,8 @@ def test_a_marker_turned_past_the_tilt_limit_is_found_along_its_path(tmp_path):
 
 def test_the_tracker_follows_a_marker_at_44_degrees_from_its_choice(tmp_path):
     # a record whose marker is at 44° in the image, moving 0.37 px a frame down and 0.11 px right:
-    # measured from the choice, tracked to a few hundredths of a pixel
+    # measured from the choice (no search: the single-frame search does not find it), tracked to a
+    # few hundredths of a pixel
     d = tmp_path / "rec"
     d.mkdir()
     (u0, v0), ang = _path_pose(7, 8)
@@ -147,7 +148,6 @@ def _ringed_scene(at, angle, seed, L=26.0, w=5.0, size=(240, 240)):
 
     u, v = at
     cc = (int(round(((u + 0.5) * SS - 0.5) * 16)), int(round(((v + 0.5) * SS - 0.5) * 16)))
-    cv2.circle(hi, cc, int(round((L + 1.5) * SS * 16)), 50.0, int(3.0 * SS), cv2.LINE_8, shift=4)
     c, s = math.cos(angle), math.sin(angle)
     for r in (1.3 * L, 1.3 * L - 3.0):   # the box: its outer square painted, its inner one plate again
         sq = [(u + x * c - y * s, v + x * s + y * c) for x, y in ((-r, -r), (r, -r), (r, r), (-r, r))]
@@ -206,3 +206,20 @@ def test_a_small_marker_the_image_fit_cannot_measure_is_measured_by_its_bars(tmp
     # the profile fits on 3.4 px bars with 2 DN noise: within a tenth of a pixel, as above (0.15: the
     # ring crosses the band's ends on 12 px arms)
     assert max(err) < 0.15, err
+
+
+def test_the_first_search_takes_only_what_the_campaign_accepts(tmp_path):
+    # a record left to the tracker (rule 7 found nothing like the marker in its first frame) is
+    # searched with rule 7's test: paint that fails it is not tracked, whatever it looks like alone
+    from shoerig.pipeline import pixel_maps
+    from shoerig.vision.track import track_frames
+
+    (u0, v0), ang = _path_pose(2, 8)
+    frames = [_scene((u0, v0 + 0.2 * i), ang, seed=400 + i) for i in range(12)]
+    maps = pixel_maps((600, 800))
+    box = (300, 100, 250, 300)
+    near = lambda c: math.hypot(c.u - u0, c.v - v0) < 30   # noqa: E731  (where rule 7 would look)
+    tr = track_frames(iter(frames), maps, roi=box, region=box, accept=near)
+    assert abs(tr.x[0] - u0) < 0.2 and abs(tr.y[0] - v0) < 0.2
+    with pytest.raises(LookupError, match="no '\\+' marker found in frames 0-9"):
+        track_frames(iter(frames), maps, roi=box, region=box, accept=lambda c: not near(c))

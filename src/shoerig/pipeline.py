@@ -62,7 +62,7 @@ def pixel_maps(size):
 
 def track_video(video, cal: Calibration | None, *, timestamps=None, roi=None, progress: bool = False,
                 maps=None, shape: str = "plus", polarity: str = "auto", marker=None, region=None, start=None,
-                max_tilt=None) -> TrackResult:
+                max_tilt=None, accept=None) -> TrackResult:
     """Track the marker in one video (file or folder of frames).
 
     Parameters
@@ -89,6 +89,8 @@ def track_video(video, cal: Calibration | None, *, timestamps=None, roi=None, pr
     max_tilt : float, optional
         Largest tilt of the arms from the image axes a search accepts [rad]
         (default :data:`shoerig.vision.detect.MAX_TILT`).
+    accept : callable, optional
+        ``accept(candidate) -> bool``: what the tracker's first search may take.
 
     With ``cal=None`` the track's x, y are image pixels (x right, y down).
     """
@@ -111,7 +113,7 @@ def track_video(video, cal: Calibration | None, *, timestamps=None, roi=None, pr
             hw = 0.5 * marker.stroke if marker.stroke is not None else None
         kw = {} if max_tilt is None else {"max_tilt": max_tilt}
         res = track_frames(src, maps, times=times, roi=roi, progress=bar.update, shape=shape, polarity=polarity,
-                           half_length=hl, half_width=hw, region=region, start=start, **kw)
+                           half_length=hl, half_width=hw, region=region, start=start, accept=accept, **kw)
     except AmbiguousMarkerError as e:
         raise AmbiguousMarkerInput(f"{video}: {e}", e.candidates) from None
     except LookupError as e:
@@ -266,8 +268,10 @@ def track_campaign(camp: Campaign, cal: Calibration | None, *, progress: bool = 
             try:
                 # (lost, it is searched again there too: the rest of the image holds only what rule 7
                 # set aside; a whole-image search found the rig's paint, set 13 of draw 2)
+                # (and only what rule 7 would take: on the path, at its angle, of the marker's size)
+                accept = None if path is None else (lambda c: path.contains(c) and path.angle_ok(c))
                 return track_video(rec.video, cal, roi=box, progress=progress, maps=maps, marker=marker,
-                                   region=box, polarity=pol, **kw)
+                                   region=box, polarity=pol, accept=accept, **kw)
             except ShoerigInputError as e:
                 if "found in frames" not in str(e):
                     raise
@@ -411,7 +415,6 @@ def choose_markers(videos, *, marker=None) -> dict:
             # candidates, if any, are other paint): searched again along the path, tilted
             # further; where that finds nothing, the tracker searches the path's region
             pool = along_path(v)
-        open_.pop(v, None)
         choices[v] = None
         if pool:
             try:

@@ -107,8 +107,8 @@ __all__ = ["MarkerCandidate", "AmbiguousMarkerError", "find_candidates", "select
 #: the ±30° a marker may be tilted and the 45° of a painted ``×``,
 #: less a margin for the perspective that shears a ``×``
 MAX_TILT = math.radians(36.0)
-#: how far [rad] the arms of a candidate tilted past :data:`MAX_TILT` may be from the angle the
-#: campaign's other choices predict at its place (:meth:`PlatePath.angle_at`): the detector's
+#: how far [rad] the arms of a candidate may be from the angle the campaign's other choices
+#: predict at its place (:meth:`PlatePath.angle_at`, :meth:`PlatePath.angle_ok`): the detector's
 #: angle is good to about 2° (1° rays, the fit's ±atan(w/L) plateau) and the lever turns the plate
 #: by under 1° over a tenth of the path's extent; a ``×`` at 45° beside a marker predicted at 38°
 #: is 7° off
@@ -845,8 +845,13 @@ class PlatePath:
         Arm angle at ``centre`` [rad] and its change along the line [rad/px]
         (the plate turns with the lever as it moves), fitted to the inliers.
     angle_tol : float
-        How far [rad] a candidate's angle may be from that line's:
-        :data:`PATH_TILT_TOL`, or three times the inliers' rms residual if larger.
+        How far [rad] a candidate's angle may be from that line's at the
+        inliers' mean place: :data:`PATH_TILT_TOL`, or three times the inliers'
+        rms residual if larger (π/4, no test, with fewer than three inliers);
+        widened away from it by three standard errors of the fitted rate.
+    t_mean, rate_se : float
+        The inliers' mean place along ``axis`` [px] and the rate's standard
+        error [rad/px] (from a residual of at least 1°: the detector's angle).
     """
 
     polarity: str
@@ -860,6 +865,8 @@ class PlatePath:
     angle0: float
     angle_rate: float
     angle_tol: float = PATH_TILT_TOL
+    t_mean: float = 0.0
+    rate_se: float = 0.0
 
     def contains(self, c, size_ratio: float = 2.0) -> bool:
         """Whether a candidate looks and sits like the marker: its polarity, an arm within
@@ -875,7 +882,9 @@ class PlatePath:
 
     def angle_ok(self, c) -> bool:
         """Whether a candidate's arms are at the angle the line predicts at its place (within ``angle_tol``)."""
-        return abs(_wrap_quarter(c.angle - self.angle_at(c.u, c.v))) <= self.angle_tol
+        t = float((np.array([c.u, c.v]) - self.centre) @ self.axis)
+        tol = self.angle_tol + 3.0 * self.rate_se * abs(t - self.t_mean)
+        return abs(_wrap_quarter(c.angle - self.angle_at(c.u, c.v))) <= tol
 
     def region(self, margin_arms: float = 3.0, shape=None):
         """``(x, y, w, h)`` [px] holding the band's extent, widened by ``margin_arms`` arms."""
@@ -965,8 +974,11 @@ def plate_path(decided, *, band_arms: float = 2.0, size_ratio: float = 2.0):
         rate = float(np.polyfit(t, a, 1)[0]) if len(a) >= 3 else 0.0
         a0 = float(np.mean(a) - rate * np.mean(t))
         rms = float(np.sqrt(np.mean((a - a0 - rate * t) ** 2)))
+        tol = max(PATH_TILT_TOL, 3.0 * rms) if len(a) >= 3 else math.pi / 4
+        sxx = float(np.sum((t - t.mean()) ** 2))
+        rate_se = max(rms, math.radians(1.0)) / math.sqrt(sxx) if len(a) >= 3 and sxx > 0 else 0.0
         return PlatePath(pol, L, m, vt[0], vt[1], float(t.min() - 2 * span), float(t.max() + 2 * span),
-                         band, a0, rate, max(PATH_TILT_TOL, 3.0 * rms))
+                         band, a0, rate, tol, float(t.mean()), rate_se)
 
     pols = [c.polarity for c in decided]
     ranked = sorted(set(pols), key=lambda p: (-pols.count(p), p))

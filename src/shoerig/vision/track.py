@@ -49,7 +49,8 @@ import cv2
 import numpy as np
 from numba import njit
 
-from .detect import MAX_TILT, AmbiguousMarkerError, MarkerCandidate, find_candidates, select_marker
+from .detect import (MAX_TILT, PATH_TILT_TOL, AmbiguousMarkerError, MarkerCandidate, _wrap_quarter,
+                     find_candidates, select_marker)
 from .profile import _backward, _cholesky, _forward, fit_bar_profile
 from .small import MEASURE_ARM_PX, fit_plus_image
 
@@ -58,7 +59,7 @@ __all__ = ["MarkerCandidate", "AmbiguousMarkerError", "find_marker", "MarkerTrac
 
 
 def find_marker(gray, roi=None, *, expected_half_length=None, shape: str = "plus",
-                polarity: str = "auto", max_tilt: float = MAX_TILT) -> MarkerCandidate | None:
+                polarity: str = "auto", max_tilt: float = MAX_TILT, accept=None) -> MarkerCandidate | None:
     """Find the painted ``+`` in an 8-bit grey image (:mod:`shoerig.vision.detect`).
 
     Parameters
@@ -77,6 +78,8 @@ def find_marker(gray, roi=None, *, expected_half_length=None, shape: str = "plus
         ``"auto"``, ``"bright"`` or ``"dark"`` (for ``shape="plus"``).
     max_tilt : float
         Largest tilt of the arms from the image axes [rad] (for ``shape="plus"``).
+    accept : callable, optional
+        ``accept(candidate) -> bool``: only candidates it accepts compete (for ``shape="plus"``).
 
     Returns
     -------
@@ -98,6 +101,8 @@ def find_marker(gray, roi=None, *, expected_half_length=None, shape: str = "plus
         return _nearest_component(cv2.GaussianBlur(img, (3, 3), 0), x0, y0)
     cands = find_candidates(gray, roi, polarity=polarity, expected_half_length=expected_half_length,
                             max_tilt=max_tilt)
+    if accept is not None:
+        cands = [c for c in cands if accept(c)]
     return select_marker(cands, roi)
 
 
@@ -879,8 +884,8 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
                 kk = int(np.argmax(k * (n_r - k) * (m2 - m1) ** 2)) + 1
                 thr = 0.5 * (gr[kk - 1] + gr[kk])
                 gring = g[ring]
-                low = gring <= thr
-                part, other = (ring[low], ring[~low]) if ph[0] > plo[0] else (ring[~low], ring[low])
+                low = gring <= thr   # (g has the paint brighter than the plate: a dark marker's inverted)
+                part, other = ring[low], ring[~low]
                 # only where the near part is paint like the marker's (its level the core's, within
                 # a quarter of the parts' difference): an occluder or a shadow over the marker puts
                 # the far part off the plate instead, and those frames stay unmeasured
@@ -895,7 +900,7 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
                                   and abs(m_near - float(np.median(g[core]))) <= 0.25 * abs(m_near - m_far))
                 if paint_like and part.size >= max(12, n_r // 10):
                     plo2, sig2, ok = _nb_robust_plane(DX, DY, g, part, 3)
-                    if ok and abs(ph[0] - plo2[0]) >= 3.0 * sig2:
+                    if ok and ph[0] - plo2[0] >= 3.0 * sig2:
                         plo, sig = plo2, sig2
                         lo_v = plo[0] + plo[1] * DX + plo[2] * DY
                         contrast = ph[0] - plo[0]
@@ -1064,7 +1069,7 @@ class MarkerTracker:
     """
 
     def __init__(self, plate_x, plate_y, plate_area, roi=None, shape: str = "plus", polarity: str = "auto",
-                 half_length=None, half_width=None, region=None, start=None, max_tilt=MAX_TILT):
+                 half_length=None, half_width=None, region=None, start=None, max_tilt=MAX_TILT, accept=None):
         if shape not in ("plus", "any") or polarity not in ("bright", "dark", "auto"):
             raise ValueError("shape must be 'plus' or 'any', polarity 'auto', 'bright' or 'dark'")
         self.shape = shape
@@ -1075,6 +1080,8 @@ class MarkerTracker:
         self.region = region   # (x, y, w, h) [px] a lost marker is searched again in (None: the whole image)
         self.start = start     # the marker as already chosen in the first frame (a MarkerCandidate), or None
         self.max_tilt = max_tilt   # largest tilt of the arms from the image axes a search accepts [rad]
+        self.accept = accept   # accept(candidate) -> bool: what the first search may take (None: any '+')
+        self.tried_other = False   # the other way of measuring tried once, where the first found nothing
         self.Lm = None        # arm half length [m]
         self.wm = None        # bar half width [m]
         self.width_ref = None
@@ -1328,9 +1335,18 @@ class MarkerTracker:
         if self.cand is None and self.start is not None:
             c, self.start = self.start, None   # (chosen in this first frame already: not searched again)
             return c
-        c = find_marker(g8, roi, expected_half_length=exp, polarity=pol, max_tilt=self.max_tilt)
+        accept = self.accept if self.cand is None else None
+        if self.cand is not None and self.max_tilt > MAX_TILT:
+            # re-acquired at tilts past the single-frame limit: only at the angle it was lost at
+            # (a '×' at 45° is not a marker lost at 40°)
+            img = self._image_angle()
+
+            def accept(c):
+                return abs(_wrap_quarter(c.angle - img)) <= PATH_TILT_TOL
+        c = find_marker(g8, roi, expected_half_length=exp, polarity=pol, max_tilt=self.max_tilt, accept=accept)
         if c is None and roi is not None and self.cand is not None:
-            c = find_marker(g8, self.region, expected_half_length=exp, polarity=pol, max_tilt=self.max_tilt)
+            c = find_marker(g8, self.region, expected_half_length=exp, polarity=pol, max_tilt=self.max_tilt,
+                            accept=accept)
         return c
 
     def _measure_at(self, gf, u, v, centre_m=None, motion=None, smeared=False):
@@ -1376,15 +1392,17 @@ class MarkerTracker:
                              image=self.image, jacobian=jac, zero=self._zero, close=guess_given, clip=(0.0, self._top),
                              blur=self.blur, warm=self.warm,
                              blur_limit=None if self.blur_floor is None else self.blur_floor + SMEAR_BLUR_PX * pix)
-            if r is None and self.width_ref is None:
-                # nothing measured yet, and the way chosen by the arm's length (a detector's
-                # estimate, a pixel or two off) measures nothing: the other way, kept if it does (an
-                # arm of 12.6 px inside a ring and a box: the image fit models no other paint)
-                r = measure_plus(g, X, Y, A, centre_m, self.phi, self.Lm, self.wm, image=not self.image,
+            if r is None and self.width_ref is None and self.image and not self.tried_other:
+                # nothing measured yet, and the whole-image fit the arm's length chose (a detector's
+                # estimate, a pixel or two off) measures nothing: the bars' profiles, once, kept if
+                # they do (an arm of 12.6 px inside a ring and a box: the image fit models no other
+                # paint)
+                self.tried_other = True
+                r = measure_plus(g, X, Y, A, centre_m, self.phi, self.Lm, self.wm, image=False,
                                  jacobian=jac, zero=self._zero, close=guess_given, clip=(0.0, self._top),
                                  blur=self.blur)
                 if r is not None:
-                    self.image = not self.image
+                    self.image = False
         q = None if r is None else self._plus_quality(r)
         if r is not None and guess_given and sm_px > 1.0 and (q is None or q < SMEAR_QUALITY):
             # a moving marker measured poorly where the prediction put it: the prediction may be an
@@ -1489,6 +1507,17 @@ class MarkerTracker:
         a, b, cc, d = self._jacobian(i, j)
         du, dv = math.cos(c.angle), math.sin(c.angle)
         return math.atan2(cc * du + d * dv, a * du + b * dv)
+
+    def _image_angle(self):
+        """The arms' orientation in the image [rad] (the candidates' convention) at the last place:
+        the plate-frame ``phi`` through the inverse of the maps' local Jacobian."""
+        u, v = (self.pos if self.pos is not None else (0.5 * self.W, 0.5 * self.H))
+        i = min(max(int(round(v)), 1), self.H - 2)
+        j = min(max(int(round(u)), 1), self.W - 2)
+        a, b, cc, d = self._jacobian(i, j)
+        dx, dy = math.cos(self.phi), math.sin(self.phi)
+        det = a * d - b * cc
+        return math.atan2(-cc * dx + a * dy, d * dx - b * dy) if det != 0.0 else -self.phi
 
     def _jacobian(self, i, j):
         """``d(x, y)/d(u, v)`` of the maps at pixel (row i, column j) by central differences, row-major [m/px]."""
@@ -1625,7 +1654,7 @@ class MarkerTracker:
                 # under 0.5: set 0 of draw 7)
                 self.phi = r["phi"]
                 again = self._measure_at(gf, cu, cv_, (r["x"], r["y"]))
-                if again is not None:
+                if again is not None and self._near(again[0], (r["x"], r["y"])) is not None:
                     r, cu, cv_ = again
         self._keep_patch(gf, cu, cv_)
         self.phi = r["phi"]
@@ -1695,7 +1724,7 @@ class TrackResult:
 
 def track_frames(frames, plate_maps, *, times=None, roi=None, first_search=10, progress=None,
                  shape: str = "plus", polarity: str = "auto", half_length=None,
-                 half_width=None, region=None, start=None, max_tilt=MAX_TILT) -> TrackResult:
+                 half_width=None, region=None, start=None, max_tilt=MAX_TILT, accept=None) -> TrackResult:
     """Track the marker through an iterable of 8-bit grey frames.
 
     Parameters
@@ -1723,6 +1752,9 @@ def track_frames(frames, plate_maps, *, times=None, roi=None, first_search=10, p
         there, not searched for again).
     max_tilt : float
         Largest tilt of the arms from the image axes a search accepts [rad].
+    accept : callable, optional
+        ``accept(candidate) -> bool``: what the first search may take (e.g. a
+        candidate on the campaign's plate path, :class:`~shoerig.vision.detect.PlatePath`).
 
     Returns
     -------
@@ -1738,7 +1770,7 @@ def track_frames(frames, plate_maps, *, times=None, roi=None, first_search=10, p
     if shape == "any" and polarity == "auto":
         polarity = "bright"
     tr = MarkerTracker(*plate_maps, roi=roi, shape=shape, polarity=polarity, half_length=half_length,
-                       half_width=half_width, region=region, start=start, max_tilt=max_tilt)
+                       half_width=half_width, region=region, start=start, max_tilt=max_tilt, accept=accept)
     rows = []
     for i, g in enumerate(frames):
         if tr.cand is None and i >= first_search:
