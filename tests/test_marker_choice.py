@@ -28,6 +28,22 @@ def _cross_poly(u, v, L, w, angle):
     return out
 
 
+def _fill(hi, polys, value):
+    """Fill polygons [px] into an 8x drawing ``hi``: low-resolution x is high-resolution
+    (x + 0.5)·SS - 0.5 (pixel centres), with 4 bits of sub-pixel."""
+    for p in polys:
+        q = np.round(((np.array(p) + 0.5) * SS - 0.5) * 16).astype(np.int32)
+        cv2.fillPoly(hi, [q], float(value), cv2.LINE_8, shift=4)
+
+
+def _finish(hi, rng):
+    """The 8x drawing averaged down, blurred (0.8 px) and given 2 DN of noise [uint8]."""
+    img = cv2.resize(hi, (hi.shape[1] // SS, hi.shape[0] // SS), interpolation=cv2.INTER_AREA)
+    img = cv2.GaussianBlur(img, (0, 0), 0.8)
+    img += rng.normal(0.0, 2.0, img.shape).astype(np.float32)
+    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
+
 def _scene(marker_at, marker_angle, seed, size=(600, 800), L=18.0, w=2.6):
     """One frame [uint8]: a mid-grey textured plate, a bright '+' (the marker), a bright 'x' painted
     at 45° off the path, and three dark cross-head bolts on light discs (rig scenery)."""
@@ -35,22 +51,13 @@ def _scene(marker_at, marker_angle, seed, size=(600, 800), L=18.0, w=2.6):
     H, W = size
     hi = np.full((H * SS, W * SS), 0.0, np.float32)
 
-    def fill(polys, value):
-        # pixel centres: low-resolution x is high-resolution (x + 0.5)·SS - 0.5 (4 bits of sub-pixel)
-        for p in polys:
-            q = np.round(((np.array(p) + 0.5) * SS - 0.5) * 16).astype(np.int32)
-            cv2.fillPoly(hi, [q], float(value), cv2.LINE_8, shift=4)
-
-    fill([[(0, 0), (W, 0), (W, H), (0, H)]], 90)
-    fill(_cross_poly(120.0, 150.0, 20.0, 4.0, math.pi / 4), 190)            # an 'x' (a '+' at 45°)
+    _fill(hi, [[(0, 0), (W, 0), (W, H), (0, H)]], 90)
+    _fill(hi, _cross_poly(120.0, 150.0, 20.0, 4.0, math.pi / 4), 190)            # an 'x' (a '+' at 45°)
     for bu, bv in ((700.0, 90.0), (70.0, 520.0), (690.0, 470.0)):
         cv2.circle(hi, (int((bu + 0.5) * SS), int((bv + 0.5) * SS)), 16 * SS, 200.0, -1)
-        fill(_cross_poly(bu, bv, 10.0, 1.8, 0.0), 40)
-    fill(_cross_poly(marker_at[0], marker_at[1], L, w, marker_angle), 200)
-    img = cv2.resize(hi, (W, H), interpolation=cv2.INTER_AREA)
-    img = cv2.GaussianBlur(img, (0, 0), 0.8)
-    img += rng.normal(0.0, 2.0, img.shape).astype(np.float32)
-    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+        _fill(hi, _cross_poly(bu, bv, 10.0, 1.8, 0.0), 40)
+    _fill(hi, _cross_poly(marker_at[0], marker_at[1], L, w, marker_angle), 200)
+    return _finish(hi, rng)
 
 
 def _path_pose(k, n):
@@ -141,23 +148,15 @@ def _ringed_scene(at, angle, seed, L=26.0, w=5.0, size=(240, 240)):
     H, W = size
     hi = np.full((H * SS, W * SS), 170.0, np.float32)
 
-    def fill(polys, value):
-        for p in polys:
-            q = np.round(((np.array(p) + 0.5) * SS - 0.5) * 16).astype(np.int32)
-            cv2.fillPoly(hi, [q], float(value), cv2.LINE_8, shift=4)
-
     u, v = at
     cc = (int(round(((u + 0.5) * SS - 0.5) * 16)), int(round(((v + 0.5) * SS - 0.5) * 16)))
     c, s = math.cos(angle), math.sin(angle)
     for r in (1.3 * L, 1.3 * L - 3.0):   # the box: its outer square painted, its inner one plate again
         sq = [(u + x * c - y * s, v + x * s + y * c) for x, y in ((-r, -r), (r, -r), (r, r), (-r, r))]
-        fill([sq], 50.0 if r == 1.3 * L else 170.0)
+        _fill(hi, [sq], 50.0 if r == 1.3 * L else 170.0)
     cv2.circle(hi, cc, int(round((L + 1.5) * SS * 16)), 50.0, int(3.0 * SS), cv2.LINE_8, shift=4)
-    fill(_cross_poly(u, v, L, w, angle), 50.0)
-    img = cv2.resize(hi, (W, H), interpolation=cv2.INTER_AREA)
-    img = cv2.GaussianBlur(img, (0, 0), 0.8)
-    img += rng.normal(0.0, 2.0, img.shape).astype(np.float32)
-    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+    _fill(hi, _cross_poly(u, v, L, w, angle), 50.0)
+    return _finish(hi, rng)
 
 
 def test_a_marker_hugged_by_a_ring_and_a_box_is_measured_in_every_frame(tmp_path):

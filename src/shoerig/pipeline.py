@@ -349,11 +349,13 @@ def choose_markers(videos, *, marker=None) -> dict:
 
     def first(v):
         g = read_first_frame(v)
-        return None if g is None else find_candidates(g, polarity=polarity, threads=False)
+        return g, (None if g is None else find_candidates(g, polarity=polarity, threads=False))
 
     # two threads: decoding, thresholds, labelling and the compiled kernels release the GIL
     with ThreadPoolExecutor(max_workers=2) as ex:
-        firsts = dict(zip(videos, ex.map(first, videos)))
+        read = dict(zip(videos, ex.map(first, videos)))
+    frames = {v: g for v, (g, _) in read.items()}   # (kept for rule 7's second look: read once)
+    firsts = {v: c for v, (_, c) in read.items()}
     choices, kept, open_, only_scenery = {}, {}, {}, set()
     for v in videos:
         own = firsts[v]
@@ -391,7 +393,7 @@ def choose_markers(videos, *, marker=None) -> dict:
         # rule 7's second look: the first frame searched again in the path's region for the
         # campaign's marker, tilted up to 45° in the image (a marker painted at 30° turns with the
         # lever)
-        g = read_first_frame(v)
+        g = frames[v]
         if g is None:
             return []
         cands = find_candidates(g, path.region(shape=g.shape), polarity=path.polarity, threads=False,

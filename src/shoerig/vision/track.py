@@ -876,14 +876,14 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
                 # release). Its values split in two (Otsu's threshold on them); the plate is the
                 # part on the far side from the marker's paint (other paint near it is of its kind)
                 # and its plane replaces the ring's, where that gives the contrast its noise allows
-                gr = np.sort(g[ring])
+                gring = g[ring]
+                gr = np.sort(gring)
                 n_r = gr.size
                 cs = np.cumsum(gr)
                 k = np.arange(1, n_r)
                 m1, m2 = cs[:-1] / k, (cs[-1] - cs[:-1]) / (n_r - k)
                 kk = int(np.argmax(k * (n_r - k) * (m2 - m1) ** 2)) + 1
                 thr = 0.5 * (gr[kk - 1] + gr[kk])
-                gring = g[ring]
                 low = gring <= thr   # (g has the paint brighter than the plate: a dark marker's inverted)
                 part, other = ring[low], ring[~low]
                 # only where the near part is paint like the marker's (its level the core's, within
