@@ -34,6 +34,8 @@ def main(argv=None):
     p.add_argument("--draws", default="0", help="comma-separated draw indices")
     p.add_argument("--sets", default=None, help="comma-separated set indices (default: all 40)")
     p.add_argument("--out", type=Path, required=True, help="JSON-lines file (overwritten)")
+    p.add_argument("--track-only", action="store_true",
+                   help="only fill the cache (no identification): the identification code can change meanwhile")
     a = p.parse_args(argv)
     import shoerig.pipeline as P
     from shoerig.campaign import load_campaign
@@ -59,6 +61,9 @@ def main(argv=None):
                         st, dy, _ = P.track_campaign(camp, P.calibrate_campaign(camp))
                         cache.write_bytes(pickle.dumps((st, dy)))
                     t1 = time.perf_counter()
+                    if a.track_only:
+                        print(f"{j:3d} {i} tracked in {t1 - t0:.0f} s", flush=True)
+                        continue
                     ident = P.identify_tracks(camp, st, dy)
                     row = _row(cfg, ident, truth["dynamic"], time.perf_counter() - t1, exp=exp)
                 except Exception as e:  # noqa: BLE001 - the failure is the result

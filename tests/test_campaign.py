@@ -139,3 +139,24 @@ def test_track_instead_of_video(folder):
     (folder / "campaign.toml").write_text(text.replace(cam, ""))
     with pytest.raises(CampaignError, match="camera"):
         load_campaign(folder)
+
+
+def test_track_names_keep_a_frame_folders_whole_name(tmp_path):
+    # frame folders named by their load: the stem of "static_117.6_loading" is "static_117", the
+    # same as "static_117.6_unloading"'s, and one record's tracks/*.csv overwrote the other's
+    from types import SimpleNamespace
+
+    from shoerig.pipeline import track_names
+
+    for name in ("static_117.6_loading", "static_117.6_unloading"):
+        (tmp_path / name).mkdir()
+    rec = SimpleNamespace
+    camp = SimpleNamespace(
+        static=[rec(index=0, video=tmp_path / "static_117.6_loading", track=None),
+                rec(index=1, video=tmp_path / "static_117.6_unloading", track=None),
+                rec(index=2, video=tmp_path / "a" / "s.avi", track=None),
+                rec(index=3, video=tmp_path / "b" / "s.mp4", track=None)],
+        dynamic=[rec(name="release", video=None, track=tmp_path / "tracks" / "release_150.3.csv")])
+    assert track_names(camp) == {("static", 0): "static_117.6_loading", ("static", 1): "static_117.6_unloading",
+                                 ("static", 2): "s", ("static", 3): "s_2", ("dynamic", "release"): "release_150.3"}
+

@@ -454,3 +454,17 @@ def test_an_effect_matters_where_a_record_measures_it():
     kept, _ = _practical([record(0.0168, 0.0011, 0.004), record(0.258, 0.02, 0.024)], best,
                          {best: -10.0, sub: -9.0}, 0.08)
     assert kept == best
+
+
+def test_central_jacobian_is_the_slope_and_stays_in_bounds():
+    # the standard errors' Jacobian: a smooth function's slope, one-sided at a bound
+    from shoerig.identify.fitting import central_jacobian
+
+    A = np.array([[1.0, 2.0], [3.0, -1.0], [0.5, 4.0]])
+    fun = lambda x: A @ (x + 0.1 * x**2)  # noqa: E731
+    x = np.array([2.0, 0.0])
+    J = central_jacobian(fun, x, lo=np.array([-10.0, 0.0]), hi=np.array([10.0, 10.0]), scale=np.array([1.0, 1.0]))
+    # column 0: central difference of a quadratic is exact (to rounding); column 1 one-sided from
+    # the bound at 0: the slope plus half the curvature times the step (0.1 × 1e-3)
+    assert np.allclose(J[:, 0], A[:, 0] * (1 + 0.2 * 2.0), atol=1e-9)
+    assert np.allclose(J[:, 1], A[:, 1] * (1 + 0.1 * 1e-3), atol=1e-9)

@@ -91,7 +91,8 @@ def cmd_track(args) -> int:
     cal = calibration_from_json(read_json(args.camera), str(args.camera)) if args.camera else None
     if cal is None and args.roi is None and args.target == "any":
         raise ShoerigInputError("--target any needs --roi: which target?")
-    out = output_file(args.out or f"{Path(args.video).stem}_track.csv")
+    src = Path(args.video)
+    out = output_file(args.out or f"{src.name if src.is_dir() else src.stem}_track.csv")
     res = track_video(args.video, cal, timestamps=args.timestamps, roi=_roi(args.roi),
                       progress=not args.quiet, shape=args.target, polarity=args.polarity)
     df = res.to_pandas()

@@ -313,8 +313,31 @@ def track_campaign(camp: Campaign, cal: Calibration | None, *, progress: bool = 
             static_tracks[rec.index] = tr
         else:
             dynamic_tracks[rec.name] = tr
-        tracks[Path(rec.video or rec.track).stem] = tr
+    names = track_names(camp)
+    for (kind, rec), tr in zip(items, results):
+        tracks[names[kind, rec.index if kind == "static" else rec.name]] = tr
     return static_tracks, dynamic_tracks, tracks
+
+
+def track_names(camp: Campaign) -> dict:
+    """Each record's track table name (``tracks/NAME.csv``): ``("static", index)`` or
+    ``("dynamic", name)`` -> NAME.
+
+    The source's file stem (``videos/release_150.mp4`` -> ``release_150``); a folder of frames
+    keeps its whole name (``frames/static_117.6_loading``: its stem, ``static_117``, is shared
+    with ``static_117.6_unloading``, and one record's track overwrote the other's). A name two
+    records would share gets the record's position (``_2``, ``_3`` …) so none is lost.
+    """
+    out, seen = {}, {}
+    for kind, recs in (("static", camp.static), ("dynamic", camp.dynamic)):
+        for rec in recs:
+            src = Path(rec.video or rec.track)
+            name = src.name if src.is_dir() else src.stem
+            seen[name] = seen.get(name, 0) + 1
+            if seen[name] > 1:
+                name = f"{name}_{seen[name]}"
+            out[kind, rec.index if kind == "static" else rec.name] = name
+    return out
 
 
 def choose_markers(videos, *, marker=None) -> dict:

@@ -26,7 +26,7 @@ from .campaign import Campaign, load_campaign
 from .errors import ShoerigInputError
 from .io import (append_line, file_digest, file_signatures, output_dir, read_first_frame, read_json_if_valid, read_identification, read_json, read_simulation, write_identification,
                  write_json, write_simulation, write_text)
-from .pipeline import MIN_QUALITY
+from .pipeline import MIN_QUALITY, track_names
 from .results import Identification, MonteCarlo, Simulation
 
 __all__ = ["run_campaign", "Runner"]
@@ -245,7 +245,8 @@ def build_report(run: Runner, camp: Campaign, ident: Identification, sims: list,
             if pap:
                 row["paper_simulated_mm"], row["paper_difference_mm"] = pap
     figs = {}
-    tracks = {rec.name: ident.tracks[Path(rec.video or rec.track).stem] for rec in camp.dynamic}
+    names = track_names(camp)
+    tracks = {rec.name: ident.tracks[names["dynamic", rec.name]] for rec in camp.dynamic}
     if camp.dynamic:
         rec = camp.dynamic[0]
         tr = tracks[rec.name]

@@ -181,36 +181,48 @@ def _stiction_fits(prev: FitResult, t, d, base, init, load_after, d_start, noise
 
     The residual is a step function of the break-away force (it only decides
     at which reversal the plate stops), so it is not fitted by gradients: for
-    each of the last ``n_try`` reversals before the dry-friction model's own
-    stop (those the record can show: a quarter period before its end), the
-    break-away force is held at the middle of the interval that stops the
+    the dry-friction model's own stop and each of the last ``n_try`` reversals
+    before it (those the record can show: a quarter period before its end),
+    the break-away force is held at the middle of the interval that stops the
     plate there and the rest is fitted; the information criterion then
     chooses among them and against no stiction at all.
+
+    The parent's own stop is a candidate because a parent without stiction
+    can stop at the right reversal only with its sliding friction raised to
+    that reversal's net force, which shrinks every swing before it (set 38 of
+    draw 8: a step stopping at the right reversal, 641 µm rms; held there by
+    a break-away force, the friction falls back and the fit reaches 7.7 µm).
+    A reversal the parent passed with its net force at its friction is
+    stopped there by any break-away force above the friction (the interval's
+    low end is the friction, not the net force).
     """
     shoe, tc = prev.shoe, prev.t_change
+    fc = shoe.coulomb_friction
     t_end = float(t[-1])
     traj = dense_events(shoe, load_after, tc, d_start, t_end)
     quarter = 0.5 * math.pi * math.sqrt(shoe.equivalent_mass / shoe.stiffness)
-    nets = [abs(load_after - float(spring_force(d_start, shoe)))]
-    times = []
+    # candidate stops: (time [s], break-away interval [lo, hi) [N] that stops the plate there)
+    stops, last, own = [], abs(load_after - float(spring_force(d_start, shoe))), 0
     for ev in traj.events:
-        if ev[1] == "stick":
+        if ev[0] >= t_end - quarter:
             break
-        if ev[1] == "reversal" and ev[0] < t_end - quarter:
-            nets.append(abs(ev[3]))
-            times.append(ev[0])
+        if ev[1] == "reversal":
+            stops.append((ev[0], max(abs(ev[3]), fc), last))
+            last = abs(ev[3])
+        elif ev[1] == "stick":
+            stops.append((ev[0], max(abs(load_after - float(spring_force(ev[2], shoe))), fc), last))
+            own = 1
+            break
     effects = _ordered(prev.effects + ("stiction",))
     out = []
-    tries = range(len(times), max(len(times) - n_try, 0), -1)
-    if t_still is not None and times:
+    tries = stops[-(n_try + own):]
+    if t_still is not None and stops:
         # the record's own stop (its last moving frame, ``t_still`` [s]) names the reversal: the
-        # n_try reversals of ``prev`` nearest to it (a parent started from another record's shoe
+        # candidates of ``prev`` nearest to it (a parent started from another record's shoe
         # runs on for cycles after the plate here has stuck; its last reversals are not it)
-        near = sorted(range(1, len(times) + 1), key=lambda i: abs(times[i - 1] - t_still))[:n_try]
-        tries = sorted(near, reverse=True)
-    for i in tries:
-        lo, hi = nets[i], nets[i - 1]
-        if not hi > lo > shoe.coulomb_friction:
+        tries = sorted(stops, key=lambda s: abs(s[0] - t_still))[:n_try + own]
+    for _, lo, hi in tries:
+        if not hi > lo:
             continue
         start = _start_from(prev, init, w=math.sqrt(shoe.stiffness / shoe.equivalent_mass), tc=tc,
                             dF=shoe.threshold_force - base["F0"])
@@ -288,7 +300,7 @@ def fit_candidate(effects, t, d, base, init, load_after, d_start, noise, fixed=N
     rss = float(r @ r)
     p = len(x0) + (len(effects) - len(free))  # a held break-away force was chosen: it counts
     bic = n * math.log(max(rss / n, 1e-30)) + p * math.log(n)
-    se = _stderr(sol.jac, rss, n, p)
+    se = _stderr(central_jacobian(resid, sol.x, lo, hi, scale), rss, n, p)
     params, stderr = {}, {}
     for i, e in enumerate(free):
         name = _PARAMS[e][0]
@@ -330,6 +342,40 @@ def _bounds(free, init, base):
 #: a direction of the scaled Jacobian whose singular value is under this fraction of the largest
 #: is one the record does not determine
 _NULL_RCOND = 1e-9
+
+
+#: relative step of the Jacobian the standard errors come from (:func:`central_jacobian`)
+SE_STEP = 1e-3
+
+
+def central_jacobian(fun, x, lo, hi, scale, rel=SE_STEP):
+    """Central-difference Jacobian of ``fun`` at ``x``, steps ``rel × max(|x|, scale)``, for the
+    standard errors.
+
+    The solver's own Jacobian (forward differences at steps of 1e-5) is no measure of what the
+    data determine where the model is not smooth: with dry friction the plate stops at a
+    reversal, a fitted solution sits on the edge of that stop, and a forward step across it
+    reads a jump as a steep slope. Set 29 of draw 8: a release stopping within one swing gave a
+    cubic term +5013 ± 4 N/m³ from the solver's Jacobian, ± 12 000 from this one, and the
+    record's residual is indeed flat, 1.67–1.69 µm, for any cubic term from −3560 to +5012.
+    Steps of 1e-3 of each parameter are where the slopes no longer depend on the step; a step
+    that would leave the bounds is taken one-sided. ``fun`` returns the residual vector.
+    """
+    x = np.asarray(x, float)
+    f0 = np.asarray(fun(x), float)
+    J = np.empty((f0.size, x.size))
+    for j in range(x.size):
+        h = rel * max(abs(x[j]), float(scale[j]))
+        up, down = min(x[j] + h, hi[j]), max(x[j] - h, lo[j])
+        if up - down <= 0:
+            J[:, j] = 0.0
+            continue
+        xp, xm = x.copy(), x.copy()
+        xp[j], xm[j] = up, down
+        fp = f0 if up == x[j] else np.asarray(fun(xp), float)
+        fm = f0 if down == x[j] else np.asarray(fun(xm), float)
+        J[:, j] = (fp - fm) / (up - down)
+    return J
 
 
 def _stderr(J, rss, n, p):

@@ -585,17 +585,26 @@ def _joint(runs, sel, S, min_span=2.0):
         return None
     effects = tuple(sel.effects)
     fits = [R.selected for rec, tr, ok, d, R in runs]
+
+    def fit(effects, fits):
+        recs = [JointRecord(tr.time[ok], d, rec.load_after, f, max(R.error.level, R.noise), R.error.tau)
+                for (rec, tr, ok, d, R), f in zip(runs, fits)]
+        return joint_fit(recs, effects)
+
     if "stiction" in effects and "stiction" not in sel.statistical:
         # stiction named from the static records alone: no decay shows it (each stops where its
         # sliding friction stops it; the break-away force is set inside an interval that changes
         # nothing of the motion), so the decays' shared parameters are those of the set without it.
         # Holding one break-away force in every record's model stops some early and the joint fit
         # is refused (issue #12, seed 2075: k then 22 % off from three decay centres)
-        effects = tuple(e for e in effects if e != "stiction")
-        fits = [_without_stiction(f) for f in fits]
-    recs = [JointRecord(tr.time[ok], d, rec.load_after, f, max(R.error.level, R.noise), R.error.tau)
-            for (rec, tr, ok, d, R), f in zip(runs, fits)]
-    return joint_fit(recs, effects)
+        J = fit(tuple(e for e in effects if e != "stiction"), [_without_stiction(f) for f in fits])
+        if J is not None or not any("stiction_force_N_interval" in f.params for f in fits):
+            return J
+        # but a record that stops within a swing can need its break-away force while its model
+        # with one effect less fits it as well as the data tell (set 29 of draw 8: a 14 mm release
+        # stuck at its first reversal; without stiction the shared shoe leaves the large release
+        # 77 µm off and the joint fit is refused, k then 6.3 % off from the decays' centres)
+    return fit(effects, fits)
 
 
 def _without_stiction(f):

@@ -1,0 +1,40 @@
+"""Identification on tracks measured through video: campaigns the benchmark missed, kept as data.
+
+Each folder of ``tests/data/video_tracks`` is a campaign of the through-video
+benchmark (``benchmarks/bench_video_confusion.py``: rendered with a random look,
+calibrated and tracked by ``shoerig identify``) whose records give the tracks
+that tracking measured (CONTRACT §1 ``track``), so the identification meets the
+camera's real errors — smear over a fast swing, the lens model's residual — in
+seconds, without the video. The truth is the campaign file's header.
+"""
+
+from pathlib import Path
+
+import pytest
+
+from shoerig.campaign import load_campaign
+from shoerig.pipeline import identify_tracks, track_campaign
+
+DATA = Path(__file__).parent / "data" / "video_tracks"
+
+
+@pytest.mark.parametrize("name, effects, k, fc", [
+    # stiction with a softening spring: the 14 mm release stops at its first reversal, and its fit
+    # without stiction read the cubic term +5013 ± 4 N/m³ (the solver's forward-difference Jacobian
+    # across that stop; ± 12 000 from a central one), refusing the cubic spring the two large
+    # records measure at -3563 and -3559; the joint fit then failed without stiction
+    ("set29_draw8", ("viscous_damping", "coulomb_friction", "stiction", "cubic_stiffness"), 266.1087, 0.7284),
+    # stiction with a stiffening spring, quadratic drag and the stop: the step stops at the reversal
+    # where its fit without stiction stops too, but only with its friction raised to that reversal's
+    # net force; the stiction search never tried that reversal
+    ("set38_draw8", ("coulomb_friction", "stiction", "quadratic_damping", "cubic_stiffness", "end_stop"),
+     267.3296, 0.3522),
+])
+def test_stiction_with_a_cubic_spring_through_video_tracks(name, effects, k, fc):
+    camp = load_campaign(DATA / name)
+    st, dy, _ = track_campaign(camp, None)
+    out = identify_tracks(camp, st, dy)
+    assert tuple(out["selection"]["effects"]) == effects
+    # issue #12's goals (k 0.05 %, Fc 0.5 %): these records reach 0.011 % and 0.09 % or better
+    assert out["static"]["plate_stiffness_N_per_m"] == pytest.approx(k, rel=5e-4)
+    assert out["dynamic"][0]["selected"]["parameters"]["coulomb_friction_N"] == pytest.approx(fc, rel=5e-3)
