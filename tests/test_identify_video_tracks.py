@@ -29,12 +29,16 @@ DATA = Path(__file__).parent / "data" / "video_tracks"
     # net force; the stiction search never tried that reversal
     ("set38_draw8", ("coulomb_friction", "stiction", "quadratic_damping", "cubic_stiffness", "end_stop"),
      267.3296, 0.3522),
+    # stiction with a softening spring and the stop, named right, but the joint fit holding one
+    # break-away force stopped the large release a reversal off (244 µm) and was refused: k and Fc
+    # came 7.8 % off from the decays' centres. Fitted while each record moves, the shoe is found
+    ("set36_draw7", ("coulomb_friction", "stiction", "cubic_stiffness", "end_stop"), 287.6638, 0.6219),
 ])
 def test_stiction_with_a_cubic_spring_through_video_tracks(name, effects, k, fc):
     camp = load_campaign(DATA / name)
     st, dy, _ = track_campaign(camp, None)
     out = identify_tracks(camp, st, dy)
     assert tuple(out["selection"]["effects"]) == effects
-    # issue #12's goals (k 0.05 %, Fc 0.5 %): these records reach 0.011 % and 0.09 % or better
+    # issue #12's goals (k 0.05 %, Fc 0.5 %): these records reach 0.015 % and 0.09 % or better
     assert out["static"]["plate_stiffness_N_per_m"] == pytest.approx(k, rel=5e-4)
     assert out["dynamic"][0]["selected"]["parameters"]["coulomb_friction_N"] == pytest.approx(fc, rel=5e-3)

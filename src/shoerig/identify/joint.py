@@ -156,12 +156,13 @@ def _held_breakaway(records, m):
     return float(np.median(vals))
 
 
-def _moving(r: JointRecord) -> np.ndarray:
-    """Frames up to where the record stops moving (5 error levels, at least 20 µm, from its end)."""
+def _moving(r: JointRecord, margin: float = 0.05) -> np.ndarray:
+    """Frames up to ``margin`` [s] after the record's last moving frame (5 error levels, at least
+    20 µm, from its end)."""
     tail = float(np.median(r.d[r.t >= r.t[-1] - 0.3]))
     moving = np.flatnonzero(np.abs(r.d - tail) > max(5 * r.level, 20e-6))
     t_still = float(r.t[moving[-1]]) if moving.size else float(r.t[-1])
-    return r.t <= t_still + 0.05
+    return r.t <= t_still + margin
 
 
 def start_from_records(records) -> tuple | None:
@@ -222,7 +223,7 @@ def _shared_start(records, m, k3, effects):
     return start
 
 
-def joint_fit(records, effects, *, start=None, max_nfev=60) -> JointFit | None:
+def joint_fit(records, effects, *, start=None, max_nfev=60, moving_only=False) -> JointFit | None:
     """Fit the shared parameters of ``effects`` to every record together.
 
     Parameters
@@ -237,6 +238,15 @@ def joint_fit(records, effects, *, start=None, max_nfev=60) -> JointFit | None:
     max_nfev : int
         Budget of the least-squares solver (function evaluations; each runs
         every record once, well under a millisecond a record).
+    moving_only : bool
+        Fit and judge each record only while it moves, up to its last moving
+        frame: where the plate is held by a break-away force (stiction) the
+        motion up to that stop is the same without it, and what is fitted is
+        the rest of the shoe (``effects`` then has no stiction). One held
+        break-away force can stop a record a reversal early or late as the
+        shared parameters move, a step no gradient climbs (set 36 of draw 7:
+        the large release 244 µm off, refused, and k 7.8 % off from the
+        decays' centres).
 
     Returns
     -------
@@ -270,8 +280,11 @@ def joint_fit(records, effects, *, start=None, max_nfev=60) -> JointFit | None:
     n = len(records)
     held = _held_breakaway(records, m) if "stiction" in effects else None
     held = [held] * len(records)
-    windows = [_moving(r) for r in records] if "coulomb_friction" in effects else [np.ones(r.t.size, bool)
-                                                                                   for r in records]
+    if moving_only and "stiction" in effects:
+        raise ValueError("moving_only fits the shoe without its break-away force: drop stiction from effects")
+    windows = ([_moving(r, 0.0) for r in records] if moving_only else
+               [_moving(r) for r in records] if "coulomb_friction" in effects else
+               [np.ones(r.t.size, bool) for r in records])
 
     def bounds(k, m, F0s):
         lo = [0.5 * k, 0.3 * m] + [f - 20.0 for f in F0s]
@@ -299,6 +312,7 @@ def joint_fit(records, effects, *, start=None, max_nfev=60) -> JointFit | None:
         return out, x[j + len(free):]
 
     def resid(x, nf0=1, win=False, mass=None):
+        win = win or moving_only
         if mass is not None:  # stage 1: the mass held (the records alone leave the scale free)
             x = np.r_[x[0], mass, x[1:]]
         parts = []
@@ -320,7 +334,7 @@ def joint_fit(records, effects, *, start=None, max_nfev=60) -> JointFit | None:
         scale = np.r_[0.01 * x0[0], [] if mass is not None else [0.01 * x0[1]], np.full(nf0, 0.01),
                       np.maximum(np.abs(x0[-n - len(free):-n]), 1e-3), np.full(n, 1e-3)]
         kw = dict(kw, nf0=nf0, mass=mass)
-        if any(w.sum() < w.size for w in windows):
+        if any(w.sum() < w.size for w in windows) and not moving_only:
             # with dry friction a model that stops one reversal early or late costs a whole half
             # swing: fitted first while each record still moves (as the records' own fits are)
             x0 = least_squares(resid, x0, bounds=(lo, hi), x_scale=scale, diff_step=1e-5, max_nfev=max_nfev,
@@ -345,7 +359,7 @@ def joint_fit(records, effects, *, start=None, max_nfev=60) -> JointFit | None:
                 x = x1.copy()
                 x[idx] = y
                 r = records[i]
-                w = windows[i] if win else slice(None)
+                w = windows[i] if win or moving_only else slice(None)
                 shoe = unpack(x, n)[0][i]
                 try:
                     mod = free_response(shoe, r.load_after, float(x[idx[1]]), r.fit.d_start, r.t[w],
@@ -361,7 +375,7 @@ def joint_fit(records, effects, *, start=None, max_nfev=60) -> JointFit | None:
             grid = y0[0] + np.linspace(-band, band, 81)
             cost = [float(np.sum(one(np.array([g, y0[1]])) ** 2)) for g in grid]
             y0[0] = grid[int(np.argmin(cost))]
-            if windows[i].sum() < windows[i].size:
+            if windows[i].sum() < windows[i].size and not moving_only:
                 y0 = least_squares(one, y0, bounds=(lo[idx], hi[idx]), x_scale=[0.01, 1e-3], diff_step=1e-6,
                                    max_nfev=30, kwargs={"win": True}).x
             x1[idx] = least_squares(one, y0, bounds=(lo[idx], hi[idx]), x_scale=[0.01, 1e-3], diff_step=1e-6,
@@ -400,11 +414,17 @@ def joint_fit(records, effects, *, start=None, max_nfev=60) -> JointFit | None:
         se = np.full(p, np.nan)
     fitted, _ = unpack(x, 1)
     res, rms = [], []
-    for r, shoe, tc in zip(records, fitted, x[nfree:]):
-        e = r.d - free_response(shoe, r.load_after, float(tc), r.fit.d_start, r.t, steps_per_period=STEPS_PER_PERIOD)
+    for r, shoe, tc, w in zip(records, fitted, x[nfree:], windows):
+        t, d = (r.t[w], r.d[w]) if moving_only else (r.t, r.d)
+        e = d - free_response(shoe, r.load_after, float(tc), r.fit.d_start, t, steps_per_period=STEPS_PER_PERIOD)
         res.append(e)
         rms.append(float(math.sqrt(np.mean(e**2))))
-        if rms[-1] > max(1.5 * r.fit.rms, 3 * r.level):
+        own = r.fit.rms
+        if moving_only:  # the record's own fit over the same frames
+            o = d - free_response(r.fit.shoe, r.load_after, r.fit.t_change, r.fit.d_start, t,
+                                  steps_per_period=STEPS_PER_PERIOD)
+            own = float(math.sqrt(np.mean(o**2)))
+        if rms[-1] > max(1.5 * own, 3 * r.level):
             return None  # the shared model does not explain a record its own fit explains: not one shoe's
     interval = None
     if "stiction" in effects:

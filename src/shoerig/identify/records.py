@@ -586,25 +586,43 @@ def _joint(runs, sel, S, min_span=2.0):
     effects = tuple(sel.effects)
     fits = [R.selected for rec, tr, ok, d, R in runs]
 
-    def fit(effects, fits):
+    def fit(effects, fits, moving_only=False):
         recs = [JointRecord(tr.time[ok], d, rec.load_after, f, max(R.error.level, R.noise), R.error.tau)
                 for (rec, tr, ok, d, R), f in zip(runs, fits)]
-        return joint_fit(recs, effects)
+        # fitted while the records move, the solver starts farther from the records' own fits (each
+        # was made with its stop): set 36 of draw 9 converged to k within 0.01 % in 200 evaluations,
+        # not in 60
+        return joint_fit(recs, effects, moving_only=moving_only, max_nfev=200 if moving_only else 60)
 
-    if "stiction" in effects and "stiction" not in sel.statistical:
+    if "stiction" not in effects:
+        J = fit(effects, fits)
+        if J is None and "coulomb_friction" in effects:
+            # the static records stick-slip, so the decays too may stop where a break-away force
+            # holds them, which the decays' own set may not name (set 29 of draw 9: the large release
+            # 31 µm off under the shared shoe, refused; k then 4.7 % off from the decays' centres)
+            J = fit(effects, fits, moving_only=True)
+        return J
+    plain = (tuple(e for e in effects if e != "stiction"), [_without_stiction(f) for f in fits])
+    J = None
+    if "stiction" not in sel.statistical:
         # stiction named from the static records alone: no decay shows it (each stops where its
         # sliding friction stops it; the break-away force is set inside an interval that changes
         # nothing of the motion), so the decays' shared parameters are those of the set without it.
         # Holding one break-away force in every record's model stops some early and the joint fit
         # is refused (issue #12, seed 2075: k then 22 % off from three decay centres)
-        J = fit(tuple(e for e in effects if e != "stiction"), [_without_stiction(f) for f in fits])
-        if J is not None or not any("stiction_force_N_interval" in f.params for f in fits):
-            return J
-        # but a record that stops within a swing can need its break-away force while its model
-        # with one effect less fits it as well as the data tell (set 29 of draw 8: a 14 mm release
-        # stuck at its first reversal; without stiction the shared shoe leaves the large release
-        # 77 µm off and the joint fit is refused, k then 6.3 % off from the decays' centres)
-    return fit(effects, fits)
+        J = fit(*plain)
+    if J is None and any("stiction_force_N_interval" in f.params for f in fits):
+        # a record that stops within a swing can need its break-away force while its model with one
+        # effect less fits it as well as the data tell (set 29 of draw 8: a 14 mm release stuck at its
+        # first reversal; without stiction the shared shoe leaves the large release 77 µm off and the
+        # joint fit is refused, k then 6.3 % off from the decays' centres)
+        J = fit(effects, fits)
+    if J is None:
+        # one held break-away force can stop a record a reversal early or late as the shared
+        # parameters move: the shoe without it, fitted to each record while it moves (set 36 of
+        # draw 7: refused with the large release 244 µm off; k then 7.8 % off from the centres)
+        J = fit(*plain, moving_only=True)
+    return J
 
 
 def _without_stiction(f):
