@@ -33,6 +33,11 @@ DATA = Path(__file__).parent / "data" / "video_tracks"
     # break-away force stopped the large release a reversal off (244 µm) and was refused: k and Fc
     # came 7.8 % off from the decays' centres. Fitted while each record moves, the shoe is found
     ("set36_draw7", ("coulomb_friction", "stiction", "cubic_stiffness", "end_stop"), 287.6638, 0.6219),
+    # the same set, whose large release (two impacts on the stop) the joint fit left out: restarted
+    # from the shoe fitted while the records move, its restitution there a flat direction (0.95),
+    # it stayed 482 µm off and unexplained (Fc 3.7 % off) until the restitution was scanned and the
+    # break-away force held where the other records' fits bound it
+    ("set36_draw9", ("coulomb_friction", "stiction", "cubic_stiffness", "end_stop"), 251.2957, 0.7118),
 ])
 def test_stiction_with_a_cubic_spring_through_video_tracks(name, effects, k, fc):
     camp = load_campaign(DATA / name)

@@ -528,7 +528,7 @@ def _w_scan(eff, start, t, d, base, load_after, d_start, grid, n_best=2):
     return [float(grid[n]) for n in minima[:n_best]]
 
 
-def _stop_starts(eff, start, t, d, base, load_after, d_start, n_best=2):
+def _stop_starts(eff, start, t, d, base, load_after, d_start, n_best=2, fixed=None):
     """Starting values for a set with the cable stop: the ``n_best`` deepest minima of the residual
     over a grid of ω (0.8–1.2 of the start's) and restitution (0.05–0.95), the other parameters
     held at ``start``.
@@ -539,7 +539,7 @@ def _stop_starts(eff, start, t, d, base, load_after, d_start, n_best=2):
     rms off, at 0.64 or 0.8 15 µm). The bounces also shorten the period the record shows, so
     ω is scanned with it. 21 × 10 simulations (each well under a millisecond) against the
     fits (~100 simulations each) it saves. Starts are returned best first; ``start`` itself is not
-    among them."""
+    among them. ``fixed``: a held break-away force, as :func:`fit_candidate`'s."""
     if "end_stop" not in eff:
         return []
     ws = np.linspace(0.8, 1.2, 21) * start["w"]
@@ -548,9 +548,10 @@ def _stop_starts(eff, start, t, d, base, load_after, d_start, n_best=2):
     for i, w in enumerate(ws):
         for j, e in enumerate(es):
             x = [w, start["tc"], start.get("dF", 0.0)] + [float(e if x == "end_stop" else start.get(x, 0.1))
-                                                        for x in eff]
+                                                        for x in eff
+                                                        if not (x == "stiction" and fixed and "stiction_force" in fixed)]
             try:
-                shoe, tc = _unpack(np.array(x), eff, base)
+                shoe, tc = _unpack(np.array(x), eff, base, fixed)
                 r = _simulate_record(shoe, tc, d_start, load_after, t) - d
             except (ValueError, RuntimeError):
                 continue

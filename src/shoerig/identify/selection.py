@@ -689,6 +689,15 @@ def joint_starts(records, effects, shoe) -> int:
     """
     improved = 0
     wanted = [tuple(effects)] + [_drop(effects, e) for e in effects if e not in ("stiction",)]
+    held = shoe.breakaway_force if shoe.stiction_force is not None else None
+    if held is None and "coulomb_friction" in effects and "stiction" not in effects:
+        # a shoe fitted while its records move (:func:`.joint.joint_fit` ``moving_only``) has no
+        # break-away force: the records' own stiction fits bound it, and a record whose fit is poor
+        # restarts with its stiction sets held there (set 36 of draw 9: the large release, which
+        # the joint fit left out, 482 µm rms)
+        held = _records_breakaway(records, _ordered(tuple(effects) + ("stiction",)), shoe.stiffness)
+        if held is not None:
+            wanted += [_ordered(e + ("stiction",)) for e in wanted if "coulomb_friction" in e]
     for r in records:
         level = max(r.err.level, r.rec.noise)
         for eff in wanted:
@@ -708,17 +717,44 @@ def joint_starts(records, effects, shoe) -> int:
                     continue
                 start[e] = getattr(shoe, EFFECT_PARAMETER_NAMES[e]) * r.rec.base["k"] / shoe.stiffness \
                     if e != "end_stop" else shoe.restitution
-            fixed = ({"stiction_force": shoe.breakaway_force * r.rec.base["k"] / shoe.stiffness}
-                     if "stiction" in own and shoe.stiction_force is not None else None)
+            fixed = ({"stiction_force": held * r.rec.base["k"] / shoe.stiffness}
+                     if "stiction" in own and held is not None else None)
             if "stiction" in own and fixed is None:
                 continue
-            new = _fit_set(r.rec, own, [start], fixed)
+            starts = [start]
+            if "end_stop" in own and shoe.stiction_force is None:
+                # under dry friction the restitution decides at which reversal the plate stops, and
+                # a shoe fitted while its records move may not have met the stop (its restitution a
+                # flat direction: 0.95 in set 36 of draw 9)
+                starts += _stop_starts(own, start, r.rec.t, r.rec.d, r.rec.base, r.rec.load_after,
+                                       r.rec.d_start, n_best=2, fixed=fixed)
+            new = _fit_set(r.rec, own, starts, fixed)
             if _ok(new) and (cur is None or new.rms < cur.rms):
                 scale_stderr(new, r.err)
                 r.fits[own] = new
                 improved += 1
         _update_error(r)
     return improved
+
+
+def _records_breakaway(records, eff, stiffness):
+    """A break-away force [N] at plate stiffness ``stiffness`` [N/m] from the records' fits of the
+    stiction set ``eff``: the middle of their intervals' intersection, else the median of their
+    middles; None where no record has one."""
+    los, his = [], []
+    for r in records:
+        f = r.fit(eff)
+        if f is None or "stiction_force_N_interval" not in f.params:
+            continue
+        s = stiffness / r.rec.base["k"]
+        lo, hi = f.params["stiction_force_N_interval"]
+        los.append(lo * s)
+        his.append(hi * s)
+    if not los:
+        return None
+    if max(los) < min(his):
+        return 0.5 * (max(los) + min(his))
+    return float(np.median([0.5 * (a + b) for a, b in zip(los, his)]))
 
 
 def _update_error(r: RecordFits) -> None:
