@@ -36,7 +36,7 @@ import numpy as np
 from scipy.optimize import brentq, least_squares
 
 from ..shoegear import EFFECT_PARAMETER, Shoegear, free_response
-from .fitting import STEPS_PER_PERIOD, dense_events, stiction_interval
+from .fitting import STEPS_PER_PERIOD, _stderr, central_jacobian, dense_events, stiction_interval
 
 __all__ = ["JointRecord", "JointFit", "joint_fit", "start_from_records"]
 
@@ -259,7 +259,8 @@ def joint_fit(records, effects, *, start=None, max_nfev=60, moving_only=False) -
     Parameter vector: ``[k, m, F0, (effect parameters but the break-away
     force)…, t_c,1 … t_c,n]``; residuals ``(model − data) / level`` of every
     record, concatenated. One break-away force is held for every record
-    (:func:`_held_breakaway`, at least the shared sliding friction). Standard errors from the Jacobian, scaled by the residual's
+    (:func:`_held_breakaway`, at least the shared sliding friction). Standard errors from a central-difference
+    Jacobian (infinite where the records do not determine a parameter), scaled by the residual's
     RMS and by √τ (the records' mean correlation time).
     """
     records = list(records)
@@ -408,10 +409,11 @@ def joint_fit(records, effects, *, start=None, max_nfev=60, moving_only=False) -
     n, p = r_all.size, len(x)
     s2 = float(r_all @ r_all) / max(n - p, 1)
     tau = float(np.mean([max(r.tau, 1.0) for r in records]))
-    try:
-        se = np.sqrt(np.abs(np.diag(np.linalg.pinv(sol.jac.T @ sol.jac))) * s2 * tau)
-    except (np.linalg.LinAlgError, ValueError):
-        se = np.full(p, np.nan)
+    # the standard errors as a record's own fit's (:func:`.fitting.central_jacobian`, :func:`.fitting._stderr`):
+    # a central difference at 1e-3 steps, and infinite for a direction the records do not determine (a
+    # restitution no record fitted meets: 0.95 ± 1e-13 from the pseudo-inverse, set 36 of draw 9)
+    se = _stderr(central_jacobian(resid, x, lo, hi, np.maximum(np.abs(x), 1e-3)), s2 * max(n - p, 1), n, p) \
+        * math.sqrt(tau)
     fitted, _ = unpack(x, 1)
     res, rms = [], []
     for r, shoe, tc, w in zip(records, fitted, x[nfree:], windows):
