@@ -155,8 +155,10 @@ def test_track_names_keep_a_frame_folders_whole_name(tmp_path):
         static=[rec(index=0, video=tmp_path / "static_117.6_loading", track=None),
                 rec(index=1, video=tmp_path / "static_117.6_unloading", track=None),
                 rec(index=2, video=tmp_path / "a" / "s.avi", track=None),
-                rec(index=3, video=tmp_path / "b" / "s.mp4", track=None)],
+                rec(index=3, video=tmp_path / "b" / "s.mp4", track=None),
+                rec(index=4, video=tmp_path / "c" / "s_2.mp4", track=None)],
         dynamic=[rec(name="release", video=None, track=tmp_path / "tracks" / "release_150.3.csv")])
     assert track_names(camp) == {("static", 0): "static_117.6_loading", ("static", 1): "static_117.6_unloading",
-                                 ("static", 2): "s", ("static", 3): "s_2", ("dynamic", "release"): "release_150.3"}
+                                 ("static", 2): "s", ("static", 3): "s_2", ("static", 4): "s_2_2",
+                                 ("dynamic", "release"): "release_150.3"}
 

@@ -458,13 +458,25 @@ def test_an_effect_matters_where_a_record_measures_it():
 
 def test_central_jacobian_is_the_slope_and_stays_in_bounds():
     # the standard errors' Jacobian: a smooth function's slope, one-sided at a bound
-    from shoerig.identify.fitting import central_jacobian
+    from shoerig.identify.fitting import central_jacobian, se_steps
 
     A = np.array([[1.0, 2.0], [3.0, -1.0], [0.5, 4.0]])
     fun = lambda x: A @ (x + 0.1 * x**2)  # noqa: E731
     x = np.array([2.0, 0.0])
-    J = central_jacobian(fun, x, lo=np.array([-10.0, 0.0]), hi=np.array([10.0, 10.0]), scale=np.array([1.0, 1.0]))
+    J = central_jacobian(fun, x, lo=np.array([-10.0, 0.0]), hi=np.array([10.0, 10.0]),
+                         steps=se_steps(x, np.array([1.0, 1.0])))
     # column 0: central difference of a quadratic is exact (to rounding); column 1 one-sided from
     # the bound at 0: the slope plus half the curvature times the step (0.1 × 1e-3)
     assert np.allclose(J[:, 0], A[:, 0] * (1 + 0.2 * 2.0), atol=1e-9)
     assert np.allclose(J[:, 1], A[:, 1] * (1 + 0.1 * 1e-3), atol=1e-9)
+    # where the model cannot run on one side (NaN there), the other side's slope; on neither, none
+    nan_up = lambda x: np.full(3, np.nan) if x[0] > 2.0 else fun(x)  # noqa: E731
+    J = central_jacobian(nan_up, x, lo=np.array([-10.0, 0.0]), hi=np.array([10.0, 10.0]),
+                         steps=np.array([1e-3, 1e-3]))
+    # backward difference of x + 0.1 x² at 2: slope 1.4 less half the curvature times the step
+    assert np.allclose(J[:, 0], A[:, 0] * (1 + 0.4 - 0.1 * 1e-3), atol=1e-9)
+    never = lambda x: np.full(3, np.nan) if x[0] != 2.0 else fun(x)  # noqa: E731
+    J = central_jacobian(never, x, lo=np.array([-10.0, 0.0]), hi=np.array([10.0, 10.0]), steps=np.array([1e-3, 1e-3]))
+    assert np.all(J[:, 0] == 0.0)
+    # and the load-change time's step is absolute (a record's clock may start anywhere)
+    assert se_steps(np.array([15.0, 30.0, 0.0]), np.full(3, 1e-3), (1,))[1] == pytest.approx(5e-4)

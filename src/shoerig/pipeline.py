@@ -325,17 +325,19 @@ def track_names(camp: Campaign) -> dict:
 
     The source's file stem (``videos/release_150.mp4`` -> ``release_150``); a folder of frames
     keeps its whole name (``frames/static_117.6_loading``: its stem, ``static_117``, is shared
-    with ``static_117.6_unloading``, and one record's track overwrote the other's). A name two
-    records would share gets the record's position (``_2``, ``_3`` …) so none is lost.
+    with ``static_117.6_unloading``, and one record's track overwrote the other's). A name
+    already taken gets the first free suffix ``_2``, ``_3`` … so none is lost.
     """
-    out, seen = {}, {}
+    out, used = {}, set()
     for kind, recs in (("static", camp.static), ("dynamic", camp.dynamic)):
         for rec in recs:
             src = Path(rec.video or rec.track)
-            name = src.name if src.is_dir() else src.stem
-            seen[name] = seen.get(name, 0) + 1
-            if seen[name] > 1:
-                name = f"{name}_{seen[name]}"
+            base = src.name if src.is_dir() else src.stem
+            name, i = base, 1
+            while name in used:
+                i += 1
+                name = f"{base}_{i}"
+            used.add(name)
             out[kind, rec.index if kind == "static" else rec.name] = name
     return out
 

@@ -246,7 +246,14 @@ def build_report(run: Runner, camp: Campaign, ident: Identification, sims: list,
                 row["paper_simulated_mm"], row["paper_difference_mm"] = pap
     figs = {}
     names = track_names(camp)
-    tracks = {rec.name: ident.tracks[names["dynamic", rec.name]] for rec in camp.dynamic}
+    # (an identification written before track_names kept a source's file stem)
+    tracks = {rec.name: ident.tracks.get(names["dynamic", rec.name],
+                                         ident.tracks.get(Path(rec.video or rec.track).stem))
+              for rec in camp.dynamic}
+    missing = [name for name, tr in tracks.items() if tr is None]
+    if missing:
+        raise ShoerigInputError(f"the identification has no track table (tracks/*.csv) for {', '.join(missing)}: "
+                                "run shoerig identify again")
     if camp.dynamic:
         rec = camp.dynamic[0]
         tr = tracks[rec.name]

@@ -265,15 +265,16 @@ def fit_candidate(effects, t, d, base, init, load_after, d_start, noise, fixed=N
     x0, lo, hi = _bounds(free, init, base)
     failures = []
 
-    def resid(x, tt=t, dd=d):
+    def resid(x, tt=t, dd=d, fill=1.0):
         try:
             shoe, tc = _unpack(x, effects, base, fixed)
             return _simulate_record(shoe, tc, d_start, load_after, tt) - dd
         except (ValueError, RuntimeError) as e:
             # a trial point the model cannot run: steer the optimiser away (recorded; a
-            # solution that cannot run raises FitError below)
+            # solution that cannot run raises FitError below). For the standard errors' steps
+            # it is NaN: no slope (a fill of 1 m would read as a steep one)
             failures.append(str(e))
-            return np.full(dd.shape, 1.0)
+            return np.full(dd.shape, fill)
 
     scale = np.maximum(np.abs(x0), 1e-3)
     t_still = init.get("t_still")
@@ -300,7 +301,8 @@ def fit_candidate(effects, t, d, base, init, load_after, d_start, noise, fixed=N
     rss = float(r @ r)
     p = len(x0) + (len(effects) - len(free))  # a held break-away force was chosen: it counts
     bic = n * math.log(max(rss / n, 1e-30)) + p * math.log(n)
-    se = _stderr(central_jacobian(resid, sol.x, lo, hi, scale), rss, n, p)
+    se = _stderr(central_jacobian(lambda x: resid(x, fill=np.nan), sol.x, lo, hi, se_steps(sol.x, scale, (1,))),
+                 rss, n, p)
     params, stderr = {}, {}
     for i, e in enumerate(free):
         name = _PARAMS[e][0]
@@ -346,11 +348,21 @@ _NULL_RCOND = 1e-9
 
 #: relative step of the Jacobian the standard errors come from (:func:`central_jacobian`)
 SE_STEP = 1e-3
+#: its step of a load-change time [s] (absolute: a record's clock may start anywhere)
+SE_STEP_TIME = 5e-4
 
 
-def central_jacobian(fun, x, lo, hi, scale, rel=SE_STEP):
-    """Central-difference Jacobian of ``fun`` at ``x``, steps ``rel × max(|x|, scale)``, for the
-    standard errors.
+def se_steps(x, scale, times=()):
+    """The steps of :func:`central_jacobian`: ``SE_STEP × max(|x|, scale)``, and
+    :data:`SE_STEP_TIME` for the parameters at indices ``times`` (load-change times [s])."""
+    h = SE_STEP * np.maximum(np.abs(np.asarray(x, float)), np.asarray(scale, float))
+    h[list(times)] = SE_STEP_TIME
+    return h
+
+
+def central_jacobian(fun, x, lo, hi, steps):
+    """Central-difference Jacobian of ``fun`` at ``x`` with steps ``steps`` (:func:`se_steps`),
+    for the standard errors.
 
     The solver's own Jacobian (forward differences at steps of 1e-5) is no measure of what the
     data determine where the model is not smooth: with dry friction the plate stops at a
@@ -358,23 +370,27 @@ def central_jacobian(fun, x, lo, hi, scale, rel=SE_STEP):
     reads a jump as a steep slope. Set 29 of draw 8: a release stopping within one swing gave a
     cubic term +5013 ± 4 N/m³ from the solver's Jacobian, ± 12 000 from this one, and the
     record's residual is indeed flat, 1.67–1.69 µm, for any cubic term from −3560 to +5012.
-    Steps of 1e-3 of each parameter are where the slopes no longer depend on the step; a step
-    that would leave the bounds is taken one-sided. ``fun`` returns the residual vector.
+    Steps of 1e-3 of each parameter are where the slopes no longer depend on the step. A step
+    that would leave the bounds, or where the model cannot run (``fun`` returns non-finite
+    values there), is taken one-sided; with neither side the column is zero (an infinite
+    standard error, :func:`_stderr`). ``fun`` returns the residual vector.
     """
     x = np.asarray(x, float)
     f0 = np.asarray(fun(x), float)
-    J = np.empty((f0.size, x.size))
+    J = np.zeros((f0.size, x.size))
     for j in range(x.size):
-        h = rel * max(abs(x[j]), float(scale[j]))
+        h = float(steps[j])
         up, down = min(x[j] + h, hi[j]), max(x[j] - h, lo[j])
-        if up - down <= 0:
-            J[:, j] = 0.0
-            continue
         xp, xm = x.copy(), x.copy()
         xp[j], xm[j] = up, down
         fp = f0 if up == x[j] else np.asarray(fun(xp), float)
         fm = f0 if down == x[j] else np.asarray(fun(xm), float)
-        J[:, j] = (fp - fm) / (up - down)
+        if not np.all(np.isfinite(fp)):
+            fp, up = f0, x[j]
+        if not np.all(np.isfinite(fm)):
+            fm, down = f0, x[j]
+        if up - down > 0:
+            J[:, j] = (fp - fm) / (up - down)
     return J
 
 

@@ -36,7 +36,7 @@ import numpy as np
 from scipy.optimize import brentq, least_squares
 
 from ..shoegear import EFFECT_PARAMETER, Shoegear, free_response
-from .fitting import STEPS_PER_PERIOD, _stderr, central_jacobian, dense_events, stiction_interval
+from .fitting import STEPS_PER_PERIOD, _stderr, central_jacobian, dense_events, se_steps, stiction_interval
 
 __all__ = ["JointRecord", "JointFit", "joint_fit", "start_from_records"]
 
@@ -102,6 +102,9 @@ class JointFit:
         The ``k`` [N/m] the records' own fits were made with.
     used : list of int
         The records fitted (indices into the records given; the per-record lists follow them).
+    moving_only : bool
+        Fitted to each record only while it moves (``rms`` and ``residuals`` then cover those
+        frames alone; no break-away force).
     """
 
     effects: tuple
@@ -121,6 +124,7 @@ class JointFit:
     stiction_interval: tuple | None = None
     start_stiffness: float = float("nan")
     used: list = field(default_factory=list)
+    moving_only: bool = False
 
 
 def _centre(shoe: Shoegear, load: float) -> float:
@@ -312,7 +316,7 @@ def joint_fit(records, effects, *, start=None, max_nfev=60, moving_only=False) -
             out.append(Shoegear(float(x[1]), float(x[0]), float(f0), stiction_force=fs, **kw))
         return out, x[j + len(free):]
 
-    def resid(x, nf0=1, win=False, mass=None):
+    def resid(x, nf0=1, win=False, mass=None, fill=1.0):
         win = win or moving_only
         if mass is not None:  # stage 1: the mass held (the records alone leave the scale free)
             x = np.r_[x[0], mass, x[1:]]
@@ -324,7 +328,7 @@ def joint_fit(records, effects, *, start=None, max_nfev=60, moving_only=False) -
                 mod = free_response(shoe, r.load_after, float(tc), r.fit.d_start, t,
                                     steps_per_period=STEPS_PER_PERIOD)
             except (ValueError, RuntimeError):
-                mod = np.full(t.shape, 1.0)
+                mod = np.full(t.shape, fill)
             parts.append((mod - d) / r.level)
         return np.concatenate(parts)
 
@@ -406,14 +410,15 @@ def joint_fit(records, effects, *, start=None, max_nfev=60, moving_only=False) -
     r_all = resid(x)
     if not np.all(np.isfinite(r_all)):
         return None
-    n, p = r_all.size, len(x)
-    s2 = float(r_all @ r_all) / max(n - p, 1)
+    n_res, p = r_all.size, len(x)
+    s2 = float(r_all @ r_all) / max(n_res - p, 1)
     tau = float(np.mean([max(r.tau, 1.0) for r in records]))
     # the standard errors as a record's own fit's (:func:`.fitting.central_jacobian`, :func:`.fitting._stderr`):
     # a central difference at 1e-3 steps, and infinite for a direction the records do not determine (a
     # restitution no record fitted meets: 0.95 ± 1e-13 from the pseudo-inverse, set 36 of draw 9)
-    se = _stderr(central_jacobian(resid, x, lo, hi, np.maximum(np.abs(x), 1e-3)), s2 * max(n - p, 1), n, p) \
-        * math.sqrt(tau)
+    steps = se_steps(x, np.full(p, 1e-3), range(nfree, p))   # (the load-change times' steps in seconds)
+    se = _stderr(central_jacobian(lambda y: resid(y, fill=np.nan), x, lo, hi, steps), s2 * max(n_res - p, 1),
+                 n_res, p) * math.sqrt(tau)
     fitted, _ = unpack(x, 1)
     res, rms = [], []
     for r, shoe, tc, w in zip(records, fitted, x[nfree:], windows):
@@ -456,4 +461,4 @@ def joint_fit(records, effects, *, start=None, max_nfev=60, moving_only=False) -
                     float(x[i3]) if cubic else 0.0, float(se[i3]) if cubic else 0.0, params, stderr,
                     [float(v) for v in x[nfree:]], rms, res,
                     np.array([_centre(shared, r.load_after) for r in records]), interval,
-                    float(records[0].fit.shoe.stiffness), used)
+                    float(records[0].fit.shoe.stiffness), used, moving_only)

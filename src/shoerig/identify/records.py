@@ -580,7 +580,11 @@ def identify_records(camp, static_tracks: dict, dynamic_tracks: dict, *, min_qua
 def _joint(runs, sel, S, min_span=2.0):
     """The joint fit of the selected set over the dynamic records (:func:`.joint.joint_fit`),
     where the static records stick-slip (their slope and curvature are then poor) and the
-    records' loads after the change span at least ``min_span`` [N]; else None."""
+    records' loads after the change span at least ``min_span`` [N]; else None.
+
+    With dry friction, where that fit is refused, the set without stiction is fitted to each
+    record while it moves (``moving_only``): the result's effects may then lack the selection's
+    stiction."""
     if sel is None or not S.stick_slip or len(runs) < 2 or np.ptp([r[0].load_after for r in runs]) < min_span:
         return None
     effects = tuple(sel.effects)
@@ -643,10 +647,13 @@ def joint_json(J, runs) -> dict:
                          "centre_mm": float(c * 1e3)}
                         for i, tc, rms, c in zip(J.used, J.t_change, J.rms, J.centres)],
             "records_left_out": [runs[i][0].name for i in range(len(runs)) if i not in J.used],
+            "moving_only": bool(J.moving_only),
             "method": ("one least-squares fit of the shared parameters (mass, spring law, damping, friction, stop) "
                        "to the free-vibration records their own fits explain (to three error levels), each weighted by "
-                       "its error level; each record's own load-change time; one break-away force held inside "
-                       "every record's interval")}
+                       "its error level; each record's own load-change time; "
+                       + ("each record only while it moves (up to its last moving frame: the same motion without its "
+                          "break-away force, which is not fitted; rms_residual_mm over those frames)"
+                          if J.moving_only else "one break-away force held inside every record's interval"))}
 
 
 def selection_json(sel, runs) -> dict:

@@ -684,7 +684,11 @@ def joint_starts(records, effects, shoe) -> int:
     record's own fit leaves more than 1.5 times its error level.
 
     A record whose own fit stopped at a wrong reversal, or traded its centre against its
-    friction, starts where the shoe explains the other records. Updates ``records`` in place;
+    friction, starts where the shoe explains the other records. Where the shoe has no
+    break-away force (a joint fit while the records move, or of the set without the stiction the
+    static records named) but the records' fits of the set with stiction bound one
+    (:func:`_records_breakaway`), those stiction sets are refitted too with the force held there,
+    and sets with the stop also start from a restitution scan. Updates ``records`` in place;
     returns the number of fits improved.
     """
     improved = 0
