@@ -480,3 +480,24 @@ def test_central_jacobian_is_the_slope_and_stays_in_bounds():
     assert np.all(J[:, 0] == 0.0)
     # and the load-change time's step is absolute (a record's clock may start anywhere)
     assert se_steps(np.array([15.0, 30.0, 0.0]), np.full(3, 1e-3), (1,))[1] == pytest.approx(5e-4)
+
+
+def test_the_break_away_intervals_of_a_decays_stops():
+    # closed form: with a linear spring the net force at rest is P - F0 - k d; a reversal the plate
+    # went on from bounds the force below (its net, or the friction), the one before it above
+    from types import SimpleNamespace
+
+    from shoerig.identify.fitting import _stops, stiction_interval
+    from shoerig.shoegear import Shoegear
+
+    shoe = Shoegear(1.0, 250.0, 130.0, coulomb_friction=0.5, stiction_force=1.2)
+    P, d0, d_stick = 135.0, 0.028, 0.0204   # release net |135 - 130 - 7| = 2 N; stick net 0.1 N
+    traj = SimpleNamespace(events=[(0.6, "reversal", 0.012, -1.5), (0.9, "reversal", 0.024, 0.8),
+                                   (1.2, "stick", d_stick, 0.0)])
+    assert _stops(traj, shoe, P, d0) == [(0.6, "reversal", 1.5, pytest.approx(2.0)),
+                                         (0.9, "reversal", 0.8, 1.5),
+                                         (1.2, "stick", 0.5, 0.8)]          # stick net 0.1 N: the friction
+    assert stiction_interval(traj, shoe, P, d0) == (0.5, 0.8)
+    moving = SimpleNamespace(events=traj.events[:2])                       # still moving: from the friction
+    assert stiction_interval(moving, shoe, P, d0) == (0.5, 0.8)
+    assert _stops(moving, shoe, P, d0)[-1][:2] == (float("inf"), "moving")

@@ -308,14 +308,11 @@ def track_campaign(camp: Campaign, cal: Calibration | None, *, progress: bool = 
                 f.cancel()
             raise
     static_tracks, dynamic_tracks, tracks = {}, {}, {}
-    for (kind, rec), tr in zip(items, results):
-        if kind == "static":
-            static_tracks[rec.index] = tr
-        else:
-            dynamic_tracks[rec.name] = tr
     names = track_names(camp)
     for (kind, rec), tr in zip(items, results):
-        tracks[names[kind, rec.index if kind == "static" else rec.name]] = tr
+        key = rec.index if kind == "static" else rec.name
+        (static_tracks if kind == "static" else dynamic_tracks)[key] = tr
+        tracks[names[kind, key]] = tr
     return static_tracks, dynamic_tracks, tracks
 
 

@@ -110,6 +110,12 @@ class FailedFit:
     status: str = "failed"
 
 
+def _free(effects, fixed=None) -> tuple:
+    """The effects whose parameter is in the fit's vector: all but a break-away force ``fixed`` holds."""
+    held = bool(fixed) and "stiction_force" in fixed
+    return tuple(e for e in effects if not (e == "stiction" and held))
+
+
 def _unpack(x, effects, base, fixed=None):
     """Parameter vector -> (Shoegear, t_change).
 
@@ -122,9 +128,7 @@ def _unpack(x, effects, base, fixed=None):
               cubic_stiffness=base.get("k3", 0.0))
     i = 3
     fc = 0.0
-    for e in effects:
-        if e == "stiction" and "stiction_force" in fixed:
-            continue
+    for e in _free(effects, fixed):
         v = x[i]
         i += 1
         if e == "stiction":
@@ -165,15 +169,31 @@ def stiction_interval(traj, shoe, load_after, d_start):
     the end of ``traj``, ``low`` is ``Fc`` and ``high`` the ``|net|`` of its
     last reversal (it went on there).
     """
-    net0 = abs(load_after - float(spring_force(d_start, shoe)))
-    last = net0
+    _, _, lo, hi = _stops(traj, shoe, load_after, d_start)[-1]
+    return float(lo), float(hi)
+
+
+def _stops(traj, shoe, load_after, d_start) -> list:
+    """Every place a free decay ``traj`` could stop, in order: ``(time [s], kind, low, high)``
+    with the break-away forces ``[low, high)`` [N] that stop the plate there.
+
+    A ``"reversal"`` it went on from (``low`` its net force, or the sliding friction if larger);
+    then the ``"stick"`` where it stopped (``low`` the net force there, or the friction), or, if
+    it is still moving at the end of ``traj``, ``"moving"`` at time ∞ with ``low`` the friction.
+    ``high`` is always the ``|net|`` of the reversal before (or of the release).
+    """
+    fc = shoe.coulomb_friction
+    last = abs(load_after - float(spring_force(d_start, shoe)))
+    out = []
     for ev in traj.events:
         if ev[1] == "reversal":
+            out.append((ev[0], "reversal", max(abs(ev[3]), fc), last))
             last = abs(ev[3])
         elif ev[1] == "stick":
-            net = abs(load_after - float(spring_force(ev[2], shoe)))
-            return float(max(net, shoe.coulomb_friction)), float(last)
-    return float(shoe.coulomb_friction), float(last)
+            out.append((ev[0], "stick", max(abs(load_after - float(spring_force(ev[2], shoe))), fc), last))
+            return out
+    out.append((math.inf, "moving", fc, last))
+    return out
 
 
 def _stiction_fits(prev: FitResult, t, d, base, init, load_after, d_start, noise, n_try=3, t_still=None):
@@ -197,22 +217,13 @@ def _stiction_fits(prev: FitResult, t, d, base, init, load_after, d_start, noise
     low end is the friction, not the net force).
     """
     shoe, tc = prev.shoe, prev.t_change
-    fc = shoe.coulomb_friction
     t_end = float(t[-1])
     traj = dense_events(shoe, load_after, tc, d_start, t_end)
     quarter = 0.5 * math.pi * math.sqrt(shoe.equivalent_mass / shoe.stiffness)
-    # candidate stops: (time [s], break-away interval [lo, hi) [N] that stops the plate there)
-    stops, last, own = [], abs(load_after - float(spring_force(d_start, shoe))), 0
-    for ev in traj.events:
-        if ev[0] >= t_end - quarter:
-            break
-        if ev[1] == "reversal":
-            stops.append((ev[0], max(abs(ev[3]), fc), last))
-            last = abs(ev[3])
-        elif ev[1] == "stick":
-            stops.append((ev[0], max(abs(load_after - float(spring_force(ev[2], shoe))), fc), last))
-            own = 1
-            break
+    # candidate stops the record can show: (time [s], break-away interval [lo, hi) [N] that stops the plate there)
+    shown = [s for s in _stops(traj, shoe, load_after, d_start) if s[0] < t_end - quarter]
+    own = int(bool(shown) and shown[-1][1] == "stick")
+    stops = [(ts, lo, hi) for ts, _, lo, hi in shown]
     effects = _ordered(prev.effects + ("stiction",))
     out = []
     tries = stops[-(n_try + own):]
@@ -261,7 +272,7 @@ def fit_candidate(effects, t, d, base, init, load_after, d_start, noise, fixed=N
     """
     effects = tuple(effects)
     fixed = fixed or {}
-    free = tuple(e for e in effects if not (e == "stiction" and "stiction_force" in fixed))
+    free = _free(effects, fixed)
     x0, lo, hi = _bounds(free, init, base)
     failures = []
 
@@ -392,6 +403,11 @@ def central_jacobian(fun, x, lo, hi, steps):
         if up - down > 0:
             J[:, j] = (fp - fm) / (up - down)
     return J
+
+
+def common_interval(los, his):
+    """The intersection ``(max(los), min(his))`` of intervals ``[lo, hi)`` [N], or None if empty."""
+    return (max(los), min(his)) if los and max(los) < min(his) else None
 
 
 def _stderr(J, rss, n, p):
@@ -564,8 +580,7 @@ def _stop_starts(eff, start, t, d, base, load_after, d_start, n_best=2, fixed=No
     for i, w in enumerate(ws):
         for j, e in enumerate(es):
             x = [w, start["tc"], start.get("dF", 0.0)] + [float(e if x == "end_stop" else start.get(x, 0.1))
-                                                        for x in eff
-                                                        if not (x == "stiction" and fixed and "stiction_force" in fixed)]
+                                                        for x in _free(eff, fixed)]
             try:
                 shoe, tc = _unpack(np.array(x), eff, base, fixed)
                 r = _simulate_record(shoe, tc, d_start, load_after, t) - d

@@ -36,7 +36,8 @@ import numpy as np
 from scipy.optimize import brentq, least_squares
 
 from ..shoegear import EFFECT_PARAMETER, Shoegear, free_response
-from .fitting import STEPS_PER_PERIOD, _stderr, central_jacobian, dense_events, se_steps, stiction_interval
+from .fitting import (STEPS_PER_PERIOD, _stderr, central_jacobian, common_interval, dense_events, se_steps,
+                      stiction_interval)
 
 __all__ = ["JointRecord", "JointFit", "joint_fit", "start_from_records"]
 
@@ -155,9 +156,8 @@ def _held_breakaway(records, m):
         his.append(hi * s)
     if not vals:
         return None
-    if los and max(los) < min(his):
-        return 0.5 * (max(los) + min(his))
-    return float(np.median(vals))
+    common = common_interval(los, his)
+    return 0.5 * (common[0] + common[1]) if common else float(np.median(vals))
 
 
 def _moving(r: JointRecord, margin: float = 0.05) -> np.ndarray:
@@ -444,7 +444,7 @@ def joint_fit(records, effects, *, start=None, max_nfev=60, moving_only=False) -
             los.append(a)
             his.append(b)
         if los:
-            interval = (max(los), min(his)) if max(los) < min(his) else (min(los), max(his))
+            interval = common_interval(los, his) or (min(los), max(his))
     kw = {EFFECT_PARAMETER[e].name: float(v) for e, v in zip(free, x[3:nfree])}
     shared = Shoegear(float(x[1]), float(x[0]), float(x[2]),
                       stiction_force=None if interval is None else 0.5 * (interval[0] + interval[1]), **kw)

@@ -35,6 +35,7 @@ import numpy as np
 from ..shoegear import EFFECT_PARAMETER, EFFECTS, decay_time, natural_frequency
 from .diagnosis import diagnose
 from .fitting import (_PARAMS, FailedFit, FitResult, _cubic_starts, _dense_decay, _ordered, _start_from, _starts,
+                      common_interval,
                       _stop_starts,
                       _stiction_fits, _stiction_from_static, fit_candidate)
 from .signal import (correlation_time, decrement_analysis, last_moving_time, locate_change, moving_extrema,
@@ -756,9 +757,8 @@ def _records_breakaway(records, eff, stiffness):
         his.append(hi * s)
     if not los:
         return None
-    if max(los) < min(his):
-        return 0.5 * (max(los) + min(his))
-    return float(np.median([0.5 * (a + b) for a, b in zip(los, his)]))
+    common = common_interval(los, his)
+    return 0.5 * (common[0] + common[1]) if common else float(np.median([0.5 * (a + b) for a, b in zip(los, his)]))
 
 
 def _update_error(r: RecordFits) -> None:
