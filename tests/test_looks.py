@@ -60,6 +60,22 @@ GRID = [
                                             half_length=6 * PIX, half_width=0.08 * 6 * PIX), {}),
     # 1.6 px bars on 8 px arms: by the image fit (the profile fits: 17.4 µm); 1.44 µm
     ("arm 8 px, stroke 20 %", replace(B, half_length=8 * PIX, half_width=0.1 * 8 * PIX), {}),
+    # thin bars on arms of 13-25 px: by the image fit (the profile fits' stations see a pixel of paint
+    # across a bar: 22.7 µm), other paint weighed out by Tukey's biweight; 1.11 µm
+    ("arm 16 px, stroke 8 %", replace(B, half_length=16 * PIX, half_width=0.04 * 16 * PIX), {}),
+    # a ring of the bars' width crossing thin arms (a crosshair): 1 frame of 6 before (the
+    # detector's three strongest crossing points were the ring's junctions); 3.65 µm
+    ("arm 14 px, stroke 8 %, ring crossing the arms",
+     replace(B, half_length=14 * PIX, half_width=0.04 * 14 * PIX, ring=(0.7 * 14 * PIX, 0.04 * 14 * PIX)), {}),
+    # a box of 0.8 bar widths at the arm tips: 1333 µm before (a 16 px jump measured where the
+    # box's edge meets a bar, a T: now refused by the arms' balance); 1.00 µm
+    ("arm 16 px, stroke 8 %, box touching the arm tips",
+     replace(B, half_length=16 * PIX, half_width=0.04 * 16 * PIX, box=(16 * PIX, 0.8 * 0.04 * 16 * PIX)), {}),
+    # a ring and a box: 39.7 µm and 3 frames of 6 before (found from frame 3 on: the frames before
+    # are now tracked back from there); 0.35 µm
+    ("arm 20 px, stroke 8 %, ring and box",
+     replace(B, half_length=20 * PIX, half_width=0.04 * 20 * PIX, ring=(0.85 * 20 * PIX, 0.6 * 0.04 * 20 * PIX),
+             box=(1.05 * 20 * PIX, 0.6 * 0.04 * 20 * PIX)), {}),
     ("arm 150 px", replace(B, half_length=150 * PIX, half_width=0.15 * 150 * PIX),
      {"size": (400, 420), "travel": 0.004}),
     ("ring crossing the arms", replace(B, ring=(0.7 * L8, 0.6e-3)), {}),
@@ -90,12 +106,14 @@ GRID = [
 
 #: factors where the bar is not met yet: measured numbers (benchmarks/RESULTS.md)
 NOT_YET = {
-    "arm 16 px, stroke 8 %": (replace(B, half_length=16 * PIX, half_width=0.04 * 16 * PIX), {},
-                              "1.3 px bars on 16 px arms: the profile fits' stations see a pixel of paint "
-                              "across a bar, 22.9 µm; the image fit (shoerig.vision.small) measures it to "
-                              "1.1 µm but models no other paint, so it is kept to arms under 13 px"),
+    "arm 13 px, stroke 20 %, a ring twice the bars' width": (
+        replace(B, half_length=13 * PIX, half_width=0.1 * 13 * PIX, ring=(0.7 * 13 * PIX, 0.2 * 13 * PIX)), {},
+        "a ring twice the bars' width leaves 1-3 px of each arm beyond it and 3 px inside: the image fit "
+        "takes the ring for the bars (so the profile fits measure it), whose four slices a bar are "
+        "pulled by the ring, 92-224 µm off in 4 of 6 frames; outside random_look's family "
+        "(rings up to 1.2 bar widths)"),
     "contrast 10 DN at 2 DN noise": (replace(B, marker_value=0.2 + 10 / 245, read_noise=2.0, gain=1e6), {},
-                                     "bar below the Cramér–Rao bound: 8.0 µm rms here; the bound from the marker's "
+                                     "bar below the Cramér–Rao bound: 7.2 µm rms here (session 13); the bound from the marker's "
                                      "own pixels is 5.3 µm 2-D rms (3.8 µm per axis, bench_vision.py --crlb), so no "
                                      "unbiased estimator meets 5 µm (the profile fit is at 1.5x the bound)"),
 }

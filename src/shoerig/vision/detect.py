@@ -121,6 +121,10 @@ SCORE_MARGIN = 0.08
 MIN_ARM_BALANCE = 0.55
 #: fewest pixels in a blob (a ``+`` of 5 px arms and 1 px half width has ~36)
 MIN_AREA_PX = 20
+#: crossing points tried per blob: the distance transform's strongest local maxima, apart. A ring
+#: crossing the arms makes four junctions as thick as the '+''s own crossing (bars and ring of one
+#: width), and with three the crossing was among them in 4 frames of 6 (test_looks: arms 13-25 px)
+MAX_CROSSINGS = 6
 
 
 @dataclass(frozen=True)
@@ -566,7 +570,7 @@ def _polarity_candidates(blur, pol, sigma, min_half_length, expected_half_length
         for j in order:
             if all(abs(pu[j] - pu[i]) + abs(pv[j] - pv[i]) > 2 * dmax for i in taken):
                 taken.append(j)
-                if len(taken) == 3:
+                if len(taken) == MAX_CROSSINGS:
                     break
         best = None
         for j in taken:

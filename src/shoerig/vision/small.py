@@ -50,7 +50,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["fit_plus_image", "verify_small_plus", "SMALL_ARM_PX", "MEASURE_ARM_PX"]
+__all__ = ["fit_plus_image", "verify_small_plus", "SMALL_ARM_PX", "MEASURE_ARM_PX", "THIN_ARM_PX", "THIN_BAR_PX"]
 
 #: arm half length [px] under which the detector's masks miss a ``+`` (:mod:`shoerig.vision.detect`:
 #: small candidates are verified by :func:`verify_small_plus`)
@@ -60,6 +60,21 @@ SMALL_ARM_PX = 8.0
 #: stations, and with bars of 1-2 px they measured it 12-46 µm off at the paper's scale
 #: (``benchmarks/RESULTS.md``, session 10)
 MEASURE_ARM_PX = 13.0
+#: and under which, with bars narrower than twice :data:`THIN_BAR_PX` [px], too: the profile fits'
+#: stations see a pixel or two of paint across such a bar, and measured arms of 13-16 px with bars of
+#: 1-3 px 13-23 µm off where this fit, leaving other paint out, is within a few µm
+#: (``benchmarks/RESULTS.md``, sessions 10 and 13); from 16 px with 20 % bars and from 36 px with 8 %
+#: the profile fits are within 1 µm
+THIN_ARM_PX = 26.0
+#: bar half width [px] under which a marker of arms under :data:`THIN_ARM_PX` is measured by the fit
+#: of its whole image
+THIN_BAR_PX = 1.5
+
+#: reweighted fits at most (:func:`_robust_weights`: Tukey's biweight, iteratively reweighted)
+ROBUST_PASSES = 8
+#: share of a first fit's pixels beyond the biweight's cut under which it has no other paint to
+#: leave out (Gaussian noise puts 3e-6 of them there; JPEG's ringing at edges a few per mille)
+OTHER_PAINT_SHARE = 0.01
 
 _SQPI = 2.0 / math.sqrt(math.pi)
 
@@ -145,11 +160,21 @@ def _model(p, xs, ys, ks, L0, s0, with_jac):
 
 
 @njit(cache=True, nogil=True)
-def _lm(p, g, xs, ys, ks, L0, s0, scale, max_iter, tol, free):
-    """Levenberg–Marquardt on the scaled parameters, those where ``free`` is False held; (parameters,
+def _weigh(m, J, g, wt):
+    """Residuals and Jacobian rows times the pixels' square-root weights ``wt``."""
+    res = (m - g) * wt
+    for i in range(J.shape[0]):
+        J[i, :] *= wt[i]
+    return res, J
+
+
+@njit(cache=True, nogil=True)
+def _lm(p, g, xs, ys, ks, L0, s0, scale, max_iter, tol, free, wt):
+    """Levenberg–Marquardt on the scaled parameters, those where ``free`` is False held, each
+    pixel's residual weighted by ``wt`` (square roots of the weights); (parameters, weighted
     residual, evaluations, normal matrix)."""
     m, J = _model(p, xs, ys, ks, L0, s0, True)
-    res = m - g
+    res, J = _weigh(m, J, g, wt)
     cost = res @ res
     lam = 1e-3
     n = p.size
@@ -188,7 +213,7 @@ def _lm(p, g, xs, ys, ks, L0, s0, scale, max_iter, tol, free):
             pn[5] = max(pn[5], -0.75 * s0 * s0)
             mn, Jn = _model(pn, xs, ys, ks, L0, s0, True)
             calls += 1
-            rn = mn - g
+            rn, Jn = _weigh(mn, Jn, g, wt)
             cn = rn @ rn
             if cn < cost:
                 p, J, res = pn, Jn, rn
@@ -208,7 +233,7 @@ def _lm(p, g, xs, ys, ks, L0, s0, scale, max_iter, tol, free):
 
 
 def fit_plus_image(g, X, Y, centre, phi, half_length, half_width, *, jacobian, blur=None, warm=None, n_sub=4,
-                   max_iter=30):
+                   max_iter=30, robust=False):
     """The ``+``'s centre from a fit of its whole image (module docstring).
 
     Parameters
@@ -238,6 +263,10 @@ def fit_plus_image(g, X, Y, centre, phi, half_length, half_width, *, jacobian, b
         Samples across a pixel along each axis [-].
     max_iter : int
         Iterations at most [-].
+    robust : bool
+        Leave other paint out: where the first fit leaves many pixels far
+        beyond the noise, refitted with Tukey's biweight, iteratively
+        reweighted (:func:`_robust_weights`, up to :data:`ROBUST_PASSES` times).
 
     Returns
     -------
@@ -247,7 +276,11 @@ def fit_plus_image(g, X, Y, centre, phi, half_length, half_width, *, jacobian, b
         ``half_width`` [m], ``blur`` (standard deviation [m]), ``levels``
         ``(plate, paint)`` at the centre [DN], ``gradient`` (the plate level's
         change over ``half_length`` along x and y) [DN], ``contrast`` [DN], ``rms`` (residual [DN]),
-        ``pixels`` used, ``evaluations`` (of the model); None when the fit leaves the
+        ``pixels`` used, ``masked`` (pixels of weight under ¼ left as other
+        paint), ``own_masked`` (the share of those among the ``+``'s own pixels,
+        inside it or within half a pixel of its outline), ``robust_passes``
+        (reweighted fits),
+        ``evaluations`` (of the model); None when the fit leaves the
         window or loses the marker (contrast ≤ 0, arm under a pixel).
     """
     J = np.asarray(jacobian, float).reshape(2, 2)
@@ -278,27 +311,52 @@ def fit_plus_image(g, X, Y, centre, phi, half_length, half_width, *, jacobian, b
     free = np.ones(p.size, np.bool_)
     free[5] = warm is None
     it = 0
-    for _ in range(3):
-        # a pixel no edge crosses (its centre more than half its diagonal, three blurs and a
-        # pixel's margin from the '+' outline) is smooth: its centre is its mean (exact for the
-        # plane levels); only pixels an edge crosses are sampled n x n
-        ks = _samples_needed(Xs, Ys, p, pix, s0, n_sub)
-        start = p.copy()
-        p, res, calls, A = _lm(p, gs, xs, ys, ks, L, s0, scale, max_iter, 1e-7, free)
-        it += calls
-        # (no edge moved by more than the margin: the samples were where they were needed)
-        moved = (math.hypot(p[0] - start[0], p[1] - start[1]) + abs(p[2] - start[2]) * p[3]
-                 + abs(p[3] - start[3]) + abs(p[4] - start[4]))
-        if moved <= 0.8 * pix:
+    wt = np.ones(gs.size)
+    passes = 0
+    for rpass in range(1 + (ROBUST_PASSES if robust else 0)):
+        for _ in range(3):
+            # a pixel no edge crosses (its centre more than half its diagonal, three blurs and a
+            # pixel's margin from the '+' outline) is smooth: its centre is its mean (exact for the
+            # plane levels); only pixels an edge crosses are sampled n x n
+            ks = _samples_needed(Xs, Ys, p, pix, s0, n_sub)
+            start = p.copy()
+            p, res, calls, A = _lm(p, gs, xs, ys, ks, L, s0, scale, max_iter, 1e-7, free, wt)
+            it += calls
+            # (no edge moved by more than the margin: the samples were where they were needed)
+            moved = (math.hypot(p[0] - start[0], p[1] - start[1]) + abs(p[2] - start[2]) * p[3]
+                     + abs(p[3] - start[3]) + abs(p[4] - start[4]))
+            if moved <= 0.8 * pix:
+                break
+        if not robust or rpass == ROBUST_PASSES or not np.all(np.isfinite(p)):
             break
+        new = _robust_weights(p, gs, xs, ys, Xs, Ys, pix, s0, n_sub, L, first=rpass == 0)
+        it += 1
+        if new is None or (rpass > 0 and np.max(np.abs(new - wt)) < 0.05):
+            break   # (no other paint; or the weights settled)
+        wt = new
+        passes += 1
+    masked = int(np.count_nonzero(wt < 0.5))   # (weight wt² under ¼)
+    res_w = res
+    own_masked = 0.0
+    if passes:
+        # the '+''s own pixels (inside it or straddling its outline) the weights left out: a fit
+        # that found another shape and left the marker's paint out as "other paint" leaves many
+        c, sn = math.cos(p[2]), math.sin(p[2])
+        dx, dy = Xs - p[0], Ys - p[1]
+        own = _sdf_plus(dx * c + dy * sn, -dx * sn + dy * c, p[3], p[4]) <= 0.5 * pix
+        if own.any():
+            own_masked = float(np.count_nonzero(own & (wt < 0.5)) / np.count_nonzero(own))
     cx, cy, ph, Lf, wf, q2, lo, hi, gx, gy = (float(v) for v in p)
     sf = math.sqrt(max(q2, 0.0))
     contrast = hi - lo
     if (not np.all(np.isfinite(p)) or contrast <= 0 or Lf < pix or wf <= 0 or wf > Lf
             or math.hypot(cx - centre[0], cy - centre[1]) > 0.5 * L):
         return None
-    dof = max(gs.size - p.size, 1)
-    rms = float(math.sqrt(res @ res / gs.size))
+    # (the weighted pixels' scatter: other paint given no weight counts as no pixel)
+    n_eff = max(float((wt * wt).sum()), 1.0)
+    dof = max(n_eff - p.size, 1.0)
+    rms = float(math.sqrt(res_w @ res_w / n_eff))
+    res = res_w
     try:
         cov = np.linalg.inv(A) * (res @ res / dof)
         se = np.sqrt(np.abs(np.diag(cov))) * scale
@@ -307,7 +365,8 @@ def fit_plus_image(g, X, Y, centre, phi, half_length, half_width, *, jacobian, b
     return {"x": cx, "y": cy, "x_stderr": float(se[0]), "y_stderr": float(se[1]), "phi": ph,
             "half_length": Lf, "half_width": wf, "blur": abs(sf), "levels": (lo, hi), "gradient": (gx, gy),
             "contrast": contrast,
-            "rms": rms, "pixels": int(gs.size), "evaluations": int(it)}
+            "rms": rms, "pixels": int(gs.size), "masked": masked, "own_masked": own_masked, "robust_passes": passes,
+            "evaluations": int(it)}
 
 
 def _sdf_plus(x, y, L, w):
@@ -319,6 +378,34 @@ def _sdf_plus(x, y, L, w):
         return np.hypot(ox, oy) + np.minimum(np.maximum(qx, qy), 0.0)
 
     return np.minimum(box(ax - L, ay - w), box(ax - w, ay - L))
+
+
+def _robust_weights(p, gs, xs, ys, Xs, Ys, pix, s0, n_sub, L0, first=False):
+    """Square-root weights of the pixels [-] that leave other paint out (Tukey's biweight), or None
+    where the ``first`` fit's residuals show none.
+
+    Other paint (a ring, a box, a line touching the marker, an occluder) is where the fitted
+    ``+`` of parameters ``p`` leaves residuals far beyond the noise. The residuals' scale is their
+    median absolute deviation about their median, σ = 1.4826 MAD (other paint covering under
+    half the window does not move it), and a pixel's weight is Tukey's biweight
+    ``(1 - (r / c)²)²`` for ``|r| < c = 4.685 σ`` (95 % efficient on Gaussian noise), else 0;
+    iterated, σ shrinks to the noise as the fit leaves the paint. A first fit with under
+    :data:`OTHER_PAINT_SHARE` of its pixels beyond 4.685 σ (Gaussian noise puts 3e-6 there) is
+    left as it is.
+    """
+    ks = _samples_needed(Xs, Ys, p, pix, s0, n_sub)
+    m, _ = _model(p, xs, ys, ks, L0, s0, False)
+    r = gs - m
+    r = r - float(np.median(r))
+    sig = 1.4826 * float(np.median(np.abs(r)))
+    if not sig > 0:
+        return None
+    c = 4.685 * sig
+    out = np.abs(r) >= c
+    if first and np.count_nonzero(out) < OTHER_PAINT_SHARE * r.size:
+        return None
+    u = np.minimum(np.abs(r) / c, 1.0)
+    return 1.0 - u * u      # (the biweight's square root)
 
 
 def _samples_needed(X, Y, p, pix, s0, n_sub):

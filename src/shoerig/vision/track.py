@@ -52,7 +52,7 @@ from numba import njit
 from .detect import (MAX_TILT, PATH_TILT_TOL, AmbiguousMarkerError, MarkerCandidate, _wrap_quarter,
                      find_candidates, select_marker)
 from .profile import _backward, _cholesky, _forward, fit_bar_profile
-from .small import MEASURE_ARM_PX, fit_plus_image
+from .small import MEASURE_ARM_PX, THIN_ARM_PX, THIN_BAR_PX, fit_plus_image
 
 __all__ = ["MarkerCandidate", "AmbiguousMarkerError", "find_marker", "MarkerTracker", "TrackResult",
            "track_frames", "measure_plus"]
@@ -624,8 +624,9 @@ def _bar_line(t, n, cov, area, lo_t, hi_t, width_ref, pix, half, ext, levels=Non
     the pixel noise in coverage [-], or None: no test of the margins (the
     axis is not yet within a fraction of a pixel). Returns (n0, slope,
     coverage sum, width, accepted bins, bins, the pixels used (indices into
-    the given ones), their weights (taper times area times accepted bins))
-    or None.
+    the given ones), their weights (taper times area times accepted bins),
+    the balance of the paint on the two sides of the crossing (the smaller
+    over the larger [-])) or None.
 
     The band's pixels are cut into bins a few pixels long along the bar; a
     bin whose paint width is off the bar's (other paint, an occluder, a
@@ -656,7 +657,19 @@ def _bar_line(t, n, cov, area, lo_t, hi_t, width_ref, pix, half, ext, levels=Non
         -1.0 if noise_cov is None else float(noise_cov))
     if not ok:
         return None
-    return n0, slope, paint, width, ngood, total, sel, om
+    # the paint on each side of the crossing: a '+' has both arms of each bar (a T, an L, a box's
+    # edge meeting a bar has one)
+    pc = om * cs
+    side = (float(pc[ts > 0].sum()), float(pc[ts < 0].sum()))
+    balance = min(side) / max(side) if max(side) > 0 else 0.0
+    return n0, slope, paint, width, ngood, total, sel, om, balance
+
+
+#: the paint of a bar's two arms (beyond the crossing, each side's accepted bins) below which
+#: [smaller over larger, -] a measured '+' is a T or an L: a box touching the arm tips measured
+#: where its edge meets a bar after a 16 px jump (3.5 mm off, test_looks). A line crossing an arm, an
+#: occluder over a bin or a shadow's edge leave an arm most of its paint
+MIN_ARM_BALANCE = 0.3
 
 
 #: a bar whose profile fit finds it blurred this much more [px] (standard deviation) than the sharpest
@@ -1010,7 +1023,16 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
         margins = margins or step < 0.3 * pix
     if out is not None and smear is not None and not out.get("converged"):
         return None   # (smeared paint: only a converged estimate is one)
+    if out is not None and min(hb[8], vb[8]) < MIN_ARM_BALANCE:
+        return None   # one arm of a bar missing: a T or an L (a box's edge meeting a bar), not the '+'
     return out
+
+
+#: share of a marker's own pixels (inside the fitted '+' or within half a pixel of its outline) the
+#: image fit's robust weights may leave out as other paint: a ring or a box of the bars' width
+#: crossing or touching the arms leaves out 10-20 % of them (the rims where it meets the bars;
+#: test_looks), a fit that took a ring twice as thick for the marker's bars 36 %
+MAX_OWN_MASKED = 0.3
 
 
 def _measure_small(g, X, Y, centre, phi, L, w, jacobian, blur, pix, warm=None):
@@ -1019,13 +1041,14 @@ def _measure_small(g, X, Y, centre, phi, L, w, jacobian, blur, pix, warm=None):
     bar area [DN·m²]: a frame that fits other paint, or lost light, compares badly with the first's),
     nothing smeared or censored."""
     jac = np.array([[pix, 0.0], [0.0, pix]]) if jacobian is None else np.asarray(jacobian, float)
-    f = fit_plus_image(g, X, Y, centre, phi, L, w, jacobian=jac, blur=blur, warm=warm)
+    f = fit_plus_image(g, X, Y, centre, phi, L, w, jacobian=jac, blur=blur, warm=warm, robust=True)
     # (the detector's sizes are its smoothed masks': bars of 1-2 px read 1-2 px wider, arms a
     # pixel or two longer; once measured, the marker keeps its size)
     if (f is None or abs(f["half_length"] / L - 1) > (0.25 if warm is not None else 0.4)
             or (warm is not None and abs(f["half_width"] / w - 1) > 0.5)
-            or f["half_width"] > 0.45 * f["half_length"] or f["rms"] > 0.15 * f["contrast"]):
-        return None   # not this marker: another size, or a residual of another shape
+            or f["half_width"] > 0.45 * f["half_length"] or f["rms"] > 0.15 * f["contrast"]
+            or f["own_masked"] > MAX_OWN_MASKED):
+        return None   # not this marker: another size, a residual of another shape, or its own paint left out
     paint = f["contrast"] * 4.0 * f["half_length"] * f["half_width"]
     return {"x": f["x"], "y": f["y"], "phi": f["phi"], "half_width": f["half_width"], "coverage": (paint, paint),
             "usable": (1.0, 1.0), "width": (1.0, 1.0), "slices": ((1, 1), (1, 1)), "contrast": f["contrast"],
@@ -1385,8 +1408,15 @@ class MarkerTracker:
         r = None
         if self.image is None:
             # how this marker is measured, decided once: the whole '+' image where its arm is under
-            # MEASURE_ARM_PX pixels, the bars' profiles otherwise
-            self.image = self.Lm / pix < MEASURE_ARM_PX
+            # MEASURE_ARM_PX pixels, or under THIN_ARM_PX with bars under 2 THIN_BAR_PX (its width
+            # measured by that fit: the detector's masks read thin bars a pixel or two wider); the
+            # bars' profiles otherwise
+            Lp = self.Lm / pix
+            self.image = Lp < MEASURE_ARM_PX
+            if not self.image and Lp < THIN_ARM_PX:
+                t = measure_plus(g, X, Y, A, centre_m, self.phi, self.Lm, self.wm, jacobian=jac, blur=self.blur,
+                                 image=True)
+                self.image = t is not None and t["half_width"] < THIN_BAR_PX * pix
         if not smeared:
             r = measure_plus(g, X, Y, A, centre_m, self.phi, self.Lm, self.wm, width_ref=self.width_ref,
                              image=self.image, jacobian=jac, zero=self._zero, close=guess_given, clip=(0.0, self._top),
@@ -1738,7 +1768,8 @@ def track_frames(frames, plate_maps, *, times=None, roi=None, first_search=10, p
     roi : tuple of int, optional
         ``(x, y, w, h)`` to search first [px].
     first_search : int
-        Frames in which the marker must first be found [-].
+        Frames in which the marker must first be found [-]; the frames before
+        the one it is found in are then tracked back from there.
     progress : callable, optional
         Called with no argument after each frame.
     shape, polarity : str
@@ -1769,13 +1800,18 @@ def track_frames(frames, plate_maps, *, times=None, roi=None, first_search=10, p
     """
     if shape == "any" and polarity == "auto":
         polarity = "bright"
-    tr = MarkerTracker(*plate_maps, roi=roi, shape=shape, polarity=polarity, half_length=half_length,
-                       half_width=half_width, region=region, start=start, max_tilt=max_tilt, accept=accept)
+    kw = dict(shape=shape, polarity=polarity, half_length=half_length, half_width=half_width, region=region,
+              max_tilt=max_tilt)
+    tr = MarkerTracker(*plate_maps, roi=roi, start=start, accept=accept, **kw)
     rows = []
+    early = []   # the frames before the marker is first found (at most first_search)
     for i, g in enumerate(frames):
         if tr.cand is None and i >= first_search:
             what = "'+' marker" if shape == "plus" else f"{polarity} target"
             raise LookupError(f"no {what} found in frames 0-{first_search - 1}")
+        searching = tr.cand is None
+        if searching:
+            early.append(g)
         try:
             m = tr.update(g)
         except AmbiguousMarkerError as e:
@@ -1786,6 +1822,16 @@ def track_frames(frames, plate_maps, *, times=None, roi=None, first_search=10, p
             rows.append((i, np.nan, np.nan, 0.0, np.nan, np.nan))
         else:
             rows.append((i, m.x, m.y, m.quality, m.u, m.v))
+        if searching and tr.cand is not None and i > 0 and m is not None:
+            # first found after frame 0 (the marker there behind other paint, or a noise draw the
+            # detector missed): the frames before are tracked back from where it was found
+            back = MarkerTracker(*plate_maps, start=tr.cand, **kw)
+            for j in range(i, -1, -1):
+                mb = back.update(early[j])
+                if j < i and mb is not None:
+                    rows[j] = (j, mb.x, mb.y, mb.quality, mb.u, mb.v)
+        if not searching or tr.cand is not None:
+            early = []
         if progress is not None:
             progress()
     if not rows:
