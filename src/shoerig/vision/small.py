@@ -72,6 +72,10 @@ THIN_BAR_PX = 1.5
 
 #: reweighted fits at most (:func:`_robust_weights`: Tukey's biweight, iteratively reweighted)
 ROBUST_PASSES = 8
+#: the reweighting has settled once a pass moves the centre, arm and bar width by under this [px]
+ROBUST_TOL = 0.01
+#: or once the weights a fit gives differ from those it was made with by under this, on average [-]
+ROBUST_SAME = 0.02
 #: share of a first fit's pixels beyond the biweight's cut under which it has no other paint to
 #: leave out (Gaussian noise puts 3e-6 of them there; JPEG's ringing at edges a few per mille)
 OTHER_PAINT_SHARE = 0.01
@@ -258,7 +262,8 @@ def fit_plus_image(g, X, Y, centre, phi, half_length, half_width, *, jacobian, b
     warm : dict, optional
         An earlier frame's result: its levels and gradient start this fit
         (its shape, ``phi``, ``half_length``, ``half_width`` and ``blur``,
-        are the arguments'), and ``blur`` is then held, not fitted.
+        are the arguments'), and ``blur`` is then held, not fitted; with
+        ``robust``, its ``weights`` start this fit's.
     n_sub : int
         Samples across a pixel along each axis [-].
     max_iter : int
@@ -279,7 +284,9 @@ def fit_plus_image(g, X, Y, centre, phi, half_length, half_width, *, jacobian, b
         ``pixels`` used, ``masked`` (pixels of weight under ¼ left as other
         paint), ``own_masked`` (the share of those among the ``+``'s own pixels,
         inside it or within half a pixel of its outline), ``robust_passes``
-        (reweighted fits),
+        (reweighted fits), ``weights`` (with ``robust`` where other paint
+        was weighed: each pixel's offset from the centre [px] and square-root
+        weight, for the next frame's ``warm``; else None),
         ``evaluations`` (of the model); None when the fit leaves the
         window or loses the marker (contrast ≤ 0, arm under a pixel).
     """
@@ -312,8 +319,16 @@ def fit_plus_image(g, X, Y, centre, phi, half_length, half_width, *, jacobian, b
     free[5] = warm is None
     it = 0
     wt = np.ones(gs.size)
+    Jinv = np.linalg.inv(J)
+    carried = robust and warm is not None and warm.get("weights") is not None
+    if carried:
+        # the last frame's weights, about its centre, on this frame's pixels about the guess: other
+        # paint on the plate moves with the marker (pixel offsets rounded: the weights are
+        # estimated anew from there)
+        wt = _carry(warm["weights"], Jinv, Xs - centre[0], Ys - centre[1])
     passes = 0
     for rpass in range(1 + (ROBUST_PASSES if robust else 0)):
+        before = p.copy()
         for _ in range(3):
             # a pixel no edge crosses (its centre more than half its diagonal, three blurs and a
             # pixel's margin from the '+' outline) is smooth: its centre is its mean (exact for the
@@ -329,10 +344,15 @@ def fit_plus_image(g, X, Y, centre, phi, half_length, half_width, *, jacobian, b
                 break
         if not robust or rpass == ROBUST_PASSES or not np.all(np.isfinite(p)):
             break
-        new = _robust_weights(p, gs, xs, ys, Xs, Ys, pix, s0, n_sub, L, first=rpass == 0)
+        if (rpass > 0 or carried) and (math.hypot(p[0] - before[0], p[1] - before[1]) < ROBUST_TOL * pix
+                                       and abs(p[3] - before[3]) + abs(p[4] - before[4]) < ROBUST_TOL * pix):
+            break   # (the reweighted fit moved the '+' by under ROBUST_TOL px: settled)
+        new = _robust_weights(p, gs, xs, ys, Xs, Ys, pix, s0, n_sub, L, first=rpass == 0 and not carried)
         it += 1
-        if new is None or (rpass > 0 and np.max(np.abs(new - wt)) < 0.05):
-            break   # (no other paint; or the weights settled)
+        if new is None:
+            break   # (no other paint)
+        if float(np.mean(np.abs(new - wt))) < ROBUST_SAME:
+            break   # (the weights this fit gives are those it was made with)
         wt = new
         passes += 1
     masked = int(np.count_nonzero(wt < 0.5))   # (weight wt² under ¼)
@@ -362,10 +382,16 @@ def fit_plus_image(g, X, Y, centre, phi, half_length, half_width, *, jacobian, b
         se = np.sqrt(np.abs(np.diag(cov))) * scale
     except np.linalg.LinAlgError:
         se = np.full(p.size, math.inf)
+    weights = None
+    if robust and (passes or carried):
+        # kept for the next frame, about this centre in pixel offsets
+        uv = np.rint((np.column_stack([Xs - cx, Ys - cy]) @ Jinv.T)).astype(np.int64)
+        weights = (uv, wt.copy())
     return {"x": cx, "y": cy, "x_stderr": float(se[0]), "y_stderr": float(se[1]), "phi": ph,
             "half_length": Lf, "half_width": wf, "blur": abs(sf), "levels": (lo, hi), "gradient": (gx, gy),
             "contrast": contrast,
             "rms": rms, "pixels": int(gs.size), "masked": masked, "own_masked": own_masked, "robust_passes": passes,
+            "weights": weights,
             "evaluations": int(it)}
 
 
@@ -378,6 +404,22 @@ def _sdf_plus(x, y, L, w):
         return np.hypot(ox, oy) + np.minimum(np.maximum(qx, qy), 0.0)
 
     return np.minimum(box(ax - L, ay - w), box(ax - w, ay - L))
+
+
+def _carry(weights, Jinv, dX, dY):
+    """Square-root weights on pixels at plate offsets ``dX, dY`` [m] from the marker's centre, from an
+    earlier frame's ``(pixel offsets, weights)`` (:func:`fit_plus_image` ``weights``) through the
+    inverse pixel Jacobian ``Jinv`` [px/m]: nearest offset, 1 where it had none."""
+    uv0, w0 = weights
+    lo = uv0.min(0)
+    shape = uv0.max(0) - lo + 1
+    grid = np.ones((int(shape[0]), int(shape[1])))
+    grid[uv0[:, 0] - lo[0], uv0[:, 1] - lo[1]] = w0
+    uv = np.rint(np.column_stack([dX, dY]) @ Jinv.T).astype(np.int64) - lo
+    inside = (uv[:, 0] >= 0) & (uv[:, 0] < shape[0]) & (uv[:, 1] >= 0) & (uv[:, 1] < shape[1])
+    out = np.ones(dX.size)
+    out[inside] = grid[uv[inside, 0], uv[inside, 1]]
+    return out
 
 
 def _robust_weights(p, gs, xs, ys, Xs, Ys, pix, s0, n_sub, L0, first=False):
