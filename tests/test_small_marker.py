@@ -130,3 +130,49 @@ def test_a_small_plus_is_found_among_small_paint():
     assert c is not None
     assert (c.u, c.v) == pytest.approx((40.3, 39.6), abs=0.1)   # the '+' (a tenth of a pixel: a detection)
     assert c.half_length == pytest.approx(5.0, abs=0.3)
+
+
+def _ring(cu, cv, R, t):
+    def inside(u, v):
+        return np.abs(np.hypot(u - cu, v - cv) - R) <= t
+    return inside
+
+
+@pytest.mark.parametrize("L,w,other", [(14.0, 0.6, "ring"), (16.0, 0.65, "box"), (20.0, 1.2, "ring and box")])
+def test_other_paint_is_weighed_out_of_the_image_fit(L, w, other):
+    """A thin '+' with a ring of its bars' width crossing its arms and/or a box at its arm tips (drawn
+    here, off-centre by a pixel or two so that its pull does not cancel): the robust fit measures the
+    centre as on a clean plate; the plain least-squares fit is pulled (so the test can fail)."""
+    rng = np.random.default_rng(11)
+    size = int(2 * L + 16)
+    vv, uu = np.mgrid[0:size, 0:size].astype(float)
+    X, Y = uu * PIX, -vv * PIX
+    J = np.array([[PIX, 0.0], [0.0, -PIX]])
+    errs, plain = [], []
+    for k in range(6):
+        cu, cv = size / 2 + rng.uniform(-0.5, 0.5), size / 2 + rng.uniform(-0.5, 0.5)
+        tilt = rng.uniform(-0.3, 0.3)
+        plus = _plus(cu, cv, L, w, tilt)
+        # (the other paint about a point 1.5 px off the crossing: a ring painted off-centre)
+        ou, ov = cu + 1.5, cv - 1.0
+        shapes = [plus]
+        if "ring" in other:
+            shapes.append(_ring(ou, ov, 0.7 * L, w))
+        if "box" in other:
+            # (a box of the bars' width whose inside touches the arm tips, blurred into them)
+            B = L + w + 0.5
+            shapes.append(lambda u, v, ou=ou, ov=ov, B=B: np.abs(np.maximum(np.abs(u - ou), np.abs(v - ov)) - B) <= w)
+        img = _draw(lambda u, v: np.any([s(u, v) for s in shapes], axis=0), size=size, blur_px=0.5, seed=k)
+        start = ((cu + 0.3) * PIX, -(cv - 0.3) * PIX)
+        for robust, out in ((True, errs), (False, plain)):
+            f = fit_plus_image(img, X, Y, start, -tilt, L * PIX, w * PIX, jacobian=J, robust=robust)
+            out.append(np.inf if f is None else math.hypot(f["x"] / PIX - cu, -f["y"] / PIX - cv))
+        assert f is not None
+    # within the issue's 5 µm bar at 0.22 mm/px (0.023 px), with a margin: 0.02 px. Measured: 0.001-0.007
+    # px with a ring or a box (the clean plate's scatter, 0.004-0.0065 px at 1 DN of noise), 0.003-0.016
+    # px with both (their rims, a third of the window, weigh in)
+    assert max(errs) <= 0.02
+    if "box" in other:
+        # least squares is pulled by the box's off-centre paint further than that (so the drawn paint
+        # matters: measured 0.01-0.07 px); a ring of the bars' width pulls it by about as much as noise
+        assert np.median(plain) > 0.012

@@ -34,13 +34,18 @@ Measured (``tests/test_looks.py``, the grid's ``arm 5 px``: 5 px arms, 2 px
 bars, the paper's scale 0.22 mm/px): 1.3 µm rms against truth over an 18 mm
 travel, where the profile fits measure no frame.
 
+Other paint in the window (a ring, a box, a line touching the marker) is
+weighed out by Tukey's biweight, iteratively reweighted (:func:`_robust_weights`),
+where the first fit leaves many pixels far beyond the noise; the weights are
+carried from frame to frame. Used for arms under 13 px (:data:`MEASURE_ARM_PX`)
+and for bars under 3 px on arms under 26 px (:data:`THIN_ARM_PX`,
+:data:`THIN_BAR_PX`), where the profile fits measured 6-23 µm off
+(``benchmarks/RESULTS.md`` sessions 10 and 13).
+
 Limits: the motion blur of a fast plate is not modelled (the fitted blur is held
-after the first frame), and other paint is not modelled (no robust weights yet), so a ring or a box
-touching a small marker raises the residual and the frame is refused; that is
-why thin bars on arms of 13 px and more stay with the profile fits, which leave
-other paint out, though the image fit measures them better on a clean plate
-(0.8-1.9 µm against 13-38 µm, ``benchmarks/RESULTS.md`` session 10): through
-video it lost the static records of a ringed 13 px marker (set 25 of draw 5).
+after the first frame); a ring twice as thick as the bars that leaves a pixel or
+two of each arm is taken for the marker (then refused: :func:`fit_plus_image`
+``own_masked``), and the profile fits measure it poorly (``tests/test_looks.py``).
 """
 
 from __future__ import annotations
@@ -320,6 +325,13 @@ def fit_plus_image(g, X, Y, centre, phi, half_length, half_width, *, jacobian, b
     it = 0
     wt = np.ones(gs.size)
     Jinv = np.linalg.inv(J)
+    noise = None
+    if robust and np.ndim(g) == 2 and min(np.shape(g)) > 2:
+        # the image's own noise, from neighbouring pixels' differences (the plate's flat parts
+        # dominate their median): other paint covering much of the window inflates the first fit's
+        # residual scale, not this
+        dg = np.diff(np.asarray(g, float), axis=1)
+        noise = 1.4826 * float(np.median(np.abs(dg))) / math.sqrt(2.0)
     carried = robust and warm is not None and warm.get("weights") is not None
     if carried:
         # the last frame's weights, about its centre, on this frame's pixels about the guess: other
@@ -347,7 +359,10 @@ def fit_plus_image(g, X, Y, centre, phi, half_length, half_width, *, jacobian, b
         if (rpass > 0 or carried) and (math.hypot(p[0] - before[0], p[1] - before[1]) < ROBUST_TOL * pix
                                        and abs(p[3] - before[3]) + abs(p[4] - before[4]) < ROBUST_TOL * pix):
             break   # (the reweighted fit moved the '+' by under ROBUST_TOL px: settled)
-        new = _robust_weights(p, gs, xs, ys, Xs, Ys, pix, s0, n_sub, L, first=rpass == 0 and not carried)
+        first = rpass == 0 and not carried
+        if first and noise is not None and math.sqrt(res @ res / res.size) > 3.0 * noise:
+            first = False   # (residuals three times the image's own noise: other paint, however much)
+        new = _robust_weights(p, gs, xs, ys, Xs, Ys, pix, s0, n_sub, L, first=first)
         it += 1
         if new is None:
             break   # (no other paint)
@@ -433,7 +448,8 @@ def _robust_weights(p, gs, xs, ys, Xs, Ys, pix, s0, n_sub, L0, first=False):
     ``(1 - (r / c)²)²`` for ``|r| < c = 4.685 σ`` (95 % efficient on Gaussian noise), else 0;
     iterated, σ shrinks to the noise as the fit leaves the paint. A first fit with under
     :data:`OTHER_PAINT_SHARE` of its pixels beyond 4.685 σ (Gaussian noise puts 3e-6 there) is
-    left as it is.
+    left as it is (``first``; the caller also reweighs a fit whose residual is three times the
+    image's own noise: paint covering much of the window inflates σ).
     """
     ks = _samples_needed(Xs, Ys, p, pix, s0, n_sub)
     m, _ = _model(p, xs, ys, ks, L0, s0, False)
