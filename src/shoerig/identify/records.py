@@ -24,9 +24,9 @@ from ..errors import ShoerigInputError
 from ..shoegear import EFFECTS, Lever, Shoegear
 from .fitting import _dense_decay, _simulate_record
 from .joint import JointRecord, joint_fit, start_from_records
-from .selection import (backward_starts, campaign_friction, cross_starts, fit_record, joint_starts, record_result,
+from .selection import (Held, backward_starts, campaign_friction, cross_starts, fit_record, joint_starts, record_result,
                         rescale_record, select)
-from .signal import last_moving_time, locate_change, noise_level, oscillation_frequency
+from .signal import NoMotion, last_moving_time, locate_change, noise_level, oscillation_frequency
 from .static import StaticPoint, against_law, identify_static
 
 __all__ = ["DecayStiffness", "stiffness_from_decays", "published_model", "identify_records", "fit_json"]
@@ -270,6 +270,13 @@ def fit_records(jobs, workers=None):
         return [_fit_one(j) for j in jobs]
 
 
+class Kept(list):
+    """The prepared records of :func:`identify_dynamic_records` (its ``keep``), with ``held``: the
+    records the plate did not follow (:class:`~.selection.Held`)."""
+
+    held: list = []
+
+
 def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: float = MIN_QUALITY, k3=None,
                              joint=None, left_out=None, previous=None, keep=None):
     """Every dynamic record identified with plate stiffness ``k`` [N/m] and threshold ``F0`` [N].
@@ -297,7 +304,7 @@ def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: 
     """
     if previous is not None:
         return _identify_again(camp, dynamic_tracks, S, k, F0, k3, joint, previous, keep)
-    data, failed = [], []
+    data, failed, held = [], [], []
     for rec in camp.dynamic:
         tr = dynamic_tracks[rec.name]
         if not np.all(np.isfinite(tr.time)):
@@ -311,6 +318,14 @@ def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: 
                           if ok.sum() >= 30 and np.ptp(d) > 0 else (float("nan"), []))
         except ValueError as e:
             failed.append((rec, str(e)))
+            if isinstance(e, NoMotion) and rec.load_before is not None and rec.load_after is not None:
+                # a load change the plate did not follow: held by friction (selection.Held), where a
+                # free plate would have moved five times as far as the departure it is searched for
+                # (locate_change: 10 noise levels and 50 µm; a step of a few hundredths of a newton
+                # moves a free plate by less)
+                step = abs(float(rec.load_after) - float(rec.load_before))
+                if step / k >= 5.0 * max(10.0 * nl, 5e-5):
+                    held.append(Held(rec.name, step))
             continue
         data.append((len(periods), rec, tr, ok, d))
     # the records with the most cycles first: their frequency starts the short-lived ones'
@@ -347,11 +362,13 @@ def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: 
     if not prepared:
         return [], None
     _share_curvature(prepared, k, F0, w_hint)
-    return _select_records(camp, S, prepared, joint, keep)
+    return _select_records(camp, S, prepared, joint, keep, held)
 
 
 def _identify_again(camp, dynamic_tracks, S, k, F0, k3, joint, previous, keep):
-    """:func:`identify_dynamic_records` from an earlier call's fits, carried to ``k``, ``F0``."""
+    """:func:`identify_dynamic_records` from an earlier call's fits, carried to ``k``, ``F0``
+    (the records the plate did not follow: as ``previous`` found them)."""
+    held = getattr(previous, "held", [])
     prepared = [(rec, tr, ok, d, rescale_record(rf, k, F0, k3 or 0.0)) for rec, tr, ok, d, rf in previous]
     if prepared and k3:
         # a cubic term the campaign's law now has: its sets fitted where this record had not shown one
@@ -364,21 +381,23 @@ def _identify_again(camp, dynamic_tracks, S, k, F0, k3, joint, previous, keep):
                                                       cubic_stiffness=k3, w_hint=w_hint, curvature=True))
     if not prepared:
         return [], None
-    return _select_records(camp, S, prepared, joint, keep)
+    return _select_records(camp, S, prepared, joint, keep, held)
 
 
-def _select_records(camp, S, prepared, joint, keep):
+def _select_records(camp, S, prepared, joint, keep, held=()):
     """The campaign-level starts, the joint selection and each record's result (see
-    :func:`identify_dynamic_records`)."""
+    :func:`identify_dynamic_records`); ``held``: the :class:`~.selection.Held` records."""
     if keep is not None:
         keep[:] = prepared
+        if isinstance(keep, Kept):
+            keep.held = list(held)
     if joint is not None:
         joint_starts([p[4] for p in prepared], joint.effects, joint.shoe)
     cross_starts([p[4] for p in prepared])  # the same shoe: a hard record starts where an easy one converged
     backward_starts([p[4] for p in prepared])  # a set its superset (improved by those starts) now beats
     travel = max([p["deflection_mm"] * 1e-3 for p in S.points] + [float(np.max(p[3])) for p in prepared])
     try:
-        sel = select([p[4] for p in prepared], travel)
+        sel = select([p[4] for p in prepared], travel, held=held)
     except ValueError as e:
         raise ShoerigInputError(f"{camp.folder}: {e}") from None
     res = []
@@ -537,7 +556,7 @@ def identify_records(camp, static_tracks: dict, dynamic_tracks: dict, *, min_qua
     st["records_left_out"] = static_left_out
     out = {"campaign": camp.name, "static": st, "dynamic": []}
     left_out = []  # records that show no free vibration, with the reason
-    prepared = []
+    prepared = Kept()
     runs, sel = identify_dynamic_records(camp, dynamic_tracks, S, S.plate_stiffness, S.threshold_force,
                                          min_quality, left_out=left_out, keep=prepared)
     # stick-slip: the static points rest anywhere inside the friction band, so their
@@ -663,5 +682,7 @@ def selection_json(sel, runs) -> dict:
             "unexplained": [rec.name for rec, _, _, _, R in runs if R.unexplained],
             "negligible": [dict(x) for x in sel.negligible],
             "statistically_selected": list(sel.statistical),
+            "held_records": [{"name": h.name, "load_step_N": h.load_step, "breakaway_bound_N": h.breakaway_bound}
+                             for h in sel.held],
             "criterion": "sum over records of BIC on the effective sample size (n / correlation time)",
             "bic_eff": dict(sorted(sel.criteria.items(), key=lambda kv: kv[1]))}

@@ -381,6 +381,12 @@ def _backward_pass(rec: _Record, fits, only_stiction=False):
                 fits[eff] = f
 
 
+#: why a stiction set was not searched (:func:`_fit_stiction`); :func:`_complete_stiction_up` may
+#: reach it from a stiction subset
+_NOT_SEARCHED = (f"the stiction search runs on the {STICTION_PARENTS} best dry-friction fits of this record; "
+                 "this parent is not among them")
+
+
 def _fit_stiction(rec: _Record, sets, fits, err_level):
     """Level 3: stiction by the discrete search, on the best dry-friction fits."""
     parents = [s for s in sets if "coulomb_friction" in s and "stiction" not in s]
@@ -398,8 +404,7 @@ def _fit_stiction(rec: _Record, sets, fits, err_level):
             fits[eff] = NotFitted(eff, "its dry-friction parent already fits to the record's error level: the "
                                        "record cannot show a break-away force", s)
         elif s not in chosen:
-            fits[eff] = NotFitted(eff, f"the stiction search runs on the {STICTION_PARENTS} best dry-friction fits "
-                                       "of this record; this parent is not among them")
+            fits[eff] = NotFitted(eff, _NOT_SEARCHED)
         else:
             try:
                 tries = _stiction_fits(par, rec.t, rec.d, rec.base, rec.init, rec.load_after, rec.d_start,
@@ -438,6 +443,30 @@ def _complete_stiction(rec: _Record, sets, fits):
                 if _ok(f):
                     nxt.append(f)
         frontier = nxt
+
+
+def _complete_stiction_up(rec: _Record, sets, fits):
+    """Stiction sets the search did not reach (their dry-friction parent is not among the best:
+    :data:`_NOT_SEARCHED`), fitted from the best fitted stiction set one effect smaller (its
+    solution, the break-away force held at its value where the search bounded it), smallest
+    sets first, so that every stiction set above a found one is reached. The true set's parent
+    can rank low where the others, without stiction, stop the plate at the wrong reversal (set
+    35 of draw 7: viscous + Coulomb + stiction + quadratic + stop, the parent without stiction
+    outside the best six on one record, so the set was available on two records of three)."""
+    for eff in sorted((x for x in sets if "stiction" in x), key=len):
+        cur = fits.get(eff)
+        if not (isinstance(cur, NotFitted) and cur.reason == _NOT_SEARCHED):
+            continue
+        subs = [fits[x] for x in fits if "stiction" in x and len(x) == len(eff) - 1 and set(x) < set(eff)
+                and _ok(fits[x])]
+        if not subs:
+            continue
+        par = min(subs, key=lambda f: f.bic)
+        fixed = ({"stiction_force": par.shoe.breakaway_force} if "stiction_force_N_interval" in par.params
+                 else None)
+        f = _fit_set(rec, eff, [_warm(rec, par)], fixed)
+        if _ok(f):
+            fits[eff] = f
 
 
 @dataclass
@@ -531,6 +560,7 @@ def fit_record(t, d, *, stiffness, threshold_force, load_before, load_after, cub
                          + "; ".join(f"{'+'.join(f.effects)}: {f.reason}" for f in fits.values()))
     _fit_stiction(rec, sets, fits, level)
     _complete_stiction(rec, sets, fits)
+    _complete_stiction_up(rec, sets, fits)
     _backward_pass(rec, fits, only_stiction=True)
     # the error's correlation from the best-fitting candidate's residual (the closest to the error alone)
     best = min((f for f in fits.values() if _ok(f)), key=lambda f: f.rms)
@@ -778,6 +808,52 @@ def _update_error(r: RecordFits) -> None:
 
 
 @dataclass
+class Held:
+    """A record whose load changed by ``load_step`` [N] while the plate never left its rest.
+
+    The plate was at rest before the change, its net force somewhere inside the band
+    ``±F_s`` that dry friction holds (``F_s`` the break-away force); after the change the net
+    force moved by ``load_step`` and stayed inside it. So ``2 F_s ≥ load_step``: the shoe has dry
+    friction, and a break-away force of at least half the step. A shoe with no dry friction
+    moves under any load change (by ``load_step / k``: millimetres, not noise); one whose
+    break-away force is its sliding friction (no stiction) needs ``F_c ≥ load_step / 2``.
+    """
+
+    name: str
+    load_step: float
+
+    @property
+    def breakaway_bound(self) -> float:
+        """The smallest break-away force that can hold the plate through the step [N]."""
+        return 0.5 * self.load_step
+
+
+#: relative margin on a set's sliding friction before a held record rules it out for want of
+#: stiction: the sliding friction is measured to a few per cent in a record that stops within a
+#: swing (its fit trades the friction against the record's centre)
+HELD_MARGIN = 0.1
+
+
+def held_consistent(records, eff, held) -> bool:
+    """Can a shoe of effect set ``eff`` hold the plate through the ``held`` records' load steps
+    (:class:`Held`)? Not without dry friction; without stiction only where the set's sliding
+    friction (:func:`campaign_friction`, its median over the records) reaches half the largest
+    step, within :data:`HELD_MARGIN` and three standard errors."""
+    if not held:
+        return True
+    if "coulomb_friction" not in eff:
+        return False
+    if "stiction" in eff:
+        return True
+    fc = campaign_friction(records, eff)
+    if fc is None:
+        return True
+    need = max(h.breakaway_bound for h in held)
+    se = fc[1] if np.isfinite(fc[1]) else 0.0
+    return need <= fc[0] * (1.0 + HELD_MARGIN) + 3.0 * se
+
+
+@dataclass
 class Selection:
     """The joint choice over a campaign's records.
 
@@ -791,12 +867,16 @@ class Selection:
         ``"+".join(effects)`` -> summed ``BIC_eff`` of every available set [-].
     statistical : tuple
         The set chosen before the practical thresholds.
+    held : list of Held
+        Records whose load changed while the plate never moved (the sets
+        that cannot hold it are not chosen: :func:`held_consistent`).
     """
 
     effects: tuple
     negligible: list
     criteria: dict
     statistical: tuple
+    held: list = field(default_factory=list)
 
 
 def _joint(records, eff):
@@ -837,21 +917,24 @@ def _admissible(records, eff):
     return bool(set(eff) & set(DAMPING_LAWS))
 
 
-def _prune(records, best, crit):
-    """Drop an effect while the set without it is within ``BIC_MARGIN``."""
+def _prune(records, best, crit, held=()):
+    """Drop an effect while the set without it is within ``BIC_MARGIN`` (and can hold the
+    ``held`` records)."""
     changed = True
     while changed and len(best) > 1:
         changed = False
         for e in best:
             sub = _drop(best, e)
-            if sub in crit and set(sub) & set(DAMPING_LAWS) and crit[sub] < crit[best] + BIC_MARGIN:
+            if (sub in crit and set(sub) & set(DAMPING_LAWS) and crit[sub] < crit[best] + BIC_MARGIN
+                    and held_consistent(records, sub, held)):
                 best, changed = sub, True
                 break
     return best
 
 
-def _practical(records, best, crit, travel):
-    """Remove effects below their practical threshold (the smallest first); list them as negligible."""
+def _practical(records, best, crit, travel, held=()):
+    """Remove effects below their practical threshold (the smallest first); list them as negligible
+    (never one that a ``held`` record needs: :func:`held_consistent`)."""
     negligible = []
     while True:
         worst = None
@@ -870,7 +953,7 @@ def _practical(records, best, crit, travel):
                 value, bound = pooled
             thr = PRACTICAL[e][0]
             sub = _drop(best, e)
-            if value < thr and sub in crit and set(sub) & set(DAMPING_LAWS):
+            if value < thr and sub in crit and set(sub) & set(DAMPING_LAWS) and held_consistent(records, sub, held):
                 if worst is None or value / thr < worst[1] / thr:
                     worst = (e, value, bound, sub)
         if worst is None:
@@ -880,20 +963,27 @@ def _practical(records, best, crit, travel):
                            "measure": PRACTICAL[e][1]})
 
 
-def select(records, travel: float) -> Selection:
+def select(records, travel: float, held=()) -> Selection:
     """Choose the effect set jointly over ``records`` (RecordFits); ``travel`` [m] is the
-    largest deflection measured (static and dynamic), for the cubic term's threshold."""
+    largest deflection measured (static and dynamic), for the cubic term's threshold; ``held``
+    the records whose load changed while the plate never moved (:class:`Held`): only sets that
+    can hold the plate through them are chosen, where any admissible one can."""
+    held = list(held)
     sets = list(dict.fromkeys(s for r in records for s in r.fits))
     crit = {s: v for s in sets if (v := _joint(records, s)) is not None}
     adm = [s for s in crit if _admissible(records, s) or s == ("viscous_damping",)]
     if not adm:
         raise ValueError("no candidate set is available on every record")
+    holding = [s for s in adm if held_consistent(records, s, held)]
+    if held and not holding:
+        held = []   # (no fitted set can hold the plate: the records' fits decide alone)
+    adm = holding if held else adm
     best = min(adm, key=lambda s: crit[s])
-    best = _prune(records, best, crit)
+    best = _prune(records, best, crit, held)
     stat = best
-    best, negligible = _practical(records, best, crit, travel)
-    best = _prune(records, best, crit) if negligible else best
-    return Selection(best, negligible, {"+".join(s): v for s, v in crit.items()}, stat)
+    best, negligible = _practical(records, best, crit, travel, held)
+    best = _prune(records, best, crit, held) if negligible else best
+    return Selection(best, negligible, {"+".join(s): v for s, v in crit.items()}, stat, held)
 
 
 def _unexplained(fit: FitResult, err: ErrorModel) -> bool:

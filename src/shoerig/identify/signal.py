@@ -19,11 +19,15 @@ import math
 import numpy as np
 from scipy import stats
 
-__all__ = ["noise_level", "locate_change", "extrema", "moving_extrema", "last_moving_time", "oscillation_frequency",
+__all__ = ["NoMotion", "noise_level", "locate_change", "extrema", "moving_extrema", "last_moving_time", "oscillation_frequency",
            "decrement_analysis", "ljung_box", "correlation_time", "still_scatter"]
 
 
 # --------------------------------------------------------------- signal bits
+class NoMotion(ValueError):
+    """A record that never leaves its initial position (:func:`locate_change`)."""
+
+
 def noise_level(d):
     """Frame-to-frame noise [m] from second differences (robust: MAD)."""
     dd = np.diff(np.asarray(d, float), 2)
@@ -43,7 +47,7 @@ def locate_change(t, d, noise):
     thr = max(10 * noise, 5e-5)
     out = np.nonzero(np.abs(d - d0) > thr)[0]
     if out.size == 0:
-        raise ValueError("the record never leaves its initial position: no load change found")
+        raise NoMotion("the record never leaves its initial position: no load change found")
     i = int(out[0])
     j = min(i + 3, len(d) - 1)
     # fit Δd = a (t - tc)^2 through two samples past the departure
@@ -90,10 +94,23 @@ def extrema(t, d, t_from):
 
 def moving_extrema(t, d, t_change, t_still=None):
     """:func:`extrema` after ``t_change`` [s] while the plate moves: those up to ``t_still`` [s]
-    and the first after it (the reversal where it stopped); all of them without ``t_still``."""
+    and the first after it (the reversal where it stopped) if it comes within half a half period
+    of ``t_still`` (the last one before it, or the time from ``t_change`` to the first extremum);
+    all of them without ``t_still``.
+
+    A plate that dry friction stops at a reversal leaves no extremum there but a level; the
+    first "extremum" after it is then the camera's wander over the still part, seconds later
+    (set 27 of draw 10: at 3.50 s for a plate still from 1.13 s, which made its half period
+    1.4 s for 0.22 s and the fit's frequency 0.45 Hz for 2.25 Hz)."""
     et, ed = extrema(t, d, t_change)
     if t_still is not None:
-        n = min(int(np.searchsorted(et, t_still, side="right")) + 1, et.size)
+        k = int(np.searchsorted(et, t_still, side="right"))
+        n = k
+        if k < et.size:
+            half = (et[k - 1] - et[k - 2] if k >= 2 else et[k - 1] - t_change if k == 1
+                    else et[k] - t_change)
+            if et[k] - t_still <= 0.5 * half or k == 0:
+                n = k + 1
         et, ed = et[:n], ed[:n]
     return et, ed
 
