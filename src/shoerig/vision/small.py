@@ -288,7 +288,8 @@ def fit_plus_image(g, X, Y, centre, phi, half_length, half_width, *, jacobian, b
         change over ``half_length`` along x and y) [DN], ``contrast`` [DN], ``rms`` (residual [DN]),
         ``pixels`` used, ``masked`` (pixels of weight under ¼ left as other
         paint), ``own_masked`` (the share of those among the ``+``'s own pixels,
-        inside it or within half a pixel of its outline), ``robust_passes``
+        inside it or within half a pixel of its outline), ``arm_masked`` (the
+        largest such share on one arm beyond the crossing), ``robust_passes``
         (reweighted fits), ``weights`` (with ``robust`` where other paint
         was weighed: each pixel's offset from the centre [px] and square-root
         weight, for the next frame's ``warm``; else None),
@@ -372,15 +373,23 @@ def fit_plus_image(g, X, Y, centre, phi, half_length, half_width, *, jacobian, b
         passes += 1
     masked = int(np.count_nonzero(wt < 0.5))   # (weight wt² under ¼)
     res_w = res
-    own_masked = 0.0
+    own_masked = arm_masked = 0.0
     if passes:
         # the '+''s own pixels (inside it or straddling its outline) the weights left out: a fit
-        # that found another shape and left the marker's paint out as "other paint" leaves many
+        # that found another shape and left the marker's paint out as "other paint" leaves many;
+        # one that took a T or an L (a box's edge meeting a bar) for it leaves out most of an arm
         c, sn = math.cos(p[2]), math.sin(p[2])
         dx, dy = Xs - p[0], Ys - p[1]
-        own = _sdf_plus(dx * c + dy * sn, -dx * sn + dy * c, p[3], p[4]) <= 0.5 * pix
+        u, v = dx * c + dy * sn, -dx * sn + dy * c
+        own = _sdf_plus(u, v, p[3], p[4]) <= 0.5 * pix
+        out = wt < 0.5
         if own.any():
-            own_masked = float(np.count_nonzero(own & (wt < 0.5)) / np.count_nonzero(own))
+            own_masked = float(np.count_nonzero(own & out) / np.count_nonzero(own))
+        beyond = np.maximum(np.abs(u), np.abs(v)) > p[4] + pix   # (each arm past the crossing's square)
+        for arm in (own & beyond & (np.abs(u) >= np.abs(v)) & (u > 0), own & beyond & (np.abs(u) >= np.abs(v)) & (u < 0),
+                    own & beyond & (np.abs(v) > np.abs(u)) & (v > 0), own & beyond & (np.abs(v) > np.abs(u)) & (v < 0)):
+            if arm.any():
+                arm_masked = max(arm_masked, float(np.count_nonzero(arm & out) / np.count_nonzero(arm)))
     cx, cy, ph, Lf, wf, q2, lo, hi, gx, gy = (float(v) for v in p)
     sf = math.sqrt(max(q2, 0.0))
     contrast = hi - lo
@@ -405,7 +414,8 @@ def fit_plus_image(g, X, Y, centre, phi, half_length, half_width, *, jacobian, b
     return {"x": cx, "y": cy, "x_stderr": float(se[0]), "y_stderr": float(se[1]), "phi": ph,
             "half_length": Lf, "half_width": wf, "blur": abs(sf), "levels": (lo, hi), "gradient": (gx, gy),
             "contrast": contrast,
-            "rms": rms, "pixels": int(gs.size), "masked": masked, "own_masked": own_masked, "robust_passes": passes,
+            "rms": rms, "pixels": int(gs.size), "masked": masked, "own_masked": own_masked, "arm_masked": arm_masked,
+            "robust_passes": passes,
             "weights": weights,
             "evaluations": int(it)}
 

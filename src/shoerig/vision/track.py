@@ -1033,6 +1033,10 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
 #: crossing or touching the arms leaves out 10-20 % of them (the rims where it meets the bars;
 #: test_looks), a fit that took a ring twice as thick for the marker's bars 36 %
 MAX_OWN_MASKED = 0.3
+#: and on any one arm beyond the crossing: a fit of a T or an L (a box's edge meeting a bar, seen
+#: an arm off the marker in fast frames, set 24 of draw 9: 4.4 mm off) leaves out most of the arm
+#: it does not have; a ring or a box crossing an arm leaves out its rims, under a third
+MAX_ARM_MASKED = 0.5
 
 
 def _measure_small(g, X, Y, centre, phi, L, w, jacobian, blur, pix, warm=None):
@@ -1047,7 +1051,7 @@ def _measure_small(g, X, Y, centre, phi, L, w, jacobian, blur, pix, warm=None):
     if (f is None or abs(f["half_length"] / L - 1) > (0.25 if warm is not None else 0.4)
             or (warm is not None and abs(f["half_width"] / w - 1) > 0.5)
             or f["half_width"] > 0.45 * f["half_length"] or f["rms"] > 0.15 * f["contrast"]
-            or f["own_masked"] > MAX_OWN_MASKED):
+            or f["own_masked"] > MAX_OWN_MASKED or f["arm_masked"] > MAX_ARM_MASKED):
         return None   # not this marker: another size, a residual of another shape, or its own paint left out
     paint = f["contrast"] * 4.0 * f["half_length"] * f["half_width"]
     return {"x": f["x"], "y": f["y"], "phi": f["phi"], "half_width": f["half_width"], "coverage": (paint, paint),
