@@ -66,13 +66,16 @@ SMALL_ARM_PX = 8.0
 #: (``benchmarks/RESULTS.md``, session 10)
 MEASURE_ARM_PX = 13.0
 #: and under which, with bars narrower than twice :data:`THIN_BAR_PX` [px], too: the profile fits'
-#: stations see a pixel or two of paint across such a bar, and measured arms of 13-16 px with bars of
-#: 1-3 px 13-23 µm off where this fit, leaving other paint out, is within a few µm
+#: stations see a pixel or two of paint across such a bar, and measured arms of 13-25 px with bars of
+#: 1-3 px 6-23 µm off where this fit, leaving other paint out, is within a few µm
 #: (``benchmarks/RESULTS.md``, sessions 10 and 13); from 16 px with 20 % bars and from 36 px with 8 %
 #: the profile fits are within 1 µm
 THIN_ARM_PX = 26.0
 #: bar half width [px] under which a marker of arms under :data:`THIN_ARM_PX` is measured by the fit
-#: of its whole image
+#: of its whole image: bars under 3 px. Not wider, though the profile fits measure bars of 3-3.5 px
+#: with a ring of their width crossing 14-17 px arms 5-56 µm off (this fit 1.3-5.5 µm): this fit
+#: models no motion smear, and a fast plate's 3.3 px bars smeared over 6 px lost every frame by it
+#: (test_looks, the smeared marker), where the profile fits' smeared-paint measurement keeps them
 THIN_BAR_PX = 1.5
 
 #: reweighted fits at most (:func:`_robust_weights`: Tukey's biweight, iteratively reweighted)
