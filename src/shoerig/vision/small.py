@@ -377,7 +377,7 @@ def fit_plus_image(g, X, Y, centre, phi, half_length, half_width, *, jacobian, b
     masked = int(np.count_nonzero(wt < 0.5))   # (weight wt² under ¼)
     res_w = res
     own_masked = arm_masked = 0.0
-    if passes:
+    if passes or carried:
         # the '+''s own pixels (inside it or straddling its outline) the weights left out: a fit
         # that found another shape and left the marker's paint out as "other paint" leaves many;
         # one that took a T or an L (a box's edge meeting a bar) for it leaves out most of an arm
