@@ -669,7 +669,7 @@ def _bar_line(t, n, cov, area, lo_t, hi_t, width_ref, pix, half, ext, levels=Non
 #: [smaller over larger, -] a measured '+' is a T or an L: a box touching the arm tips measured
 #: where its edge meets a bar after a 16 px jump (3.5 mm off, test_looks). A line crossing an arm, an
 #: occluder over a bin or a shadow's edge leave an arm most of its paint
-MIN_ARM_BALANCE = 0.3
+MIN_SIDE_BALANCE = 0.3
 
 
 #: a bar whose profile fit finds it blurred this much more [px] (standard deviation) than the sharpest
@@ -1023,7 +1023,7 @@ def measure_plus(g, X, Y, A, centre, phi, half_length, half_width, *, width_ref=
         margins = margins or step < 0.3 * pix
     if out is not None and smear is not None and not out.get("converged"):
         return None   # (smeared paint: only a converged estimate is one)
-    if out is not None and min(hb[8], vb[8]) < MIN_ARM_BALANCE:
+    if out is not None and min(hb[8], vb[8]) < MIN_SIDE_BALANCE:
         return None   # one arm of a bar missing: a T or an L (a box's edge meeting a bar), not the '+'
     return out
 
