@@ -64,15 +64,15 @@ GRID = [
     # across a bar: 22.7 µm), other paint weighed out by Tukey's biweight; 1.11 µm
     ("arm 16 px, stroke 8 %", replace(B, half_length=16 * PIX, half_width=0.04 * 16 * PIX), {}),
     # a ring of the bars' width crossing thin arms (a crosshair): 1 frame of 6 before (the
-    # detector's three strongest crossing points were the ring's junctions); 3.65 µm
+    # detector's three strongest crossing points were the ring's junctions); 3.04 µm
     ("arm 14 px, stroke 8 %, ring crossing the arms",
      replace(B, half_length=14 * PIX, half_width=0.04 * 14 * PIX, ring=(0.7 * 14 * PIX, 0.04 * 14 * PIX)), {}),
     # a box of 0.8 bar widths at the arm tips: 1333 µm before (a 16 px jump measured where the
-    # box's edge meets a bar, a T: now refused by the arms' balance); 1.00 µm
+    # box's edge meets a bar, a T: now refused by the arms' balance); 1.11 µm
     ("arm 16 px, stroke 8 %, box touching the arm tips",
      replace(B, half_length=16 * PIX, half_width=0.04 * 16 * PIX, box=(16 * PIX, 0.8 * 0.04 * 16 * PIX)), {}),
     # a ring and a box: 39.7 µm and 3 frames of 6 before (found from frame 3 on: the frames before
-    # are now tracked back from there); 0.35 µm
+    # are now tracked back from there); 0.86 µm
     ("arm 20 px, stroke 8 %, ring and box",
      replace(B, half_length=20 * PIX, half_width=0.04 * 20 * PIX, ring=(0.85 * 20 * PIX, 0.6 * 0.04 * 20 * PIX),
              box=(1.05 * 20 * PIX, 0.6 * 0.04 * 20 * PIX)), {}),

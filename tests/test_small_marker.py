@@ -142,7 +142,8 @@ def _ring(cu, cv, R, t):
 def test_other_paint_is_weighed_out_of_the_image_fit(L, w, other):
     """A thin '+' with a ring of its bars' width crossing its arms and/or a box at its arm tips (drawn
     here, off-centre by a pixel or two so that its pull does not cancel): the robust fit measures the
-    centre as on a clean plate; the plain least-squares fit is pulled (so the test can fail)."""
+    centre within the issue's bar; where a box is drawn, the plain least-squares fit is pulled
+    beyond that (the drawn paint matters)."""
     rng = np.random.default_rng(11)
     size = int(2 * L + 16)
     vv, uu = np.mgrid[0:size, 0:size].astype(float)
