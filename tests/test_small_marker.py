@@ -177,3 +177,21 @@ def test_other_paint_is_weighed_out_of_the_image_fit(L, w, other):
         # least squares is pulled by the box's off-centre paint further than that (so the drawn paint
         # matters: measured 0.01-0.07 px); a ring of the bars' width pulls it by about as much as noise
         assert np.median(plain) > 0.012
+
+
+def test_a_clean_rounded_image_keeps_its_own_edges():
+    """Integer codes with no noise (a flat compressed plate): the residuals' median absolute deviation is
+    the rounding's alone, and unfloored it weighed out the marker's own edges (the fit then refused
+    every frame: own_masked 0.50-0.74). Floored at 1/√12 code and 0.5 % of the contrast."""
+    vv, uu = np.mgrid[0:40, 0:40].astype(float)
+    X, Y = uu * PIX, -vv * PIX
+    J = np.array([[PIX, 0.0], [0.0, -PIX]])
+    for k in range(5):
+        rng = np.random.default_rng(k)
+        cu, cv = 20 + rng.uniform(-0.5, 0.5), 20 + rng.uniform(-0.5, 0.5)
+        img = np.round(_draw(_plus(cu, cv, 6.0, 0.4, 0.1), blur_px=0.5, noise=0.0))
+        f = fit_plus_image(img, X, Y, (cu * PIX, -cv * PIX), -0.1, 6 * PIX, 0.4 * PIX, jacobian=J, robust=True)
+        assert f is not None
+        assert f["own_masked"] <= 0.3        # track._measure_small's MAX_OWN_MASKED: the frame is kept
+        # rounding to a code on a 140 DN step moves the centre by a few thousandths of a pixel
+        assert math.hypot(f["x"] / PIX - cu, -f["y"] / PIX - cv) < 0.02

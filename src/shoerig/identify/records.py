@@ -323,8 +323,11 @@ def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: 
                 # free plate would have moved five times as far as the departure it is searched for
                 # (locate_change: 10 noise levels and 50 µm; a step of a few hundredths of a newton
                 # moves a free plate by less)
-                step = abs(float(rec.load_after) - float(rec.load_before))
-                if step / k >= 5.0 * max(10.0 * nl, 5e-5):
+                # (both loads above the threshold: below it the plate rests on its stop, and a
+                # change there moves nothing, friction or not)
+                lb, la = float(rec.load_before), float(rec.load_after)
+                step = abs(la - lb)
+                if min(lb, la) > F0 and step / k >= 5.0 * max(10.0 * nl, 5e-5):
                     held.append(Held(rec.name, step))
             continue
         data.append((len(periods), rec, tr, ok, d))
@@ -682,7 +685,7 @@ def selection_json(sel, runs) -> dict:
             "unexplained": [rec.name for rec, _, _, _, R in runs if R.unexplained],
             "negligible": [dict(x) for x in sel.negligible],
             "statistically_selected": list(sel.statistical),
-            "held_records": [{"name": h.name, "load_step_N": h.load_step, "breakaway_bound_N": h.breakaway_bound}
-                             for h in sel.held],
+            "held_records": [{"name": h.name, "load_step_N": h.load_step, "breakaway_bound_N": h.breakaway_bound,
+                              "used": bool(sel.held_used)} for h in sel.held],
             "criterion": "sum over records of BIC on the effective sample size (n / correlation time)",
             "bic_eff": dict(sorted(sel.criteria.items(), key=lambda kv: kv[1]))}

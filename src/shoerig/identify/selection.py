@@ -870,6 +870,9 @@ class Selection:
     held : list of Held
         Records whose load changed while the plate never moved (the sets
         that cannot hold it are not chosen: :func:`held_consistent`).
+    held_used : bool
+        Whether they ruled sets out (False where no admissible set could hold
+        the plate: the fits decided alone).
     """
 
     effects: tuple
@@ -877,6 +880,7 @@ class Selection:
     criteria: dict
     statistical: tuple
     held: list = field(default_factory=list)
+    held_used: bool = False
 
 
 def _joint(records, eff):
@@ -968,7 +972,7 @@ def select(records, travel: float, held=()) -> Selection:
     largest deflection measured (static and dynamic), for the cubic term's threshold; ``held``
     the records whose load changed while the plate never moved (:class:`Held`): only sets that
     can hold the plate through them are chosen, where any admissible one can."""
-    held = list(held)
+    held = found = list(held)
     sets = list(dict.fromkeys(s for r in records for s in r.fits))
     crit = {s: v for s in sets if (v := _joint(records, s)) is not None}
     adm = [s for s in crit if _admissible(records, s) or s == ("viscous_damping",)]
@@ -983,7 +987,7 @@ def select(records, travel: float, held=()) -> Selection:
     stat = best
     best, negligible = _practical(records, best, crit, travel, held)
     best = _prune(records, best, crit, held) if negligible else best
-    return Selection(best, negligible, {"+".join(s): v for s, v in crit.items()}, stat, held)
+    return Selection(best, negligible, {"+".join(s): v for s, v in crit.items()}, stat, found, bool(held))
 
 
 def _unexplained(fit: FitResult, err: ErrorModel) -> bool:

@@ -364,7 +364,7 @@ def fit_plus_image(g, X, Y, centre, phi, half_length, half_width, *, jacobian, b
                                        and abs(p[3] - before[3]) + abs(p[4] - before[4]) < ROBUST_TOL * pix):
             break   # (the reweighted fit moved the '+' by under ROBUST_TOL px: settled)
         first = rpass == 0 and not carried
-        if first and noise is not None and math.sqrt(res @ res / res.size) > 3.0 * noise:
+        if first and noise and math.sqrt(res @ res / res.size) > 3.0 * noise:
             first = False   # (residuals three times the image's own noise: other paint, however much)
         new = _robust_weights(p, gs, xs, ys, Xs, Ys, pix, s0, n_sub, L, first=first)
         it += 1
@@ -457,7 +457,8 @@ def _robust_weights(p, gs, xs, ys, Xs, Ys, pix, s0, n_sub, L0, first=False):
     Other paint (a ring, a box, a line touching the marker, an occluder) is where the fitted
     ``+`` of parameters ``p`` leaves residuals far beyond the noise. The residuals' scale is their
     median absolute deviation about their median, σ = 1.4826 MAD (other paint covering under
-    half the window does not move it), and a pixel's weight is Tukey's biweight
+    half the window does not move it; floored at the rounding's 1/√12 code and 0.5 % of the
+    contrast), and a pixel's weight is Tukey's biweight
     ``(1 - (r / c)²)²`` for ``|r| < c = 4.685 σ`` (95 % efficient on Gaussian noise), else 0;
     iterated, σ shrinks to the noise as the fit leaves the paint. A first fit with under
     :data:`OTHER_PAINT_SHARE` of its pixels beyond 4.685 σ (Gaussian noise puts 3e-6 there) is
@@ -468,8 +469,11 @@ def _robust_weights(p, gs, xs, ys, Xs, Ys, pix, s0, n_sub, L0, first=False):
     m, _ = _model(p, xs, ys, ks, L0, s0, False)
     r = gs - m
     r = r - float(np.median(r))
-    sig = 1.4826 * float(np.median(np.abs(r)))
-    if not sig > 0:
+    # (floored: an image with under half a code of noise, or a flat compressed plate, has a median
+    # residual of rounding alone, and the marker's own edges, where the model is a little off, would
+    # weigh nothing: the rounding's 1/√12 code and half a percent of the contrast)
+    sig = max(1.4826 * float(np.median(np.abs(r))), 1.0 / math.sqrt(12.0), 0.005 * abs(float(p[7] - p[6])))
+    if not np.isfinite(sig):
         return None
     c = 4.685 * sig
     out = np.abs(r) >= c

@@ -43,7 +43,7 @@ Units: pixels in the image, metres in the plate plane.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -1808,12 +1808,13 @@ def track_frames(frames, plate_maps, *, times=None, roi=None, first_search=10, p
               max_tilt=max_tilt)
     tr = MarkerTracker(*plate_maps, roi=roi, start=start, accept=accept, **kw)
     rows = []
-    early = []   # the frames before the marker is first found (at most first_search)
+    early = []   # the frames before the marker is first measured (at most first_search)
+    measured = False
     for i, g in enumerate(frames):
         if tr.cand is None and i >= first_search:
             what = "'+' marker" if shape == "plus" else f"{polarity} target"
             raise LookupError(f"no {what} found in frames 0-{first_search - 1}")
-        searching = tr.cand is None
+        searching = not measured and shape == "plus" and len(early) < first_search
         if searching:
             early.append(g)
         try:
@@ -1826,15 +1827,17 @@ def track_frames(frames, plate_maps, *, times=None, roi=None, first_search=10, p
             rows.append((i, np.nan, np.nan, 0.0, np.nan, np.nan))
         else:
             rows.append((i, m.x, m.y, m.quality, m.u, m.v))
-        if searching and tr.cand is not None and i > 0 and m is not None:
-            # first found after frame 0 (the marker there behind other paint, or a noise draw the
-            # detector missed): the frames before are tracked back from where it was found
-            back = MarkerTracker(*plate_maps, start=tr.cand, **kw)
-            for j in range(i, -1, -1):
-                mb = back.update(early[j])
-                if j < i and mb is not None:
-                    rows[j] = (j, mb.x, mb.y, mb.quality, mb.u, mb.v)
-        if not searching or tr.cand is not None:
+        if searching and m is not None:
+            measured = True
+            if i > 0 and tr.cand is not None:
+                # first measured after frame 0 (the marker there behind other paint, or a noise draw
+                # the detector missed): the frames before are tracked back from where it was found
+                # (a '+' only: another target's search ignores a start)
+                back = MarkerTracker(*plate_maps, start=replace(tr.cand, u=m.u, v=m.v), **kw)
+                for j in range(i, -1, -1):
+                    mb = back.update(early[j])
+                    if j < i and mb is not None:
+                        rows[j] = (j, mb.x, mb.y, mb.quality, mb.u, mb.v)
             early = []
         if progress is not None:
             progress()
