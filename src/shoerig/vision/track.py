@@ -1773,7 +1773,8 @@ def track_frames(frames, plate_maps, *, times=None, roi=None, first_search=10, p
         ``(x, y, w, h)`` to search first [px].
     first_search : int
         Frames in which the marker must first be found [-]; the frames before
-        the one it is found in are then tracked back from there.
+        the first one it is measured in (a ``+``, within these) are then
+        tracked back from there.
     progress : callable, optional
         Called with no argument after each frame.
     shape, polarity : str
