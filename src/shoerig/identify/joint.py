@@ -36,6 +36,7 @@ import numpy as np
 from scipy.optimize import brentq, least_squares
 
 from ..shoegear import EFFECT_PARAMETER, Shoegear, free_response
+from .signal import last_moving_time
 from .fitting import (STEPS_PER_PERIOD, _stderr, central_jacobian, common_interval, dense_events, se_steps,
                       stiction_interval)
 
@@ -161,12 +162,9 @@ def _held_breakaway(records, m):
 
 
 def _moving(r: JointRecord, margin: float = 0.05) -> np.ndarray:
-    """Frames up to ``margin`` [s] after the record's last moving frame (5 error levels, at least
-    20 µm, from its end)."""
-    tail = float(np.median(r.d[r.t >= r.t[-1] - 0.3]))
-    moving = np.flatnonzero(np.abs(r.d - tail) > max(5 * r.level, 20e-6))
-    t_still = float(r.t[moving[-1]]) if moving.size else float(r.t[-1])
-    return r.t <= t_still + margin
+    """Frames up to ``margin`` [s] after the record's last moving frame
+    (:func:`.signal.last_moving_time` at the record's error level)."""
+    return r.t <= last_moving_time(r.t, r.d, r.level) + margin
 
 
 def start_from_records(records) -> tuple | None:

@@ -274,7 +274,9 @@ class Kept(list):
     """The prepared records of :func:`identify_dynamic_records` (its ``keep``), with ``held``: the
     records the plate did not follow (:class:`~.selection.Held`)."""
 
-    held: list = []
+    def __init__(self, *args):
+        super().__init__(*args)
+        self.held = []
 
 
 def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: float = MIN_QUALITY, k3=None,

@@ -329,13 +329,6 @@ def fit_plus_image(g, X, Y, centre, phi, half_length, half_width, *, jacobian, b
     it = 0
     wt = np.ones(gs.size)
     Jinv = np.linalg.inv(J)
-    noise = None
-    if robust and np.ndim(g) == 2 and min(np.shape(g)) > 2:
-        # the image's own noise, from neighbouring pixels' differences (the plate's flat parts
-        # dominate their median): other paint covering much of the window inflates the first fit's
-        # residual scale, not this
-        dg = np.diff(np.asarray(g, float), axis=1)
-        noise = 1.4826 * float(np.median(np.abs(dg))) / math.sqrt(2.0)
     carried = robust and warm is not None and warm.get("weights") is not None
     if carried:
         # the last frame's weights, about its centre, on this frame's pixels about the guess: other
@@ -364,7 +357,7 @@ def fit_plus_image(g, X, Y, centre, phi, half_length, half_width, *, jacobian, b
                                        and abs(p[3] - before[3]) + abs(p[4] - before[4]) < ROBUST_TOL * pix):
             break   # (the reweighted fit moved the '+' by under ROBUST_TOL px: settled)
         first = rpass == 0 and not carried
-        if first and noise and math.sqrt(res @ res / res.size) > 3.0 * noise:
+        if first and math.sqrt(res @ res / res.size) > 3.0 * _image_noise(g):
             first = False   # (residuals three times the image's own noise: other paint, however much)
         new = _robust_weights(p, gs, xs, ys, Xs, Ys, pix, s0, n_sub, L, first=first)
         it += 1
@@ -375,24 +368,23 @@ def fit_plus_image(g, X, Y, centre, phi, half_length, half_width, *, jacobian, b
         wt = new
         passes += 1
     masked = int(np.count_nonzero(wt < 0.5))   # (weight wt² under ¼)
-    res_w = res
     own_masked = arm_masked = 0.0
     if passes or carried:
         # the '+''s own pixels (inside it or straddling its outline) the weights left out: a fit
         # that found another shape and left the marker's paint out as "other paint" leaves many;
         # one that took a T or an L (a box's edge meeting a bar) for it leaves out most of an arm
-        c, sn = math.cos(p[2]), math.sin(p[2])
-        dx, dy = Xs - p[0], Ys - p[1]
-        u, v = dx * c + dy * sn, -dx * sn + dy * c
+        u, v = _marker_axes(Xs, Ys, p)
         own = _sdf_plus(u, v, p[3], p[4]) <= 0.5 * pix
         out = wt < 0.5
         if own.any():
             own_masked = float(np.count_nonzero(own & out) / np.count_nonzero(own))
-        beyond = np.maximum(np.abs(u), np.abs(v)) > p[4] + pix   # (each arm past the crossing's square)
-        for arm in (own & beyond & (np.abs(u) >= np.abs(v)) & (u > 0), own & beyond & (np.abs(u) >= np.abs(v)) & (u < 0),
-                    own & beyond & (np.abs(v) > np.abs(u)) & (v > 0), own & beyond & (np.abs(v) > np.abs(u)) & (v < 0)):
-            if arm.any():
-                arm_masked = max(arm_masked, float(np.count_nonzero(arm & out) / np.count_nonzero(arm)))
+        # each arm past the crossing's square: 0, 1 along +u, -u; 2, 3 along +v, -v
+        arm = np.where(np.abs(u) >= np.abs(v), np.where(u > 0, 0, 1), np.where(v > 0, 2, 3))
+        arm[~own | (np.maximum(np.abs(u), np.abs(v)) <= p[4] + pix)] = -1
+        for a in range(4):
+            on = arm == a
+            if on.any():
+                arm_masked = max(arm_masked, float(np.count_nonzero(on & out) / np.count_nonzero(on)))
     cx, cy, ph, Lf, wf, q2, lo, hi, gx, gy = (float(v) for v in p)
     sf = math.sqrt(max(q2, 0.0))
     contrast = hi - lo
@@ -402,8 +394,7 @@ def fit_plus_image(g, X, Y, centre, phi, half_length, half_width, *, jacobian, b
     # (the weighted pixels' scatter: other paint given no weight counts as no pixel)
     n_eff = max(float((wt * wt).sum()), 1.0)
     dof = max(n_eff - p.size, 1.0)
-    rms = float(math.sqrt(res_w @ res_w / n_eff))
-    res = res_w
+    rms = float(math.sqrt(res @ res / n_eff))
     try:
         cov = np.linalg.inv(A) * (res @ res / dof)
         se = np.sqrt(np.abs(np.diag(cov))) * scale
@@ -423,6 +414,14 @@ def fit_plus_image(g, X, Y, centre, phi, half_length, half_width, *, jacobian, b
             "evaluations": int(it)}
 
 
+def _marker_axes(X, Y, p):
+    """Plate points ``X, Y`` [m] in the axes of the '+' of parameters ``p`` (along and across its
+    first bar, about its centre) [m]."""
+    c, s = math.cos(p[2]), math.sin(p[2])
+    dx, dy = X - p[0], Y - p[1]
+    return dx * c + dy * s, -dx * s + dy * c
+
+
 def _sdf_plus(x, y, L, w):
     """Signed distance [length of x, y] to a '+' of half length L and half width w (arms along x and y)."""
     ax, ay = np.abs(x), np.abs(y)
@@ -432,6 +431,17 @@ def _sdf_plus(x, y, L, w):
         return np.hypot(ox, oy) + np.minimum(np.maximum(qx, qy), 0.0)
 
     return np.minimum(box(ax - L, ay - w), box(ax - w, ay - L))
+
+
+def _image_noise(g):
+    """An image window's own noise [DN], from neighbouring pixels' differences along its rows (the
+    plate's flat parts dominate their median): other paint covering much of the window inflates a
+    fit's residual scale, not this. ``inf`` where it cannot be told (a 1-D pixel list, a flat
+    window: noise 0 is rounding, no measure)."""
+    if np.ndim(g) != 2 or min(np.shape(g)) < 3:
+        return math.inf
+    noise = 1.4826 * float(np.median(np.abs(np.diff(np.asarray(g, float), axis=1)))) / math.sqrt(2.0)
+    return noise if noise > 0 else math.inf
 
 
 def _carry(weights, Jinv, dX, dY):
@@ -486,10 +496,8 @@ def _robust_weights(p, gs, xs, ys, Xs, Ys, pix, s0, n_sub, L0, first=False):
 def _samples_needed(X, Y, p, pix, s0, n_sub):
     """Samples per pixel [-]: ``n_sub²`` where an edge of the '+' of parameters ``p`` may cross the
     pixel (within half its diagonal, three blurs and a pixel of the outline), else 1."""
-    cx, cy, phi, L, w, q2 = p[:6]
-    c, s = math.cos(phi), math.sin(phi)
-    dx, dy = X - cx, Y - cy
-    d = np.abs(_sdf_plus(dx * c + dy * s, -dx * s + dy * c, L, w))
+    L, w, q2 = p[3:6]
+    d = np.abs(_sdf_plus(*_marker_axes(X, Y, p), L, w))
     se = math.sqrt(max(q2 + s0 * s0, 0.25 * s0 * s0))
     return np.where(d <= (0.71 + 1.0) * pix + 3 * se, n_sub * n_sub, 1).astype(np.int64)
 
