@@ -26,6 +26,7 @@ from scipy.optimize import least_squares
 
 from ..shoegear import EFFECT_PARAMETER, EFFECTS, Shoegear, decay_time, free_response, spring_force
 from .signal import ljung_box
+from .trf import EFFECT_CODE, available, trf_record
 
 __all__ = ["FitResult", "FitError", "fit_candidate", "stiction_interval", "fit_trajectory"]
 
@@ -288,6 +289,19 @@ def fit_candidate(effects, t, d, base, init, load_after, d_start, noise, fixed=N
             return np.full(dd.shape, fill)
 
     scale = np.maximum(np.abs(x0), 1e-3)
+    codes = _compiled_codes(effects, fixed, t)
+
+    def solve(x0, max_nfev, tt, dd):
+        # least_squares(trf, exact, 2-point at diff_step 1e-5, x_scale, bounds): compiled where
+        # the model is the compiled one (:mod:`.trf`, the same algorithm line for line), else SciPy's
+        if codes is not None and COMPILED_FITS:
+            return trf_record(x0, lo, hi, scale, codes=codes, k=base["k"], F0=base["F0"], k3=base.get("k3", 0.0),
+                              fixed_fb=_held_force(effects, fixed),
+                              d_start=d_start, load=load_after, t=tt, d=dd, spp=STEPS_PER_PERIOD, diff_step=1e-5,
+                              max_nfev=max_nfev, xtol=1e-9, ftol=1e-9)
+        return least_squares(resid, x0, bounds=(lo, hi), x_scale=scale, diff_step=1e-5, max_nfev=max_nfev,
+                             xtol=1e-9, ftol=1e-9, kwargs={"tt": tt, "dd": dd}).x
+
     t_still = init.get("t_still")
     if ("coulomb_friction" in effects and t_still is not None and t_still < t[-1] - 0.05
             and np.count_nonzero(t <= t_still) > 3 * len(x0)):
@@ -295,14 +309,12 @@ def fit_candidate(effects, t, d, base, init, load_after, d_start, noise, fixed=N
         # costs a whole half swing, a step the optimiser cannot climb. Fitted first
         # while the record still moves, the stop then falls at the right reversal
         win = t <= t_still
-        x0 = least_squares(resid, x0, bounds=(lo, hi), x_scale=scale, diff_step=1e-5, max_nfev=60, xtol=1e-9,
-                           ftol=1e-9, kwargs={"tt": t[win], "dd": d[win]}).x
+        x0 = solve(x0, 60, t[win], d[win])
     # a flat direction (a friction term a record does not show) would otherwise
     # keep the optimiser crawling: converged fits need 10–20 iterations
-    sol = least_squares(resid, x0, bounds=(lo, hi), x_scale=scale, diff_step=1e-5, max_nfev=80,
-                        xtol=1e-9, ftol=1e-9)
+    xs = solve(x0, 80, t, d)
     try:
-        shoe, tc = _unpack(sol.x, effects, base, fixed)
+        shoe, tc = _unpack(xs, effects, base, fixed)
         r = _simulate_record(shoe, tc, d_start, load_after, t) - d
     except (ValueError, RuntimeError) as e:
         raise FitError(f"the model at the solver's end point cannot be simulated: {e}") from None
@@ -312,12 +324,12 @@ def fit_candidate(effects, t, d, base, init, load_after, d_start, noise, fixed=N
     rss = float(r @ r)
     p = len(x0) + (len(effects) - len(free))  # a held break-away force was chosen: it counts
     bic = n * math.log(max(rss / n, 1e-30)) + p * math.log(n)
-    se = _stderr(central_jacobian(lambda x: resid(x, fill=np.nan), sol.x, lo, hi, se_steps(sol.x, scale, (1,))),
+    se = _stderr(central_jacobian(lambda x: resid(x, fill=np.nan), xs, lo, hi, se_steps(xs, scale, (1,))),
                  rss, n, p)
     params, stderr = {}, {}
     for i, e in enumerate(free):
         name = _PARAMS[e][0]
-        v = sol.x[3 + i]
+        v = xs[3 + i]
         if e == "stiction":
             v = shoe.breakaway_force
         params[name] = float(v)
@@ -325,6 +337,30 @@ def fit_candidate(effects, t, d, base, init, load_after, d_start, noise, fixed=N
     impacts, share = _model_summary(shoe, tc, effects, fixed, params, stderr, t, load_after, d_start)
     return FitResult(effects, shoe, float(tc), d_start, params, stderr, math.sqrt(rss / n), bic, p, -r,
                      ljung_box(-r), impacts, share)
+
+
+#: the record fits' least squares compiled (:mod:`.trf`); False: SciPy's, the reference
+COMPILED_FITS = True
+
+
+def _compiled_codes(effects, fixed, t):
+    """The :data:`.trf.EFFECT_CODE` of the fit's free effects, or None where the compiled fit does
+    not apply (no compiled kernel, an unsorted clock, stiction without friction, a negative held force)."""
+    if not available() or not np.all(np.diff(t) >= 0):
+        return None
+    if "stiction" in effects and "coulomb_friction" not in effects:
+        return None  # (_unpack refuses it: SciPy's path reports it)
+    if not _held_force(effects, fixed) >= -1.0:
+        return None
+    return [EFFECT_CODE[e] for e in _free(effects, fixed)]
+
+
+def _held_force(effects, fixed):
+    """The break-away force [N] a fit holds (:func:`_unpack`), or -1 where it is free or absent."""
+    if fixed and "stiction" in effects and "stiction_force" in fixed:
+        v = float(fixed["stiction_force"])
+        return v if v >= 0.0 else math.nan
+    return -1.0
 
 
 def _bounds(free, init, base):
