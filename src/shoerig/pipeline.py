@@ -227,10 +227,9 @@ def track_campaign(camp: Campaign, cal: Calibration | None, *, progress: bool = 
     (the lever turns the marker further in other records).
 
     ``choices`` are :func:`campaign_marker_choices`' result if already made.
-    Records are tracked ``workers`` at a time (threads: decoding, the frame
-    folders' image reads and the tracker's compiled kernels release the GIL);
-    the results, and the first error in the records' order, are those of a
-    one-by-one run.
+    Records are tracked ``workers`` at a time (forked processes,
+    :func:`map_records`); the results, and the first error in the records'
+    order, are those of a one-by-one run.
 
     Returns (static tracks by record index, dynamic tracks by name, every track by file stem).
     """
@@ -299,14 +298,7 @@ def track_campaign(camp: Campaign, cal: Calibration | None, *, progress: bool = 
         return track(rec) if kind == "static" else track(rec, timestamps=rec.timestamps)
 
     items = [("static", r) for r in camp.static] + [("dynamic", r) for r in camp.dynamic]
-    with ThreadPoolExecutor(max_workers=max(1, int(workers))) as ex:
-        futures = [ex.submit(one, it) for it in items]
-        try:
-            results = [f.result() for f in futures]     # (the first error in the records' order)
-        except BaseException:
-            for f in futures:
-                f.cancel()
-            raise
+    results = map_records(one, items, workers)
     static_tracks, dynamic_tracks, tracks = {}, {}, {}
     names = track_names(camp)
     for (kind, rec), tr in zip(items, results):
@@ -314,6 +306,63 @@ def track_campaign(camp: Campaign, cal: Calibration | None, *, progress: bool = 
         (static_tracks if kind == "static" else dynamic_tracks)[key] = tr
         tracks[names[kind, key]] = tr
     return static_tracks, dynamic_tracks, tracks
+
+
+_JOB = None  # the function :func:`map_records` runs, inherited by its forked processes
+
+
+def _run_job(i):
+    item = _JOB[1][i]
+    try:
+        return True, _JOB[0](item)
+    except Exception as e:  # returned, not raised: the parent raises the first in the records' order
+        try:
+            import pickle
+
+            pickle.loads(pickle.dumps(e))
+            return False, e
+        except Exception:
+            return False, None  # (an error that cannot cross processes: the parent runs the record again)
+
+
+def map_records(fn, items, workers: int = 2):
+    """``[fn(item) for item in items]`` on ``workers`` forked processes; the first error in the
+    items' order is raised, as by the loop.
+
+    Tracking is Python between compiled kernels (the frame's crop, the candidate's bookkeeping,
+    the search when the marker is lost), so threads held each other up on the GIL: a campaign's
+    15 records took 9.5 s on two threads and 10.0 s on one. Forked processes inherit ``fn`` and
+    the campaign (the calibration's maps, the markers chosen) and return only the tracks. Where
+    processes cannot start (no ``fork``, a broken pool) the loop runs here.
+    """
+    global _JOB
+    import multiprocessing as mp
+
+    workers = min(max(1, int(workers)), len(items))
+    if workers <= 1 or "fork" not in mp.get_all_start_methods():
+        return [fn(it) for it in items]
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
+
+    _JOB = (fn, items)
+    try:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork")) as ex:
+            futures = [ex.submit(_run_job, i) for i in range(len(items))]
+            out = []
+            for i, f in enumerate(futures):
+                ok, res = f.result()
+                if not ok:
+                    for g in futures[i + 1:]:
+                        g.cancel()
+                    if res is None:
+                        return [fn(it) for it in items[:i + 1]]  # raises the record's own error here
+                    raise res
+                out.append(res)
+            return out
+    except (BrokenProcessPool, OSError):
+        return [fn(it) for it in items]
+    finally:
+        _JOB = None
 
 
 def track_names(camp: Campaign) -> dict:

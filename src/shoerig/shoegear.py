@@ -50,7 +50,6 @@ import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
 from .errors import ParameterError
@@ -420,6 +419,8 @@ def _clamped_restitution(zeta: float) -> float:
     def sep(t, y):
         return y[0] + 2.0 * zeta * y[1]
     sep.terminal, sep.direction = True, -1
+    from scipy.integrate import solve_ivp  # (imported where used: 0.5 s of every run's start)
+
     sol = solve_ivp(rhs, (1e-12, 200.0), (1e-12, 1.0), events=sep, rtol=1e-10, atol=1e-13, method="DOP853")
     return float(-sol.y_events[0][0][1]) if sol.y_events[0].size else 0.0
 
@@ -740,6 +741,8 @@ def _slide_numeric(shoe, load, traj, t, d, v, s, t_end, rtol, atol):
             return y[0] - d_stop
         ev_stop.terminal = True
         ev_stop.direction = -1
+
+        from scipy.integrate import solve_ivp  # (imported where used: 0.5 s of every run's start)
 
         sol = solve_ivp(rhs, (t, tb), (d, v), method="DOP853", rtol=rtol, atol=atol,
                         dense_output=True, events=events + (ev_stop,))

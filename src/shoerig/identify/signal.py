@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import stats
+from scipy.special import chdtrc
 
 __all__ = ["NoMotion", "noise_level", "locate_change", "extrema", "moving_extrema", "last_moving_time", "oscillation_frequency",
            "decrement_analysis", "ljung_box", "correlation_time", "still_scatter"]
@@ -227,7 +227,7 @@ def ljung_box(r, lags=20):
         return 1.0
     ac = np.array([float(r[:-k] @ r[k:]) / den for k in range(1, lags + 1)])
     q = n * (n + 2) * np.sum(ac**2 / (n - np.arange(1, lags + 1)))
-    return float(stats.chi2.sf(q, lags))
+    return float(chdtrc(lags, q))  # the χ² survival function (scipy.stats' chi2.sf, without its 0.4 s import)
 
 
 def correlation_time(r) -> float:

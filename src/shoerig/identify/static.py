@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import math
 
 import numpy as np
-from scipy import stats
+from scipy.special import fdtrc
 
 from ..errors import ShoerigInputError
 
@@ -200,7 +200,7 @@ def identify_static(points, lever) -> StaticResult:
         dof3 = off.sum() - 4
         if rss3 > 0 and dof3 > 0:
             F = (rss1 - rss3) / (rss3 / dof3)
-            p_val = float(stats.f.sf(F, 1, dof3))
+            p_val = float(fdtrc(1, dof3, F))  # the F survival function (scipy.stats' f.sf, without its import)
         elif rss1 > 0:
             p_val = 0.0
         if p_val < CUBIC_ALPHA:
