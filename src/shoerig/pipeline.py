@@ -6,6 +6,7 @@ functions, and turns their failures into input errors that name the file.
 
 from __future__ import annotations
 
+import itertools
 import math
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -308,13 +309,14 @@ def track_campaign(camp: Campaign, cal: Calibration | None, *, progress: bool = 
     return static_tracks, dynamic_tracks, tracks
 
 
-_JOB = None  # the function :func:`map_records` runs, inherited by its forked processes
+_TOKENS = itertools.count()
+_JOBS = {}  # token -> (function, items) of each :func:`map_records` running, inherited by its forked processes
 
 
-def _run_job(i):
-    item = _JOB[1][i]
+def _run_job(token, i):
+    fn, items = _JOBS[token]
     try:
-        return True, _JOB[0](item)
+        return True, fn(items[i])
     except Exception as e:  # returned, not raised: the parent raises the first in the records' order
         try:
             import pickle
@@ -335,7 +337,6 @@ def map_records(fn, items, workers: int = 2):
     the campaign (the calibration's maps, the markers chosen) and return only the tracks. Where
     processes cannot start (no ``fork``, a broken pool) the loop runs here.
     """
-    global _JOB
     import multiprocessing as mp
 
     workers = min(max(1, int(workers)), len(items))
@@ -344,10 +345,11 @@ def map_records(fn, items, workers: int = 2):
     from concurrent.futures import ProcessPoolExecutor
     from concurrent.futures.process import BrokenProcessPool
 
-    _JOB = (fn, items)
+    token = next(_TOKENS)  # (calls from several threads each have theirs)
+    _JOBS[token] = (fn, items)
     try:
         with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork")) as ex:
-            futures = [ex.submit(_run_job, i) for i in range(len(items))]
+            futures = [ex.submit(_run_job, token, i) for i in range(len(items))]
             out = []
             for i, f in enumerate(futures):
                 ok, res = f.result()
@@ -362,7 +364,7 @@ def map_records(fn, items, workers: int = 2):
     except (BrokenProcessPool, OSError):
         return [fn(it) for it in items]
     finally:
-        _JOB = None
+        _JOBS.pop(token, None)
 
 
 def track_names(camp: Campaign) -> dict:
