@@ -219,8 +219,14 @@ def _warm_sim_kernels():  # pragma: no cover - runs in a child process
     from .sim.passage import warm_up
     from .shoegear import Shoegear, free_response
 
-    free_response(Shoegear(1.0, 100.0, 10.0, viscous_damping=1.0, coulomb_friction=0.5), 20.0, 0.0, 0.0,
-                  np.linspace(0.0, 1.0, 11))
+    from .identify.trf import trf_record
+
+    t = np.linspace(0.0, 1.0, 11)
+    d = free_response(Shoegear(1.0, 100.0, 10.0, viscous_damping=1.0, coulomb_friction=0.5), 20.0, 0.0, 0.0, t)
+    # the record fits' compiled least squares (~20 s to compile)
+    trf_record([10.0, 0.0, 0.0, 1.0], [8.0, -0.05, -1.0, 0.0], [12.0, 0.05, 1.0, 5.0], [10.0, 1e-3, 1e-3, 1.0],
+               codes=[1], k=100.0, F0=10.0, k3=0.0, fixed_fb=-1.0, d_start=0.0, load=20.0, t=t, d=d, spp=200.0,
+               diff_step=1e-5, max_nfev=5, xtol=1e-9, ftol=1e-9)
     warm_up()
 
 
