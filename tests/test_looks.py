@@ -224,6 +224,33 @@ def test_a_marker_smeared_by_a_fast_plate_is_tracked(polarity):
 
 
 @pytest.mark.parametrize("polarity", ["bright", "dark"])
+@pytest.mark.parametrize("stroke", [0.06, 0.045])
+def test_thin_bars_smeared_by_a_fast_plate_are_tracked(polarity, stroke):
+    """The plate of the test above with bars of 2.5 and 1.8 px (stroke 6 and 4.5 % of a 20.5 px arm),
+    which the whole-image fit measures: smeared over 5.6 px, a third of the arm. Before that fit
+    modelled the smear, the tracker kept 4-12 of these 40 frames (session 13)."""
+    fps, f, amp, shutter, k = 100.0, 5.0, 0.020, 0.2, 7
+    t = np.arange(40) / fps
+    sub = t[:, None] + (np.arange(k) / (k - 1) - 0.5)[None, :] * shutter / fps
+    d = amp - amp * np.cos(2 * math.pi * f * sub)
+    L = 0.0045
+    look = replace(Look(name="smeared"), half_length=L, half_width=stroke * L)
+    if polarity == "dark":
+        look = replace(look, polarity="dark", marker_value=0.1, plate_value=0.64)
+    frames, maps, truth = render_look_frames(look, d, size=(288, 420), offset_px=(0.0, -80.0), seed=2)
+    res = track_frames(frames, maps)
+    good = res.quality >= 0.5
+    # measured 40 of 40 in each case: two lost would still leave every swing's extremes
+    assert good.sum() >= 38
+    e = res.y[good] - truth[good, 1]
+    e = e - e.mean()
+    # measured 2.0-6.5 µm rms, worst 6.1-29.6 µm (a still fit kept at a turnaround, where the
+    # smear is uneven): half as much again
+    assert math.sqrt(np.mean(e ** 2)) < 10e-6
+    assert np.max(np.abs(e)) < 45e-6
+
+
+@pytest.mark.parametrize("polarity", ["bright", "dark"])
 def test_an_accelerating_smear_is_measured_to_the_bar(polarity):
     """A 30 mm swing at 5 Hz through a 6 ms exposure at 100 fps: the plate moves up to 2.8 mm
     (13 px) while the shutter is open, and accelerates, so the smear is uneven. The bars' profile

@@ -195,3 +195,43 @@ def test_a_clean_rounded_image_keeps_its_own_edges():
         assert f["own_masked"] <= 0.3        # track._measure_small's MAX_OWN_MASKED: the frame is kept
         # rounding to a code on a 140 DN step moves the centre by a few thousandths of a pixel
         assert math.hypot(f["x"] / PIX - cu, -f["y"] / PIX - cv) < 0.02
+
+
+def _smeared(cu, cv, L, w, tilt, du, dv, n=25, noise=1.0, seed=0, **kw):
+    """The ``+`` moved by (du, dv) px while the shutter was open: the mean of ``n`` instants (a box
+    smear), centred on (cu, cv) at mid-exposure, plus noise."""
+    img = np.mean([_draw(_plus(cu + a * du, cv + a * dv, L, w, tilt), noise=0.0, **kw)
+                   for a in (np.arange(n) + 0.5) / n - 0.5], axis=0)
+    return img + noise * np.random.default_rng(seed).standard_normal(img.shape)
+
+
+@pytest.mark.parametrize("L,w,smear_px", [(10.0, 1.2, 6.0), (9.0, 0.9, 4.0), (12.0, 1.0, 8.0)])
+def test_a_smeared_thin_plus_is_measured_at_mid_exposure(L, w, smear_px):
+    """A thin-barred '+' (bars of 2-2.4 px) the plate moved by 4-8 px across its arm while the
+    shutter was open: the image fit with the smear modelled measures its mid-exposure centre, to
+    the noise; the still model, fitted to the same image (its blur free), does not."""
+    rng = np.random.default_rng(11)
+    vv, uu = np.mgrid[0:40, 0:40].astype(float)
+    X, Y = uu * PIX, -vv * PIX
+    J = np.array([[PIX, 0.0], [0.0, -PIX]])
+    errs, still, smear_rms = [], [], []
+    for k in range(4):
+        cu, cv = 20 + rng.uniform(-0.5, 0.5), 20 + rng.uniform(-0.5, 0.5)
+        tilt = rng.uniform(-0.2, 0.2)
+        img = _smeared(cu, cv, L, w, tilt, 0.0, smear_px, seed=k, size=40, blur_px=0.5)
+        start = (cu * PIX, -cv * PIX)
+        f = fit_plus_image(img, X, Y, start, -tilt, L * PIX, w * PIX, jacobian=J, robust=True,
+                           smear=(0.0, -smear_px * PIX))
+        assert f is not None
+        errs.append(math.hypot(f["x"] / PIX - cu, -f["y"] / PIX - cv))
+        smear_rms.append(f["rms"])
+        s = fit_plus_image(img, X, Y, start, -tilt, L * PIX, w * PIX, jacobian=J, robust=True)
+        still.append(math.inf if s is None else math.hypot(s["x"] / PIX - cu, -s["y"] / PIX - cv))
+    # 1 DN of noise on a 140 DN step smeared over 4-8 px: measured 0.0006-0.0156 px; 0.03 px (7 µm
+    # at the paper's scale) allows the box smear's 25 instants against the model's half-pixel steps
+    assert max(errs) < 0.03
+    # the residual is the noise (1 DN; measured 0.96-1.03): 1.3 allows the sampling's residue
+    assert max(smear_rms) < 1.3
+    # the still model, its blur free, is 0.015-0.18 px off (worst 0.063-0.178 px): ten times worse
+    # at its worst; three times allows the seeds
+    assert max(still) > 3 * max(errs)

@@ -73,9 +73,10 @@ MEASURE_ARM_PX = 13.0
 THIN_ARM_PX = 26.0
 #: bar half width [px] under which a marker of arms under :data:`THIN_ARM_PX` is measured by the fit
 #: of its whole image: bars under 3 px. Not wider, though the profile fits measure bars of 3-3.5 px
-#: with a ring of their width crossing 14-17 px arms 5-56 µm off (this fit 1.3-5.5 µm): this fit
-#: models no motion smear, and a fast plate's 3.3 px bars smeared over 6 px lost every frame by it
-#: (test_looks, the smeared marker), where the profile fits' smeared-paint measurement keeps them
+#: with a ring of their width crossing 14-17 px arms 5-56 µm off (this fit 1.3-5.5 µm): before this
+#: fit modelled motion smear (``smear``, session 14), a fast plate's 3.3 px bars smeared over 6 px lost
+#: every frame by it (test_looks, the smeared marker), where the profile fits' smeared-paint
+#: measurement keeps them (not measured again since)
 THIN_BAR_PX = 1.5
 
 #: reweighted fits at most (:func:`_robust_weights`: Tukey's biweight, iteratively reweighted)
@@ -245,7 +246,7 @@ def _lm(p, g, xs, ys, ks, L0, s0, scale, max_iter, tol, free, wt):
 
 
 def fit_plus_image(g, X, Y, centre, phi, half_length, half_width, *, jacobian, blur=None, warm=None, n_sub=4,
-                   max_iter=30, robust=False):
+                   max_iter=30, robust=False, smear=None):
     """The ``+``'s centre from a fit of its whole image (module docstring).
 
     Parameters
@@ -280,6 +281,11 @@ def fit_plus_image(g, X, Y, centre, phi, half_length, half_width, *, jacobian, b
         Leave other paint out: where the first fit leaves many pixels far
         beyond the noise, refitted with Tukey's biweight, iteratively
         reweighted (:func:`_robust_weights`, up to :data:`ROBUST_PASSES` times).
+    smear : tuple of float, optional
+        The plate's displacement ``(dx, dy)`` [m] while the shutter was open:
+        each pixel's model is then its mean over the exposure (a box smear,
+        :data:`SMEAR_STEP_PX` apart along it), and the centre is the
+        marker's mid-exposure position.
 
     Returns
     -------
@@ -313,6 +319,7 @@ def fit_plus_image(g, X, Y, centre, phi, half_length, half_width, *, jacobian, b
     du, dv = (a.ravel() for a in np.meshgrid(o, o))
     xs = Xs[:, None] + J[0, 0] * du + J[0, 1] * dv
     ys = Ys[:, None] + J[1, 0] * du + J[1, 1] * dv
+    xs, ys, n_t, margin = _smeared_samples(xs, ys, smear, pix)
     if warm is not None:
         (lo0, hi0), (gx0, gy0) = warm["levels"], warm["gradient"]
     else:
@@ -342,7 +349,7 @@ def fit_plus_image(g, X, Y, centre, phi, half_length, half_width, *, jacobian, b
             # a pixel no edge crosses (its centre more than half its diagonal, three blurs and a
             # pixel's margin from the '+' outline) is smooth: its centre is its mean (exact for the
             # plane levels); only pixels an edge crosses are sampled n x n
-            ks = _samples_needed(Xs, Ys, p, pix, s0, n_sub)
+            ks = _samples_needed(Xs, Ys, p, pix, s0, n_sub, margin) * n_t
             start = p.copy()
             p, res, calls, A = _lm(p, gs, xs, ys, ks, L, s0, scale, max_iter, 1e-7, free, wt)
             it += calls
@@ -359,7 +366,7 @@ def fit_plus_image(g, X, Y, centre, phi, half_length, half_width, *, jacobian, b
         first = rpass == 0 and not carried
         if first and math.sqrt(res @ res / res.size) > 3.0 * _image_noise(g):
             first = False   # (residuals three times the image's own noise: other paint, however much)
-        new = _robust_weights(p, gs, xs, ys, Xs, Ys, pix, s0, n_sub, L, first=first)
+        new = _robust_weights(p, gs, xs, ys, Xs, Ys, pix, s0, n_sub, L, first=first, n_t=n_t, margin=margin)
         it += 1
         if new is None:
             break   # (no other paint)
@@ -460,7 +467,7 @@ def _carry(weights, Jinv, dX, dY):
     return out
 
 
-def _robust_weights(p, gs, xs, ys, Xs, Ys, pix, s0, n_sub, L0, first=False):
+def _robust_weights(p, gs, xs, ys, Xs, Ys, pix, s0, n_sub, L0, first=False, n_t=1, margin=0.0):
     """Square-root weights of the pixels [-] that leave other paint out (Tukey's biweight), or None
     where the ``first`` fit's residuals show none.
 
@@ -473,9 +480,10 @@ def _robust_weights(p, gs, xs, ys, Xs, Ys, pix, s0, n_sub, L0, first=False):
     iterated, σ shrinks to the noise as the fit leaves the paint. A first fit with under
     :data:`OTHER_PAINT_SHARE` of its pixels beyond 4.685 σ (Gaussian noise puts 3e-6 there) is
     left as it is (``first``; the caller also reweighs a fit whose residual is three times the
-    image's own noise: paint covering much of the window inflates σ).
+    image's own noise: paint covering much of the window inflates σ). ``n_t``, ``margin``: of
+    :func:`_smeared_samples`.
     """
-    ks = _samples_needed(Xs, Ys, p, pix, s0, n_sub)
+    ks = _samples_needed(Xs, Ys, p, pix, s0, n_sub, margin) * n_t
     m, _ = _model(p, xs, ys, ks, L0, s0, False)
     r = gs - m
     r = r - float(np.median(r))
@@ -493,13 +501,39 @@ def _robust_weights(p, gs, xs, ys, Xs, Ys, pix, s0, n_sub, L0, first=False):
     return 1.0 - u * u      # (the biweight's square root)
 
 
-def _samples_needed(X, Y, p, pix, s0, n_sub):
+def _samples_needed(X, Y, p, pix, s0, n_sub, margin=0.0):
     """Samples per pixel [-]: ``n_sub²`` where an edge of the '+' of parameters ``p`` may cross the
-    pixel (within half its diagonal, three blurs and a pixel of the outline), else 1."""
+    pixel (within half its diagonal, three blurs, a pixel and ``margin`` [m] of the outline), else 1."""
     L, w, q2 = p[3:6]
     d = np.abs(_sdf_plus(*_marker_axes(X, Y, p), L, w))
     se = math.sqrt(max(q2 + s0 * s0, 0.25 * s0 * s0))
-    return np.where(d <= (0.71 + 1.0) * pix + 3 * se, n_sub * n_sub, 1).astype(np.int64)
+    return np.where(d <= (0.71 + 1.0) * pix + 3 * se + margin, n_sub * n_sub, 1).astype(np.int64)
+
+
+#: spacing of a smeared model's samples along the smear [px] (:func:`_smeared_samples`): a box smear
+#: sampled every half pixel, its mean's error far below the noise on edges blurred by half a pixel
+SMEAR_STEP_PX = 0.5
+#: samples along a smear at most [-] (8 px of smear at the step)
+SMEAR_SAMPLES = 17
+
+
+def _smeared_samples(xs, ys, smear, pix):
+    """Pixel samples ``xs, ys`` (N, K) [m] spread along a smear ``(dx, dy)`` [m] (None: as they are).
+
+    Each sample becomes ``n_t`` samples at offsets ``(j + ½)/n_t - ½`` of the smear, sample-major
+    (a pixel's first ``n_t`` are its first sample's, so a smooth pixel's one sample is averaged
+    over the exposure too). Returns ``(xs, ys, n_t, margin)``: ``margin`` [m] the reach the
+    smear adds to an edge (half its length)."""
+    if smear is None:
+        return xs, ys, 1, 0.0
+    sx, sy = float(smear[0]), float(smear[1])
+    sl = math.hypot(sx, sy)
+    n_t = int(min(SMEAR_SAMPLES, max(2, math.ceil(sl / (SMEAR_STEP_PX * pix)) + 1)))
+    ot = (np.arange(n_t) + 0.5) / n_t - 0.5
+    N, K = xs.shape
+    xs = (xs[:, :, None] + sx * ot[None, None, :]).reshape(N, K * n_t)
+    ys = (ys[:, :, None] + sy * ot[None, None, :]).reshape(N, K * n_t)
+    return np.ascontiguousarray(xs), np.ascontiguousarray(ys), n_t, 0.5 * sl
 
 
 def verify_small_plus(img, u, v, half_length, *, noise, n_sub=2, max_iter=20):

@@ -684,6 +684,11 @@ SMEAR_BLUR_PX = 0.6
 #: exposures tried for a smeared marker, as fractions of the frame interval (a 1/1000 s shutter at
 #: 250 fps, 1/500 s at 100 fps, half open, open): the footage does not say which
 SHUTTER_FRACTIONS = (0.25, 0.5, 1.0)
+#: and for a marker the whole-image fit measures, whose model is the smear itself (a box along the
+#: motion): a ladder of √2 steps from a tenth of the interval to all of it, so that one of its smears
+#: is within 19 % of any (the motion over a frame, the last measured, is not the speed while the
+#: shutter is open: a plate decelerating into its stop moved 19 px over the last frame, 15 px now)
+IMAGE_SHUTTER_FRACTIONS = tuple(0.1 * 2.0 ** (k / 2) for k in range(7)) + (1.0,)
 
 
 #: a measurement of a moving marker as still paint with a lower quality (one the identification
@@ -1039,13 +1044,19 @@ MAX_OWN_MASKED = 0.3
 MAX_ARM_MASKED = 0.5
 
 
-def _measure_small(g, X, Y, centre, phi, L, w, jacobian, blur, pix, warm=None):
+def _unweighed(warm):
+    """An image fit's ``warm`` start without its carried weights (None stays None)."""
+    return None if warm is None else {k: v for k, v in warm.items() if k != "weights"}
+
+
+def _measure_small(g, X, Y, centre, phi, L, w, jacobian, blur, pix, warm=None, smear=None):
     """A small '+' measured by the fit of its whole image (:func:`shoerig.vision.small.fit_plus_image`),
     in :func:`measure_plus`'s terms: each bar's ``coverage`` is the fitted paint signal (contrast ×
     bar area [DN·m²]: a frame that fits other paint, or lost light, compares badly with the first's),
-    nothing smeared or censored."""
+    nothing censored. ``smear``: the plate's displacement while the shutter was open [m] (the
+    model's mean over it)."""
     jac = np.array([[pix, 0.0], [0.0, pix]]) if jacobian is None else np.asarray(jacobian, float)
-    f = fit_plus_image(g, X, Y, centre, phi, L, w, jacobian=jac, blur=blur, warm=warm, robust=True)
+    f = fit_plus_image(g, X, Y, centre, phi, L, w, jacobian=jac, blur=blur, warm=warm, robust=True, smear=smear)
     # (the detector's sizes are its smoothed masks': bars of 1-2 px read 1-2 px wider, arms a
     # pixel or two longer; once measured, the marker keeps its size)
     if (f is None or abs(f["half_length"] / L - 1) > (0.25 if warm is not None else 0.4)
@@ -1456,7 +1467,8 @@ class MarkerTracker:
                 if across[k] > 2 * pix and ls[k] > 0:
                     self.shutter = min(1.0, ls[k] / across[k])
             smear = (0.625 * ls[0] + 0.5 * pix, 0.625 * ls[1] + 0.5 * pix)
-            # (by the bars' profiles, whatever the arm: the whole-image fit models no smear)
+            # (by the bars' profiles: only they say a bar's blur; a marker the whole-image fit
+            # measures reaches the smeared-paint search below)
             r2 = measure_plus(g, X, Y, A, (r["x"], r["y"]), self.phi, self.Lm, self.wm, jacobian=jac,
                               zero=self._zero, close=True, clip=(0.0, self._top), smear=smear, image=False)
             r2 = self._near(r2, (r["x"], r["y"]))
@@ -1470,19 +1482,57 @@ class MarkerTracker:
             # worked first; the smear reaches half the blur beyond each bar's edges
             start, close = (centre_m, guess_given) if r is None else ((r["x"], r["y"]), True)
             across = self._across(jac, motion)
-            # (the fraction measured or last used first, then the ladder; by the bars' profiles,
-            # whatever the arm: the whole-image fit models no smear)
-            for frac in dict.fromkeys(((self.shutter,) if self.shutter is not None else ()) + SHUTTER_FRACTIONS):
-                smear = (0.5 * frac * across[0] + 0.5 * pix, 0.5 * frac * across[1] + 0.5 * pix)
-                r2 = measure_plus(g, X, Y, A, start, self.phi, self.Lm, self.wm, jacobian=jac, zero=self._zero,
-                                  close=close, clip=(0.0, self._top), smear=smear, image=False,
-                                  warm=self.warm, blur=self.blur)
-                r2 = self._near(r2, start)
+            # (the fraction measured or last used first, then the ladder)
+            if self.image:
+                # a marker the whole-image fit measures: that fit with the smear modelled (the
+                # model's mean over the plate's displacement while the shutter is open; the bars'
+                # profiles see a pixel or two of a thin bar's paint, smeared). The smear's length
+                # is the one of the ladder whose fit leaves the least residual, found by stepping
+                # along the ladder from the fraction that last worked (the first acceptable, from
+                # short to long, took smears too short for the image: 8-16 µm rms where the best
+                # is 1.3-4.3, test_looks' fast thin bars)
+                mv = jac @ np.asarray(motion, float)
+                tried = {}
+
+                def fit(i):
+                    if i not in tried:
+                        f2 = _measure_small(g, X, Y, start, self.phi, self.Lm, self.wm, jac, self.blur, pix,
+                                            warm=_unweighed(self.warm), smear=IMAGE_SHUTTER_FRACTIONS[i] * mv)
+                        tried[i] = self._near(f2, start)
+                    return tried[i]
+
+                def cost(i):
+                    f2 = fit(i) if 0 <= i < len(IMAGE_SHUTTER_FRACTIONS) else None
+                    return math.inf if f2 is None else f2["image_fit"]["rms"]
+
+                n_f = len(IMAGE_SHUTTER_FRACTIONS)
+                i = (min(range(n_f), key=lambda k: abs(math.log(IMAGE_SHUTTER_FRACTIONS[k] / self.shutter)))
+                     if self.shutter is not None else n_f // 2)
+                for _ in range(n_f):
+                    best = min((i - 1, i, i + 1), key=cost)
+                    if best == i:
+                        break
+                    i = best
+                if not math.isfinite(cost(i)):
+                    # nothing from there: the whole ladder
+                    i = min(range(n_f), key=cost)
+                r2 = fit(i) if math.isfinite(cost(i)) else None
                 q2 = None if r2 is None else self._plus_quality(r2)
                 if q2 is not None and (q is None or q2 > q):
                     r, q = r2, q2
-                    self.shutter = frac
-                    break
+                    self.shutter = IMAGE_SHUTTER_FRACTIONS[i]
+            else:
+                for frac in dict.fromkeys(((self.shutter,) if self.shutter is not None else ()) + SHUTTER_FRACTIONS):
+                    smear = (0.5 * frac * across[0] + 0.5 * pix, 0.5 * frac * across[1] + 0.5 * pix)
+                    r2 = measure_plus(g, X, Y, A, start, self.phi, self.Lm, self.wm, jacobian=jac, zero=self._zero,
+                                      close=close, clip=(0.0, self._top), smear=smear, image=False,
+                                      warm=self.warm, blur=self.blur)
+                    r2 = self._near(r2, start)
+                    q2 = None if r2 is None else self._plus_quality(r2)
+                    if q2 is not None and (q is None or q2 > q):
+                        r, q = r2, q2
+                        self.shutter = frac
+                        break
         if r is None:
             return None
         # the crossing's pixel position (for the next frame's window): the local
