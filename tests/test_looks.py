@@ -244,10 +244,10 @@ def test_thin_bars_smeared_by_a_fast_plate_are_tracked(polarity, stroke):
     assert good.sum() >= 38
     e = res.y[good] - truth[good, 1]
     e = e - e.mean()
-    # measured 2.0-6.5 µm rms, worst 6.1-29.6 µm (a still fit kept at a turnaround, where the
-    # smear is uneven): half as much again
-    assert math.sqrt(np.mean(e ** 2)) < 10e-6
-    assert np.max(np.abs(e)) < 45e-6
+    # measured 2.15-2.87 µm rms, worst 4.7-9.9 µm: twice that (the worst frames are at the
+    # turnarounds, where the smear is uneven and a still fit may be kept)
+    assert math.sqrt(np.mean(e ** 2)) < 6e-6
+    assert np.max(np.abs(e)) < 20e-6
 
 
 @pytest.mark.parametrize("polarity", ["bright", "dark"])

@@ -342,6 +342,10 @@ def fit_plus_image(g, X, Y, centre, phi, half_length, half_width, *, jacobian, b
         # paint on the plate moves with the marker (pixel offsets rounded: the weights are
         # estimated anew from there)
         wt = _carry(warm["weights"], Jinv, Xs - centre[0], Ys - centre[1])
+        if smear is not None:
+            # (a smeared frame's own edges fall elsewhere than the last frame's: its weights are
+            # kept for other paint only, off the marker's smeared outline)
+            wt[np.abs(_sdf_plus(*_marker_axes(Xs, Ys, p), L, w)) <= margin + pix] = 1.0
     passes = 0
     for rpass in range(1 + (ROBUST_PASSES if robust else 0)):
         before = p.copy()

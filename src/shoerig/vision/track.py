@@ -1044,11 +1044,6 @@ MAX_OWN_MASKED = 0.3
 MAX_ARM_MASKED = 0.5
 
 
-def _unweighed(warm):
-    """An image fit's ``warm`` start without its carried weights (None stays None)."""
-    return None if warm is None else {k: v for k, v in warm.items() if k != "weights"}
-
-
 def _measure_small(g, X, Y, centre, phi, L, w, jacobian, blur, pix, warm=None, smear=None):
     """A small '+' measured by the fit of its whole image (:func:`shoerig.vision.small.fit_plus_image`),
     in :func:`measure_plus`'s terms: each bar's ``coverage`` is the fitted paint signal (contrast ×
@@ -1489,15 +1484,15 @@ class MarkerTracker:
                 # profiles see a pixel or two of a thin bar's paint, smeared). The smear's length
                 # is the one of the ladder whose fit leaves the least residual, found by stepping
                 # along the ladder from the fraction that last worked (the first acceptable, from
-                # short to long, took smears too short for the image: 8-16 µm rms where the best
-                # is 1.3-4.3, test_looks' fast thin bars)
+                # short to long, took smears too short for the image: 8-16 µm rms where this is
+                # 2.2-2.9, test_looks' fast thin bars)
                 mv = jac @ np.asarray(motion, float)
                 tried = {}
 
                 def fit(i):
                     if i not in tried:
                         f2 = _measure_small(g, X, Y, start, self.phi, self.Lm, self.wm, jac, self.blur, pix,
-                                            warm=_unweighed(self.warm), smear=IMAGE_SHUTTER_FRACTIONS[i] * mv)
+                                            warm=self.warm, smear=IMAGE_SHUTTER_FRACTIONS[i] * mv)
                         tried[i] = self._near(f2, start)
                     return tried[i]
 
