@@ -1,14 +1,19 @@
 """Records side by side (pipeline.map_records): the results and the first error of a one-by-one run."""
 
 import os
+import time
 
 import pytest
 
 from shoerig.errors import ShoerigInputError
 from shoerig.pipeline import AmbiguousMarkerInput, map_records
 
+PARENT = os.getpid()
+
 
 def _square_or_fail(x):
+    if x == 3:
+        time.sleep(0.5)   # (so that item 5 fails first in time: the error raised is still item 3's)
     if x in (3, 5):
         raise ShoerigInputError(f"record {x}: unreadable")
     return x * x, os.getpid()
@@ -17,12 +22,28 @@ def _square_or_fail(x):
 def test_results_in_order_from_other_processes():
     out = map_records(lambda x: (x * x, os.getpid()), list(range(6)), workers=2)
     assert [v for v, _ in out] == [0, 1, 4, 9, 16, 25]
-    assert all(pid != os.getpid() for _, pid in out)  # tracked in forked processes, not here
+    assert all(pid != PARENT for _, pid in out)  # tracked in forked processes, not here
 
 
 def test_the_first_error_in_the_records_order_is_raised():
-    with pytest.raises(ShoerigInputError, match="record 3: unreadable"):
+    with pytest.raises(ShoerigInputError, match="record 3: unreadable") as e:
         map_records(_square_or_fail, list(range(6)), workers=2)
+    assert any("worker process" in n for n in getattr(e.value, "__notes__", []))   # its traceback kept
+
+
+def test_an_oserror_of_a_record_is_raised_not_run_again():
+    calls = []
+
+    def fn(x):
+        if os.getpid() == PARENT:
+            calls.append(x)   # (run here: the pool was taken for broken)
+        if x == 1:
+            raise FileNotFoundError(f"record {x}: no such file")
+        return x
+
+    with pytest.raises(FileNotFoundError, match="record 1"):
+        map_records(fn, list(range(4)), workers=2)
+    assert calls == []
 
 
 def test_an_error_that_cannot_cross_processes_is_raised_as_it_is():
@@ -37,6 +58,15 @@ def test_an_error_that_cannot_cross_processes_is_raised_as_it_is():
     assert e.value.candidates == [(1.0, 2.0), (3.0, 4.0)]
 
 
+def test_every_result_is_kept_where_such_an_error_does_not_recur():
+    def fn(x):
+        if x == 2 and os.getpid() != PARENT:   # (only in the worker)
+            raise AmbiguousMarkerInput("record 2: frame 0", [(1.0, 2.0)])
+        return x
+
+    assert map_records(fn, list(range(6)), workers=2) == list(range(6))
+
+
 def test_one_worker_runs_here():
     out = map_records(lambda x: os.getpid(), [0, 1], workers=1)
-    assert out == [os.getpid()] * 2
+    assert out == [PARENT] * 2

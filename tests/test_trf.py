@@ -44,7 +44,12 @@ def _record(effects, kw, load_after, seed):
 
 def _fit(monkeypatch, compiled, effects, d, init, load_after, fixed=None):
     monkeypatch.setattr(F, "COMPILED_FITS", compiled)
-    return F.fit_candidate(effects, T, d, {"k": K, "F0": F0}, init, load_after, 0.09, NOISE, fixed=fixed)
+    calls = []
+    solver = F.trf_record
+    monkeypatch.setattr(F, "trf_record", lambda *a, **kw: calls.append(1) or solver(*a, **kw))
+    res = F.fit_candidate(effects, T, d, {"k": K, "F0": F0}, init, load_after, 0.09, NOISE, fixed=fixed)
+    assert bool(calls) == compiled   # (the path under test was the one taken)
+    return res
 
 
 @pytest.mark.parametrize("effects,kw,load_after", CASES, ids=["+".join(c[0]) for c in CASES])

@@ -200,7 +200,7 @@ def identify_static(points, lever) -> StaticResult:
         dof3 = off.sum() - 4
         if rss3 > 0 and dof3 > 0:
             F = (rss1 - rss3) / (rss3 / dof3)
-            p_val = float(fdtrc(1, dof3, F))  # the F survival function (scipy.stats' f.sf, without its import)
+            p_val = float(fdtrc(1, dof3, max(F, 0.0)))  # scipy.stats' f.sf, without its import (F under 0 by rounding: p = 1)
         elif rss1 > 0:
             p_val = 0.0
         if p_val < CUBIC_ALPHA:
