@@ -1,6 +1,7 @@
 """Records side by side (pipeline.map_records): the results and the first error of a one-by-one run."""
 
 import os
+import threading
 import time
 
 import pytest
@@ -46,22 +47,30 @@ def test_an_oserror_of_a_record_is_raised_not_run_again():
     assert calls == []
 
 
+class _Unpicklable(AmbiguousMarkerInput):
+    """An error that cannot cross processes: it holds a lock (whatever pickles exceptions, as
+    tblib's support does once Dask's tests have loaded it, cannot pickle that)."""
+
+    def __init__(self, message, candidates):
+        super().__init__(message, candidates)
+        self.lock = threading.Lock()
+
+
 def test_an_error_that_cannot_cross_processes_is_raised_as_it_is():
-    # AmbiguousMarkerInput takes two arguments: unpickled from its args it would be a TypeError
     def fn(x):
         if x == 2:
-            raise AmbiguousMarkerInput("record 2: frame 0: two '+' candidates", [(1.0, 2.0), (3.0, 4.0)])
+            raise _Unpicklable("record 2: frame 0: two '+' candidates", [(1.0, 2.0), (3.0, 4.0)])
         return x
 
-    with pytest.raises(AmbiguousMarkerInput) as e:
+    with pytest.raises(_Unpicklable) as e:
         map_records(fn, list(range(4)), workers=2)
-    assert e.value.candidates == [(1.0, 2.0), (3.0, 4.0)]
+    assert e.value.candidates == [(1.0, 2.0), (3.0, 4.0)]   # the error itself, raised here
 
 
 def test_every_result_is_kept_where_such_an_error_does_not_recur():
     def fn(x):
         if x == 2 and os.getpid() != PARENT:   # (only in the worker)
-            raise AmbiguousMarkerInput("record 2: frame 0", [(1.0, 2.0)])
+            raise _Unpicklable("record 2: frame 0", [(1.0, 2.0)])
         return x
 
     assert map_records(fn, list(range(6)), workers=2) == list(range(6))

@@ -23,6 +23,11 @@ on (``benchmarks/RESULTS.md``, session 14). SciPy stays the reference: a fit
 this module does not cover (an unsorted clock, a model without the compiled
 kernel) goes through SciPy.
 
+Numba's cache keys each compiled function on its own file: after an edit to
+:mod:`shoerig.shoegear`'s kernel, this module's cached code still holds the old one until its cache
+is cleared (``__pycache__``); ``tests/test_trf.py`` compares the compiled residual with the Python
+model's (a fresh installation compiles both).
+
 Branch and Coleman, "A subspace, interior and conjugate gradient method for
 large-scale bound-constrained minimization problems", SIAM J. Sci. Comput. 21
 (1999) — the algorithm both implement.
