@@ -1,4 +1,4 @@
-"""Records side by side (pipeline.map_records): the results and the first error of a one-by-one run."""
+"""Records side by side (shoerig.parallel.map_records): the results and the first error of a one-by-one run."""
 
 import os
 import threading
@@ -7,7 +7,8 @@ import time
 import pytest
 
 from shoerig.errors import ShoerigInputError
-from shoerig.pipeline import AmbiguousMarkerInput, map_records
+from shoerig.parallel import map_records
+from shoerig.pipeline import AmbiguousMarkerInput
 
 PARENT = os.getpid()
 

@@ -289,14 +289,14 @@ def fit_candidate(effects, t, d, base, init, load_after, d_start, noise, fixed=N
             return np.full(dd.shape, fill)
 
     scale = np.maximum(np.abs(x0), 1e-3)
-    codes = _compiled_codes(effects, fixed, t)
+    codes, held = _compiled(effects, fixed, t)
 
     def solve(x0, max_nfev, tt, dd):
         # least_squares(trf, exact, 2-point at diff_step 1e-5, x_scale, bounds): compiled where
         # the model is the compiled one (:mod:`.trf`, the same algorithm line for line), else SciPy's
         if codes is not None and COMPILED_FITS:
             return trf_record(x0, lo, hi, scale, codes=codes, k=base["k"], F0=base["F0"], k3=base.get("k3", 0.0),
-                              fixed_fb=_held_force(effects, fixed),
+                              fixed_fb=-1.0 if held is None else held,
                               d_start=d_start, load=load_after, t=tt, d=dd, spp=STEPS_PER_PERIOD, diff_step=1e-5,
                               max_nfev=max_nfev, xtol=1e-9, ftol=1e-9)
         return least_squares(resid, x0, bounds=(lo, hi), x_scale=scale, diff_step=1e-5, max_nfev=max_nfev,
@@ -343,24 +343,16 @@ def fit_candidate(effects, t, d, base, init, load_after, d_start, noise, fixed=N
 COMPILED_FITS = True
 
 
-def _compiled_codes(effects, fixed, t):
-    """The :data:`.trf.EFFECT_CODE` of the fit's free effects, or None where the compiled fit does
-    not apply (no compiled kernel, an unsorted clock, stiction without friction, a negative held force)."""
-    if not available() or not np.all(np.diff(t) >= 0):
-        return None
-    if "stiction" in effects and "coulomb_friction" not in effects:
-        return None  # (_unpack refuses it: SciPy's path reports it)
-    if not _held_force(effects, fixed) >= -1.0:
-        return None
-    return [EFFECT_CODE[e] for e in _free(effects, fixed)]
-
-
-def _held_force(effects, fixed):
-    """The break-away force [N] a fit holds (:func:`_unpack`), or -1 where it is free or absent."""
-    if fixed and "stiction" in effects and "stiction_force" in fixed:
-        v = float(fixed["stiction_force"])
-        return v if v >= 0.0 else math.nan
-    return -1.0
+def _compiled(effects, fixed, t):
+    """The compiled fit's terms (:mod:`.trf`): the :data:`.trf.EFFECT_CODE` of the free effects and
+    the break-away force [N] the fit holds (:func:`_unpack`; None where it is free or absent), or
+    ``(None, None)`` where it does not apply (no compiled kernel, an unsorted clock, stiction
+    without friction, a negative held force)."""
+    held = float(fixed["stiction_force"]) if fixed and "stiction" in effects and "stiction_force" in fixed else None
+    if (not available() or not np.all(np.diff(t) >= 0) or (held is not None and not held >= 0.0)
+            or ("stiction" in effects and "coulomb_friction" not in effects)):   # (_unpack refuses that)
+        return None, None
+    return [EFFECT_CODE[e] for e in _free(effects, fixed)], held
 
 
 def _bounds(free, init, base):

@@ -249,25 +249,16 @@ def fit_records(jobs, workers=None):
 
     The records of a campaign are independent until the joint selection: each fit costs seconds
     (a few hundred output-error fits), and the machine's other cores are idle. Forked processes
-    (the compiled model and the records' arrays are inherited, not pickled); a pool that cannot
-    start or breaks falls back to one process. Returns the RecordFits, or the ValueError a record
-    raised, in the order of ``jobs``."""
+    (:func:`shoerig.parallel.map_records`: the compiled model and the records' arrays are
+    inherited, not pickled; one process where a pool cannot start). Returns the RecordFits, or
+    the ValueError a record raised, in the order of ``jobs``."""
     import os
+
+    from ..parallel import map_records
 
     if workers is None:
         workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    workers = min(int(workers), len(jobs))
-    if workers <= 1:
-        return [_fit_one(j) for j in jobs]
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-    from concurrent.futures.process import BrokenProcessPool
-
-    try:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork")) as ex:
-            return list(ex.map(_fit_one, jobs))
-    except (BrokenProcessPool, OSError):
-        return [_fit_one(j) for j in jobs]
+    return map_records(_fit_one, jobs, workers)
 
 
 class Kept(list):

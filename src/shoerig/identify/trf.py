@@ -113,6 +113,21 @@ def _norm(a):
 
 
 @njit(cache=True)
+def _cl_scaling(x, g, lb, ub):
+    """``_lsq/common.py:CL_scaling_vector``: Coleman and Li's scaling ``v`` (the distance to the bound
+    the gradient points to, 1 where none) and its derivative's sign ``dv``."""
+    n = x.shape[0]
+    v = np.ones(n)
+    dv = np.zeros(n)
+    for i in range(n):
+        if g[i] < 0 and np.isfinite(ub[i]):
+            v[i], dv[i] = ub[i] - x[i], -1.0
+        elif g[i] > 0 and np.isfinite(lb[i]):
+            v[i], dv[i] = x[i] - lb[i], 1.0
+    return v, dv
+
+
+@njit(cache=True)
 def _step_size_to_bound(x, s, lb, ub):
     """``_lsq/common.py:step_size_to_bound``: (step, hits as -1/0/1)."""
     n = x.shape[0]
@@ -144,6 +159,17 @@ def _intersect_trust_region(x, s, delta):
     if t1 < t2:
         return t1, t2
     return t2, t1
+
+
+@njit(cache=True)
+def _quadratic_1d(J, g, s, diag, s0):
+    """``_lsq/common.py:build_quadratic_1d``: ``(a, b, c)`` of the model along ``s0 + t s``."""
+    v = J.dot(s)
+    a = 0.5 * (np.dot(v, v) + np.dot(s * diag, s))
+    u = J.dot(s0)
+    b = np.dot(g, s) + np.dot(u, v) + np.dot(s0 * diag, s)
+    c = 0.5 * np.dot(u, u) + np.dot(g, s0) + 0.5 * np.dot(s0 * diag, s0)
+    return a, b, c
 
 
 @njit(cache=True)
@@ -207,16 +233,7 @@ def _select_step(x, J_h, diag_h, g_h, p, p_h, d, delta, lb, ub, theta):
         r_stride_l = 0.0
         r_stride_u = -1.0
     if r_stride_l <= r_stride_u:
-        # build_quadratic_1d(J_h, g_h, r_h, s0=p_h, diag=diag_h)
-        v = J_h.dot(r_h)
-        a = np.dot(v, v) + np.dot(r_h * diag_h, r_h)
-        a *= 0.5
-        b = np.dot(g_h, r_h)
-        u = J_h.dot(p_h)
-        b += np.dot(u, v)
-        c = 0.5 * np.dot(u, u) + np.dot(g_h, p_h)
-        b += np.dot(p_h * diag_h, r_h)
-        c += 0.5 * np.dot(p_h * diag_h, p_h)
+        a, b, c = _quadratic_1d(J_h, g_h, r_h, diag_h, p_h)
         r_stride, r_value = _minimize_quadratic_1d(a, b, r_stride_l, r_stride_u, c)
         r_h = r_h * r_stride + p_h
         r = r_h * d
@@ -230,9 +247,7 @@ def _select_step(x, J_h, diag_h, g_h, p, p_h, d, delta, lb, ub, theta):
     to_tr = delta / _norm(ag_h)
     to_bound, _ = _step_size_to_bound(x, ag, lb, ub)
     ag_stride = theta * to_bound if to_bound < to_tr else to_tr
-    v = J_h.dot(ag_h)
-    a = 0.5 * (np.dot(v, v) + np.dot(ag_h * diag_h, ag_h))
-    b = np.dot(g_h, ag_h)
+    a, b, _ = _quadratic_1d(J_h, g_h, ag_h, diag_h, np.zeros_like(ag_h))
     ag_stride, ag_value = _minimize_quadratic_1d(a, b, 0.0, ag_stride, 0.0)
     ag_h = ag_h * ag_stride
     ag = ag * ag_stride
@@ -241,6 +256,15 @@ def _select_step(x, J_h, diag_h, g_h, p, p_h, d, delta, lb, ub, theta):
     elif r_value < p_value and r_value < ag_value:
         return r, r_h, -r_value
     return ag, ag_h, -ag_value
+
+
+@njit(cache=True)
+def _phi(alpha, suf, s, delta):
+    """``solve_lsq_trust_region``'s ``phi_and_derivative``: the step's norm over the radius, and its
+    derivative in the Levenberg–Marquardt parameter ``alpha``."""
+    denom = s**2 + alpha
+    p_norm = _norm(suf / denom)
+    return p_norm - delta, -np.sum(suf**2 / denom**3) / p_norm
 
 
 @njit(cache=True)
@@ -257,10 +281,7 @@ def _solve_lsq_trust_region(n, m, uf, s, V, delta, initial_alpha):
     alpha_upper = _norm(suf) / delta
     alpha_lower = 0.0
     if full_rank:
-        denom = s**2
-        p_norm = _norm(suf / denom)
-        phi = p_norm - delta
-        phi_prime = -np.sum(suf**2 / denom**3) / p_norm
+        phi, phi_prime = _phi(0.0, suf, s, delta)
         alpha_lower = -phi / phi_prime
     if not full_rank and initial_alpha == 0:
         alpha = max(0.001 * alpha_upper, (alpha_lower * alpha_upper) ** 0.5)
@@ -269,10 +290,7 @@ def _solve_lsq_trust_region(n, m, uf, s, V, delta, initial_alpha):
     for _ in range(10):
         if alpha < alpha_lower or alpha > alpha_upper:
             alpha = max(0.001 * alpha_upper, (alpha_lower * alpha_upper) ** 0.5)
-        denom = s**2 + alpha
-        p_norm = _norm(suf / denom)
-        phi = p_norm - delta
-        phi_prime = -np.sum(suf**2 / denom**3) / p_norm
+        phi, phi_prime = _phi(alpha, suf, s, delta)
         if phi < 0:
             alpha_upper = alpha
         ratio = phi / phi_prime
@@ -338,15 +356,8 @@ def _trf(a, x0, lb, ub, x_scale, rel_step, ftol, xtol, gtol, max_nfev):
     g = J.T.dot(f)
     scale = x_scale
     scale_inv = 1.0 / x_scale
-    v = np.ones(n)
-    dv = np.zeros(n)
-    for i in range(n):
-        if g[i] < 0 and np.isfinite(ub[i]):
-            v[i], dv[i] = ub[i] - x[i], -1.0
-        elif g[i] > 0 and np.isfinite(lb[i]):
-            v[i], dv[i] = x[i] - lb[i], 1.0
-        if dv[i] != 0:
-            v[i] *= scale_inv[i]
+    v, dv = _cl_scaling(x, g, lb, ub)
+    v = np.where(dv != 0, v * scale_inv, v)
     delta = _norm(x * scale_inv / v**0.5)
     if delta == 0:
         delta = 1.0
@@ -358,21 +369,13 @@ def _trf(a, x0, lb, ub, x_scale, rel_step, ftol, xtol, gtol, max_nfev):
     f_new = f.copy()
     cost_new = cost
     while True:
-        v = np.ones(n)
-        dv = np.zeros(n)
-        for i in range(n):
-            if g[i] < 0 and np.isfinite(ub[i]):
-                v[i], dv[i] = ub[i] - x[i], -1.0
-            elif g[i] > 0 and np.isfinite(lb[i]):
-                v[i], dv[i] = x[i] - lb[i], 1.0
+        v, dv = _cl_scaling(x, g, lb, ub)
         g_norm = np.max(np.abs(g * v))
         if g_norm < gtol:
             status = 1
         if status != -99 or nfev == max_nfev:
             break
-        for i in range(n):
-            if dv[i] != 0:
-                v[i] *= scale_inv[i]
+        v = np.where(dv != 0, v * scale_inv, v)
         d = v**0.5 * scale
         diag_h = g * dv * scale
         g_h = d * g

@@ -353,7 +353,7 @@ def fit_plus_image(g, X, Y, centre, phi, half_length, half_width, *, jacobian, b
             # a pixel no edge crosses (its centre more than half its diagonal, three blurs and a
             # pixel's margin from the '+' outline) is smooth: its centre is its mean (exact for the
             # plane levels); only pixels an edge crosses are sampled n x n
-            ks = _samples_needed(Xs, Ys, p, pix, s0, n_sub, margin) * n_t
+            ks = _samples_needed(Xs, Ys, p, pix, s0, n_sub, margin, n_t)
             start = p.copy()
             p, res, calls, A = _lm(p, gs, xs, ys, ks, L, s0, scale, max_iter, 1e-7, free, wt)
             it += calls
@@ -487,7 +487,7 @@ def _robust_weights(p, gs, xs, ys, Xs, Ys, pix, s0, n_sub, L0, first=False, n_t=
     image's own noise: paint covering much of the window inflates σ). ``n_t``, ``margin``: of
     :func:`_smeared_samples`.
     """
-    ks = _samples_needed(Xs, Ys, p, pix, s0, n_sub, margin) * n_t
+    ks = _samples_needed(Xs, Ys, p, pix, s0, n_sub, margin, n_t)
     m, _ = _model(p, xs, ys, ks, L0, s0, False)
     r = gs - m
     r = r - float(np.median(r))
@@ -505,13 +505,14 @@ def _robust_weights(p, gs, xs, ys, Xs, Ys, pix, s0, n_sub, L0, first=False, n_t=
     return 1.0 - u * u      # (the biweight's square root)
 
 
-def _samples_needed(X, Y, p, pix, s0, n_sub, margin=0.0):
+def _samples_needed(X, Y, p, pix, s0, n_sub, margin=0.0, n_t=1):
     """Samples per pixel [-]: ``n_sub²`` where an edge of the '+' of parameters ``p`` may cross the
-    pixel (within half its diagonal, three blurs, a pixel and ``margin`` [m] of the outline), else 1."""
+    pixel (within half its diagonal, three blurs, a pixel and ``margin`` [m] of the outline), else 1;
+    each times ``n_t`` (:func:`_smeared_samples`: the exposure's instants)."""
     L, w, q2 = p[3:6]
     d = np.abs(_sdf_plus(*_marker_axes(X, Y, p), L, w))
     se = math.sqrt(max(q2 + s0 * s0, 0.25 * s0 * s0))
-    return np.where(d <= (0.71 + 1.0) * pix + 3 * se + margin, n_sub * n_sub, 1).astype(np.int64)
+    return np.where(d <= (0.71 + 1.0) * pix + 3 * se + margin, n_sub * n_sub * n_t, n_t).astype(np.int64)
 
 
 #: spacing of a smeared model's samples along the smear [px] (:func:`_smeared_samples`): a box smear
