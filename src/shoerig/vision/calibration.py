@@ -2,9 +2,10 @@
 
 Steps (OpenCV):
 
-1. corners: ``cv2.findChessboardCornersSB`` (the sector-based detector, with
-   ``CALIB_CB_ACCURACY``), falling back to ``findChessboardCorners`` +
-   ``cornerSubPix``;
+1. corners: ``cv2.findChessboardCorners`` + ``cornerSubPix`` (Bouguet's
+   saddle-point refinement), falling back to ``cv2.findChessboardCornersSB``
+   (the sector-based detector, with ``CALIB_CB_ACCURACY``) where it finds no
+   board;
 2. intrinsics and distortion: ``cv2.calibrateCamera``; images whose own RMS
    reprojection error exceeds ``max(3 × median, 0.3 px)`` are rejected and the
    calibration repeated;
@@ -59,18 +60,23 @@ def detect_board(gray, inner_corners):
         Corner positions [px], OpenCV's row-major order; None if not found.
     """
     pattern = tuple(int(x) for x in inner_corners)
-    # CALIB_CB_NORMALIZE_IMAGE is left out on purpose: on these images it
-    # raised the calibration RMS from 0.023 to 0.084 px
-    ok, corners = cv2.findChessboardCornersSB(gray, pattern, flags=cv2.CALIB_CB_ACCURACY)
+    # the classic detector and cornerSubPix first: 9 ms an image against 0.26 s for the
+    # sector-based detector with CALIB_CB_ACCURACY. Its reprojection rms is higher (0.05-0.07
+    # against 0.016-0.028 px on five virtual-rig campaigns), but what the tracks depend on, the
+    # plate plane's scale, came out no worse: -138..-1 ppm against -163..+245 ppm of the true
+    # camera's (benchmarks/RESULTS.md, session 15)
+    ok, corners = cv2.findChessboardCorners(
+        gray, pattern, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)
+    if ok:
+        corners = cv2.cornerSubPix(gray, corners, (5, 5), (-1, -1),
+                                   (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-4))
+    # CALIB_CB_NORMALIZE_IMAGE is left out of the sector-based detector on purpose: on these
+    # images it raised the calibration RMS from 0.023 to 0.084 px
+    if not ok:
+        ok, corners = cv2.findChessboardCornersSB(gray, pattern, flags=cv2.CALIB_CB_ACCURACY)
     if not ok:
         ok, corners = cv2.findChessboardCornersSB(
             gray, pattern, flags=cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY)
-    if not ok:
-        ok, corners = cv2.findChessboardCorners(
-            gray, pattern, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)
-        if ok:
-            corners = cv2.cornerSubPix(gray, corners, (5, 5), (-1, -1),
-                                       (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-4))
     if not ok:
         return None
     return corners.reshape(-1, 2).astype(np.float64)
