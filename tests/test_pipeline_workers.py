@@ -33,6 +33,27 @@ def test_the_first_error_in_the_records_order_is_raised():
     assert any("worker process" in n for n in getattr(e.value, "__notes__", []))   # its traceback kept
 
 
+def _start_time(x):
+    t = time.monotonic()
+    time.sleep(0.3)
+    return x, t
+
+
+def test_an_order_hands_the_items_out_first_and_changes_nothing_else():
+    # one worker: the items run strictly in the order given (the last item first)
+    out = map_records(_start_time, list(range(3)), workers=1, order=[2, 1, 0])
+    assert [v for v, _ in out] == [0, 1, 2]     # (one worker runs here, in the items' order)
+    out = map_records(_start_time, list(range(4)), workers=2, order=[3, 2, 1, 0])
+    assert [v for v, _ in out] == [0, 1, 2, 3]  # results in the items' order
+    starts = [t for _, t in out]
+    assert max(starts[2:]) < min(starts[:2])    # items 3 and 2 started before 1 and 0 (0.3 s apart)
+    # the first error in the items' order, though item 5 was handed out first
+    with pytest.raises(ShoerigInputError, match="record 3: unreadable"):
+        map_records(_square_or_fail, list(range(6)), workers=2, order=[5, 4, 3, 2, 1, 0])
+    with pytest.raises(ValueError, match="each of the 3"):
+        map_records(_start_time, list(range(3)), workers=2, order=[0, 0, 1])
+
+
 def test_an_oserror_of_a_record_is_raised_not_run_again():
     calls = []
 

@@ -41,9 +41,13 @@ def _stop(ex):
         proc.terminate()
 
 
-def map_records(fn, items, workers: int = 2):
+def map_records(fn, items, workers: int = 2, order=None):
     """``[fn(item) for item in items]`` on ``workers`` forked processes; the first error in the
     items' order is raised, as by the loop.
+
+    ``order``: the item indices in the order they are handed to the workers (default: the items'
+    own), e.g. the longest first, so that no long job is left to run alone at the end; the
+    results and the error raised are the same whatever it is.
 
     Tracking is Python between compiled kernels (the frame's crop, the candidate's bookkeeping,
     the search when the marker is lost), so threads held each other up on the GIL: a campaign's
@@ -56,6 +60,10 @@ def map_records(fn, items, workers: int = 2):
     """
     import multiprocessing as mp
 
+    if order is not None:
+        order = [int(i) for i in order]
+        if sorted(order) != list(range(len(items))):
+            raise ValueError(f"order must list each of the {len(items)} items' indices once")
     workers = min(max(1, int(workers)), len(items))
     if workers <= 1 or "fork" not in mp.get_all_start_methods() or mp.current_process().daemon:
         return [fn(it) for it in items]
@@ -69,7 +77,9 @@ def map_records(fn, items, workers: int = 2):
         ex = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork"))
         try:
             with _FORK_LOCK:
-                futures = [ex.submit(_run_job, token, i) for i in range(len(items))]
+                futures = [None] * len(items)
+                for i in (range(len(items)) if order is None else order):
+                    futures[i] = ex.submit(_run_job, token, i)
             for i, f in enumerate(futures):
                 ok, res, tb = f.result()
                 if not ok:

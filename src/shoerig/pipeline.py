@@ -299,7 +299,10 @@ def track_campaign(camp: Campaign, cal: Calibration | None, *, progress: bool = 
         return track(rec) if kind == "static" else track(rec, timestamps=rec.timestamps)
 
     items = [("static", r) for r in camp.static] + [("dynamic", r) for r in camp.dynamic]
-    results = map_records(one, items, workers)
+    # the largest sources first (their bytes: a record's frames), so that no long record is left
+    # to run alone at the end
+    size = [_source_bytes(rec.video) if rec.video is not None else 0 for _, rec in items]
+    results = map_records(one, items, workers, order=sorted(range(len(items)), key=lambda i: -size[i]))
     static_tracks, dynamic_tracks, tracks = {}, {}, {}
     names = track_names(camp)
     for (kind, rec), tr in zip(items, results):
@@ -307,6 +310,17 @@ def track_campaign(camp: Campaign, cal: Calibration | None, *, progress: bool = 
         (static_tracks if kind == "static" else dynamic_tracks)[key] = tr
         tracks[names[kind, key]] = tr
     return static_tracks, dynamic_tracks, tracks
+
+
+def _source_bytes(video) -> int:
+    """Bytes of a video file, or of a folder's frames: how long a record takes to track, roughly."""
+    p = Path(video)
+    try:
+        if p.is_dir():
+            return sum(f.stat().st_size for f in p.iterdir() if f.is_file())
+        return p.stat().st_size
+    except OSError:
+        return 0
 
 
 def track_names(camp: Campaign) -> dict:

@@ -133,27 +133,56 @@ def _model(p, xs, ys, ks, L0, s0, with_jac):
     out = np.zeros(N)
     J = np.zeros((N, 10)) if with_jac else np.zeros((1, 10))
     amp = hi - lo
+    jm = np.zeros(10)      # (one accumulator, zeroed for each pixel: not allocated for each)
     for i in range(N):
         acc = 0.0
-        jm = np.zeros(10)
+        jm[:] = 0.0
         K = ks[i]
         for k in range(K):
             dx, dy = xs[i, k] - cx, ys[i, k] - cy
             u = dx * c + dy * sn
             v = -dx * sn + dy * c
-            # B(L, w), B(w, L), B(w, w): each ¼ P(u; a) Q(v; b)
-            Pl, Pl_u, Pl_a, Pl_r = _pair(u, L, r)
-            Pw, Pw_u, Pw_a, Pw_r = _pair(u, w, r)
-            Ql, Ql_v, Ql_b, Ql_r = _pair(v, L, r)
-            Qw, Qw_v, Qw_b, Qw_r = _pair(v, w, r)
-            M = 0.25 * (Pl * Qw + Pw * Ql - Pw * Qw)
-            acc += lo + gx * dx / L0 + gy * dy / L0 + amp * M
-            if with_jac:
+            # B(L, w), B(w, L), B(w, w): each ¼ P(u; a) Q(v; b). A sample more than 5 of the
+            # erf's argument beyond a bar sees none of it: _erf_exp is then exactly ±1 with no
+            # slope at both edges, the bar's pair and its derivatives exactly 0, and the terms
+            # with them are left out (the same numbers, bit for bit; most samples of a thin-barred
+            # marker's window are off one bar or both)
+            a1, a2, b1, b2 = (u + w) * r, (u - w) * r, (v + w) * r, (v - w) * r
+            off_u = (a1 > 5.0 and a2 > 5.0) or (a1 < -5.0 and a2 < -5.0)
+            off_v = (b1 > 5.0 and b2 > 5.0) or (b1 < -5.0 and b2 < -5.0)
+            if off_u and off_v:
+                M = M_u = M_v = M_L = M_w = M_r = 0.0
+            elif off_u:
+                Pl, Pl_u, Pl_a, Pl_r = _pair(u, L, r)
+                Qw, Qw_v, Qw_b, Qw_r = _pair(v, w, r)
+                M = 0.25 * (Pl * Qw)
+                M_u = 0.25 * (Pl_u * Qw)
+                M_v = 0.25 * (Pl * Qw_v)
+                M_L = 0.25 * (Pl_a * Qw)
+                M_w = 0.25 * (Pl * Qw_b)
+                M_r = 0.25 * (Pl_r * Qw + Pl * Qw_r)
+            elif off_v:
+                Pw, Pw_u, Pw_a, Pw_r = _pair(u, w, r)
+                Ql, Ql_v, Ql_b, Ql_r = _pair(v, L, r)
+                M = 0.25 * (Pw * Ql)
+                M_u = 0.25 * (Pw_u * Ql)
+                M_v = 0.25 * (Pw * Ql_v)
+                M_L = 0.25 * (Pw * Ql_b)
+                M_w = 0.25 * (Pw_a * Ql)
+                M_r = 0.25 * (Pw_r * Ql + Pw * Ql_r)
+            else:
+                Pl, Pl_u, Pl_a, Pl_r = _pair(u, L, r)
+                Pw, Pw_u, Pw_a, Pw_r = _pair(u, w, r)
+                Ql, Ql_v, Ql_b, Ql_r = _pair(v, L, r)
+                Qw, Qw_v, Qw_b, Qw_r = _pair(v, w, r)
+                M = 0.25 * (Pl * Qw + Pw * Ql - Pw * Qw)
                 M_u = 0.25 * (Pl_u * Qw + Pw_u * Ql - Pw_u * Qw)
                 M_v = 0.25 * (Pl * Qw_v + Pw * Ql_v - Pw * Qw_v)
                 M_L = 0.25 * (Pl_a * Qw + Pw * Ql_b)
                 M_w = 0.25 * (Pl * Qw_b + Pw_a * Ql - Pw_a * Qw - Pw * Qw_b)
                 M_r = 0.25 * (Pl_r * Qw + Pl * Qw_r + Pw_r * Ql + Pw * Ql_r - Pw_r * Qw - Pw * Qw_r)
+            acc += lo + gx * dx / L0 + gy * dy / L0 + amp * M
+            if with_jac:
                 # du/dcx = -c, du/dcy = -sn, dv/dcx = sn, dv/dcy = -c; du/dphi = v, dv/dphi = -u
                 jm[0] += amp * (-c * M_u + sn * M_v) - gx / L0
                 jm[1] += amp * (-sn * M_u - c * M_v) - gy / L0
