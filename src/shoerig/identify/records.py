@@ -336,18 +336,29 @@ def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: 
 
     # a record with three cycles or more measures its own frequency (the hint is not used): those
     # are fitted side by side, the others after them with the first's frequency
+    # (the first record fitted gives the hint; once it is known, the records still to fit need
+    # nothing from each other: they too are fitted side by side)
     own = [i for i in order if data[i][0] >= 3]
     done = dict(zip(own, fit_records([job(i, None) for i in own])))
+    later = []
     for i in order:
-        rf = done[i] if i in done else _fit_one(job(i, w_hint))
+        if i not in done:
+            if w_hint is not None:
+                later.append(i)
+                continue
+            done[i] = _fit_one(job(i, None))
+        rf = done[i]
+        if w_hint is None and not isinstance(rf, ValueError):
+            best = min((f for f in rf.fits.values() if getattr(f, "status", "fitted") == "fitted"),
+                       key=lambda f: f.rms)
+            w_hint = math.sqrt(best.shoe.stiffness / best.shoe.equivalent_mass)
+    done.update(zip(later, fit_records([job(i, w_hint) for i in later])))
+    for i in order:
+        rf = done[i]
         rec = data[i][1]
         if isinstance(rf, ValueError):
             failed.append((rec, str(rf)))
             continue
-        if w_hint is None:
-            best = min((f for f in rf.fits.values() if getattr(f, "status", "fitted") == "fitted"),
-                       key=lambda f: f.rms)
-            w_hint = math.sqrt(best.shoe.stiffness / best.shoe.equivalent_mass)
         prepared[i] = data[i][1:] + (rf,)
     prepared = [p for p in prepared if p is not None]
     if failed and (not prepared or left_out is None):

@@ -585,9 +585,13 @@ def cross_starts(records) -> int:
     own load change time kept). A hard record (one impact on the stop, a stop within a cycle)
     then starts where an easy one converged. A break-away force is held at the other
     record's value. Updates ``records`` in place; returns the number of fits improved.
+
+    A record's refits need only the other records' fits and its own as they were: they run side
+    by side (:func:`_refit_side_by_side`) and are applied in the sets' order, as one by one.
     """
     improved = 0
     for r in records:
+        tasks = []
         level = max(r.err.level, r.rec.noise)
         plain = [f.rms for s, f in r.fits.items() if "stiction" not in s and _ok(f)]
         # the stiction search from another record's shoe only where no set without stiction explains
@@ -625,11 +629,7 @@ def cross_starts(records) -> int:
                 # at the reversals nearest where this record stops (issue #12, seeds 1964, 2077:
                 # only the large release shows stiction, and its own dry-friction parents, poor
                 # there, put the search at the wrong reversals)
-                new = _cross_stiction(r.rec, eff, g, f)
-                if _ok(new) and (not _ok(f) or new.rms < f.rms):
-                    scale_stderr(new, r.err)
-                    r.fits[eff] = new
-                    improved += 1
+                tasks.append((eff, f, _cross_stiction, (r.rec, eff, g, f)))
                 continue
             if "stiction" in eff:
                 if "stiction_force_N_interval" not in g.params:
@@ -647,13 +647,32 @@ def cross_starts(records) -> int:
                 # a donor that never met the stop says nothing of the restitution (_stop_starts)
                 starts += _stop_starts(eff, starts[0], r.rec.t, r.rec.d, r.rec.base, r.rec.load_after,
                                        r.rec.d_start, n_best=1)
-            new = _fit_set(r.rec, eff, starts, fixed)
+            tasks.append((eff, f, _fit_set, (r.rec, eff, starts, fixed)))
+        for (eff, f, _, _), new in zip(tasks, _refit_side_by_side([t[2:] for t in tasks])):
             if _ok(new) and (not _ok(f) or new.rms < f.rms):
                 scale_stderr(new, r.err)
                 r.fits[eff] = new
                 improved += 1
         _update_error(r)
     return improved
+
+
+#: processes for a record's independent refits (:func:`cross_starts`, :func:`backward_starts`)
+REFIT_WORKERS = 2
+
+
+def _call(job):
+    fn, args = job
+    return fn(*args)
+
+
+def _refit_side_by_side(jobs):
+    """``[fn(*args) for fn, args in jobs]`` on :data:`REFIT_WORKERS` forked processes
+    (:func:`shoerig.parallel.map_records`: each refit costs tens of milliseconds, and the
+    records' data are inherited, not pickled); in this process for fewer than two."""
+    from ..parallel import map_records
+
+    return map_records(_call, jobs, REFIT_WORKERS if len(jobs) >= 2 else 1)
 
 
 def _explained_level(o: RecordFits) -> float:
@@ -697,16 +716,24 @@ def backward_starts(records) -> int:
     ``records`` in place (new fits' standard errors scaled to the record's error); returns the
     number of fits improved."""
     improved = 0
-    for r in records:
-        before = dict(r.fits)
-        _backward_pass(r.rec, r.fits)
-        for eff, f in r.fits.items():
-            if f is not before.get(eff):
-                scale_stderr(f, r.err)
-                improved += 1
+    # (each record's pass reads and changes only its own fits: the records side by side)
+    for r, (changed, tried) in zip(records, _refit_side_by_side([(_backward_changes, (r,)) for r in records])):
+        r.rec.tried = tried
+        for eff, f in changed:
+            r.fits[eff] = f
+            scale_stderr(f, r.err)
+            improved += 1
         if improved:
             _update_error(r)
     return improved
+
+
+def _backward_changes(r: RecordFits):
+    """:func:`_backward_pass` on a copy of record ``r``'s fits: the fits it replaced
+    ``[(set, fit), ...]`` in the sets' order, and the record's tried starts after it."""
+    fits = dict(r.fits)
+    _backward_pass(r.rec, fits)
+    return [(eff, f) for eff, f in fits.items() if f is not r.fits.get(eff)], r.rec.tried
 
 
 def joint_starts(records, effects, shoe) -> int:
