@@ -501,3 +501,33 @@ def test_the_break_away_intervals_of_a_decays_stops():
     moving = SimpleNamespace(events=traj.events[:2])                       # still moving: from the friction
     assert stiction_interval(moving, shoe, P, d0) == (0.5, 0.8)
     assert _stops(moving, shoe, P, d0)[-1][:2] == (float("inf"), "moving")
+
+
+def test_refits_side_by_side_give_the_one_by_one_result(monkeypatch):
+    """A record's independent refits (cross_starts, backward_starts, the records fitted after the
+    frequency hint) run on forked processes: the identification is the one-by-one loop's, bit for
+    bit, and the side-by-side path is the one taken."""
+    import shoerig.identify.records as R
+    import shoerig.identify.selection as S
+    import shoerig.parallel as P
+
+    cfg = draw_config(2039, ("coulomb_friction", "stiction", "cubic_stiffness", "end_stop"))
+    camp, st, dy, truth = campaign_tracks(cfg, 2039, durations=(3.0, 3.0, 3.0))
+    side = []
+    orig = P.map_records
+
+    def counted(fn, items, workers=2, order=None):
+        side.append((getattr(fn, "__name__", ""), len(items), workers))
+        return orig(fn, items, workers, order)
+
+    monkeypatch.setattr(P, "map_records", counted)
+    par = identify_records(camp, st, dy)
+    assert any(n == "_call" and k >= 2 and w == 2 for n, k, w in side)   # refits on two processes
+    monkeypatch.setattr(S, "REFIT_WORKERS", 1)
+    fit_records = R.fit_records
+    monkeypatch.setattr(R, "fit_records", lambda jobs, workers=None: fit_records(jobs, workers=1))
+    one = identify_records(camp, st, dy)
+    drop = ("seconds", "wall", "time_s")
+    strip = lambda d: {k: strip(v) for k, v in d.items() if not any(x in k for x in drop)} if isinstance(d, dict) \
+        else [strip(v) for v in d] if isinstance(d, list) else d  # noqa: E731
+    assert repr(strip(par)) == repr(strip(one))
