@@ -68,3 +68,22 @@ def test_a_held_record_needs_dry_friction_of_half_its_step():
     assert held_consistent(_records(1.25), ("viscous_damping", "coulomb_friction"), held)
     # nothing held: every set stands
     assert held_consistent(_records(0.7), ("viscous_damping",), [])
+
+
+def _stiction_records(fs, se):
+    fit = SimpleNamespace(effects=("coulomb_friction", "stiction"),
+                          params={"coulomb_friction_N": 0.7, "stiction_force_N": fs},
+                          stderr={"coulomb_friction_N_stderr": 0.01, "stiction_force_N_stderr": se})
+    return [SimpleNamespace(fit=lambda eff, f=fit: f if "stiction" in eff else None)] * 3
+
+
+def test_a_held_record_needs_a_break_away_force_that_reaches_half_its_step():
+    held = [Held("release_137.8_135.2", 2.6)]
+    eff = ("viscous_damping", "coulomb_friction", "stiction")
+    # the records' fits put the break-away force at 0.9 N ± 0.02: it cannot hold a 2.6 N step
+    assert not held_consistent(_stiction_records(0.9, 0.02), eff, held)
+    # 1.5 N can (above the 1.3 N bound)
+    assert held_consistent(_stiction_records(1.5, 0.02), eff, held)
+    # a force the records only bound, 0.8-1.4 N (a uniform interval's deviation, 0.17 N): 1.1 N
+    # + 3 x 0.17 N reaches 1.3 N, so the set stands
+    assert held_consistent(_stiction_records(1.1, 0.6 / math.sqrt(12)), eff, held)

@@ -863,16 +863,16 @@ HELD_MARGIN = 0.1
 
 def held_consistent(records, eff, held) -> bool:
     """Can a shoe of effect set ``eff`` hold the plate through the ``held`` records' load steps
-    (:class:`Held`)? Not without dry friction; without stiction only where the set's sliding
-    friction (:func:`campaign_friction`, its median over the records) reaches half the largest
-    step, within :data:`HELD_MARGIN` and three standard errors."""
+    (:class:`Held`)? Not without dry friction; only where the set's break-away force reaches half
+    the largest step, within :data:`HELD_MARGIN` and three standard errors: its sliding friction
+    without stiction (:func:`campaign_friction`, the median over the records), its fitted
+    break-away force with it (:func:`campaign_breakaway`; a force a record only bounds counts by
+    its interval's deviation). A set whose records fix neither stands."""
     if not held:
         return True
     if "coulomb_friction" not in eff:
         return False
-    if "stiction" in eff:
-        return True
-    fc = campaign_friction(records, eff)
+    fc = campaign_breakaway(records, eff) if "stiction" in eff else campaign_friction(records, eff)
     if fc is None:
         return True
     need = max(h.breakaway_bound for h in held)
@@ -1044,6 +1044,22 @@ def campaign_friction(records, effects):
             continue
         vals.append(f.params["coulomb_friction_N"])
         ses.append(f.stderr.get("coulomb_friction_N_stderr", np.inf))
+    return (float(np.median(vals)), float(np.median(ses))) if vals else None
+
+
+def campaign_breakaway(records, effects):
+    """The shoe's break-away force (Fs, stderr) [N] from a campaign's records' fits of ``effects``
+    (a set with stiction): the medians over the records, as :func:`campaign_friction`. None
+    without stiction or a record whose fit gives the force."""
+    if "stiction" not in effects:
+        return None
+    vals, ses = [], []
+    for r in records:
+        f = r.fit(effects)
+        if f is None or "stiction_force_N" not in f.params:
+            continue
+        vals.append(f.params["stiction_force_N"])
+        ses.append(f.stderr.get("stiction_force_N_stderr", np.inf))
     return (float(np.median(vals)), float(np.median(ses))) if vals else None
 
 
