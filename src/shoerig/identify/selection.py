@@ -648,7 +648,7 @@ def cross_starts(records) -> int:
                 starts += _stop_starts(eff, starts[0], r.rec.t, r.rec.d, r.rec.base, r.rec.load_after,
                                        r.rec.d_start, n_best=1)
             tasks.append((eff, f, _fit_set, (r.rec, eff, starts, fixed)))
-        for (eff, f, _, _), new in zip(tasks, _refit_side_by_side([t[2:] for t in tasks])):
+        for (eff, f, _, _), new in zip(tasks, _refit_side_by_side([t[2:] for t in tasks], least=4)):
             if _ok(new) and (not _ok(f) or new.rms < f.rms):
                 scale_stderr(new, r.err)
                 r.fits[eff] = new
@@ -666,13 +666,13 @@ def _call(job):
     return fn(*args)
 
 
-def _refit_side_by_side(jobs):
+def _refit_side_by_side(jobs, least: int = 2):
     """``[fn(*args) for fn, args in jobs]`` on :data:`REFIT_WORKERS` forked processes
-    (:func:`shoerig.parallel.map_records`: each refit costs tens of milliseconds, and the
-    records' data are inherited, not pickled); in this process for fewer than two."""
+    (:func:`shoerig.parallel.map_records`: the records' data are inherited, not pickled); in
+    this process for fewer than ``least`` jobs (a fork costs about what one refit does)."""
     from ..parallel import map_records
 
-    return map_records(_call, jobs, REFIT_WORKERS if len(jobs) >= 2 else 1)
+    return map_records(_call, jobs, REFIT_WORKERS if len(jobs) >= least else 1)
 
 
 def _explained_level(o: RecordFits) -> float:
