@@ -87,3 +87,33 @@ def test_a_held_record_needs_a_break_away_force_that_reaches_half_its_step():
     # a force the records only bound, 0.8-1.4 N (a uniform interval's deviation, 0.17 N): 1.1 N
     # + 3 x 0.17 N reaches 1.3 N, so the set stands
     assert held_consistent(_stiction_records(1.1, 0.6 / math.sqrt(12)), eff, held)
+
+
+def test_stiction_no_decay_can_show_is_named_from_a_held_record():
+    """Set 27 of draw 12 (viscous + Coulomb + stiction + quadratic, break-away 1.73 N, sliding 0.74 N):
+    both decays stop where they would without stiction, so its sets stand for their parents, and
+    viscous + Coulomb + quadratic fits them to the error level; a 3.0 N load change the plate did
+    not follow needs 1.5 N. Named before: viscous + Coulomb + stiction (quadratic lost, a 20 %
+    friction error). The held record makes the stiction set the one chosen, with its parent's fit."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from _synthetic_tracks import campaign_tracks, expected_effects
+
+    from shoerig.identify.records import identify_records
+    from shoerig.rig.virtual import ALL_EFFECT_SETS, draw_config
+
+    seed = 5000 + 41 * 27 + 12                      # bench_video_confusion's seed of set 27, draw 12
+    cfg = draw_config(seed, ALL_EFFECT_SETS[27])
+    camp, st, dy, truth = campaign_tracks(cfg, seed)
+    out = identify_records(camp, st, dy)
+    assert [h["name"] for h in out["selection"]["held_records"]] == ["release_114.8_111.8"]
+    assert tuple(out["selection"]["effects"]) == expected_effects(cfg, truth)
+    for r in out["dynamic"]:
+        p = r["selected"]["parameters"]
+        # (the record's own friction, to the 0.5 % of the issue's goal; the break-away force in the
+        # interval the static records' rest force and the decay's last reversal leave)
+        assert p["coulomb_friction_N"] == pytest.approx(cfg.shoe.coulomb_friction, rel=0.005)
+        lo, hi = p["stiction_force_N_interval"]
+        assert lo <= cfg.shoe.stiction_force <= hi

@@ -1005,6 +1005,18 @@ def select(records, travel: float, held=()) -> Selection:
     adm = [s for s in crit if _admissible(records, s) or s == ("viscous_damping",)]
     if not adm:
         raise ValueError("no candidate set is available on every record")
+    if held:
+        # stiction that no decay can show (every record's fit of the set stands for the set without
+        # it: the plate stops at the same reversal either way) but that a held record proves: the
+        # set without it is admissible and cannot hold the plate, so the set is the one with
+        # stiction, its criterion its parent's (set 27 of draw 12: viscous + Coulomb + quadratic
+        # fits both decays to 2 µm with 0.74 N of sliding friction; the 3.0 N step a record did not
+        # follow needs 1.5 N; the set chosen instead, viscous + Coulomb + stiction, left 90-127 µm)
+        for s in crit:
+            parent = tuple(x for x in s if x != "stiction")
+            if ("stiction" in s and s not in adm and parent in adm and not held_consistent(records, parent, held)
+                    and all((f := r.fit(s)) is not None and "stiction" not in f.effects for r in records)):
+                adm.append(s)
     holding = [s for s in adm if held_consistent(records, s, held)]
     if held and not holding:
         held = []   # (no fitted set can hold the plate: the records' fits decide alone)
