@@ -235,3 +235,50 @@ def test_a_smeared_thin_plus_is_measured_at_mid_exposure(L, w, smear_px):
     # the still model, its blur free, is 0.015-0.18 px off (worst 0.063-0.178 px): ten times worse
     # at its worst; three times allows the seeds
     assert max(still) > 3 * max(errs)
+
+
+def test_the_image_model_skips_only_bars_that_contribute_nothing():
+    """``small._model`` leaves out the erf pairs of a bar a sample is far from: the pixel values
+    and the Jacobian are those of the full formula (every pair evaluated), here in Python."""
+    import math
+
+    from shoerig.vision.small import _model, _pair
+
+    rng = np.random.default_rng(11)
+    L0, s0 = 0.004, 2e-5
+    p = np.array([1e-4, -2e-4, 0.3, 0.004, 3e-4, 4e-9, 40.0, 180.0, 1.5, -2.0])
+    N, K = 300, 4
+    xs = rng.uniform(-0.006, 0.006, (N, K))          # samples on, beside and far from the bars
+    ys = rng.uniform(-0.006, 0.006, (N, K))
+    ks = rng.integers(1, K + 1, N).astype(np.int64)
+    out, J = _model(p, xs, ys, ks, L0, s0, True)
+    cx, cy, phi, L, w, q2, lo, hi, gx, gy = p
+    c, sn = math.cos(phi), math.sin(phi)
+    se = math.sqrt(max(q2 + s0 * s0, 0.25 * s0 * s0))
+    r = 1.0 / (math.sqrt(2.0) * se)
+    dr_ds = -r / (2.0 * se * se)
+    amp = hi - lo
+    skipped = 0
+    for i in range(N):
+        acc, jm = 0.0, np.zeros(10)
+        for k in range(ks[i]):
+            dx, dy = xs[i, k] - cx, ys[i, k] - cy
+            u, v = dx * c + dy * sn, -dx * sn + dy * c
+            Pl, Pl_u, Pl_a, Pl_r = _pair(u, L, r)
+            Pw, Pw_u, Pw_a, Pw_r = _pair(u, w, r)
+            Ql, Ql_v, Ql_b, Ql_r = _pair(v, L, r)
+            Qw, Qw_v, Qw_b, Qw_r = _pair(v, w, r)
+            skipped += (Pw == 0.0) or (Qw == 0.0)
+            M = 0.25 * (Pl * Qw + Pw * Ql - Pw * Qw)
+            M_u = 0.25 * (Pl_u * Qw + Pw_u * Ql - Pw_u * Qw)
+            M_v = 0.25 * (Pl * Qw_v + Pw * Ql_v - Pw * Qw_v)
+            M_L = 0.25 * (Pl_a * Qw + Pw * Ql_b)
+            M_w = 0.25 * (Pl * Qw_b + Pw_a * Ql - Pw_a * Qw - Pw * Qw_b)
+            M_r = 0.25 * (Pl_r * Qw + Pl * Qw_r + Pw_r * Ql + Pw * Ql_r - Pw_r * Qw - Pw * Qw_r)
+            acc += lo + gx * dx / L0 + gy * dy / L0 + amp * M
+            jm += [amp * (-c * M_u + sn * M_v) - gx / L0, amp * (-sn * M_u - c * M_v) - gy / L0,
+                   amp * (v * M_u - u * M_v), amp * M_L, amp * M_w, amp * M_r * dr_ds, 1.0 - M, M,
+                   dx / L0, dy / L0]
+        assert out[i] == acc / ks[i]                    # bit for bit: the skipped terms are exact zeros
+        assert np.array_equal(J[i], jm / ks[i])
+    assert skipped > 0.5 * ks.sum()                      # (most samples were off a bar: the test saw the skip)

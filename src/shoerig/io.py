@@ -379,7 +379,7 @@ def imread_gray(path):
     """An image file's pixels as grey at its own depth (uint8 or uint16); None if unreadable.
 
     OpenCV's ``imread(IMREAD_GRAYSCALE | IMREAD_ANYDEPTH)``, with grey PNGs of 8
-    or 16 bits read by :func:`shoerig._png.decode_png_gray` (2.7x faster, the
+    or 16 bits read by :func:`shoerig._png.decode_png_gray` (1.8x faster, the
     same pixels).
     """
     path = Path(path)
