@@ -70,9 +70,11 @@ def test_a_held_record_needs_dry_friction_of_half_its_step():
     assert held_consistent(_records(0.7), ("viscous_damping",), [])
 
 
-def _stiction_records(fs, se):
-    fit = SimpleNamespace(effects=("coulomb_friction", "stiction"),
-                          params={"coulomb_friction_N": 0.7, "stiction_force_N": fs},
+def _stiction_records(fs, se, interval=None):
+    params = {"coulomb_friction_N": 0.7, "stiction_force_N": fs}
+    if interval is not None:
+        params["stiction_force_N_interval"] = list(interval)
+    fit = SimpleNamespace(effects=("coulomb_friction", "stiction"), params=params,
                           stderr={"coulomb_friction_N_stderr": 0.01, "stiction_force_N_stderr": se})
     return [SimpleNamespace(fit=lambda eff, f=fit: f if "stiction" in eff else None)] * 3
 
@@ -84,9 +86,10 @@ def test_a_held_record_needs_a_break_away_force_that_reaches_half_its_step():
     assert not held_consistent(_stiction_records(0.9, 0.02), eff, held)
     # 1.5 N can (above the 1.3 N bound)
     assert held_consistent(_stiction_records(1.5, 0.02), eff, held)
-    # a force the records only bound, 0.8-1.4 N (a uniform interval's deviation, 0.17 N): 1.1 N
-    # + 3 x 0.17 N reaches 1.3 N, so the set stands
-    assert held_consistent(_stiction_records(1.1, 0.6 / math.sqrt(12)), eff, held)
+    # a force the records only bound: 0.8-1.4 N can reach 1.3 N, so the set stands; 0.6-1.0 N
+    # cannot (1.0 N x 1.1 < 1.3 N), however wide its deviation
+    assert held_consistent(_stiction_records(1.1, 0.6 / math.sqrt(12), (0.8, 1.4)), eff, held)
+    assert not held_consistent(_stiction_records(0.8, 0.4 / math.sqrt(12), (0.6, 1.0)), eff, held)
 
 
 def test_stiction_no_decay_can_show_is_named_from_a_held_record():

@@ -40,9 +40,9 @@ def _start_time(x):
 
 
 def test_an_order_hands_the_items_out_first_and_changes_nothing_else():
-    # one worker: the items run strictly in the order given (the last item first)
+    # one worker: the loop runs here, in the items' order (the order is only checked)
     out = map_records(_start_time, list(range(3)), workers=1, order=[2, 1, 0])
-    assert [v for v, _ in out] == [0, 1, 2]     # (one worker runs here, in the items' order)
+    assert [v for v, _ in out] == [0, 1, 2]
     out = map_records(_start_time, list(range(4)), workers=2, order=[3, 2, 1, 0])
     assert [v for v, _ in out] == [0, 1, 2, 3]  # results in the items' order
     starts = [t for _, t in out]

@@ -61,7 +61,7 @@ def test_every_filter_type_gives_opencvs_pixels(dtype, filters):
     rng = np.random.default_rng(3)
     hi = 255 if dtype == np.uint8 else 65535
     # an odd width, a smooth ramp (small residuals) plus noise that wraps the byte arithmetic
-    img = np.clip(np.add.outer(np.arange(37) * 5, np.arange(53) * 3) * (hi // 400)
+    img = np.clip(np.add.outer(np.arange(37) * 5, np.arange(53) * 3) * (hi / 400)
                   + rng.integers(0, hi // 4, (37, 53)), 0, hi).astype(dtype)
     data = _encode(img, filters)
     got = decode_png_gray(data)
@@ -103,8 +103,20 @@ def test_what_the_fast_path_does_not_read_goes_to_opencv(tmp_path):
     assert decode_png_gray(_encode(img, [1], extra=[(b"tRNS", b"\x00\x07")])) is None
     assert decode_png_gray(good[:-30]) is None                          # truncated: no IEND
     bad_crc = bytearray(good)
-    bad_crc[20] ^= 1                                                     # IHDR's width, its CRC kept
+    bad_crc[19] ^= 2                    # IHDR's width 30 -> 28, its CRC kept (the data would still do)
     assert decode_png_gray(bytes(bad_crc)) is None
+    bad_idat = bytearray(good)
+    bad_idat[33 + 20] ^= 0x10                                            # a byte of the first IDAT's data
+    assert decode_png_gray(bytes(bad_idat)) is None                      # (its CRC: libpng refuses it)
+    head, rest = good[:33], good[33:]                                    # signature + IHDR | IDATs, IEND
+    assert decode_png_gray(head + _chunk(b"ABCD", b"x") + rest) is None  # an unknown critical chunk
+    assert decode_png_gray(head + _chunk(b"eXIf", b"MM\x00*") + rest) is None   # an orientation OpenCV applies
+    split = _encode(np.random.default_rng(9).integers(0, 256, (60, 60)).astype(np.uint8), [1])  # 4 IDATs
+    i = split.index(b"IDAT") - 4
+    j = split.index(b"IDAT", i + 8) - 4
+    assert decode_png_gray(split) is not None
+    assert decode_png_gray(split[:j] + _chunk(b"tEXt", b"a\x00b") + split[j:]) is None  # data split by a chunk
+    assert _opencv(split[:j] + _chunk(b"tEXt", b"a\x00b") + split[j:]) is None          # (OpenCV refuses it too)
     assert decode_png_gray(_encode(img, [1, 5])) is None               # filter type 5 does not exist
     assert decode_png_gray(b"GIF89a" + good[6:]) is None
 
@@ -115,3 +127,13 @@ def test_a_broken_png_is_still_an_input_error_naming_it(tmp_path):
     p.write_bytes(_encode(img, [1])[:-40])
     with pytest.raises(ShoerigInputError, match="frame_00003.png"):
         read_image_gray(p)
+
+
+def test_a_stream_longer_than_the_image_is_inflated_only_as_far_as_it():
+    img = np.random.default_rng(8).integers(0, 256, (20, 30)).astype(np.uint8)
+    rows = b"".join(b"\x00" + r.tobytes() for r in img)
+    z = zlib.compress(rows + b"\x00" * 10_000_000, 9)                   # 10 MB more than the 620 bytes
+    data = (b"\x89PNG\r\n\x1a\n" + _chunk(b"IHDR", struct.pack(">IIBBBBB", 30, 20, 8, 0, 0, 0, 0))
+            + _chunk(b"IDAT", z) + _chunk(b"IEND", b""))
+    got = decode_png_gray(data)
+    assert np.array_equal(got, img) and np.array_equal(got, _opencv(data))

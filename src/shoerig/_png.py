@@ -2,14 +2,16 @@
 
 A campaign's folders of PNG frames are most of its decoding time: OpenCV's
 ``imread`` takes 3.9 ms for an 800×600 frame of camera noise, of which the
-inflate is 1.9 ms through zlib. Here the inflate is Intel ISA-L's
-(:mod:`isal.isal_zlib`, 0.83 ms on the same data; zlib where it is not
+inflate is 2.2 ms through zlib. Here the inflate is Intel ISA-L's
+(:mod:`isal.isal_zlib`, 1.2 ms on the same data; zlib where it is not
 installed) and the rows are unfiltered by a compiled loop (PNG spec §9,
 filter types 0-4).
 
 Only the simple case is read here: a well-formed file, colour type 0
-(grey), bit depth 8 or 16, no interlace, no ``tRNS``. Anything else, and any
-file that does not parse, returns None and the caller reads it with OpenCV as
+(grey), bit depth 8 or 16, no interlace, no ``tRNS``, ``PLTE`` or ``eXIf``
+(an orientation OpenCV applies), no unknown critical chunk, every critical
+chunk's CRC right, the image data in one run of ``IDAT`` chunks. Anything
+else, and any file that does not parse, returns None and the caller reads it with OpenCV as
 before, so its results and its errors are OpenCV's. The pixel values are
 those OpenCV gives (it applies no gamma, nor ``sBIT``).
 """
@@ -22,11 +24,11 @@ import zlib
 import numpy as np
 from numba import njit
 
-try:    # ISA-L's inflate: 2.3x zlib's on camera frames
-    from isal.isal_zlib import decompress as _inflate
+try:    # ISA-L's inflate: 1.9x zlib's on camera frames
+    from isal.isal_zlib import decompressobj as _decompressobj
     from isal.isal_zlib import error as _InflateError
 except ImportError:  # pragma: no cover - isal is a dependency; zlib is the fallback
-    from zlib import decompress as _inflate
+    from zlib import decompressobj as _decompressobj
     from zlib import error as _InflateError
 
 __all__ = ["decode_png_gray"]
@@ -109,26 +111,33 @@ def decode_png_gray(data: bytes):
     pos, n = 8, len(data)
     hdr = None
     idat = []
-    ended = False
+    ended = after_idat = False
     while pos + 12 <= n:
         length, kind = struct.unpack(">I4s", data[pos:pos + 8])
         end = pos + 12 + length
         if end > n:
             return None
         body = data[pos + 8:pos + 8 + length]
+        if kind in (b"IHDR", b"IDAT") and zlib.crc32(data[pos + 4:pos + 8 + length]) != \
+                struct.unpack(">I", data[pos + 8 + length:end])[0]:
+            return None       # (a critical chunk's CRC error is fatal to libpng)
         if hdr is None:
             if kind != b"IHDR" or length != 13:
                 return None
-            if zlib.crc32(data[pos + 4:pos + 8 + length]) != struct.unpack(">I", data[pos + 8 + length:end])[0]:
-                return None
             hdr = struct.unpack(">IIBBBBB", body)
         elif kind == b"IDAT":
+            if after_idat:
+                return None   # (image data split by another chunk: libpng refuses it)
             idat.append(body)
         elif kind == b"IEND":
             ended = True
             break
-        elif kind in (b"tRNS", b"PLTE"):
+        elif kind in (b"tRNS", b"PLTE", b"eXIf", b"IHDR") or not (kind[0] & 0x20):
+            # transparency, a palette, an EXIF orientation OpenCV applies, a second header, an
+            # unknown critical chunk (upper-case first letter): OpenCV's to read or refuse
             return None
+        else:
+            after_idat = after_idat or bool(idat)
         pos = end
     if hdr is None or not ended or not idat:
         return None
@@ -137,11 +146,13 @@ def decode_png_gray(data: bytes):
         return None
     bpp = depth // 8
     stride = w * bpp
+    size = h * (stride + 1)
     try:
-        raw = _inflate(b"".join(idat))
+        # (no more than the image holds: a stream that inflates beyond it is not inflated further)
+        raw = _decompressobj().decompress(b"".join(idat), size)
     except _InflateError:
         return None
-    if len(raw) < h * (stride + 1):
+    if len(raw) < size:
         return None
     out = np.empty(h * stride, np.uint8)
     if _unfilter(np.frombuffer(raw, np.uint8), h, stride, bpp, out) != -1:

@@ -867,7 +867,7 @@ def held_consistent(records, eff, held) -> bool:
     the largest step, within :data:`HELD_MARGIN` and three standard errors: its sliding friction
     without stiction (:func:`campaign_friction`, the median over the records), its fitted
     break-away force with it (:func:`campaign_breakaway`; a force a record only bounds counts by
-    its interval's deviation). A set whose records fix neither stands."""
+    its interval's upper end). A set whose records fix neither stands."""
     if not held:
         return True
     if "coulomb_friction" not in eff:
@@ -1061,8 +1061,9 @@ def campaign_friction(records, effects):
 
 def campaign_breakaway(records, effects):
     """The shoe's break-away force (Fs, stderr) [N] from a campaign's records' fits of ``effects``
-    (a set with stiction): the medians over the records, as :func:`campaign_friction`. None
-    without stiction or a record whose fit gives the force."""
+    (a set with stiction): the medians over the records, as :func:`campaign_friction`; a record
+    that only bounds it (``stiction_force_N_interval``) gives its interval's upper end, with no
+    error. None without stiction or a record whose fit gives the force."""
     if "stiction" not in effects:
         return None
     vals, ses = [], []
@@ -1070,8 +1071,13 @@ def campaign_breakaway(records, effects):
         f = r.fit(effects)
         if f is None or "stiction_force_N" not in f.params:
             continue
-        vals.append(f.params["stiction_force_N"])
-        ses.append(f.stderr.get("stiction_force_N_stderr", np.inf))
+        if "stiction_force_N_interval" in f.params:
+            # a force the record only bounds: as large as its interval's upper end, no more
+            vals.append(float(f.params["stiction_force_N_interval"][1]))
+            ses.append(0.0)
+        else:
+            vals.append(f.params["stiction_force_N"])
+            ses.append(f.stderr.get("stiction_force_N_stderr", np.inf))
     return (float(np.median(vals)), float(np.median(ses))) if vals else None
 
 

@@ -68,7 +68,12 @@ def detect_board(gray, inner_corners):
     ok, corners = cv2.findChessboardCorners(
         gray, pattern, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)
     if ok:
-        corners = cv2.cornerSubPix(gray, corners, (5, 5), (-1, -1),
+        # the search window's half size under half the squares' side, so that it never reaches
+        # a neighbouring corner (5 px from squares of 12 px up, as before)
+        nx, ny = pattern
+        side = float(np.min(np.linalg.norm(np.diff(corners.reshape(ny, nx, 2), axis=1), axis=2)))
+        half = int(max(2, min(5, side // 2 - 1)))
+        corners = cv2.cornerSubPix(gray, corners, (half, half), (-1, -1),
                                    (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-4))
     # CALIB_CB_NORMALIZE_IMAGE is left out of the sector-based detector on purpose: on these
     # images it raised the calibration RMS from 0.023 to 0.084 px
