@@ -103,8 +103,10 @@ def decode_png_gray(data: bytes):
     Returns
     -------
     ndarray (H, W) uint8 or uint16, or None
-        None for anything but a well-formed, non-interlaced grey PNG of 8 or
-        16 bits without ``tRNS`` (the caller then reads it with OpenCV).
+        None for anything but the simple case of the module docstring (the
+        caller then reads the file with OpenCV). (The stream is inflated only
+        as far as the image: its checksum is not reached, the chunks' CRCs
+        stand for it.)
     """
     if data[:8] != _SIGNATURE:
         return None
