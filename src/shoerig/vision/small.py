@@ -119,6 +119,24 @@ def _pair(z, a, r):
 
 
 @njit(cache=True, nogil=True)
+def _off_bar(z, a, r):
+    """Is ``z`` more than 5 of the erf's argument beyond a bar of half width ``a`` (both of
+    :func:`_pair`'s arguments past :func:`_erf_exp`'s cut on one side: the pair exactly 0)?"""
+    zp, zm = (z + a) * r, (z - a) * r
+    return (zp > 5.0 and zm > 5.0) or (zp < -5.0 and zm < -5.0)
+
+
+@njit(cache=True, nogil=True)
+def _bar(P, Q):
+    """One bar ¼ P(u; a) Q(v; b) from :func:`_pair`'s ``(value, d/dz, d/dhalf, d/dr)`` of each:
+    its value and derivatives in u, v, a, b and r."""
+    p, p_u, p_a, p_r = P
+    q, q_v, q_b, q_r = Q
+    return (0.25 * (p * q), 0.25 * (p_u * q), 0.25 * (p * q_v), 0.25 * (p_a * q), 0.25 * (p * q_b),
+            0.25 * (p_r * q + p * q_r))
+
+
+@njit(cache=True, nogil=True)
 def _model(p, xs, ys, ks, L0, s0, with_jac):
     """Pixel values (mean of each row's first ``ks`` samples) and, with ``with_jac``, their Jacobian
     (N, 10)."""
@@ -147,29 +165,13 @@ def _model(p, xs, ys, ks, L0, s0, with_jac):
             # slope at both edges, the bar's pair and its derivatives exactly 0, and the terms
             # with them are left out (the same numbers, bit for bit; most samples of a thin-barred
             # marker's window are off one bar or both)
-            a1, a2, b1, b2 = (u + w) * r, (u - w) * r, (v + w) * r, (v - w) * r
-            off_u = (a1 > 5.0 and a2 > 5.0) or (a1 < -5.0 and a2 < -5.0)
-            off_v = (b1 > 5.0 and b2 > 5.0) or (b1 < -5.0 and b2 < -5.0)
+            off_u, off_v = _off_bar(u, w, r), _off_bar(v, w, r)
             if off_u and off_v:
                 M = M_u = M_v = M_L = M_w = M_r = 0.0
-            elif off_u:
-                Pl, Pl_u, Pl_a, Pl_r = _pair(u, L, r)
-                Qw, Qw_v, Qw_b, Qw_r = _pair(v, w, r)
-                M = 0.25 * (Pl * Qw)
-                M_u = 0.25 * (Pl_u * Qw)
-                M_v = 0.25 * (Pl * Qw_v)
-                M_L = 0.25 * (Pl_a * Qw)
-                M_w = 0.25 * (Pl * Qw_b)
-                M_r = 0.25 * (Pl_r * Qw + Pl * Qw_r)
-            elif off_v:
-                Pw, Pw_u, Pw_a, Pw_r = _pair(u, w, r)
-                Ql, Ql_v, Ql_b, Ql_r = _pair(v, L, r)
-                M = 0.25 * (Pw * Ql)
-                M_u = 0.25 * (Pw_u * Ql)
-                M_v = 0.25 * (Pw * Ql_v)
-                M_L = 0.25 * (Pw * Ql_b)
-                M_w = 0.25 * (Pw_a * Ql)
-                M_r = 0.25 * (Pw_r * Ql + Pw * Ql_r)
+            elif off_u:        # only B(L, w): the bar along u
+                M, M_u, M_v, M_L, M_w, M_r = _bar(_pair(u, L, r), _pair(v, w, r))
+            elif off_v:        # only B(w, L): the bar along v
+                M, M_u, M_v, M_w, M_L, M_r = _bar(_pair(u, w, r), _pair(v, L, r))
             else:
                 Pl, Pl_u, Pl_a, Pl_r = _pair(u, L, r)
                 Pw, Pw_u, Pw_a, Pw_r = _pair(u, w, r)
