@@ -127,6 +127,9 @@ def test_a_broken_png_is_still_an_input_error_naming_it(tmp_path):
     p.write_bytes(_encode(img, [1])[:-40])
     with pytest.raises(ShoerigInputError, match="frame_00003.png"):
         read_image_gray(p)
+    p.write_bytes(b"")                          # (an empty file: OpenCV's decoder would raise on it)
+    with pytest.raises(ShoerigInputError, match="frame_00003.png"):
+        read_image_gray(p)
 
 
 def test_a_stream_longer_than_the_image_is_inflated_only_as_far_as_it():

@@ -383,16 +383,20 @@ def imread_gray(path):
     same pixels).
     """
     path = Path(path)
+    flags = cv2.IMREAD_GRAYSCALE | cv2.IMREAD_ANYDEPTH
     if path.suffix.lower() == ".png":
         from ._png import decode_png_gray
 
         try:
-            img = decode_png_gray(path.read_bytes())
+            data = path.read_bytes()
         except OSError:
-            img = None
-        if img is not None:
+            return None
+        img = decode_png_gray(data)
+        if img is not None or not data:   # (OpenCV's decoder refuses an empty buffer by raising)
             return img
-    return cv2.imread(str(path), cv2.IMREAD_GRAYSCALE | cv2.IMREAD_ANYDEPTH)
+        # (a PNG the fast reader leaves: OpenCV's decoder on the bytes already read)
+        return cv2.imdecode(np.frombuffer(data, np.uint8), flags)
+    return cv2.imread(str(path), flags)
 
 
 def read_image_gray(path, bits: int | None = None):

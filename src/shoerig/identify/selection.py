@@ -1049,14 +1049,9 @@ def campaign_friction(records, effects):
     is. None without Coulomb friction or a fitted record."""
     if "coulomb_friction" not in effects:
         return None
-    vals, ses = [], []
-    for r in records:
-        f = r.fit(effects)
-        if f is None or "coulomb_friction" not in f.effects:
-            continue
-        vals.append(f.params["coulomb_friction_N"])
-        ses.append(f.stderr.get("coulomb_friction_N_stderr", np.inf))
-    return (float(np.median(vals)), float(np.median(ses))) if vals else None
+    return _campaign_median(records, effects, lambda f: (f.params["coulomb_friction_N"],
+                                                         f.stderr.get("coulomb_friction_N_stderr", np.inf))
+                            if "coulomb_friction" in f.effects else None)
 
 
 def campaign_breakaway(records, effects):
@@ -1066,19 +1061,23 @@ def campaign_breakaway(records, effects):
     error. None without stiction or a record whose fit gives the force."""
     if "stiction" not in effects:
         return None
-    vals, ses = [], []
-    for r in records:
-        f = r.fit(effects)
-        if f is None or "stiction_force_N" not in f.params:
-            continue
+
+    def force(f):
+        if "stiction_force_N" not in f.params:
+            return None
         if "stiction_force_N_interval" in f.params:
             # a force the record only bounds: as large as its interval's upper end, no more
-            vals.append(float(f.params["stiction_force_N_interval"][1]))
-            ses.append(0.0)
-        else:
-            vals.append(f.params["stiction_force_N"])
-            ses.append(f.stderr.get("stiction_force_N_stderr", np.inf))
-    return (float(np.median(vals)), float(np.median(ses))) if vals else None
+            return float(f.params["stiction_force_N_interval"][1]), 0.0
+        return f.params["stiction_force_N"], f.stderr.get("stiction_force_N_stderr", np.inf)
+
+    return _campaign_median(records, effects, force)
+
+
+def _campaign_median(records, effects, pick):
+    """The medians of ``pick(fit) -> (value, stderr) or None`` over the records' fits of
+    ``effects``; None where no record gives one."""
+    got = [v for r in records if (f := r.fit(effects)) is not None and (v := pick(f)) is not None]
+    return (float(np.median([v for v, _ in got])), float(np.median([e for _, e in got]))) if got else None
 
 
 def record_result(rf: RecordFits, sel: Selection, *, weighed_mass=None, static_friction=None,
