@@ -222,3 +222,40 @@ def test_the_first_search_takes_only_what_the_campaign_accepts(tmp_path):
     assert abs(tr.x[0] - u0) < 0.2 and abs(tr.y[0] - v0) < 0.2
     with pytest.raises(LookupError, match="no '\\+' marker found in frames 0-9"):
         track_frames(iter(frames), maps, roi=box, region=box, accept=lambda c: not near(c))
+
+
+def _boxed_scene(at, angle, seed, L=13.5, w=2.1, size=(320, 320), blur=0.8):
+    """A dark '+' crossed by a thin dark ring at 0.74 of its arms and framed by a dark box 2 px
+    beyond their ends (set 29 of the video benchmark's draw 11), on a light plate [uint8]."""
+    rng = np.random.default_rng(seed)
+    H, W = size
+    hi = np.full((H * SS, W * SS), 150.0, np.float32)
+    u, v = at
+    c, s = math.cos(angle), math.sin(angle)
+    for r, val in ((1.27 * L + 1.6, 25.0), (1.27 * L - 1.6, 150.0)):   # the box's outer and inner squares
+        sq = [(u + x * c - y * s, v + x * s + y * c) for x, y in ((-r, -r), (r, -r), (r, r), (-r, r))]
+        _fill(hi, [sq], val)
+    cc = (int(round(((u + 0.5) * SS - 0.5) * 16)), int(round(((v + 0.5) * SS - 0.5) * 16)))
+    cv2.circle(hi, cc, int(round(0.74 * L * SS * 16)), 25.0, int(2.2 * SS), cv2.LINE_8, shift=4)
+    _fill(hi, _cross_poly(u, v, L, w, angle), 25.0)
+    img = cv2.resize(hi, (W, H), interpolation=cv2.INTER_AREA)
+    img = cv2.GaussianBlur(img, (0, 0), blur)
+    img += rng.normal(0.0, 2.0, img.shape).astype(np.float32)
+    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize("angle_deg", [19.0, -6.0, 0.0])
+def test_paint_touching_the_arms_ends_does_not_lengthen_them(angle_deg):
+    # the box, 2 px beyond the arms' ends, is one blob with the '+' once smoothed and thresholded:
+    # the rays along the arms ran on into it (arms read 20 px for 13.5) and the ideal '+' of that
+    # length scored under MIN_SCORE, so the marker went unfound (set 29 of draw 11, exit 2). The
+    # image along each arm still shows the gap: the arm is measured to where its paint ends.
+    at, L = (160.3, 159.6), 13.5
+    img = _boxed_scene(at, math.radians(angle_deg), seed=7)
+    cands = [c for c in find_candidates(img) if c.polarity == "dark"]
+    assert cands, "no dark '+' found"
+    best = cands[0]
+    # the crossing within a pixel (the detector's integer crossing points), the arm within 15 %
+    # (the half-intensity point along a blurred arm end moves by about a pixel)
+    assert math.hypot(best.u - at[0], best.v - at[1]) < 1.5, best
+    assert abs(best.half_length / L - 1) < 0.15, best

@@ -20,7 +20,13 @@ Candidates (:func:`find_candidates`)
     angle, length and width: the score is the intersection over union
     *within a band around the ideal ``+``*, so that paint touching it (a ring
     crossing the arms, a box, a crossing line) costs only the small overlap
-    near the bars, while a disc, a square or a blob scores low. Everything
+    near the bars, while a disc, a square or a blob scores low. Paint that
+    touches an arm's end (a box, a ring's rim) carries the mask's runs on,
+    the smoothing and the mask's closing bridging the gap: where the
+    unsmoothed image along the arms shows their paint ending well short of
+    the runs (:func:`_arm_ends`), the ``+`` with those shorter arms is scored
+    too, both on the image's own paint (above halfway between the paint and
+    the plate), and kept if it scores better. Everything
     before the score runs compiled on every blob first (:func:`_plus_possible`,
     with OpenCV's distance transform re-written to the bit), so only blobs
     that could score reach the numpy fit; the result is the same as without
@@ -121,6 +127,10 @@ SCORE_MARGIN = 0.08
 MIN_ARM_BALANCE = 0.55
 #: fewest pixels in a blob (a ``+`` of 5 px arms and 1 px half width has ~36)
 MIN_AREA_PX = 20
+#: score [-] under which a fitted ``+`` is looked at again with the arms ended where the image's
+#: paint ends (:func:`_arm_ends`): a ``+`` whose runs ran on into a box at its arms' ends scored
+#: 0.56-0.65 (set 29 of draw 11), clean ones 0.80-0.89; above it the look (a few ms) is not taken
+ARM_END_SCORE = 0.78
 #: crossing points tried per blob: the distance transform's strongest local maxima, apart. A ring
 #: crossing the arms makes four junctions as thick as the '+''s own crossing (bars and ring of one
 #: width), and with three the crossing was among them in 4 frames of 6 (test_looks: arms 13-25 px)
@@ -368,8 +378,63 @@ def _plus_possible(lab, ids, left, top, width, height, area, cs, sn, balance, ma
     return out
 
 
-def _fit_plus(mask, cu, cv, dt_val, max_tilt=MAX_TILT):
-    """Fit an ideal '+' from a possible crossing point; (score, angle, L, w, cu, cv) or None."""
+def _arm_ends(img, mask, cu, cv, ang, L, hw):
+    """Where the paint along each arm ends [px] (the median of the middle two) and the level
+    halfway between paint and plate [image units], or None.
+
+    ``img`` is the unsmoothed image with the paint made the brighter
+    (polarity adjusted), ``mask`` the blob's mask, both in the same box;
+    ``(cu, cv)`` the crossing [px], ``ang`` the ray angle of an arm [rad,
+    counter-clockwise, v up], ``L`` the arms' ray runs [px], ``hw`` the bar's
+    half width [px]. Along each arm the image is averaged over the bar's
+    middle (±0.6 ``hw``) every 0.5 px; the arm ends where that first falls
+    below halfway between the paint (the blob's upper quartile) and the plate
+    (the median of the box outside the blob, dilated by 2 px). The rays run
+    to where the *mask* ends, which other paint touching an arm's end (a box,
+    a ring's rim) carries on, bridged by the smoothing and the mask's
+    closing; the image still shows the gap.
+    """
+    h, w = img.shape
+    out = cv2.dilate(mask.astype(np.uint8), np.ones((5, 5), np.uint8)) == 0
+    if np.count_nonzero(out) < 20 or not mask.any():
+        return None
+    plate = float(np.median(img[out]))
+    paint = float(np.percentile(img[mask], 75))
+    half = 0.5 * (paint + plate)
+    if paint - plate < 4.0:
+        return None
+    r = np.arange(0.0, L + 1.0, 0.5)
+    t = np.array([-0.6, 0.0, 0.6]) * hw
+    ends = []
+    for a in ang + 0.5 * np.pi * np.arange(4):
+        ca, sa = math.cos(a), math.sin(a)
+        x = cu + ca * r[:, None] - sa * t[None, :]       # (the arm's axis and two lines beside it)
+        y = cv - (sa * r[:, None] + ca * t[None, :])
+        x, y = np.clip(x, 0.0, w - 1.001), np.clip(y, 0.0, h - 1.001)   # (the runs end inside the box)
+        x0, y0 = x.astype(int), y.astype(int)
+        fx, fy = x - x0, y - y0
+        v = (img[y0, x0] * (1 - fx) * (1 - fy) + img[y0, x0 + 1] * fx * (1 - fy)
+             + img[y0 + 1, x0] * (1 - fx) * fy + img[y0 + 1, x0 + 1] * fx * fy).mean(axis=1)
+        start = int(np.ceil(2.0 * hw / 0.5))   # (clear of the crossing)
+        below = np.nonzero(v[start:] < half)[0]
+        if not below.size:
+            ends.append(float(r[-1]))
+            continue
+        i = start + int(below[0])
+        hi, lo = v[i - 1], v[i]   # (the last sample at or above halfway, unless it is the first looked at)
+        ends.append(float(r[i - 1] + 0.5 * (hi - half) / (hi - lo)) if hi >= half else float(r[i]))
+    ends.sort()
+    return 0.5 * (ends[1] + ends[2]), half
+
+
+def _fit_plus(mask, cu, cv, dt_val, max_tilt=MAX_TILT, img=None):
+    """Fit an ideal '+' from a possible crossing point; (score, angle, L, w) or None.
+
+    ``img``: the unsmoothed image of the same box, paint the brighter; where
+    given and the arms' paint ends well short of the mask's runs
+    (:func:`_arm_ends`), the ``+`` with those shorter arms is scored too and
+    the better kept.
+    """
     h, w = mask.shape
     rmax = float(math.hypot(h, w))
     runs = np.empty(_COS.size)
@@ -401,31 +466,48 @@ def _fit_plus(mask, cu, cv, dt_val, max_tilt=MAX_TILT):
     # image angle: rays are counter-clockwise with v up; arms measured from +u
     # only the neighbourhood of the ideal '+' matters
     R = int(math.ceil(L + 2 * hw + 3))
+    mask_full = mask
     r0, r1 = max(0, int(cv) - R), min(h, int(cv) + R + 1)
     c0, c1 = max(0, int(cu) - R), min(w, int(cu) + R + 1)
     mask = mask[r0:r1, c0:c1]
     vv, uu = np.mgrid[r0:r1, c0:c1].astype(np.float32)
     du, dv = uu - cu, -(vv - cv)
 
-    def score(a_, wf):
+    def score(a_, wf, L, m0):
         ca, sa = math.cos(a_), math.sin(a_)
         d = _sdf_plus(ca * du + sa * dv, -sa * du + ca * dv, L, wf)
         ideal = d <= 0
-        m = mask & (d <= max(1.5, wf))
+        m = m0 & (d <= max(1.5, wf))
         union = np.count_nonzero(m | ideal)
         return np.count_nonzero(m & ideal) / union if union else 0.0
 
-    # the angle within the runs' plateau (±atan(w/L)) that fits best, then the width
-    span = math.atan(hw / L)
-    if score(ang, hw) < MIN_SCORE - 0.2:
-        return None
-    best = max((score(a_, hw), a_) for a_ in ang + np.linspace(-span, span, 7))
-    ang = best[1]
-    best = max((score(ang, hw * f), hw * f) for f in (0.8, 1.0, 1.25))
-    if abs(ang) > max_tilt:
-        return None
-    # image angle convention of MarkerCandidate: v down, so the sign flips
-    return best[0], -ang, L, best[1]
+    def fit(L, ang, m0):
+        # the angle within the runs' plateau (±atan(w/L)) that fits best, then the width
+        span = math.atan(hw / L)
+        if score(ang, hw, L, m0) < MIN_SCORE - 0.2:
+            return None
+        best = max((score(a_, hw, L, m0), a_) for a_ in ang + np.linspace(-span, span, 7))
+        ang = best[1]
+        best = max((score(ang, hw * f, L, m0), hw * f) for f in (0.8, 1.0, 1.25))
+        if abs(ang) > max_tilt:
+            return None
+        # image angle convention of MarkerCandidate: v down, so the sign flips
+        return best[0], -ang, L, best[1]
+
+    out = fit(L, ang, mask)
+    if img is not None and out is not None and out[0] < ARM_END_SCORE:
+        # paint touching the arms' ends (a box, a ring's rim) carries the mask's runs on, and the
+        # mask (smoothed, closed) fills the gap: where the image shows the arms ending well short
+        # of the runs, both '+' are scored on the image's own paint (above halfway to the plate)
+        ends = _arm_ends(img, mask_full, cu, cv, ang, L, hw)
+        if ends is not None:
+            Le, half = ends
+            if 4.0 <= Le < L - max(2.0, 0.15 * L) and hw <= 0.3 * Le:
+                paint = img[r0:r1, c0:c1] > half
+                short, full = fit(Le, ang, paint), fit(L, ang, paint)
+                if short is not None and short[0] >= MIN_SCORE and (full is None or short[0] > full[0]):
+                    out = short
+    return out
 
 
 def _order_stats(vals, n):
@@ -498,10 +580,13 @@ def _masks(img, polarity, sigma):
 
 
 def _polarity_candidates(blur, pol, sigma, min_half_length, expected_half_length, x0, y0, masks=None,
-                         max_tilt=MAX_TILT):
+                         max_tilt=MAX_TILT, raw=None):
     """The ``+``-shaped candidates of one polarity in a smoothed image (see :func:`find_candidates`);
-    ``masks``: that polarity's :func:`_masks`, if already made."""
+    ``masks``: that polarity's :func:`_masks`, if already made; ``raw``: the unsmoothed image, where
+    the arms' ends are looked for (:func:`_arm_ends`)."""
     found = []
+    if raw is not None:
+        raw = (raw if pol == "bright" else 255 - raw).astype(np.float32)
     shape = blur.shape
     k3 = np.ones((3, 3), np.uint8)
     # every blob of a plausible box, at every threshold (each '+' in view is
@@ -572,9 +657,14 @@ def _polarity_candidates(blur, pol, sigma, min_half_length, expected_half_length
                 taken.append(j)
                 if len(taken) == MAX_CROSSINGS:
                     break
+        rsub = None
+        if raw is not None:   # the unsmoothed image of the same box (edge pixels repeated beyond the frame)
+            rr = np.clip(np.arange(ts - 2, ts + bh_k + 2), 0, shape[0] - 1)
+            cc = np.clip(np.arange(ls - 2, ls + bw_k + 2), 0, shape[1] - 1)
+            rsub = raw[np.ix_(rr, cc)]
         best = None
         for j in taken:
-            fit = _fit_plus(sub, float(pu[j]), float(pv[j]), float(dt[pv[j], pu[j]]), max_tilt)
+            fit = _fit_plus(sub, float(pu[j]), float(pv[j]), float(dt[pv[j], pu[j]]), max_tilt, rsub)
             if fit is None:
                 continue
             if best is None or fit[0] > best[0][0]:
@@ -725,7 +815,7 @@ def find_candidates(gray, roi=None, *, polarity: str = "auto", expected_half_len
     def one(pol):
         masks[pol] = _masks(blur, pol, sigma)
         return _polarity_candidates(blur, pol, sigma, min_half_length, expected_half_length, x0, y0, masks[pol],
-                                    max_tilt)
+                                    max_tilt, img)
 
     if len(pols) == 2 and threads:
         # the polarities are independent: two threads (labelling, distance
