@@ -141,6 +141,25 @@ def test_track_instead_of_video(folder):
         load_campaign(folder)
 
 
+def test_a_static_record_may_give_its_frames_timestamps(folder):
+    # a folder of frames has no frame rate: an independently written campaign gave its static
+    # records timestamps as its dynamic ones, and was refused for an unknown key
+    (folder / "videos" / "s_timestamps.csv").write_text("frame,time_s\n0,0.0\n")
+    text = VALID.replace('video = "videos/s.avi"', 'video = "videos/s.avi"\ntimestamps = "videos/s_timestamps.csv"')
+    (folder / "campaign.toml").write_text(text)
+    c = load_campaign(folder)
+    assert c.static[0].timestamps == (folder / "videos" / "s_timestamps.csv").resolve()
+    assert c.dynamic[0].timestamps is None
+    (folder / "campaign.toml").write_text(text.replace("s_timestamps.csv", "none.csv"))
+    with pytest.raises(CampaignError, match=r"\[\[static\]\]\[0\]\.timestamps"):
+        load_campaign(folder)
+    (folder / "tracks").mkdir()
+    (folder / "tracks" / "s.csv").write_text("frame,time_s,y_mm\n0,0.0,-10.0\n")
+    (folder / "campaign.toml").write_text(text.replace('video = "videos/s.avi"', 'track = "tracks/s.csv"'))
+    with pytest.raises(CampaignError, match="only with a video"):
+        load_campaign(folder)
+
+
 def test_track_names_keep_a_frame_folders_whole_name(tmp_path):
     # frame folders named by their load: the stem of "static_117.6_loading" is "static_117", the
     # same as "static_117.6_unloading"'s, and one record's tracks/*.csv overwrote the other's

@@ -98,6 +98,8 @@ class StaticRecord:
 
     ``video`` or ``track`` (a CSV of ``frame, time_s, y_mm`` [, ``x_mm``] from a
     laser sensor, an LVDT or another tracker) gives its positions; the other is None.
+    ``timestamps`` (``frame, time_s``), optional with a video, gives its frames' times
+    as a dynamic record's does (a folder of frames has no frame rate).
     """
 
     load: float
@@ -106,6 +108,7 @@ class StaticRecord:
     marker_roi_px: tuple | None = None
     index: int = 0
     track: Path | None = None
+    timestamps: Path | None = None
 
 
 @dataclass(frozen=True)
@@ -207,7 +210,7 @@ _RIG = {"pivot_to_plate_mm", "pivot_to_spring_mm", "moving_mass_kg"}
 _CAMERA = {"calibration_images", "plane_image", "board", "marker_roi_px", "marker"}
 _MARKER = {"polarity", "arm_mm", "stroke_mm"}
 _BOARD = {"inner_corners", "square_mm"}
-_STATIC = {"load_N", "direction", "video", "track", "marker_roi_px"}
+_STATIC = {"load_N", "direction", "video", "track", "timestamps", "marker_roi_px"}
 _DYNAMIC = {"name", "video", "track", "load_before_N", "load_after_N", "timestamps", "marker_roi_px"}
 
 
@@ -277,7 +280,8 @@ def load_campaign(path, *, calibrate_only: bool = False) -> Campaign:
             c.fail(f"{key}.direction", f"expected 'loading' or 'unloading', got {direction!r}")
         video, track = _source(c, s, key)
         sroi = c.roi(s, "marker_roi_px", f"{key}.marker_roi_px") if "marker_roi_px" in s else None
-        statics.append(StaticRecord(load, direction, video, sroi, i, track))
+        sts = _timestamps(c, s, key, track)
+        statics.append(StaticRecord(load, direction, video, sroi, i, track, sts))
 
     dynamics = []
     names = set()
@@ -293,10 +297,8 @@ def load_campaign(path, *, calibrate_only: bool = False) -> Campaign:
         la = c.number(d, "load_after_N", f"{key}.load_after_N", nonneg=True)
         if lb == la:
             c.fail(f"{key}.load_after_N", "equals load_before_N: a dynamic record needs a load change")
-        ts = c.file_path(d["timestamps"], f"{key}.timestamps") if "timestamps" in d else None
+        ts = _timestamps(c, d, key, track)
         droi = c.roi(d, "marker_roi_px", f"{key}.marker_roi_px") if "marker_roi_px" in d else None
-        if track is not None and ts is not None:
-            c.fail(f"{key}.timestamps", "a track CSV carries its own time_s column: give timestamps only with a video")
         dynamics.append(DynamicRecord(nm, video, lb, la, ts, droi, i, track))
 
     if not statics and not dynamics and not calibrate_only:
@@ -304,6 +306,16 @@ def load_campaign(path, *, calibrate_only: bool = False) -> Campaign:
     if camera is None and any(r.video is not None for r in statics + dynamics):
         c.fail("(top level)", "missing key 'camera': records with a video need [camera] to calibrate it")
     return Campaign(name, folder, rig, camera, tuple(statics), tuple(dynamics), generator, paper_rig)
+
+
+def _timestamps(c: _Ctx, rec, key, track):
+    """A record's optional ``timestamps`` CSV as an absolute path (only beside a ``video``)."""
+    if "timestamps" not in rec:
+        return None
+    ts = c.file_path(rec["timestamps"], f"{key}.timestamps")
+    if track is not None:
+        c.fail(f"{key}.timestamps", "a track CSV carries its own time_s column: give timestamps only with a video")
+    return ts
 
 
 def _source(c: _Ctx, rec, key):

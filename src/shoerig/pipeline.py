@@ -296,7 +296,7 @@ def track_campaign(camp: Campaign, cal: Calibration | None, *, progress: bool = 
         kind, rec = item
         if rec.video is None:
             return read_track(rec.track)
-        return track(rec) if kind == "static" else track(rec, timestamps=rec.timestamps)
+        return track(rec, timestamps=rec.timestamps)
 
     items = [("static", r) for r in camp.static] + [("dynamic", r) for r in camp.dynamic]
     # the largest sources first (their bytes: a record's frames), so that no long record is left
