@@ -503,6 +503,32 @@ def test_the_break_away_intervals_of_a_decays_stops():
     assert _stops(moving, shoe, P, d0)[-1][:2] == (float("inf"), "moving")
 
 
+def test_a_plate_come_to_rest_on_its_stop_bounds_no_break_away_force():
+    # a release to a load under the preload throws the plate onto its stop, where it stays: the stop
+    # holds it whatever its friction, so the record bounds the break-away force only from above (by
+    # the bounce's reversal) and from below by the sliding friction. Before, that rest counted as a
+    # stick with the net force there (14.8 N for 0.7 N of friction) as the lowest break-away force,
+    # and a fit held there stuck the plate at its bounce (an independently made campaign: 349 µm
+    # against 1.1 µm without stiction)
+    from shoerig.identify.fitting import _stops, dense_events, stiction_interval
+    from shoerig.shoegear import Shoegear, spring_force
+
+    shoe = Shoegear(1.47, 258.0, 119.5, viscous_damping=1.5, coulomb_friction=0.6, stiction_force=1.6,
+                    restitution=0.2)
+    P, d0 = 105.0, 0.0795                     # 140 N -> 105 N, from the 140 N rest
+    traj = dense_events(shoe, P, 0.0, d0, 2.0)
+    kinds = [e[1] for e in traj.events]
+    assert "impact" in kinds and kinds[-1] == "rest_on_stop", kinds
+    stops = _stops(traj, shoe, P, d0)
+    assert stops[-1][1] == "rest_on_stop"
+    lo, hi = stiction_interval(traj, shoe, P, d0)
+    assert lo == pytest.approx(0.6)           # the sliding friction, not |P - F0| = 14.5 N at the stop
+    # above: the net force at the last bounce's top (a reversal in flight, a little above 14.5 N),
+    # which a larger break-away force would have held; not the release's 35 N
+    at_stop, release = abs(P - float(spring_force(0.0, shoe))), abs(P - float(spring_force(d0, shoe)))
+    assert at_stop <= hi < at_stop + 1.0 < release, (hi, at_stop, release)
+
+
 def test_refits_side_by_side_give_the_one_by_one_result(monkeypatch):
     """A record's independent refits (cross_starts, backward_starts, the records fitted after the
     frequency hint) run on forked processes: the identification is the one-by-one loop's, bit for

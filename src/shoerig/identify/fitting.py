@@ -180,18 +180,25 @@ def _stops(traj, shoe, load_after, d_start) -> list:
 
     A ``"reversal"`` it went on from (``low`` its net force, or the sliding friction if larger);
     then the ``"stick"`` where it stopped (``low`` the net force there, or the friction), or, if
-    it is still moving at the end of ``traj``, ``"moving"`` at time ∞ with ``low`` the friction.
+    it is still moving at the end of ``traj``, ``"moving"`` at time ∞ with ``low`` the friction,
+    or, if it came to rest on the stop, ``"rest_on_stop"`` with ``low`` the friction: the stop
+    holds the plate whatever its break-away force (a release to a load below the preload: the
+    net force there, 14.8 N, taken for a break-away force held it at its earlier reversals and
+    the fit was 349 µm off, where the set without stiction fitted to 1.1 µm).
     ``high`` is always the ``|net|`` of the reversal before (or of the release).
     """
     fc = shoe.coulomb_friction
     last = abs(load_after - float(spring_force(d_start, shoe)))
     out = []
-    for ev in traj.events:
+    for i, ev in enumerate(traj.events):
         if ev[1] == "reversal":
             out.append((ev[0], "reversal", max(abs(ev[3]), fc), last))
             last = abs(ev[3])
         elif ev[1] == "stick":
             out.append((ev[0], "stick", max(abs(load_after - float(spring_force(ev[2], shoe))), fc), last))
+            return out
+        elif ev[1] == "rest_on_stop" and i == len(traj.events) - 1:   # (for good: nothing follows)
+            out.append((ev[0], "rest_on_stop", fc, last))
             return out
     out.append((math.inf, "moving", fc, last))
     return out
@@ -223,7 +230,7 @@ def _stiction_fits(prev: FitResult, t, d, base, init, load_after, d_start, noise
     quarter = 0.5 * math.pi * math.sqrt(shoe.equivalent_mass / shoe.stiffness)
     # candidate stops the record can show: (time [s], break-away interval [lo, hi) [N] that stops the plate there)
     shown = [s for s in _stops(traj, shoe, load_after, d_start) if s[0] < t_end - quarter]
-    own = int(bool(shown) and shown[-1][1] == "stick")
+    own = int(bool(shown) and shown[-1][1] in ("stick", "rest_on_stop"))
     stops = [(ts, lo, hi) for ts, _, lo, hi in shown]
     effects = _ordered(prev.effects + ("stiction",))
     out = []
@@ -483,7 +490,8 @@ class _DenseEvents:
     """Reversals and the stick of a free response, from the compiled model on a dense grid.
 
     ``events`` as :func:`shoerig.shoegear.simulate`'s: ``(t, "reversal", d, net)``,
-    ``(t, "stick", d, 0.0)``, ``(t, "impact", d, 0.0)`` [s, m, N]. A fraction of the
+    ``(t, "stick", d, 0.0)``, ``(t, "impact", d, 0.0)``, ``(t, "rest_on_stop", d, 0.0)``
+    [s, m, N]. A fraction of the
     cost of the event-driven DOP853 run, which may chatter for seconds on a stop.
     """
 
@@ -506,12 +514,16 @@ def dense_events(shoe, load, t0, d0, t_end, dt=2e-4) -> _DenseEvents:
     for i in range(1, min(i_stick, v.size)):
         if sign[i] != 0 and sign[i - 1] != 0 and sign[i] != sign[i - 1]:
             d = float(dd[i])
-            if d <= shoe.stop_deflection + 1e-9:
+            # a bounce off the stop reverses the plate between two samples, within a step's travel
+            # of the stop (a reversal in flight does so at rest: within a step's far smaller travel)
+            if d <= shoe.stop_deflection + max(abs(float(v[i - 1])), abs(float(v[i]))) + 1e-9:
                 ev.append((float(tt[i]), "impact", d, 0.0))
             else:
                 ev.append((float(tt[i]), "reversal", d, float(load - spring_force(d, shoe))))
     if i_stick < v.size:
-        ev.append((float(tt[i_stick]), "stick", float(dd[i_stick]), 0.0))
+        d = float(dd[i_stick])
+        # (come to rest on the stop, the stop holds it whatever the friction: not a stick)
+        ev.append((float(tt[i_stick]), "rest_on_stop" if d <= shoe.stop_deflection + 1e-9 else "stick", d, 0.0))
     return _DenseEvents(ev)
 
 
