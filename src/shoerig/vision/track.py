@@ -53,6 +53,7 @@ from .detect import (MAX_TILT, PATH_TILT_TOL, AmbiguousMarkerError, MarkerCandid
                      find_candidates, select_marker)
 from .profile import _backward, _cholesky, _forward, fit_bar_profile
 from .small import MEASURE_ARM_PX, THIN_ARM_PX, THIN_BAR_PX, fit_plus_image
+from .steady import SceneryShift, camera_motion
 
 __all__ = ["MarkerCandidate", "AmbiguousMarkerError", "find_marker", "MarkerTracker", "TrackResult",
            "track_frames", "measure_plus"]
@@ -1792,18 +1793,24 @@ class TrackResult:
     quality: np.ndarray
     u: np.ndarray
     v: np.ndarray
+    camera: object = None   # CameraMotion (shoerig.vision.steady), where it was measured
 
     def to_pandas(self):
-        """Track CSV columns (CONTRACT §3): frame, time_s, x_mm, y_mm, quality (+ u_px, v_px)."""
+        """Track CSV columns (CONTRACT §3): frame, time_s, x_mm, y_mm, quality (+ u_px, v_px, and
+        camera_du_px, camera_dv_px where the camera's motion was measured and taken out)."""
         import pandas as pd
 
-        return pd.DataFrame({"frame": self.frame, "time_s": self.time, "x_mm": self.x * 1e3,
-                             "y_mm": self.y * 1e3, "quality": self.quality, "u_px": self.u, "v_px": self.v})
+        df = pd.DataFrame({"frame": self.frame, "time_s": self.time, "x_mm": self.x * 1e3,
+                           "y_mm": self.y * 1e3, "quality": self.quality, "u_px": self.u, "v_px": self.v})
+        if self.camera is not None and self.camera.applied:
+            df["camera_du_px"], df["camera_dv_px"] = self.camera.du, self.camera.dv
+        return df
 
 
 def track_frames(frames, plate_maps, *, times=None, roi=None, first_search=10, progress=None,
                  shape: str = "plus", polarity: str = "auto", half_length=None,
-                 half_width=None, region=None, start=None, max_tilt=MAX_TILT, accept=None) -> TrackResult:
+                 half_width=None, region=None, start=None, max_tilt=MAX_TILT, accept=None,
+                 steady: bool = True, reference=None) -> TrackResult:
     """Track the marker through an iterable of 8-bit grey frames.
 
     Parameters
@@ -1836,6 +1843,12 @@ def track_frames(frames, plate_maps, *, times=None, roi=None, first_search=10, p
     accept : callable, optional
         ``accept(candidate) -> bool``: what the first search may take (e.g. a
         candidate on the campaign's plate path, :class:`~shoerig.vision.detect.PlatePath`).
+    steady : bool
+        Measure the camera's own motion on the scenery and take it out of
+        the track where it is there (:mod:`shoerig.vision.steady`).
+    reference : ndarray, optional
+        The frame the camera's pose is referred to (the campaign's first);
+        default the first of these frames.
 
     Returns
     -------
@@ -1856,7 +1869,13 @@ def track_frames(frames, plate_maps, *, times=None, roi=None, first_search=10, p
     rows = []
     early = []   # the frames before the marker is first measured (at most first_search)
     measured = False
+    scenery, shifts = None, []
     for i, g in enumerate(frames):
+        if steady:
+            if scenery is None:
+                ref = reference if reference is not None and np.shape(reference) == np.shape(g) else g
+                scenery = SceneryShift(ref)
+            shifts.append(scenery.update(g))
         if tr.cand is None and i >= first_search:
             what = "'+' marker" if shape == "plus" else f"{polarity} target"
             raise LookupError(f"no {what} found in frames 0-{first_search - 1}")
@@ -1896,4 +1915,26 @@ def track_frames(frames, plate_maps, *, times=None, roi=None, first_search=10, p
     t = np.full(n, np.nan) if times is None else np.asarray(times, float)
     if t.size != n:
         raise LookupError(f"{n} frames decoded but {t.size} timestamps")
-    return TrackResult(a[:, 0].astype(int), t, a[:, 1], a[:, 2], a[:, 3], a[:, 4], a[:, 5])
+    x, y = a[:, 1], a[:, 2]
+    cam = None
+    if steady and shifts:
+        cam = camera_motion(np.array(shifts))
+        if cam.applied:
+            x, y = _without_camera(x, y, a[:, 4], a[:, 5], cam.du, cam.dv, plate_maps)
+    return TrackResult(a[:, 0].astype(int), t, x, y, a[:, 3], a[:, 4], a[:, 5], cam)
+
+
+def _without_camera(x, y, u, v, du, dv, plate_maps):
+    """Plate positions [m] with the camera's image shift ``du, dv`` [px] taken out: the marker's
+    image position less the shift, through the plate maps' local derivatives at it."""
+    X, Y = plate_maps[0], plate_maps[1]
+    h, w = X.shape
+    x, y = x.copy(), y.copy()
+    for k in np.flatnonzero(np.isfinite(x) & np.isfinite(u)):
+        i = min(max(int(round(v[k])), 1), h - 2)
+        j = min(max(int(round(u[k])), 1), w - 2)
+        xu, xv = 0.5 * (X[i, j + 1] - X[i, j - 1]), 0.5 * (X[i + 1, j] - X[i - 1, j])
+        yu, yv = 0.5 * (Y[i, j + 1] - Y[i, j - 1]), 0.5 * (Y[i + 1, j] - Y[i - 1, j])
+        x[k] -= xu * du[k] + xv * dv[k]
+        y[k] -= yu * du[k] + yv * dv[k]
+    return x, y

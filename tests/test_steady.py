@@ -1,0 +1,109 @@
+"""The camera's own motion, measured on the scenery and taken out of the track (shoerig.vision.steady).
+
+The scenes are drawn here, independently of the virtual rig and of the module's bilinear samples:
+the rig's background (a field of Gaussian spots and sharp-edged parts, brackets and bolt heads,
+supersampled at any sub-pixel shift), a plate of its own spots that moves by tens of pixels, and a
+'+' on the plate; the camera's shift moves all of it.
+"""
+
+import functools
+
+import numpy as np
+
+from shoerig.vision.steady import MIN_MOTION_PX, SceneryShift, camera_motion
+from shoerig.vision.track import track_frames
+
+H, W = 240, 320
+
+
+def _spots(rng, n, x0, x1, y0, y1):
+    return (rng.uniform(x0, x1, n), rng.uniform(y0, y1, n), rng.uniform(3.0, 9.0, n), rng.uniform(-45, 45, n))
+
+
+def _field(xx, yy, spots):
+    out = np.zeros_like(xx)
+    for x, y, s, a in zip(*spots):
+        out += a * np.exp(-((xx - x) ** 2 + (yy - y) ** 2) / (2 * s * s))
+    return out
+
+
+def _frame(du, dv, plate_dy, rng, bg, pl, parts):
+    """One 8-bit frame: the scene seen by a camera shifted by (du, dv) [px], the plate moved down
+    by plate_dy [px]; 4x4 samples a pixel at the plate's and the marker's edges."""
+    ss = 4
+    o = (np.arange(ss) + 0.5) / ss - 0.5
+    yy, xx = np.mgrid[0:H, 0:W].astype(float)
+    img = np.zeros((H, W))
+    for oy in o:
+        for ox in o:
+            x, y = xx + ox - du, yy + oy - dv          # scene coordinates of the sample
+            val = 120.0 + _field(x, y, bg)
+            for bx, by, bw, bh, level in parts:      # the rig's brackets and bolt heads
+                val = np.where((np.abs(x - bx) < bw) & (np.abs(y - by) < bh), level, val)
+            py = y - plate_dy                          # plate coordinates
+            on = (x > 120) & (x < 220) & (py > 40) & (py < 200)
+            plate = 150.0 + _field(x, py, pl)
+            plus = on & (((np.abs(x - 170) < 18) & (np.abs(py - 120) < 3))
+                         | ((np.abs(x - 170) < 3) & (np.abs(py - 120) < 18)))
+            val = np.where(on, plate, val)
+            val = np.where(plus, 40.0, val)
+            img += val
+    img /= ss * ss
+    img += rng.normal(0.0, 2.0, img.shape)
+    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
+
+@functools.lru_cache(maxsize=None)
+def _record(n, shake, seed=3):
+    rng = np.random.default_rng(seed)
+    bg = _spots(rng, 70, -10, W + 10, -10, H + 10)
+    pl = _spots(rng, 25, 120, 220, 40, 200)
+    parts = [(rng.uniform(10, 110) if k % 2 else rng.uniform(230, 310), rng.uniform(10, 230),
+              rng.uniform(3, 14), rng.uniform(3, 14), rng.uniform(40, 220)) for k in range(14)]
+    du = shake * np.sin(2 * np.pi * np.arange(n) / 17.0)
+    dv = 0.8 * shake * np.cos(2 * np.pi * np.arange(n) / 23.0)
+    plate = 15.0 * np.sin(2 * np.pi * np.arange(n) / 11.0)
+    frames = [_frame(du[i], dv[i], plate[i], rng, bg, pl, parts) for i in range(n)]
+    return frames, du, dv, plate
+
+
+def test_the_camera_motion_is_measured_on_the_scenery_not_the_plate():
+    frames, du, dv, _ = _record(24, shake=0.35)
+    S = SceneryShift(frames[0])
+    m = camera_motion(np.array([S.update(g) for g in frames]))
+    assert m.applied, m.reason
+    # against frame 0 (the reference pose); the plate's tiles, moving by up to 15 px, are left out.
+    # 0.06 px (13 µm at 0.22 mm/px) is 1.5 times the standard error the result reports for itself
+    # (0.038 px over 30 frames; measured 0.042 px); the camera's motion it takes out is 0.41 px rms
+    eu, ev = m.du - (du - du[0]), m.dv - (dv - dv[0])
+    assert float(np.sqrt(np.mean(eu ** 2 + ev ** 2))) < 0.06, (eu, ev)
+
+
+def test_a_steady_camera_is_left_alone():
+    frames, *_ = _record(24, shake=0.0)
+    S = SceneryShift(frames[0])
+    m = camera_motion(np.array([S.update(g) for g in frames]))
+    assert not m.applied, m.reason
+    assert m.rms_px < MIN_MOTION_PX
+
+
+def test_the_track_is_corrected_for_the_camera_motion():
+    yy, xx = np.mgrid[0:H, 0:W].astype(float)
+    maps = (xx, -yy, np.ones_like(xx))   # "plate coordinates" = pixels, y up
+
+    def err(shake, steady):
+        frames, du, dv, plate = _record(24, shake=shake)
+        tr = track_frames(frames, maps, steady=steady)
+        assert np.all(np.isfinite(tr.y))
+        truth = -(plate - plate[0])      # the plate's own motion, y up [px]
+        return float(np.sqrt(np.mean(((tr.y - tr.y[0]) - truth) ** 2)))
+
+    still = err(0.0, True)               # the tracker's own error on this scene (0.094 px)
+    assert err(0.0, False) == still      # a steady camera: nothing is changed
+    shaken, corrected = err(0.35, False), err(0.35, True)
+    # without the correction the track carries the camera's vertical motion (0.33 px rms about
+    # frame 0, measured 0.27 with the tracker's own error); with it, the tracker's error (on other
+    # sub-pixel phases than the still scene's) and the correction's (under 0.06 px, the test above)
+    # add at worst (measured 0.115 against 0.091 still)
+    assert shaken > 0.25, shaken
+    assert corrected < still + 0.06, (corrected, still)
