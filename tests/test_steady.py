@@ -107,3 +107,25 @@ def test_the_track_is_corrected_for_the_camera_motion():
     # add at worst (measured 0.115 against 0.091 still)
     assert shaken > 0.25, shaken
     assert corrected < still + 0.06, (corrected, still)
+
+
+def test_the_scenery_is_what_stays_put_across_records():
+    # the records' first frames, the plate at five loads: the tiles it covers in any of them are not
+    # scenery; a view that is all plate (the hugged marker of test_marker_choice, a slow plate) would
+    # otherwise read as a moving camera
+    from shoerig.vision.steady import scenery_tiles
+
+    rng = np.random.default_rng(9)
+    bg = _spots(rng, 70, -10, W + 10, -10, H + 10)
+    pl = _spots(rng, 25, 120, 220, 40, 200)
+    parts = [(rng.uniform(10, 110) if k % 2 else rng.uniform(230, 310), rng.uniform(10, 230),
+              rng.uniform(3, 14), rng.uniform(3, 14), rng.uniform(40, 220)) for k in range(14)]
+    firsts = [_frame(0.0, 0.0, dy, rng, bg, pl, parts) for dy in (0.0, -30.0, -15.0, 15.0, 30.0)]
+    keep = scenery_tiles(firsts)
+    S = SceneryShift(firsts[0])
+    cx = dict(zip(S.ids.tolist(), S.centres[:, 0]))
+    on_plate = {i for i, x in cx.items() if 120 < x < 220}     # (centred on the plate's columns)
+    clear = {i for i, x in cx.items() if x < 120 - 20 or x > 220 + 20}   # (clear of them by half a tile)
+    assert keep and not (keep & on_plate), (keep, on_plate)
+    assert len(keep & clear) >= 0.8 * len(clear), (keep, clear)
+    assert scenery_tiles(firsts[:3]) is None                                # too few records to tell

@@ -63,7 +63,7 @@ def pixel_maps(size):
 
 def track_video(video, cal: Calibration | None, *, timestamps=None, roi=None, progress: bool = False,
                 maps=None, shape: str = "plus", polarity: str = "auto", marker=None, region=None, start=None,
-                max_tilt=None, accept=None) -> TrackResult:
+                max_tilt=None, accept=None, scenery=None) -> TrackResult:
     """Track the marker in one video (file or folder of frames).
 
     Parameters
@@ -92,6 +92,9 @@ def track_video(video, cal: Calibration | None, *, timestamps=None, roi=None, pr
         (default :data:`shoerig.vision.detect.MAX_TILT`).
     accept : callable, optional
         ``accept(candidate) -> bool``: what the tracker's first search may take.
+    scenery : set of int, optional
+        The campaign's scenery tiles (:func:`~shoerig.vision.steady.scenery_tiles`): the camera's
+        own motion is measured on them and taken out of the track where it is there. Default: not.
 
     With ``cal=None`` the track's x, y are image pixels (x right, y down).
     """
@@ -114,7 +117,8 @@ def track_video(video, cal: Calibration | None, *, timestamps=None, roi=None, pr
             hw = 0.5 * marker.stroke if marker.stroke is not None else None
         kw = {} if max_tilt is None else {"max_tilt": max_tilt}
         res = track_frames(src, maps, times=times, roi=roi, progress=bar.update, shape=shape, polarity=polarity,
-                           half_length=hl, half_width=hw, region=region, start=start, accept=accept, **kw)
+                           half_length=hl, half_width=hw, region=region, start=start, accept=accept,
+                           steady=scenery is not None, scenery=scenery, **kw)
     except AmbiguousMarkerError as e:
         raise AmbiguousMarkerInput(f"{video}: {e}", e.candidates) from None
     except LookupError as e:
@@ -249,10 +253,20 @@ def track_campaign(camp: Campaign, cal: Calibration | None, *, progress: bool = 
     tilt = (math.pi / 4 if decided and max(abs(c.angle) for c in decided) > MAX_TILT - math.radians(6.0)
             else MAX_TILT)
 
+    # the rig's fixed scenery, from the records' first frames (the plate sits elsewhere at another
+    # load): the camera's own motion is measured on it (shoerig.vision.steady)
+    from .io import read_first_frame
+    from .vision.steady import scenery_tiles
+
+    with_video = [r.video for r in (*camp.static, *camp.dynamic) if r.video is not None]
+    with ThreadPoolExecutor(max_workers=2) as ex:
+        scenery = scenery_tiles(list(ex.map(read_first_frame, with_video)))
+
     def track(rec, **kw):
         roi = rec.marker_roi_px or roi0
         choice = choices.get(rec.video) if roi is None else None
         kw["max_tilt"] = tilt
+        kw["scenery"] = scenery
         if roi is None and choice is None and len(decided) >= 2:
             # not found in this record's first frame: the tracker searches the
             # region of the plate's path (or the other records' markers span), widened by three

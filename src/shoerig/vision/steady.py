@@ -22,11 +22,12 @@ The camera's motion is their mean shift, and it is used only where it is
 there — larger than its own standard error several times over and than
 0.02 px (4 µm at 0.22 mm/px, under the 5 µm the tracker is held to).
 
-The reference is the campaign's first record's first frame
-(:func:`shoerig.pipeline.track_campaign`), so that every record's
-positions are in one camera pose; a record tracked alone uses its own first
-frame. Shifts of more than :data:`MAX_SHIFT_PX` (a camera knocked between
-records) are not followed.
+Which tiles may be scenery is decided across a campaign's records
+(:func:`scenery_tiles`): within one record, a view that is all plate moving
+slowly cannot be told from a camera that moves. So the correction is made
+only in a campaign (:func:`shoerig.pipeline.track_campaign`), each record
+referred to its own first frame; a video tracked alone is not corrected.
+Shifts of more than :data:`MAX_SHIFT_PX` are not followed.
 
 Pure functions on arrays; pixels ``(u, v)`` = (column, row).
 """
@@ -39,14 +40,14 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-__all__ = ["SceneryShift", "CameraMotion", "camera_motion", "MAX_SHIFT_PX", "MIN_MOTION_PX"]
+__all__ = ["SceneryShift", "CameraMotion", "camera_motion", "scenery_tiles", "MAX_SHIFT_PX", "MIN_MOTION_PX"]
 
 #: tiles across and down the frame [-]
 TILES = (8, 6)
 #: pixels kept per tile (its strongest gradients) [-]
 POINTS = 300
 #: a step's change of the median tile's shift [px] beyond which another is taken about it
-SECOND_STEP_PX = 0.02
+SECOND_STEP_PX = 0.04
 #: most steps a frame [-]
 STEPS = 4
 #: largest shift followed [px]: a tile fitted further off has other content in it
@@ -88,8 +89,12 @@ def _tile_fits(img, xs, ys, pinv, design, start, out):
     c = np.empty(4)
     for t in range(nt):
         sx, sy = start[t, 0], start[t, 1]
-        for k in range(n):
-            vals[k] = _sample(img, xs[t, k] + sx, ys[t, k] + sy)
+        if sx == 0.0 and sy == 0.0:   # (the first step: the pixels themselves)
+            for k in range(n):
+                vals[k] = img[int(ys[t, k]), int(xs[t, k])]
+        else:
+            for k in range(n):
+                vals[k] = _sample(img, xs[t, k] + sx, ys[t, k] + sy)
         for r in range(4):
             acc = 0.0
             for k in range(n):
@@ -122,14 +127,18 @@ class SceneryShift:
         Tiles across and down [-].
     points : int
         Pixels kept per tile [-].
+    only : set of int, optional
+        The grid places to keep (:func:`scenery_tiles`); default all.
 
     Attributes
     ----------
     centres : ndarray (n_tiles, 2)
         Each tile's centre [px].
+    ids : ndarray of int
+        Each tile's place in the grid (row-major), the same for every frame of a size.
     """
 
-    def __init__(self, reference, tiles=TILES, points=POINTS):
+    def __init__(self, reference, tiles=TILES, points=POINTS, only=None):
         # (a noisy gradient dilutes each step's shift, a regression on a noisy regressor: 20-30 % on
         # smooth texture at 2 DN of noise; the steps below take what is left. Smoothing reference and
         # frames alike did better on smooth texture and worse on footage with low-frequency noise:
@@ -139,9 +148,11 @@ class SceneryShift:
         gy, gx = np.gradient(ref)
         mag = gx * gx + gy * gy
         nx, ny = tiles
-        xs, ys, pin, rv, cen = [], [], [], [], []
+        xs, ys, pin, rv, cen, ids = [], [], [], [], [], []
         for j in range(ny):
             for i in range(nx):
+                if only is not None and j * nx + i not in only:
+                    continue
                 y0, y1 = 2 + j * (h - 4) // ny, 2 + (j + 1) * (h - 4) // ny
                 x0, x1 = 2 + i * (w - 4) // nx, 2 + (i + 1) * (w - 4) // nx
                 m = mag[y0:y1, x0:x1].ravel()
@@ -163,6 +174,7 @@ class SceneryShift:
                 pin.append(P)
                 rv.append(A)
                 cen.append(((x0 + x1) / 2, (y0 + y1) / 2))
+                ids.append(j * nx + i)
         self.n = len(xs)
         n_p = points
         self.xs = np.array(xs).reshape(self.n, n_p)
@@ -171,9 +183,13 @@ class SceneryShift:
         self.design = np.ascontiguousarray(np.array(rv).reshape(self.n, n_p, 4))
         self._zero = np.zeros((self.n, 2))
         self.centres = np.array(cen, dtype=float).reshape(self.n, 2)
+        self.ids = np.array(ids, dtype=int)
 
-    def update(self, frame):
+    def update(self, frame, tol=None, steps=None):
         """Each tile's ``(sx, sy, rms, ok)`` for one frame: shift [px], rms residual, fitted.
+
+        ``tol`` [px] and ``steps`` [-]: the median tile's change under which, or the number of
+        steps after which, the steps stop (default :data:`SECOND_STEP_PX`, :data:`STEPS`).
 
         Returns an (n_tiles, 4) array; ``sx, sy`` NaN where the tile's fit
         fails (a gain off by more than a factor two, a shift past
@@ -186,11 +202,12 @@ class SceneryShift:
         fit = np.empty((self.n, 5))
         _tile_fits(img, self.xs, self.ys, self.pinv, self.design, self._zero, fit)
         prev = np.zeros((self.n, 2))
-        for _ in range(STEPS - 1):
+        tol = SECOND_STEP_PX if tol is None else tol
+        for _ in range((STEPS if steps is None else steps) - 1):
             s0 = np.where(np.isfinite(fit[:, 1:3]), np.clip(fit[:, 1:3], -MAX_SHIFT_PX, MAX_SHIFT_PX), 0.0)
             step = np.abs(s0 - prev).max(axis=1)[np.hypot(s0[:, 0], s0[:, 1]) < MAX_SHIFT_PX]
             # (until most tiles have converged: one on the moving plate may never)
-            if not step.size or float(np.median(step)) <= SECOND_STEP_PX:
+            if not step.size or float(np.median(step)) <= tol:
                 break
             # another step about the estimate (the linear step's error is second order in the shift,
             # and it falls short by the gradients' dilution: each step takes a share of what is left)
@@ -237,12 +254,57 @@ class CameraMotion:
     reason: str
 
 
-def camera_motion(shifts) -> CameraMotion:
+def scenery_tiles(first_frames) -> set | None:
+    """The grid places of the tiles that show the rig's fixed scenery across a campaign's records.
+
+    Within one record a view that is all plate, moving slowly, looks like a camera that moves: it
+    cannot be told apart from the plate's own motion. Across records it can: the plate sits
+    elsewhere at another load, the scenery does not. A tile is scenery when it fits the first
+    record's first frame (shifted by under :data:`MAX_SHIFT_PX`, residual within three times the
+    frame's median) in the first frame of at least :data:`MIN_VALID` of the other records.
+
+    Parameters
+    ----------
+    first_frames : list of ndarray
+        The records' first frames, of one size (others are ignored).
+
+    Returns
+    -------
+    set of int or None
+        :attr:`SceneryShift.ids` of the scenery; None with fewer than three other records.
+    """
+    frames = [f for f in first_frames if f is not None]
+    if len(frames) < 4:
+        return None
+    ref = frames[0]
+    others = [f for f in frames[1:] if np.shape(f) == np.shape(ref)]
+    if len(others) < 3:
+        return None
+    S = SceneryShift(ref)
+    if S.n == 0:
+        return set()
+    good = np.zeros(S.n)
+    for f in others:
+        # fitted to convergence (a few frames only): a tile whose content has gone (the plate moved)
+        # then runs off or keeps a residual, where one early step may stop near zero
+        r = S.update(f, tol=0.002, steps=10)
+        ok = r[:, 3] > 0
+        if ok.any():
+            ok &= r[:, 2] <= 3.0 * float(np.median(r[ok, 2]))
+        good += ok
+    return {int(i) for i in S.ids[good >= MIN_VALID * len(others)]}
+
+
+def camera_motion(shifts, ids=None, scenery=None) -> CameraMotion:
     """The camera's motion from :meth:`SceneryShift.update` results of every frame of a record.
 
     Parameters
     ----------
     shifts : ndarray (n_frames, n_tiles, 4)
+    ids : ndarray of int, optional
+        The tiles' grid places (:attr:`SceneryShift.ids`).
+    scenery : set of int, optional
+        The grid places that may be scenery (:func:`scenery_tiles`); default all.
 
     Returns
     -------
@@ -263,6 +325,8 @@ def camera_motion(shifts) -> CameraMotion:
     ok &= rms <= 3.0 * med_rms
     valid = ok.mean(axis=0)
     cand = valid >= MIN_VALID
+    if scenery is not None and ids is not None:
+        cand &= np.isin(np.asarray(ids), list(scenery))
     if cand.sum() < MIN_TILES:
         return CameraMotion(zero, zero, False, int(cand.sum()), 0.0, 0.0,
                             f"{int(cand.sum())} tiles of scenery fit in {MIN_VALID:.0%} of the frames "

@@ -53,7 +53,7 @@ from .detect import (MAX_TILT, PATH_TILT_TOL, AmbiguousMarkerError, MarkerCandid
                      find_candidates, select_marker)
 from .profile import _backward, _cholesky, _forward, fit_bar_profile
 from .small import MEASURE_ARM_PX, THIN_ARM_PX, THIN_BAR_PX, fit_plus_image
-from .steady import SceneryShift, camera_motion
+from .steady import MIN_TILES, SceneryShift, camera_motion
 
 __all__ = ["MarkerCandidate", "AmbiguousMarkerError", "find_marker", "MarkerTracker", "TrackResult",
            "track_frames", "measure_plus"]
@@ -1810,7 +1810,7 @@ class TrackResult:
 def track_frames(frames, plate_maps, *, times=None, roi=None, first_search=10, progress=None,
                  shape: str = "plus", polarity: str = "auto", half_length=None,
                  half_width=None, region=None, start=None, max_tilt=MAX_TILT, accept=None,
-                 steady: bool = True, reference=None) -> TrackResult:
+                 steady: bool = False, scenery=None) -> TrackResult:
     """Track the marker through an iterable of 8-bit grey frames.
 
     Parameters
@@ -1846,9 +1846,10 @@ def track_frames(frames, plate_maps, *, times=None, roi=None, first_search=10, p
     steady : bool
         Measure the camera's own motion on the scenery and take it out of
         the track where it is there (:mod:`shoerig.vision.steady`).
-    reference : ndarray, optional
-        The frame the camera's pose is referred to (the campaign's first);
-        default the first of these frames.
+    scenery : set of int, optional
+        The tiles that may be scenery (:func:`~shoerig.vision.steady.scenery_tiles`,
+        from a campaign's records); default every tile, which only a view
+        with fixed scenery in it allows.
 
     Returns
     -------
@@ -1869,13 +1870,14 @@ def track_frames(frames, plate_maps, *, times=None, roi=None, first_search=10, p
     rows = []
     early = []   # the frames before the marker is first measured (at most first_search)
     measured = False
-    scenery, shifts = None, []
+    tiles, shifts = None, []
+    # (a campaign whose scenery is too little to measure on: nothing to do)
+    steady = steady and (scenery is None or len(scenery) >= MIN_TILES)
     for i, g in enumerate(frames):
         if steady:
-            if scenery is None:
-                ref = reference if reference is not None and np.shape(reference) == np.shape(g) else g
-                scenery = SceneryShift(ref)
-            shifts.append(scenery.update(g))
+            if tiles is None:
+                tiles = SceneryShift(g, only=scenery)
+            shifts.append(tiles.update(g))
         if tr.cand is None and i >= first_search:
             what = "'+' marker" if shape == "plus" else f"{polarity} target"
             raise LookupError(f"no {what} found in frames 0-{first_search - 1}")
@@ -1918,7 +1920,7 @@ def track_frames(frames, plate_maps, *, times=None, roi=None, first_search=10, p
     x, y = a[:, 1], a[:, 2]
     cam = None
     if steady and shifts:
-        cam = camera_motion(np.array(shifts))
+        cam = camera_motion(np.array(shifts), tiles.ids, scenery)
         if cam.applied:
             x, y = _without_camera(x, y, a[:, 4], a[:, 5], cam.du, cam.dv, plate_maps)
     return TrackResult(a[:, 0].astype(int), t, x, y, a[:, 3], a[:, 4], a[:, 5], cam)
