@@ -35,6 +35,7 @@ Pure functions on arrays; pixels ``(u, v)`` = (column, row).
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -312,6 +313,12 @@ def camera_motion(shifts, ids=None, scenery=None) -> CameraMotion:
         The scenery tiles' mean shift: the camera's motion as a translation of the image (a
         camera that rolls, turning the image about its axis, is not followed).
     """
+    with warnings.catch_warnings():   # (frames or tiles that fit nowhere: all-NaN medians, left NaN)
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return _camera_motion(shifts, ids, scenery)
+
+
+def _camera_motion(shifts, ids, scenery) -> CameraMotion:
     S = np.asarray(shifts, dtype=float)
     nf = S.shape[0]
     zero = np.zeros(nf)
