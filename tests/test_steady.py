@@ -75,7 +75,7 @@ def test_the_camera_motion_is_measured_on_the_scenery_not_the_plate():
     # against frame 0 (the reference pose); the plate's tiles, moving by up to 15 px, are left out.
     # 0.06 px (13 µm at 0.22 mm/px) is 1.5 times the standard error the result reports for itself
     # (0.038 px over 30 frames; measured 0.042 px); the camera's motion it takes out is 0.41 px rms
-    eu, ev = m.du - (du - du[0]), m.dv - (dv - dv[0])
+    eu, ev = m.du - (du - du.mean()), m.dv - (dv - dv.mean())   # (about the record's mean pose)
     assert float(np.sqrt(np.mean(eu ** 2 + ev ** 2))) < 0.06, (eu, ev)
 
 
@@ -95,17 +95,19 @@ def test_the_track_is_corrected_for_the_camera_motion():
         frames, du, dv, plate = _record(24, shake=shake)
         tr = track_frames(frames, maps, steady=steady)
         assert np.all(np.isfinite(tr.y))
-        truth = -(plate - plate[0])      # the plate's own motion, y up [px]
-        return float(np.sqrt(np.mean(((tr.y - tr.y[0]) - truth) ** 2)))
+        # the marker's place, y up [px]: plate row 120 moved down by the plate, seen through the
+        # camera's mean pose (the correction takes out the motion about the record's mean, not
+        # about its first frame: a static record's mean stays where the shake averages it)
+        truth = -(120.0 + plate + dv.mean())
+        return float(np.sqrt(np.mean((tr.y - truth) ** 2)))
 
     still = err(0.0, True)               # the tracker's own error on this scene (0.094 px)
     assert err(0.0, False) == still      # a steady camera: nothing is changed
     shaken, corrected = err(0.35, False), err(0.35, True)
-    # without the correction the track carries the camera's vertical motion (0.33 px rms about
-    # frame 0, measured 0.27 with the tracker's own error); with it, the tracker's error (on other
-    # sub-pixel phases than the still scene's) and the correction's (under 0.06 px, the test above)
-    # add at worst (measured 0.115 against 0.091 still)
-    assert shaken > 0.25, shaken
+    # without the correction the track carries the camera's vertical motion (0.2 px rms about its
+    # mean); with it, the tracker's error (on other sub-pixel phases than the still scene's) and the
+    # correction's (under 0.06 px, the test above) add at worst
+    assert shaken > 0.18, shaken
     assert corrected < still + 0.06, (corrected, still)
 
 
@@ -129,3 +131,12 @@ def test_the_scenery_is_what_stays_put_across_records():
     assert keep and not (keep & on_plate), (keep, on_plate)
     assert len(keep & clear) >= 0.8 * len(clear), (keep, clear)
     assert scenery_tiles(firsts[:3]) is None                                # too few records to tell
+    # a plate that moves little between records (under a pixel: its tiles fit every first frame)
+    # is told from the scenery by moving apart from the median tile
+    near = [_frame(0.0, 0.0, dy, rng, bg, pl, parts) for dy in (0.0, 0.5, -0.5, 1.0, -1.0)]
+    # (the tiles wholly on the plate: one across its side edge, which this motion runs along, shows
+    # that edge standing still)
+    inside = {i for i, x in cx.items() if 140 < x < 200}
+    assert inside and not (scenery_tiles(near) & inside), scenery_tiles(near) & inside
+    # and the plate's path may be left out outright
+    assert not (scenery_tiles(firsts, exclude=(0, 0, 160, H)) & {i for i, x in cx.items() if x < 160})

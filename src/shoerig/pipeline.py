@@ -260,7 +260,8 @@ def track_campaign(camp: Campaign, cal: Calibration | None, *, progress: bool = 
 
     with_video = [r.video for r in (*camp.static, *camp.dynamic) if r.video is not None]
     with ThreadPoolExecutor(max_workers=2) as ex:
-        scenery = scenery_tiles(list(ex.map(read_first_frame, with_video)))
+        scenery = scenery_tiles(list(ex.map(read_first_frame, with_video)),
+                                exclude=path.region() if path is not None else None)
 
     def track(rec, **kw):
         roi = rec.marker_roi_px or roi0

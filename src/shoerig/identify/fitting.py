@@ -522,8 +522,10 @@ def dense_events(shoe, load, t0, d0, t_end, dt=2e-4) -> _DenseEvents:
                 ev.append((float(tt[i]), "reversal", d, float(load - spring_force(d, shoe))))
     if i_stick < v.size:
         d = float(dd[i_stick])
-        # (come to rest on the stop, the stop holds it whatever the friction: not a stick)
-        ev.append((float(tt[i_stick]), "rest_on_stop" if d <= shoe.stop_deflection + 1e-9 else "stick", d, 0.0))
+        # (come to rest on the stop with the net force onto it, the stop holds it whatever the
+        # friction: not a stick)
+        on_stop = d <= shoe.stop_deflection + 1e-9 and load - float(spring_force(d, shoe)) <= 0.0
+        ev.append((float(tt[i_stick]), "rest_on_stop" if on_stop else "stick", d, 0.0))
     return _DenseEvents(ev)
 
 

@@ -41,7 +41,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-__all__ = ["SceneryShift", "CameraMotion", "camera_motion", "scenery_tiles", "MAX_SHIFT_PX", "MIN_MOTION_PX"]
+__all__ = ["SceneryShift", "CameraMotion", "SceneryTiles", "camera_motion", "scenery_tiles", "MAX_SHIFT_PX",
+           "MIN_MOTION_PX"]
 
 #: tiles across and down the frame [-]
 TILES = (8, 6)
@@ -59,6 +60,11 @@ MIN_MOTION_PX = 0.02
 MIN_VALID = 0.9
 #: fewest scenery tiles that make a measurement [-]
 MIN_TILES = 3
+#: largest standard error of a tile's shift per grey level of noise [px/DN]: 0.04 px at 2 DN (a
+#: tile of faint texture is moved 0.3-0.6 px by noise alone, and the steps walk on it)
+MAX_SHIFT_PER_DN = 0.02
+#: least scatter [px] a tile's shift is credited with (its weight's floor)
+DEV_FLOOR_PX = 0.01
 #: two tiles move together when their shifts differ by no more than this along either axis, in the
 #: median frame [px]: scenery tiles of an 8-bit camera at 2-3 DN of noise agree to 0.02-0.09 px
 AGREE_PX = 0.1
@@ -170,6 +176,8 @@ class SceneryShift:
                 if not (np.all(np.isfinite(sv)) and sv[-1] > 1e-8 * sv[0]):
                     continue   # (no two directions of edge: a shift along the one there is not measured)
                 P = (vt.T / sv) @ u_.T
+                if math.hypot(float(np.linalg.norm(P[1])), float(np.linalg.norm(P[2]))) > MAX_SHIFT_PER_DN:
+                    continue   # (edges too faint: a grey level of noise moves its shift too far)
                 xs.append(uu.astype(np.float64))
                 ys.append(vv.astype(np.float64))
                 pin.append(P)
@@ -232,14 +240,14 @@ class CameraMotion:
     Attributes
     ----------
     du, dv : ndarray
-        Image shift of the scenery in each frame against the reference [px]
+        Image shift of the scenery in each frame [px] about the record's mean
         (zeros where not applied).
     applied : bool
         The motion is there (module docstring) and the track is corrected for it.
     tiles : int
         Scenery tiles that measured it [-].
     rms_px : float
-        Its rms [px] (about zero: the reference pose).
+        Its rms [px] about the record's mean pose.
     stderr_px : float
         Its typical standard error per frame [px].
     reason : str
@@ -255,7 +263,16 @@ class CameraMotion:
     reason: str
 
 
-def scenery_tiles(first_frames) -> set | None:
+class SceneryTiles(frozenset):
+    """:func:`scenery_tiles`' grid places, with the frame ``shape`` they hold for."""
+
+    def __new__(cls, ids, shape):
+        obj = super().__new__(cls, ids)
+        obj.shape = tuple(shape)
+        return obj
+
+
+def scenery_tiles(first_frames, exclude=None) -> SceneryTiles | None:
     """The grid places of the tiles that show the rig's fixed scenery across a campaign's records.
 
     Within one record a view that is all plate, moving slowly, looks like a camera that moves: it
@@ -268,11 +285,15 @@ def scenery_tiles(first_frames) -> set | None:
     ----------
     first_frames : list of ndarray
         The records' first frames, of one size (others are ignored).
+    exclude : tuple of int, optional
+        ``(x, y, w, h)`` [px] where no tile is scenery (the plate's path).
 
     Returns
     -------
-    set of int or None
+    SceneryTiles or None
         :attr:`SceneryShift.ids` of the scenery; None with fewer than three other records.
+        A tile must also move with the median tile in each record (to twice :data:`AGREE_PX`):
+        a plate that moves little between records fits its old place too.
     """
     frames = [f for f in first_frames if f is not None]
     if len(frames) < 4:
@@ -283,7 +304,7 @@ def scenery_tiles(first_frames) -> set | None:
         return None
     S = SceneryShift(ref)
     if S.n == 0:
-        return set()
+        return SceneryTiles((), np.shape(ref))
     good = np.zeros(S.n)
     for f in others:
         # fitted to convergence (a few frames only): a tile whose content has gone (the plate moved)
@@ -292,8 +313,20 @@ def scenery_tiles(first_frames) -> set | None:
         ok = r[:, 3] > 0
         if ok.any():
             ok &= r[:, 2] <= 3.0 * float(np.median(r[ok, 2]))
+        if ok.any():
+            mx, my = float(np.median(r[ok, 0])), float(np.median(r[ok, 1]))
+            # (twice the agreement within a record: one frame's tile noise on smooth texture reaches
+            # 0.1 px; a plate moved by half a pixel between records is still told)
+            ok &= (np.abs(r[:, 0] - mx) <= 2 * AGREE_PX) & (np.abs(r[:, 1] - my) <= 2 * AGREE_PX)
         good += ok
-    return {int(i) for i in S.ids[good >= MIN_VALID * len(others)]}
+    keep = good >= MIN_VALID * len(others)
+    if exclude is not None:
+        x, y, w, h = exclude
+        half_w = (ref.shape[1] - 4) / TILES[0] / 2
+        half_h = (ref.shape[0] - 4) / TILES[1] / 2
+        cx, cy = S.centres[:, 0], S.centres[:, 1]
+        keep &= ~((cx + half_w > x) & (cx - half_w < x + w) & (cy + half_h > y) & (cy - half_h < y + h))
+    return SceneryTiles((int(i) for i in S.ids[keep]), np.shape(ref))
 
 
 def camera_motion(shifts, ids=None, scenery=None) -> CameraMotion:
@@ -364,7 +397,9 @@ def _camera_motion(shifts, ids, scenery) -> CameraMotion:
     # each tile weighed by its own precision (its scatter about the common motion): a tile of strong
     # edges measures the shift far better than one of faint texture
     def mean(Z, dev):
-        wt = np.where(np.isfinite(Z), 1.0 / np.maximum(dev, 1e-4) ** 2, 0.0)
+        # (floored at DEV_FLOOR_PX: the middle one of a few tiles is 0 from their median, and an
+        # unfloored weight made it the only one and its standard error nothing)
+        wt = np.where(np.isfinite(Z), 1.0 / np.maximum(dev, DEV_FLOOR_PX) ** 2, 0.0)
         sw = np.maximum(wt.sum(axis=1), 1e-300)
         z = np.nan_to_num(np.nansum(wt * Z, axis=1) / sw)
         # the mean's standard error: the tiles' weighted scatter over their effective number
@@ -374,6 +409,16 @@ def _camera_motion(shifts, ids, scenery) -> CameraMotion:
 
     (du, se_u), (dv, se_v) = mean(X, dev_x), mean(Y, dev_y)
     se = math.hypot(se_u, se_v)
+    # a frame where no scenery tile fits (something passing in front of it): the neighbours' motion
+    seen = np.isfinite(X).any(axis=1) & np.isfinite(Y).any(axis=1)
+    if not seen.any():
+        return CameraMotion(zero, zero, False, n, 0.0, 0.0, "no frame in which the scenery fits")
+    f = np.arange(nf)
+    du, dv = np.interp(f, f[seen], du[seen]), np.interp(f, f[seen], dv[seen])
+    # about the record's mean pose, not its first frame's: the correction takes out the camera's
+    # motion within the record and leaves its mean where it was (a static record's mean position
+    # would otherwise carry the first frame's shake)
+    du, dv = du - du.mean(), dv - dv.mean()
 
     mot = float(np.sqrt(np.mean(du ** 2 + dv ** 2)))
     if mot < max(MIN_MOTION_PX, 5.0 * se):

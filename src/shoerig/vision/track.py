@@ -1874,6 +1874,8 @@ def track_frames(frames, plate_maps, *, times=None, roi=None, first_search=10, p
     # (a campaign whose scenery is too little to measure on: nothing to do)
     steady = steady and (scenery is None or len(scenery) >= MIN_TILES)
     for i, g in enumerate(frames):
+        if steady and tiles is None and getattr(scenery, "shape", None) not in (None, np.shape(g)):
+            steady = False   # (the campaign's scenery is another frame size's)
         if steady:
             if tiles is None:
                 tiles = SceneryShift(g, only=scenery)
