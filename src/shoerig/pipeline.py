@@ -260,8 +260,9 @@ def track_campaign(camp: Campaign, cal: Calibration | None, *, progress: bool = 
 
     with_video = [r.video for r in (*camp.static, *camp.dynamic) if r.video is not None]
     with ThreadPoolExecutor(max_workers=2) as ex:
-        scenery = scenery_tiles(list(ex.map(read_first_frame, with_video)),
-                                exclude=path.region() if path is not None else None)
+        # (not also clear of the plate's path region: three arms about the path took c6's good
+        # scenery tiles with the plate's, and its decays' tracks went from 6.2-7.9 to 8.7-10.8 µm)
+        scenery = scenery_tiles(list(ex.map(read_first_frame, with_video)))
 
     def track(rec, **kw):
         roi = rec.marker_roi_px or roi0

@@ -167,8 +167,9 @@ def stiction_interval(traj, shoe, load_after, d_start):
     ``|net|`` of the reversal before it (or of the release, if it stuck at
     its first reversal). Between those, a free decay cannot tell break-away
     forces apart. Returns ``(low, high)``; when the plate is still moving at
-    the end of ``traj``, ``low`` is ``Fc`` and ``high`` the ``|net|`` of its
-    last reversal (it went on there).
+    the end of ``traj``, or has come to rest on its stop with the net force
+    onto it (the stop holds it whatever its friction), ``low`` is ``Fc`` and
+    ``high`` the ``|net|`` of its last reversal (it went on there).
     """
     _, _, lo, hi = _stops(traj, shoe, load_after, d_start)[-1]
     return float(lo), float(hi)

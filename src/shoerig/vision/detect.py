@@ -433,7 +433,8 @@ def _fit_plus(mask, cu, cv, dt_val, max_tilt=MAX_TILT, img=None):
     ``img``: the unsmoothed image of the same box, paint the brighter; where
     given and the arms' paint ends well short of the mask's runs
     (:func:`_arm_ends`), the ``+`` with those shorter arms is scored too and
-    the better kept.
+    the better kept. (Its score is then the image's, not the mask's: the
+    selection rule compares it with other candidates' mask scores.)
     """
     h, w = mask.shape
     rmax = float(math.hypot(h, w))
