@@ -9,6 +9,7 @@ combinations by seeds the analysis never sees.
 """
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -311,6 +312,38 @@ def test_a_cubic_term_of_opposite_signs_is_no_property_of_the_shoe():
     # the other effects' parameters are ≥ 0 by their laws: never a sign to disagree on
     assert not signs_disagree([fit(1.0, 0.1, "viscous_damping", "viscous_damping_N_s_per_m"),
                                fit(-1.0, 0.1, "viscous_damping", "viscous_damping_N_s_per_m")], "viscous_damping")
+
+
+def test_the_records_spread_scales_the_errors_of_a_shoe_constant():
+    # the Birge ratio sqrt(chi2 / (m - 1)) about the precision-weighted mean, written out by hand
+    from types import SimpleNamespace
+
+    from shoerig.identify.significance import consistency_ratio, param_significant
+
+    def fit(v, se, e="quadratic_damping", key="quadratic_damping_N_s2_per_m2"):
+        return SimpleNamespace(params={key: v}, stderr={key + "_stderr": se},
+                               effects=("viscous_damping", e), impacts=0)
+
+    # two records: mean (1*1 + 4*0.25)/(1.25) = 1.6 with weights 1 and 0.25 (se 1 and 2);
+    # chi2 = 1*(1-1.6)^2 + 0.25*(4-1.6)^2 = 0.36 + 1.44 = 1.8, m - 1 = 1
+    a, b = fit(1.0, 1.0), fit(4.0, 2.0)
+    assert consistency_ratio([a, b, None], "quadratic_damping") == pytest.approx(math.sqrt(1.8), rel=1e-12)
+    # records that agree within their errors: never below 1 (the errors are not shrunk)
+    assert consistency_ratio([fit(1.0, 1.0), fit(1.5, 1.0)], "quadratic_damping") == 1.0
+    # one measurement, or a value held (standard error 0), is no spread
+    assert consistency_ratio([fit(1.0, 0.1), fit(9.0, 0.0)], "quadratic_damping") == 1.0
+    # the stop's restitution depends on the impact speed, stiction is an interval: not one number
+    assert consistency_ratio([fit(0.2, 0.01, "end_stop", "restitution"),
+                              fit(0.5, 0.01, "end_stop", "restitution")], "end_stop") == 1.0
+    # issue #12's independent campaign c3: 0.44 +- 0.026 alone against three decays near zero
+    seen = [fit(0.0017, 0.0051), fit(0.0068, 0.0019), fit(0.0002, 0.0015), fit(0.4404, 0.0264)]
+    r = consistency_ratio(seen, "quadratic_damping")
+    assert 9 < r < 11  # 9.8 by hand from these four numbers
+    assert param_significant(seen[3], "quadratic_damping") and not param_significant(seen[3], "quadratic_damping", r)
+    # a true term the records agree on stays, however precise they are (c5: 30 N s²/m² in all)
+    true = [fit(29.988, 0.001), fit(30.036, 0.0022), fit(29.977, 0.0021), fit(30.006, 0.0189)]
+    r = consistency_ratio(true, "quadratic_damping")
+    assert r > 5 and all(param_significant(f, "quadratic_damping", r) for f in true)
 
 
 def test_a_static_record_whose_marker_is_never_measured_is_left_out():

@@ -47,3 +47,23 @@ def test_stiction_with_a_cubic_spring_through_video_tracks(name, effects, k, fc)
     # issue #12's goals (k 0.05 %, Fc 0.5 %): these records reach 0.015 % and 0.09 % or better
     assert out["static"]["plate_stiffness_N_per_m"] == pytest.approx(k, rel=5e-4)
     assert out["dynamic"][0]["selected"]["parameters"]["coulomb_friction_N"] == pytest.approx(fc, rel=5e-3)
+
+
+@pytest.mark.parametrize("name, effects, k", [
+    # footage from an independent generator (its own renderer, camera and integrator; see the
+    # campaign file's header), whose last record releases the plate below its preload onto the
+    # stop at 1.5 m/s. There the tracker reads the smeared, accelerating marker 10-19 µm ahead of
+    # the truth for eight frames, an error the still frames do not show, and each record's fit with
+    # quadratic drag absorbed it: 0.44 ± 0.026 N s²/m² (c3) and 0.79 ± 0.069 (c4), where the other
+    # records measured 0.0002-0.0068 and 0.0002-0.34, and "quadratic_damping" was named. The
+    # records' spread (Birge ratio 9.8 and 6.7) is the real error of that term.
+    ("indep_c3", ("viscous_damping", "cubic_stiffness", "end_stop"), 268.0),
+    ("indep_c4", ("viscous_damping", "coulomb_friction", "stiction", "end_stop"), 258.0),
+])
+def test_an_effect_one_record_alone_claims_is_not_named(name, effects, k):
+    camp = load_campaign(DATA / name)
+    st, dy, _ = track_campaign(camp, None)
+    out = identify_tracks(camp, st, dy)
+    assert tuple(out["selection"]["effects"]) == effects
+    # issue #12's goal for k (0.05 %): these tracks give 0.0124 % and -0.0026 %
+    assert out["static"]["plate_stiffness_N_per_m"] == pytest.approx(k, rel=5e-4)

@@ -41,7 +41,7 @@ from .fitting import (_PARAMS, FailedFit, FitResult, _cubic_starts, _dense_decay
 from .signal import (correlation_time, decrement_analysis, last_moving_time, locate_change, moving_extrema,
                      noise_level, oscillation_frequency, still_scatter)
 from .significance import (BIC_MARGIN, PRACTICAL, SIGNED_EFFECTS, UNEXPLAINED_FACTOR, ErrorModel, criterion,
-                           param_significant, pooled_measure,
+                           param_significant, pooled_measure, consistency_ratio,
                            practical_measure, scale_stderr)
 
 __all__ = ["DynamicResult", "RecordFits", "Selection", "NotFitted", "effect_sets", "fit_record", "select",
@@ -938,10 +938,12 @@ def signs_disagree(fits, e) -> bool:
 
 def _admissible(records, eff):
     """Every effect of ``eff`` significant on at least one record that can show it, and a signed one
-    with one sign wherever it is (:func:`signs_disagree`)."""
+    with one sign wherever it is (:func:`signs_disagree`); significant against the spread of the
+    records' estimates where that exceeds their errors (:func:`.significance.consistency_ratio`)."""
     for e in eff:
         shown = [r.fit(eff) for r in records]
-        if not any(f is not None and e in f.effects and param_significant(f, e) for f in shown):
+        ratio = consistency_ratio(shown, e)
+        if not any(f is not None and e in f.effects and param_significant(f, e, ratio) for f in shown):
             return False
         if signs_disagree(shown, e):
             return False
@@ -978,7 +980,8 @@ def _practical(records, best, crit, travel, held=()):
             # significantly (set 18 of draw 0: viscous damping 0.017 ± 0.001 N s/m in the large
             # release, a fraction of a percent of its energy, and 0.26 ± 0.27 in the small one,
             # 2 % "there" but not measured)
-            shown = [v for v, (f, r) in zip(vals, fits) if param_significant(f, e)]
+            ratio = consistency_ratio([f for f, _ in fits], e)
+            shown = [v for v, (f, r) in zip(vals, fits) if param_significant(f, e, ratio)]
             value, bound = max(v[0] for v in (shown or vals)), max(v[1] for v in vals)
             if e in SIGNED_EFFECTS and (pooled := pooled_measure([r.fit(best) for r in records], e, travel)):
                 value, bound = pooled

@@ -17,6 +17,14 @@ Statistical significance
     scaled by ``√τ`` (a sandwich estimate for an AR-like error). For white
     noise ``τ ≈ 1`` and this is the ordinary BIC.
 
+    A law's parameter is one number of the shoe, so the records that measure
+    it must agree within their errors. Where they do not, their standard
+    errors understate the real error (the tracker's error on a smeared,
+    accelerating marker is not in the still frames): the errors are scaled
+    by the Birge ratio ``R = √(χ²/(m−1))`` of the ``m`` records' estimates
+    about their weighted mean (:func:`consistency_ratio`) before an effect is
+    called significant.
+
 Practical significance
     An effect that is statistically there is named only when it also matters
     to a test engineer, by a threshold in physical terms (:data:`PRACTICAL`,
@@ -37,7 +45,7 @@ from .fitting import _PARAMS, FitResult
 
 __all__ = ["ErrorModel", "criterion", "scale_stderr", "PRACTICAL", "practical_measure", "pooled_measure",
            "SIGNED_EFFECTS",
-           "param_significant", "BIC_MARGIN", "UNEXPLAINED_FACTOR"]
+           "param_significant", "consistency_ratio", "SHOE_CONSTANTS", "BIC_MARGIN", "UNEXPLAINED_FACTOR"]
 
 #: ΔBIC_eff by which a richer model must win to be preferred ("very strong"
 #: evidence on the Kass–Raftery scale)
@@ -125,13 +133,50 @@ def scale_stderr(fit: FitResult, err: ErrorModel) -> None:
         fit.stderr[k] = fit.stderr[k] * f
 
 
-def param_significant(fit: FitResult, e) -> bool:
-    """The effect's parameter is at least three (correlation-scaled) standard errors from zero."""
+#: effects whose parameter is one number of the shoe, measured again by every record that fits it
+#: (:func:`consistency_ratio`); stiction's break-away force is an interval, a stop's restitution
+#: depends on the impact speed
+SHOE_CONSTANTS = ("viscous_damping", "coulomb_friction", "quadratic_damping", "cubic_stiffness")
+
+
+def consistency_ratio(fits, e) -> float:
+    """Birge ratio ``R = max(1, √(χ²/(m−1)))`` [-] of effect ``e``'s parameter over the ``m`` fits
+    that measure it (finite, non-zero standard error; ``fits`` may hold None), about their
+    precision-weighted mean; 1 for fewer than two or an effect not in :data:`SHOE_CONSTANTS`.
+
+    The shoe is the same in every record, so records that disagree by more than their errors
+    show that those errors are too small: issue #12, an independent campaign (viscous damping
+    only) whose release onto the stop at 1.5 m/s gave a quadratic damping of 0.44 ± 0.026
+    N s²/m² while three decays measured 0.0017 ± 0.0051, 0.0068 ± 0.0019 and 0.0002 ± 0.0015:
+    the tracker's error on the smeared, accelerating marker (10-19 µm over eight frames),
+    absent from the still frames, was absorbed by the term. ``R`` = 9.8 there."""
+    if e not in SHOE_CONSTANTS:
+        return 1.0
+    name = _PARAMS[e][0]
+    v, w = [], []
+    for f in fits:
+        if f is None or e not in f.effects:
+            continue
+        s = f.stderr.get(name + "_stderr", 0.0)
+        if np.isfinite(s) and s > 0:
+            v.append(f.params[name])
+            w.append(s**-2)
+    if len(v) < 2:
+        return 1.0
+    v, w = np.asarray(v), np.asarray(w)
+    mean = float(np.dot(w, v) / w.sum())
+    chi2 = float(np.dot(w, (v - mean) ** 2))
+    return max(1.0, math.sqrt(chi2 / (len(v) - 1)))
+
+
+def param_significant(fit: FitResult, e, ratio: float = 1.0) -> bool:
+    """The effect's parameter is at least three (correlation-scaled) standard errors from zero,
+    its standard error first multiplied by ``ratio`` (:func:`consistency_ratio`)."""
     if e == "end_stop":
         return fit.impacts > 0
     name = _PARAMS[e][0]
     v = fit.params[name]
-    se = fit.stderr.get(name + "_stderr", np.nan)
+    se = fit.stderr.get(name + "_stderr", np.nan) * ratio
     if e == "stiction":
         fc = fit.params.get("coulomb_friction_N", 0.0)
         if "stiction_force_N_interval" in fit.params:
