@@ -140,3 +140,54 @@ def test_the_scenery_is_what_stays_put_across_records():
     assert inside and not (scenery_tiles(near) & inside), scenery_tiles(near) & inside
     # and the plate's path may be left out outright
     assert not (scenery_tiles(firsts, exclude=(0, 0, 160, H)) & {i for i, x in cx.items() if x < 160})
+
+
+def test_each_records_mean_pose_is_referred_to_the_campaigns():
+    # a camera that moved between records (or shakes slowly, so that each short record sits at its
+    # own phase): every record still and steady within itself, its pose off the first record's by
+    # up to 0.75 px. Each record's track is referred to the campaign's pose, not to its own mean
+    # (independent campaign c6: 20-frame statics whose mean poses differed by up to 0.6 px, and a
+    # release onto the stop fitted 62.8 µm off its rest there)
+    from shoerig.vision.steady import scenery_tiles
+
+    yy, xx = np.mgrid[0:H, 0:W].astype(float)
+    maps = (xx, -yy, np.ones_like(xx))   # "plate coordinates" = pixels, y up
+    rng = np.random.default_rng(9)
+    bg = _spots(rng, 70, -10, W + 10, -10, H + 10)
+    pl = _spots(rng, 25, 120, 220, 40, 200)
+    parts = [(rng.uniform(10, 110) if k % 2 else rng.uniform(230, 310), rng.uniform(10, 230),
+              rng.uniform(3, 14), rng.uniform(3, 14), rng.uniform(40, 220)) for k in range(14)]
+    plate = (0.0, -30.0, -15.0, 15.0, 30.0)
+
+    def campaign(ou, ov):
+        recs = [[_frame(u, v, dy, rng, bg, pl, parts) for _ in range(5)] for u, v, dy in zip(ou, ov, plate)]
+        sc = scenery_tiles([r[0] for r in recs])
+        out = []
+        for i, r in enumerate(recs):
+            tr = track_frames(r, maps, steady=True, scenery=sc.at(i))
+            raw = track_frames(r, maps)
+            # the marker's place, y up [px], seen through the first record's pose
+            out.append((float(np.mean(tr.y)) + 120.0 + plate[i] + ov[0], tr.camera,
+                        float(np.mean(raw.y)) + 120.0 + plate[i] + ov[0]))
+        return sc, out
+
+    # (in quarter pixels: the scene's sharp-edged parts, 4 x 4 samples a pixel, are drawn at the
+    # same place for any shift within a quarter of a pixel; 0.15 px read as 0.25-0.29 on them)
+    ou, ov = (0.0, 0.25, 0.0, -0.25, 0.25), (0.25, 0.5, -0.25, 0.0, -0.5)
+    sc, out = campaign(ou, ov)
+    # each first frame's pose from the first one's: 0.04 px, about the standard error the poses
+    # report for themselves here (0.02-0.035 px: 8 tiles of scenery, one frame, 2 DN of noise)
+    for p, u, v in zip(sc.poses, ou, ov):
+        assert abs(p[0] - (u - ou[0])) < 0.04 and abs(p[1] - (v - ov[0])) < 0.04, (p, u, v)
+    # every record's mean where the first record's pose puts it: 0.08 px is the pose's 0.04 and the
+    # tracker's own error on this still scene (0.094 px a frame, test above, over 5 frames)
+    errs = [e for e, *_ in out]
+    assert max(abs(e) for e in errs) < 0.08, errs
+    assert all(c.applied for _, c, _ in out[1:]), [c.reason for _, c, _ in out]
+    assert not out[0][1].applied          # (the first record is the campaign's pose)
+    # uncorrected, the records' means carry the poses, 0.25-0.75 px apart
+    assert max(abs(r) for *_, r in out) > 0.6, [r for *_, r in out]
+    # a camera that stayed put: no record is corrected
+    _, still = campaign((0.0,) * 5, (0.0,) * 5)
+    assert not any(c.applied for _, c, _ in still), [c.reason for _, c, _ in still]
+    assert max(abs(e) for e, *_ in still) < 0.08

@@ -263,12 +263,14 @@ def track_campaign(camp: Campaign, cal: Calibration | None, *, progress: bool = 
         # (not also clear of the plate's path region: three arms about the path took c6's good
         # scenery tiles with the plate's, and its decays' tracks went from 6.2-7.9 to 8.7-10.8 µm)
         scenery = scenery_tiles(list(ex.map(read_first_frame, with_video)))
+    # (each record's first frame's pose in the campaign's: its scenery's shift from the first record's)
+    at = {v: i for i, v in enumerate(with_video)}
 
     def track(rec, **kw):
         roi = rec.marker_roi_px or roi0
         choice = choices.get(rec.video) if roi is None else None
         kw["max_tilt"] = tilt
-        kw["scenery"] = scenery
+        kw["scenery"] = scenery.at(at[rec.video]) if scenery is not None else None
         if roi is None and choice is None and len(decided) >= 2:
             # not found in this record's first frame: the tracker searches the
             # region of the plate's path (or the other records' markers span), widened by three

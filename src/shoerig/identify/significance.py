@@ -28,7 +28,7 @@ Statistical significance
 Practical significance
     An effect that is statistically there is named only when it also matters
     to a test engineer, by a threshold in physical terms (:data:`PRACTICAL`,
-    justified in ``docs_identify.md``); smaller ones are reported as
+    justified in the README, `shoerig identify`); smaller ones are reported as
     negligible with their bound.
 
 Units: SI (m, s, N).

@@ -25,8 +25,10 @@ there — larger than its own standard error several times over and than
 Which tiles may be scenery is decided across a campaign's records
 (:func:`scenery_tiles`): within one record, a view that is all plate moving
 slowly cannot be told from a camera that moves. So the correction is made
-only in a campaign (:func:`shoerig.pipeline.track_campaign`), each record
-referred to its own first frame; a video tracked alone is not corrected.
+only in a campaign (:func:`shoerig.pipeline.track_campaign`): each record's
+motion is measured from its own first frame, and that frame's pose from the
+first record's (:attr:`SceneryTiles.poses`), so that a record's mean pose is
+the campaign's too; a video tracked alone is not corrected.
 Shifts of more than :data:`MAX_SHIFT_PX` are not followed.
 
 Pure functions on arrays; pixels ``(u, v)`` = (column, row).
@@ -239,14 +241,15 @@ class CameraMotion:
     Attributes
     ----------
     du, dv : ndarray
-        Image shift of the scenery in each frame [px] about the record's mean
-        (zeros where not applied).
+        Image shift of the scenery in each frame [px] (zeros where not applied):
+        from the campaign's pose (its first record's first frame) where the
+        record's mean pose is off it; else about the record's mean.
     applied : bool
         The motion is there (module docstring) and the track is corrected for it.
     tiles : int
         Scenery tiles that measured it [-].
     rms_px : float
-        Its rms [px] about the record's mean pose.
+        Its rms [px] about the record's mean pose (within the record).
     stderr_px : float
         Its typical standard error per frame [px].
     reason : str
@@ -263,12 +266,22 @@ class CameraMotion:
 
 
 class SceneryTiles(frozenset):
-    """:func:`scenery_tiles`' grid places, with the frame ``shape`` they hold for."""
+    """:func:`scenery_tiles`' grid places, with the frame ``shape`` they hold for.
 
-    def __new__(cls, ids, shape):
+    ``poses[i]`` is the scenery's image shift ``(du, dv, stderr)`` [px] in the ``i``-th first frame
+    from the first one (None for a frame not measured); ``pose`` the one of the record tracked
+    (:meth:`at`), None where it is not known."""
+
+    def __new__(cls, ids, shape, poses=(), pose=None):
         obj = super().__new__(cls, ids)
         obj.shape = tuple(shape)
+        obj.poses = tuple(poses)
+        obj.pose = pose
         return obj
+
+    def at(self, i) -> "SceneryTiles":
+        """The same tiles, for the record of the ``i``-th first frame (its :attr:`pose`)."""
+        return SceneryTiles(self, self.shape, self.poses, self.poses[i] if 0 <= i < len(self.poses) else None)
 
 
 def scenery_tiles(first_frames, exclude=None) -> SceneryTiles | None:
@@ -294,21 +307,26 @@ def scenery_tiles(first_frames, exclude=None) -> SceneryTiles | None:
         A tile must also move with the median tile in each record (to twice :data:`AGREE_PX`):
         a plate that moves little between records fits its old place too.
     """
+    first_frames = list(first_frames)
     frames = [f for f in first_frames if f is not None]
     if len(frames) < 4:
         return None
     ref = frames[0]
-    others = [f for f in frames[1:] if np.shape(f) == np.shape(ref)]
+    i_ref = next(i for i, f in enumerate(first_frames) if f is not None)
+    i_others = [i for i, f in enumerate(first_frames) if i > i_ref and f is not None and np.shape(f) == np.shape(ref)]
+    others = [first_frames[i] for i in i_others]
     if len(others) < 3:
         return None
     S = SceneryShift(ref)
     if S.n == 0:
         return SceneryTiles((), np.shape(ref))
     good = np.zeros(S.n)
+    fits = []
     for f in others:
         # fitted to convergence (a few frames only): a tile whose content has gone (the plate moved)
         # then runs off or keeps a residual, where one early step may stop near zero
         r = S.update(f, tol=0.002, steps=10)
+        fits.append(r.copy())
         ok = r[:, 3] > 0
         if ok.any():
             ok &= r[:, 2] <= 3.0 * float(np.median(r[ok, 2]))
@@ -325,7 +343,28 @@ def scenery_tiles(first_frames, exclude=None) -> SceneryTiles | None:
         half_h = (ref.shape[0] - 4) / TILES[1] / 2
         cx, cy = S.centres[:, 0], S.centres[:, 1]
         keep &= ~((cx + half_w > x) & (cx - half_w < x + w) & (cy + half_h > y) & (cy - half_h < y + h))
-    return SceneryTiles((int(i) for i in S.ids[keep]), np.shape(ref))
+    poses = [None] * len(first_frames)
+    poses[i_ref] = (0.0, 0.0, 0.0)
+    for i, r in zip(i_others, fits):
+        poses[i] = _pose(r[keep])
+    return SceneryTiles((int(i) for i in S.ids[keep]), np.shape(ref), poses)
+
+
+def _pose(r):
+    """The scenery's shift ``(du, dv, stderr)`` [px] in one frame from its tiles' fits ``r``
+    (:meth:`SceneryShift.update` rows): the median tile (a tile that fits other content there is
+    one vote), its standard error from the tiles' median absolute deviation; None with fewer than
+    :data:`MIN_TILES` fitted."""
+    ok = (r[:, 3] > 0) & np.isfinite(r[:, 0]) & np.isfinite(r[:, 1])
+    if ok.sum() < MIN_TILES:
+        return None
+    x, y = r[ok, 0], r[ok, 1]
+    mx, my = float(np.median(x)), float(np.median(y))
+    # (the median's standard error: 1.253 σ/√n, σ from the MAD; floored as a tile's scatter is)
+    n = int(ok.sum())
+    sx = max(1.4826 * float(np.median(np.abs(x - mx))), DEV_FLOOR_PX) * 1.253 / math.sqrt(n)
+    sy = max(1.4826 * float(np.median(np.abs(y - my))), DEV_FLOOR_PX) * 1.253 / math.sqrt(n)
+    return mx, my, math.hypot(sx, sy)
 
 
 def camera_motion(shifts, ids=None, scenery=None) -> CameraMotion:
@@ -417,13 +456,36 @@ def _camera_motion(shifts, ids, scenery) -> CameraMotion:
     # about the record's mean pose, not its first frame's: the correction takes out the camera's
     # motion within the record and leaves its mean where it was (a static record's mean position
     # would otherwise carry the first frame's shake)
-    du, dv = du - du.mean(), dv - dv.mean()
-
-    mot = float(np.sqrt(np.mean(du ** 2 + dv ** 2)))
-    if mot < max(MIN_MOTION_PX, 5.0 * se):
+    mu, mv = float(du.mean()), float(dv.mean())
+    du_in, dv_in = du - mu, dv - mv
+    mot = float(np.sqrt(np.mean(du_in ** 2 + dv_in ** 2)))
+    within = mot >= max(MIN_MOTION_PX, 5.0 * se)
+    # and the record's mean pose against the campaign's (its first record's first frame): a camera
+    # that shakes leaves each record's mean where its own frames happened to be (c6 of the
+    # independent campaigns: 0.3 px at 0.7 Hz, and 20-frame static records whose mean poses differ
+    # by up to 0.6 px, 130 µm, where a release onto the stop was fitted 62.8 µm off its rest there)
+    pose = getattr(scenery, "pose", None)
+    moved, off = False, 0.0
+    if pose is not None:
+        pu, pv = pose[0] + mu, pose[1] + mv
+        off = math.hypot(pu, pv)
+        moved = off >= max(MIN_MOTION_PX, 5.0 * math.hypot(pose[2], se))
+    if not within and not moved:
+        why = "" if pose is None else f"; its mean pose {off:.3f} px from the campaign's"
         return CameraMotion(zero, zero, False, n, mot, se,
-                            f"the camera's motion, {mot:.3f} px rms on {n} tiles of scenery, is within "
+                            f"the camera's motion, {mot:.3f} px rms on {n} tiles of scenery{why}, is within "
                             f"max({MIN_MOTION_PX} px, 5 × its standard error {se:.4f} px): not corrected")
-    return CameraMotion(du, dv, True, n, mot, se,
+    if moved:
+        # from the campaign's pose: the motion within the record where it is there, else its mean
+        cu, cv = (du + pose[0], dv + pose[1]) if within else (np.full(nf, pu), np.full(nf, pv))
+        return CameraMotion(cu, cv, True, n, mot, se,
+                            f"the camera moved {mot:.3f} px rms within the record (standard error "
+                            f"{se:.4f} px) and its mean pose is {off:.3f} px from the campaign's, on {n} "
+                            "tiles of scenery: the track is corrected for both"
+                            if within else
+                            f"the camera's mean pose in this record is {off:.3f} px from the campaign's "
+                            f"(standard error {math.hypot(pose[2], se):.4f} px) on {n} tiles of scenery: "
+                            "the track is corrected for it")
+    return CameraMotion(du_in, dv_in, True, n, mot, se,
                         f"the camera moved {mot:.3f} px rms (standard error {se:.4f} px) on {n} tiles of "
                         "scenery: the track is corrected for it")

@@ -663,6 +663,15 @@ def _bar_line(t, n, cov, area, lo_t, hi_t, width_ref, pix, half, ext, levels=Non
     pc = om * cs
     side = (float(pc[ts > 0].sum()), float(pc[ts < 0].sum()))
     balance = min(side) / max(side) if max(side) > 0 else 0.0
+    if balance < MIN_SIDE_BALANCE:
+        # and in the bar's core alone, every bin counted: a bin left out for what lies beside the
+        # bar (dark texture in its margin, a ring across it) still shows the arm's paint there, where
+        # a T's missing arm shows the plate (a textured plate, test_steady: 4 of an arm's 5 bins
+        # left out, 0.20-0.43 of the other side's paint counted, in two of five still frames)
+        core = np.abs(ns - n0 - slope * ts) < 0.5 * width * half
+        pk = tap * ar * cs * core
+        side = (float(pk[ts > 0].sum()), float(pk[ts < 0].sum()))
+        balance = max(balance, min(side) / max(side) if max(side) > 0 else 0.0)
     return n0, slope, paint, width, ngood, total, sel, om, balance
 
 
