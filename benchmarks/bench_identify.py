@@ -18,6 +18,7 @@ preset and a few uniform random draws, with the time tracking included.
 Run by hand (1 process; a part at a time if you like):
 
     python benchmarks/bench_identify.py --confusion 5 --out benchmarks/results_identify.json
+    python benchmarks/bench_identify.py --confusion 2 --protocol random --out benchmarks/results_identify_protocols.json
     python benchmarks/bench_identify.py --detectability --video 3 --out benchmarks/results_identify_video.json
 """
 
@@ -86,14 +87,17 @@ def _timed(fn, camp, st, dy):
         return None, time.perf_counter() - t0, f"{type(e).__name__}: {e}"
 
 
-def confusion(n_seeds, out_rows, level=1.0, offset=0, baseline=None, baseline_every=0):
+def confusion(n_seeds, out_rows, level=1.0, offset=0, baseline=None, baseline_every=0, protocol="fixed"):
     """``baseline``: another ``identify_records`` run on the same tracks, right after this one, for
-    the first draw of every ``baseline_every``-th set (its named set and time in ``row["baseline"]``)."""
+    the first draw of every ``baseline_every``-th set (its named set and time in ``row["baseline"]``).
+    ``protocol``: :func:`~shoerig.rig.virtual.draw_config`'s (``"random"``: each campaign its own
+    records, at their own lengths)."""
     for j, eff in enumerate(ALL_EFFECT_SETS):
         for i in range(offset, offset + n_seeds):
             seed = 1000 + 37 * j + i
-            cfg = draw_config(seed, eff)
-            camp, st, dy, truth = campaign_tracks(cfg, seed, level=level, durations=DURATIONS)
+            cfg = draw_config(seed, eff, protocol=protocol)
+            camp, st, dy, truth = campaign_tracks(cfg, seed, level=level,
+                                                  durations=DURATIONS if protocol == "fixed" else None)
             t0 = time.perf_counter()
             try:
                 out = identify_records(camp, st, dy)
@@ -228,6 +232,8 @@ def main(argv=None):
     p = argparse.ArgumentParser()
     p.add_argument("--confusion", type=int, default=0, metavar="SEEDS", help="seeds per effect set")
     p.add_argument("--seed-offset", type=int, default=0, help="first seed index per set (runs in parts)")
+    p.add_argument("--protocol", choices=("fixed", "random"), default="fixed",
+                   help="the rig's three records, or each campaign's own drawn records (random_protocol)")
     p.add_argument("--detectability", action="store_true")
     p.add_argument("--video", type=int, default=-1, metavar="DRAWS",
                    help="the paper preset and DRAWS random draws through video")
@@ -247,7 +253,8 @@ def main(argv=None):
         if base is not None:
             fr = sys.modules[Path(a.baseline_pkg).name + ".shoegear"]
             fr.free_response(fr.Shoegear(1.0, 300.0, 100.0), 110.0, 0.1, 0.0, np.linspace(0, 1, 50))
-        confusion(a.confusion, rows, offset=a.seed_offset, baseline=base, baseline_every=a.baseline_every)
+        confusion(a.confusion, rows, offset=a.seed_offset, baseline=base, baseline_every=a.baseline_every,
+                  protocol=a.protocol)
         res["confusion"] = rows
         res["confusion_summary"] = summary(rows)
         print(json.dumps(res["confusion_summary"], indent=1), flush=True)

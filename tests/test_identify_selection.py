@@ -380,6 +380,42 @@ def test_a_static_record_whose_marker_is_never_measured_is_left_out():
         identify_records(camp, st2, dy)
 
 
+def test_a_release_below_the_threshold_is_started_from_its_flight():
+    # random_protocol seed 1038 (viscous + quadratic, no restitution): both records release the
+    # plate below its threshold, and it flies onto its stop and stays; no record oscillates. The
+    # flight's time to the stop read as a half period started the fits at 2.2 times ω, and they
+    # stayed 29-299 µm off. From rest at d0 the undamped plate meets the stop where
+    # cos(ω t) = -d_eq / (d0 - d_eq), d_eq = (P - F0) / k < 0
+    from shoerig.identify.selection import _flight_frequency
+    from shoerig.shoegear import Shoegear, free_response
+
+    shoe = Shoegear(equivalent_mass=1.5244, stiffness=239.21, threshold_force=103.94)
+    w = math.sqrt(shoe.stiffness / shoe.equivalent_mass)
+    t = np.arange(0.0, 3.6, 0.01)
+    d0, load = 0.0245, 87.7
+    d = free_response(shoe, load, 0.65, d0, t)
+    d_eq = (load - shoe.threshold_force) / shoe.stiffness
+    t_hit = math.acos(-d_eq / (d0 - d_eq)) / w
+    w0 = _flight_frequency(t, d, 0.65, d0, 1e-6, shoe.stiffness, shoe.threshold_force, load)
+    # the first frame on the stop is up to one frame interval after the impact
+    assert w * t_hit / (t_hit + 0.01) <= w0 <= w * 1.0001, (w0, w)
+    # a record whose load stays above the threshold, or a plate that never gets there: not a flight
+    assert _flight_frequency(t, d, 0.65, d0, 1e-6, shoe.stiffness, shoe.threshold_force, 110.0) is None
+    assert _flight_frequency(t, np.full_like(t, d0), 0.65, d0, 1e-6, shoe.stiffness, shoe.threshold_force,
+                             load) is None
+    # and the record is fitted to its noise from there
+    damped = Shoegear(equivalent_mass=1.5244, stiffness=239.21, threshold_force=103.94, viscous_damping=1.494,
+                      quadratic_damping=7.4995)
+    rng = np.random.default_rng(1038)
+    d = free_response(damped, load, 0.65, d0, t) + rng.normal(0, 1e-6, t.size)
+    rf = fit_record(t, d, stiffness=damped.stiffness, threshold_force=damped.threshold_force,
+                    load_before=109.8, load_after=load)
+    f = rf.fits[("viscous_damping", "quadratic_damping")]
+    assert f.rms < 1.5e-6, f.rms   # the 1 µm drawn: the right motion leaves only it
+    # (eight frames of flight do not fix the mass and the threshold apart: 1.80 kg and 108.2 N fit
+    # them as well as the truth's 1.52 kg and 103.9 N; records that oscillate do)
+
+
 def test_a_dry_friction_plate_bouncing_off_its_stop_is_fitted_to_its_noise():
     # set 16 of draw 3 through video: Coulomb friction + the stop (restitution 0.64), released
     # from 72.7 mm under 143.1 N; the plate meets the stop twice. Started at restitution 0.5 (and

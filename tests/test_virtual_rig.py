@@ -177,3 +177,32 @@ def test_every_softening_draw_reaches_its_loads():
             cfg = draw_config(seed, e)
             for t in cfg.static_tests:
                 static_protocol(cfg, t)      # raises ParameterError where there is no equilibrium
+
+
+def test_a_random_protocol_is_drawn_whatever_the_shoe_hides():
+    from shoerig.rig.virtual import ALL_EFFECT_SETS, random_protocol
+
+    kinds = set()
+    for seed in range(40):
+        a = draw_config(seed, ALL_EFFECT_SETS[seed % len(ALL_EFFECT_SETS)], protocol="random")
+        b = draw_config(seed, ("viscous_damping",), protocol="random")
+        # the records do not depend on the effects (the analysis must not be told by the protocol)
+        assert a.static_tests == b.static_tests and a.dynamic_tests == b.dynamic_tests
+        # nor the shoe on the protocol
+        assert a.shoe == draw_config(seed, a.effects).shoe
+        f0 = a.shoe.threshold_force
+        top = max(t.load for t in draw_config(seed, a.effects).static_tests)
+        loads = [t.load for t in a.static_tests]
+        assert 4 <= len(set(loads)) <= 7 and sum(ld >= f0 + 2.0 - 0.05 for ld in set(loads)) >= 3
+        assert all(f0 - 10.05 <= ld <= top + 0.05 for ld in loads)   # (0.05: the loads' rounding)
+        assert 1 <= len(a.dynamic_tests) <= 5
+        assert len({t.name for t in a.dynamic_tests}) == len(a.dynamic_tests)
+        for t in a.dynamic_tests:
+            assert f0 - 25.05 <= min(t.load_before, t.load_after) and max(t.load_before, t.load_after) <= top + 0.05
+            assert abs(t.load_after - t.load_before) >= 2.0 and 0.2 <= t.t_change <= 1.0 and 3.0 <= t.duration <= 6.0
+            kinds.add("below" if t.load_after < f0 else ("release" if t.load_after < t.load_before else "step"))
+    # across seeds: releases onto the stop, releases above it and upward steps all occur
+    assert kinds == {"below", "release", "step"}
+    assert random_protocol(3, 120.0, 140.0) == random_protocol(3, 120.0, 140.0)   # seeded
+    with pytest.raises(ShoerigInputError):
+        draw_config(1, protocol="peek")

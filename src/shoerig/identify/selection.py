@@ -168,9 +168,13 @@ def _analyse(t, d, stiffness, threshold_force, load_after, cubic_stiffness, w_hi
         # damping lengthens it by 1/√(1-ζ²), which the fit then takes out)
         et, _ = moving_extrema(t, d, tc0, t_still)
         half = float(np.mean(np.diff(et))) if et.size >= 2 else (float(et[0] - tc0) if et.size else 0.0)
-        if not half > 0:
+        w_flight = _flight_frequency(t, d, tc0, d_start, noise, stiffness, threshold_force, load_after)
+        if w_flight is not None:
+            w0 = w_flight
+        elif not half > 0:
             raise ValueError("no oscillation after the load change (not one extremum)")
-        w0 = math.pi / half
+        else:
+            w0 = math.pi / half
     else:
         w0 = 2 * math.pi * f_osc
     m0 = stiffness / w0**2
@@ -186,6 +190,29 @@ def _analyse(t, d, stiffness, threshold_force, load_after, cubic_stiffness, w_hi
     rec = _Record(t, d, load_after, d_start, noise, stiffness, dec, init, base, w0, tc0)
     return rec, f_osc, periods
 
+
+
+def _flight_frequency(t, d, tc0, d_start, noise, stiffness, threshold_force, load_after):
+    """The angular frequency [rad/s] a release below the threshold shows by its flight onto the stop
+    (None for any other record): the load's equilibrium ``d_eq = (load_after - F0)/k`` lies beyond
+    the stop (d < 0), so the plate, released at rest from ``d_start`` [m], reaches the stop at
+    ``cos(ω t) = -d_eq / (d_start - d_eq)`` (undamped), before its half period: ``π / t`` would
+    overstate ω. (A campaign of such releases only, random_protocol seed 1038: the half period
+    read from the flight started the fits at 2.2 times ω, and they stayed 29-299 µm off.)"""
+    d_eq = (load_after - threshold_force) / stiffness
+    if not (d_eq < 0 and d_start > 0):
+        return None
+    after = t > tc0
+    if after.sum() < 3:
+        return None
+    d_min = float(np.min(d[after]))
+    if d_min > 0.1 * d_start:      # (it never reached the stop)
+        return None
+    hit = np.flatnonzero(after & (d <= d_min + 3.0 * noise + 0.02 * d_start))
+    t_flight = float(t[hit[0]] - tc0) if hit.size else 0.0
+    if not t_flight > 0:
+        return None
+    return math.acos(min(max(-d_eq / (d_start - d_eq), -1.0), 1.0)) / t_flight
 
 
 def _static_stiction(rec: _Record, fits, best, static_rest_force, static_stick_slip, static_law_cubic=False,

@@ -47,7 +47,7 @@ from .render import (Imaging, PlateRenderer, SceneGeometry, board_reflectance, d
                      sensor)
 
 __all__ = ["StaticTest", "DynamicTest", "RigConfig", "PRESETS", "preset", "draw_config",
-           "make_campaign", "static_protocol", "simulate_static", "simulate_dynamic", "ALL_EFFECT_SETS"]
+           "make_campaign", "random_protocol", "static_protocol", "simulate_static", "simulate_dynamic", "ALL_EFFECT_SETS"]
 
 
 @dataclass(frozen=True)
@@ -263,7 +263,8 @@ def _all_sets():
 ALL_EFFECT_SETS = _all_sets()
 
 
-def draw_config(seed: int, effects=None, *, base: RigConfig | None = None, magnitudes=None) -> RigConfig:
+def draw_config(seed: int, effects=None, *, base: RigConfig | None = None, magnitudes=None,
+                protocol: str = "fixed") -> RigConfig:
     """A rig with random parameters and a random or given effect set.
 
     Parameters
@@ -279,6 +280,10 @@ def draw_config(seed: int, effects=None, *, base: RigConfig | None = None, magni
     magnitudes : dict, optional
         :class:`Shoegear` field -> value [SI] replacing the drawn one (e.g.
         ``{"coulomb_friction": 0.05}`` for a draw near a detection threshold).
+    protocol : {"fixed", "random"}
+        ``"fixed"``: :func:`_protocol`'s three records and six static loads;
+        ``"random"``: :func:`random_protocol`'s, drawn from the seed (the same
+        shoe either way).
 
     Returns
     -------
@@ -337,13 +342,20 @@ def draw_config(seed: int, effects=None, *, base: RigConfig | None = None, magni
     shoe = Shoegear(**p)
     loads = tuple(float(np.round(f0 + (r if r < 0 else r * 0.075 * k), 1))
                   for r in (-10.0, -1.0, 0.25, 0.5, 0.75, 1.0))
+    if protocol == "fixed":
+        static = tuple(StaticTest(ld, d) for ld in loads for d in ("loading", "unloading"))
+        dynamic = _protocol(f0, loads[-1])
+    elif protocol == "random":
+        static, dynamic = random_protocol(seed, f0, loads[-1])
+    else:
+        raise ShoerigInputError(f"unknown protocol {protocol!r} (fixed or random)")
     return base.with_(
         name=f"shoegear-random-{seed}",
         shoe=shoe,
         effects=effects,
         weighed_mass=round(float(rng.uniform(6.0, 10.0)), 3),
-        static_tests=tuple(StaticTest(ld, d) for ld in loads for d in ("loading", "unloading")),
-        dynamic_tests=_protocol(f0, loads[-1]),
+        static_tests=static,
+        dynamic_tests=dynamic,
         seed=seed,
         paper_rig=False,  # a random rig is not the paper's, whatever its lever
     )
@@ -366,6 +378,49 @@ def _protocol(f0, top, duration=5.0):
     return (DynamicTest(f"release_{top:g}_{at(0.3):g}", top, at(0.3), t_change=0.5, duration=duration),
             DynamicTest(f"release_{at(0.7):g}_{at(0.55):g}", at(0.7), at(0.55), t_change=0.5, duration=duration),
             DynamicTest(f"step_{at(0.25):g}_{at(0.75):g}", at(0.25), at(0.75), t_change=0.5, duration=duration))
+
+
+def random_protocol(seed: int, f0: float, top: float):
+    """A campaign's records drawn from the space of protocols an engineer might run [N, s].
+
+    Independent of the shoe's effects (its own random stream of ``seed``): 4-7 static loads
+    between 10 N under the threshold ``f0`` and the ``top`` load (at least three of them 2 N or
+    more above it), each approached from both sides; 2-5 free-vibration records, each a release
+    (load_after down to 25 N under the threshold: the plate may be thrown onto its stop) or an
+    upward step (from as low as 10 N under it: off the stop), of 3-25 N, changed 0.2-1.0 s after
+    the first frame, 3-6 s long. Returns ``(static_tests, dynamic_tests)``.
+    """
+    rng = np.random.default_rng([seed, 7177])
+
+    def load(lo, hi):
+        return float(np.round(rng.uniform(lo, hi), 1))
+
+    n_static = int(rng.integers(4, 8))
+    above = [load(f0 + 2.0, top) for _ in range(3)]
+    rest = [load(f0 - 10.0, top) for _ in range(n_static - 3)]
+    static = tuple(StaticTest(ld, d) for ld in sorted(set(above + rest)) for d in ("loading", "unloading"))
+    dynamic, names = [], set()
+    for _ in range(int(rng.integers(2, 6))):
+        step = float(rng.uniform(3.0, 25.0))
+        if rng.random() < 0.7:
+            before = load(max(f0 - 25.0 + step, f0 + 1.0), top)
+            after = float(np.round(max(before - step, f0 - 25.0), 1))
+            kind = "release"
+        else:
+            before = load(f0 - 10.0, top - 3.0)
+            after = float(np.round(min(before + step, top), 1))
+            kind = "step"
+        if abs(after - before) < 2.0:
+            continue
+        name = f"{kind}_{before:g}_{after:g}"
+        while name in names:
+            name += "b"
+        names.add(name)
+        dynamic.append(DynamicTest(name, before, after, t_change=float(np.round(rng.uniform(0.2, 1.0), 2)),
+                                   duration=float(np.round(rng.uniform(3.0, 6.0), 1))))
+    if not dynamic:   # (every draw too small: one release of the range's middle)
+        dynamic.append(DynamicTest(f"release_{top:g}_{0.5 * (f0 + top):.1f}", top, float(np.round(0.5 * (f0 + top), 1))))
+    return static, tuple(dynamic)
 
 
 # ---------------------------------------------------------------- protocols
