@@ -8,6 +8,8 @@ trust.
 
 from __future__ import annotations
 
+import functools
+
 import contextlib
 import json
 import math
@@ -735,13 +737,36 @@ def write_text(path, text: str) -> Path:
 
 
 def read_first_frame(video):
-    """The first frame of a video or frame folder as 8-bit grey, or None if it cannot be read."""
+    """The first frame of a video or frame folder as 8-bit grey, or None if it cannot be read.
+
+    The last few read are kept (keyed by the file's path, size and modification time): a campaign
+    reads each record's first frame for the marker choice and again for its scenery. The array
+    returned is read-only."""
     p = Path(video)
+    f = p
     if p.is_dir():
         files = frame_files(p)
         if not files:
             return None
-        img = read_image_gray(files[0])
+        f = Path(files[0])
+    try:
+        st = f.stat()
+    except OSError:
+        return None
+    return _first_frame(str(p), str(f), st.st_size, st.st_mtime_ns)
+
+
+@functools.lru_cache(maxsize=64)
+def _first_frame(video, first, size, mtime_ns):
+    img = _read_first_frame(Path(video), Path(first))
+    if img is not None:
+        img.setflags(write=False)
+    return img
+
+
+def _read_first_frame(p, first):
+    if p.is_dir():
+        img = read_image_gray(first)
         return (img / 256).astype(np.uint8) if img.dtype == np.uint16 else img
     cap = cv2.VideoCapture(str(p))
     ok, frame = cap.read()
