@@ -397,8 +397,9 @@ def test_a_release_below_the_threshold_is_started_from_its_flight():
     d_eq = (load - shoe.threshold_force) / shoe.stiffness
     t_hit = math.acos(-d_eq / (d0 - d_eq)) / w
     w0 = _flight_frequency(t, d, 0.65, d0, 1e-6, shoe.stiffness, shoe.threshold_force, load)
-    # the first frame on the stop is up to one frame interval after the impact
-    assert w * t_hit / (t_hit + 0.01) <= w0 <= w * 1.0001, (w0, w)
+    # the first frame on the stop is up to one frame interval after the impact (or within the
+    # 0.5 mm above it that counts as there: 0.5 ms of flight at 1 m/s, 0.6 % of the 80 ms)
+    assert w * t_hit / (t_hit + 0.01) <= w0 <= w * 1.01, (w0, w)
     # a record whose load stays above the threshold, or a plate that never gets there: not a flight
     assert _flight_frequency(t, d, 0.65, d0, 1e-6, shoe.stiffness, shoe.threshold_force, 110.0) is None
     assert _flight_frequency(t, np.full_like(t, d0), 0.65, d0, 1e-6, shoe.stiffness, shoe.threshold_force,
@@ -414,6 +415,52 @@ def test_a_release_below_the_threshold_is_started_from_its_flight():
     assert f.rms < 1.5e-6, f.rms   # the 1 µm drawn: the right motion leaves only it
     # (eight frames of flight do not fix the mass and the threshold apart: 1.80 kg and 108.2 N fit
     # them as well as the truth's 1.52 kg and 103.9 N; records that oscillate do)
+
+
+def test_unexplained_is_judged_against_the_moving_markers_own_error():
+    # independent campaign c2 (Coulomb + stop) through video: two decays fitted to 3.18 and 3.53
+    # µm, their tracks' own error against the truth (3.21, 3.45 µm), were flagged "unexplained"
+    # against still frames scattered by 0.4-0.6 µm: the tracker's error on a moving marker (the
+    # pixel grid, the smear) is larger. The marker's scatter across its path while it moves
+    # (1.5 µm there) witnesses that error; a structure beyond it is still flagged
+    from shoerig.identify.selection import _unexplained
+    from shoerig.shoegear import Shoegear, free_response
+
+    shoe = Shoegear(equivalent_mass=1.45, stiffness=261.0, threshold_force=120.0, coulomb_friction=0.8)
+    t = np.arange(0.0, 5.0, 0.01)
+    rng = np.random.default_rng(2)
+    d = free_response(shoe, 130.0, 0.3, 0.077, t)   # (Coulomb friction: still after 2.4 s, like c2's)
+    # the tracker's error while the marker moves, correlated over frames (AR(1), 0.9 a frame: c2's
+    # residuals had a correlation time of 9 frames), 8 µm rms along the motion and 4 across it
+    moving = np.abs(np.gradient(d, t)) > 1e-4
+
+    def ar(rms):
+        e = np.zeros(t.size)
+        for i in range(1, t.size):
+            e[i] = 0.9 * e[i - 1] + rng.normal(0, rms * math.sqrt(1 - 0.81))
+        return e * moving
+
+    y = d + ar(8e-6) + rng.normal(0, 0.5e-6, t.size)
+    x = 0.5 * (0.428 - np.sqrt(0.428**2 - d**2)) + ar(4e-6) + rng.normal(0, 0.5e-6, t.size)
+    kw = dict(stiffness=shoe.stiffness, threshold_force=shoe.threshold_force, load_before=140.0, load_after=130.0,
+              sets=[("coulomb_friction",)])
+    alone = fit_record(t, y, **kw)
+    seen = fit_record(t, y, across=x, **kw)
+    f = seen.fits[("coulomb_friction",)]
+    # the model is right (its residual is what the fit leaves of the tracker's error: 8 µm over the
+    # 1.4 s of motion, 4.2 µm over the record) and not white
+    assert 2e-6 < f.rms < 5e-6 and f.ljung_box_p < 1e-6, (f.rms, f.ljung_box_p)
+    # the across-path scatter sees the error put there across the motion (4 µm and the 0.5 µm noise)
+    # from below: the path's cubic takes up part of an error this slow over three swings (0.60 of it
+    # here), never more than the whole (10 % for the draw)
+    assert 0.4 < seen.err.across / math.hypot(4e-6, 0.5e-6) < 1.1, seen.err.across
+    assert _unexplained(alone.fits[("coulomb_friction",)], alone.err)      # against the still frames
+    assert not _unexplained(f, seen.err)                                     # against the moving marker's
+    # a second mode along the motion only, 60 µm decaying in 0.6 s (10 µm rms over the record,
+    # three times the across-path witness): beyond the tracker's error, and flagged
+    y2 = y + 60e-6 * np.sin(2 * np.pi * 6.1 * (t - 0.3)) * np.exp(-(t - 0.3).clip(0) / 0.6) * (t > 0.3)
+    two = fit_record(t, y2, across=x, **kw)
+    assert _unexplained(two.fits[("coulomb_friction",)], two.err)
 
 
 def test_a_dry_friction_plate_bouncing_off_its_stop_is_fitted_to_its_noise():
@@ -494,6 +541,41 @@ def test_stick_slip_is_judged_against_the_spring_law():
     assert S2.stick_slip and against_law(S2, k, F0, k3).stick_slip
 
 
+def test_static_records_that_never_show_the_stop_are_refused():
+    # random_protocol seed 1740 before it kept a load under the threshold: statics at 138-150 N
+    # over a 131.6 N threshold. The highest was taken for the stop (every deflection then off by its
+    # own 2.5 mm), the threshold read as 139.9 N and the decays were fitted 11-22 mm off, silently
+    from shoerig.errors import ShoerigInputError
+    from shoerig.identify.static import StaticPoint, identify_static
+    from shoerig.shoegear import Lever
+
+    k, F0, fc, top = 249.2, 131.64, 0.39, 0.035
+
+    def at_rest(P, direction):
+        f = P - fc if direction == "loading" else P + fc
+        return StaticPoint(P, direction, top - max(f - F0, 0.0) / k, 1e-6, 20)
+
+    above = [at_rest(P, s) for P in (138.0, 143.7, 145.3, 148.5, 150.3) for s in ("loading", "unloading")]
+    with pytest.raises(ShoerigInputError, match="no static record shows the stop"):
+        identify_static(above, Lever(0.428, 0.065))
+    # one load under the threshold, and the stop is where it rests: the line is the truth's
+    S = identify_static(above + [at_rest(125.0, s) for s in ("loading", "unloading")], Lever(0.428, 0.065))
+    assert S.threshold_force == pytest.approx(F0, abs=1e-6) and S.plate_stiffness == pytest.approx(k, rel=1e-9)
+
+
+def test_a_campaign_whose_records_all_fly_onto_the_stop_is_refused():
+    # random_protocol seed 1925 (viscous + Coulomb + stiction): a release to 123.4 N and a step
+    # 117.3 -> 125.1 N, all under the 127.0 N threshold. The one record that moved is a flight onto
+    # the stop; viscous damping alone was named, for a shoe with dry friction and stiction
+    from shoerig.errors import ShoerigInputError
+
+    cfg = draw_config(1925, ALL_EFFECT_SETS[25], protocol="random")
+    assert all(t.load_after < cfg.shoe.threshold_force for t in cfg.dynamic_tests)
+    camp, st, dy, _ = campaign_tracks(cfg, 1925, durations=None)
+    with pytest.raises(ShoerigInputError, match="no free-vibration record"):
+        identify_records(camp, st, dy)
+
+
 def test_an_effect_matters_where_a_record_measures_it():
     # set 18 of draw 0 (Coulomb + quadratic + stop, no viscous damping): the large release measured
     # a viscous term of 0.017 ± 0.001 N s/m, 0.4 % of its energy; the small release 0.26 ± 0.27,
@@ -519,10 +601,15 @@ def test_an_effect_matters_where_a_record_measures_it():
                                   {best: -10.0, sub: -9.0}, 0.08)
     assert kept == sub
     assert negligible[0]["effect"] == "viscous_damping" and negligible[0]["value"] == 0.004
-    # measured where it is large, it matters
-    kept, _ = _practical([record(0.0168, 0.0011, 0.004), record(0.258, 0.02, 0.024)], best,
+    # measured where it is large, it matters (records that agree: 0.245 ± 0.02 and 0.258 ± 0.02)
+    kept, _ = _practical([record(0.245, 0.02, 0.019), record(0.258, 0.02, 0.024)], best,
                          {best: -10.0, sub: -9.0}, 0.08)
     assert kept == best
+    # but records that disagree by twelve of their errors (0.0168 ± 0.0011 against 0.258 ± 0.02)
+    # measure it against their spread (Birge ratio 12), where neither does: its smallest size, 0.4 %
+    kept, negligible = _practical([record(0.0168, 0.0011, 0.004), record(0.258, 0.02, 0.024)], best,
+                                  {best: -10.0, sub: -9.0}, 0.08)
+    assert kept == sub and negligible[0]["value"] == 0.004
 
 
 def test_central_jacobian_is_the_slope_and_stays_in_bounds():

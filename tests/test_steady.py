@@ -175,10 +175,11 @@ def test_each_records_mean_pose_is_referred_to_the_campaigns():
     # same place for any shift within a quarter of a pixel; 0.15 px read as 0.25-0.29 on them)
     ou, ov = (0.0, 0.25, 0.0, -0.25, 0.25), (0.25, 0.5, -0.25, 0.0, -0.5)
     sc, out = campaign(ou, ov)
-    # each first frame's pose from the first one's: 0.04 px, about the standard error the poses
-    # report for themselves here (0.02-0.035 px: 8 tiles of scenery, one frame, 2 DN of noise)
+    # each first frame's pose from the first one's, to three of the standard errors the poses
+    # report for themselves (0.02-0.035 px here: 8 tiles of scenery, one frame, 2 DN of noise)
     for p, u, v in zip(sc.poses, ou, ov):
-        assert abs(p[0] - (u - ou[0])) < 0.04 and abs(p[1] - (v - ov[0])) < 0.04, (p, u, v)
+        assert abs(p[0] - (u - ou[0])) <= 3 * p[2] and abs(p[1] - (v - ov[0])) <= 3 * p[2], (p, u, v)
+        assert p[2] < 0.04                                   # (and the poses are that precise)
     # every record's mean where the first record's pose puts it: 0.08 px is the pose's 0.04 and the
     # tracker's own error on this still scene (0.094 px a frame, test above, over 5 frames)
     errs = [e for e, *_ in out]

@@ -194,12 +194,13 @@ def test_a_random_protocol_is_drawn_whatever_the_shoe_hides():
         top = max(t.load for t in draw_config(seed, a.effects).static_tests)
         loads = [t.load for t in a.static_tests]
         assert 4 <= len(set(loads)) <= 7 and sum(ld >= f0 + 2.0 - 0.05 for ld in set(loads)) >= 3
+        assert min(loads) <= f0 - 3.0 + 0.05          # (one on the stop: the deflection's origin)
         assert all(f0 - 10.05 <= ld <= top + 0.05 for ld in loads)   # (0.05: the loads' rounding)
-        assert 1 <= len(a.dynamic_tests) <= 5
+        assert 2 <= len(a.dynamic_tests) <= 5
         assert len({t.name for t in a.dynamic_tests}) == len(a.dynamic_tests)
         for t in a.dynamic_tests:
             assert f0 - 25.05 <= min(t.load_before, t.load_after) and max(t.load_before, t.load_after) <= top + 0.05
-            assert abs(t.load_after - t.load_before) >= 2.0 and 0.2 <= t.t_change <= 1.0 and 3.0 <= t.duration <= 6.0
+            assert abs(t.load_after - t.load_before) >= 2.95 and 0.2 <= t.t_change <= 1.0 and 3.0 <= t.duration <= 6.0
             kinds.add("below" if t.load_after < f0 else ("release" if t.load_after < t.load_before else "step"))
     # across seeds: releases onto the stop, releases above it and upward steps all occur
     assert kinds == {"below", "release", "step"}

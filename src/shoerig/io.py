@@ -739,7 +739,7 @@ def write_text(path, text: str) -> Path:
 def read_first_frame(video):
     """The first frame of a video or frame folder as 8-bit grey, or None if it cannot be read.
 
-    The last few read are kept (keyed by the file's path, size and modification time): a campaign
+    The last 32 read are kept (keyed by the file's resolved path, inode, size and times): a campaign
     reads each record's first frame for the marker choice and again for its scenery. The array
     returned is read-only."""
     p = Path(video)
@@ -751,13 +751,14 @@ def read_first_frame(video):
         f = Path(files[0])
     try:
         st = f.stat()
+        p, f = p.resolve(), f.resolve()
     except OSError:
         return None
-    return _first_frame(str(p), str(f), st.st_size, st.st_mtime_ns)
+    return _first_frame(str(p), str(f), st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
 
 
-@functools.lru_cache(maxsize=64)
-def _first_frame(video, first, size, mtime_ns):
+@functools.lru_cache(maxsize=32)   # (a campaign's records; 32 frames of 2048 x 2048 px are 134 MB)
+def _first_frame(video, first, inode, size, mtime_ns, ctime_ns):
     img = _read_first_frame(Path(video), Path(first))
     if img is not None:
         img.setflags(write=False)

@@ -60,9 +60,10 @@ def diagnose(res, weighed_mass, static_friction, k) -> str:
                      f"{n['threshold']:g}; not named.")
     err = getattr(res, "error", None)
     if res.unexplained:
-        level = f" {err.level * 1e6:.2f} µm" if err is not None else ""
+        level = f" {err.moving_level * 1e6:.2f} µm" if err is not None else ""
         parts.append(f"The best model leaves {s.rms * 1e6:.2f} µm RMS, more than three times the record's own "
-                     f"error level{level} (the still frames' scatter and the frame noise), and its residual is not "
+                     f"error level{level} (the still frames' scatter, the frame noise and the moving marker's "
+                     "scatter across its path), and its residual is not "
                      "white (Ljung–Box p < 1e-6): structure no candidate removes, reported as 'unexplained' (the "
                      "residual is in the result).")
     m = s.shoe.equivalent_mass

@@ -323,7 +323,21 @@ def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: 
                 if min(lb, la) > F0 and step / k >= 5.0 * max(10.0 * nl, 5e-5):
                     held.append(Held(rec.name, step))
             continue
-        data.append((len(periods), rec, tr, ok, d))
+        # (a release below the threshold rests on the stop: the periods of its bounces there are no
+        # measure of the spring's frequency, and its fit takes the others' as its start)
+        below = rec.load_after is not None and rec.load_after < F0
+        data.append((0 if below else len(periods), rec, tr, ok, d))
+    if data and all(r.load_after is not None and r.load_after < F0 for _, r, *_ in data):
+        # every record that moved released the plate below its threshold: it flies onto the stop
+        # and rests there, and no record shows the spring's free vibration. A flight of a few
+        # frames does not tell the damping laws apart (random_protocol seeds 1481, 1925, 2295:
+        # viscous damping named, alone, for Coulomb friction with stiction or a cubic spring)
+        raise ShoerigInputError(
+            "no free-vibration record: every dynamic record that moved ("
+            + ", ".join(str(_source(r) or r.name) for _, r, *_ in data)
+            + f") changes the load to below the threshold ({F0:.1f} N), so the plate flies onto its stop "
+            "and rests there; the damping cannot be identified from those flights. Add a release or a "
+            "step that ends above the threshold")
     # the records with the most cycles first: their frequency starts the short-lived ones'
     order = sorted(range(len(data)), key=lambda i: -data[i][0])
     prepared, w_hint = [None] * len(data), None
@@ -332,7 +346,7 @@ def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: 
     def job(i, hint):
         _, rec, tr, ok, d = data[i]
         return dict(t=tr.time[ok], d=d, stiffness=k, threshold_force=F0, load_before=rec.load_before,
-                    load_after=rec.load_after, cubic_stiffness=law, w_hint=hint)
+                    load_after=rec.load_after, cubic_stiffness=law, w_hint=hint, across=tr.x[ok])
 
     # a record with three cycles or more measures its own frequency (the hint is not used): those
     # are fitted side by side, the others after them with the first's frequency
@@ -385,7 +399,8 @@ def _identify_again(camp, dynamic_tracks, S, k, F0, k3, joint, previous, keep):
                 continue
             prepared[i] = (rec, tr, ok, d, fit_record(tr.time[ok], d, stiffness=k, threshold_force=F0,
                                                       load_before=rec.load_before, load_after=rec.load_after,
-                                                      cubic_stiffness=k3, w_hint=w_hint, curvature=True))
+                                                      cubic_stiffness=k3, w_hint=w_hint, curvature=True,
+                                                      across=tr.x[ok]))
     if not prepared:
         return [], None
     return _select_records(camp, S, prepared, joint, keep, held)

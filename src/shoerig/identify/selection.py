@@ -38,8 +38,8 @@ from .fitting import (_PARAMS, FailedFit, FitResult, _cubic_starts, _dense_decay
                       common_interval,
                       _stop_starts,
                       _stiction_fits, _stiction_from_static, fit_candidate)
-from .signal import (correlation_time, decrement_analysis, last_moving_time, locate_change, moving_extrema,
-                     noise_level, oscillation_frequency, still_scatter)
+from .signal import (across_path_scatter, correlation_time, decrement_analysis, last_moving_time, locate_change,
+                     moving_extrema, noise_level, oscillation_frequency, still_scatter)
 from .significance import (BIC_MARGIN, PRACTICAL, SIGNED_EFFECTS, UNEXPLAINED_FACTOR, ErrorModel, criterion,
                            param_significant, pooled_measure, consistency_ratio,
                            practical_measure, scale_stderr)
@@ -159,7 +159,14 @@ def _analyse(t, d, stiffness, threshold_force, load_after, cubic_stiffness, w_hi
         noise = max(float(np.std(d[pre])), 1e-7)
     t_still = last_moving_time(t, d, noise)   # (the record's stop: the frequency is the moving part's)
     f_osc, periods = oscillation_frequency(t, d, tc0, t_still)
-    if w_hint is not None and (not np.isfinite(f_osc) or len(periods) < 3):
+    w_flight = _flight_frequency(t, d, tc0, d_start, noise, stiffness, threshold_force, load_after)
+    if w_flight is not None:
+        # released below the threshold onto the stop: what it shows there is its bouncing, not the
+        # spring's oscillation (random_protocol seed 1148, restitution 0.69: the bounces read as an
+        # oscillation at 11 times ω, and the fits crawled through light-mass models for 20 minutes)
+        f_osc, periods = float("nan"), []
+        w0 = float(w_hint) if w_hint is not None else w_flight
+    elif w_hint is not None and (not np.isfinite(f_osc) or len(periods) < 3):
         w0 = float(w_hint)
     elif not np.isfinite(f_osc):
         # under a full period (heavy damping or friction stops the plate) and no other record
@@ -168,13 +175,9 @@ def _analyse(t, d, stiffness, threshold_force, load_after, cubic_stiffness, w_hi
         # damping lengthens it by 1/√(1-ζ²), which the fit then takes out)
         et, _ = moving_extrema(t, d, tc0, t_still)
         half = float(np.mean(np.diff(et))) if et.size >= 2 else (float(et[0] - tc0) if et.size else 0.0)
-        w_flight = _flight_frequency(t, d, tc0, d_start, noise, stiffness, threshold_force, load_after)
-        if w_flight is not None:
-            w0 = w_flight
-        elif not half > 0:
+        if not half > 0:
             raise ValueError("no oscillation after the load change (not one extremum)")
-        else:
-            w0 = math.pi / half
+        w0 = math.pi / half
     else:
         w0 = 2 * math.pi * f_osc
     m0 = stiffness / w0**2
@@ -200,7 +203,7 @@ def _flight_frequency(t, d, tc0, d_start, noise, stiffness, threshold_force, loa
     overstate ω. (A campaign of such releases only, random_protocol seed 1038: the half period
     read from the flight started the fits at 2.2 times ω, and they stayed 29-299 µm off.)"""
     d_eq = (load_after - threshold_force) / stiffness
-    if not (d_eq < 0 and d_start > 0):
+    if not (d_eq < 0 and d_start > 10.0 * noise):   # (a plate already on its stop has no flight)
         return None
     after = t > tc0
     if after.sum() < 3:
@@ -539,7 +542,7 @@ class RecordFits:
 
 
 def fit_record(t, d, *, stiffness, threshold_force, load_before, load_after, cubic_stiffness=0.0,
-               sets=None, w_hint=None, curvature=None) -> RecordFits:
+               sets=None, w_hint=None, curvature=None, across=None) -> RecordFits:
     """Fit every candidate set to one free-vibration record (module docstring).
 
     Parameters
@@ -561,6 +564,9 @@ def fit_record(t, d, *, stiffness, threshold_force, load_before, load_after, cub
         True: fit the cubic-spring sets whatever this record shows (another record of
         the same shoe showed a non-linear spring). Default: decided by this record and
         the static curvature (``cubic_stiffness``).
+    across : array_like, optional
+        The marker's across-path coordinate [m] in the same frames (a camera track's
+        ``x``), for the moving frames' error level (:attr:`ErrorModel.across`).
     """
     rec, f_osc, periods = _analyse(t, d, stiffness, threshold_force, load_after, cubic_stiffness, w_hint)
     sets = [tuple(s) for s in (sets or effect_sets())]
@@ -591,9 +597,15 @@ def fit_record(t, d, *, stiffness, threshold_force, load_before, load_after, cub
     _backward_pass(rec, fits, only_stiction=True)
     # the error's correlation from the best-fitting candidate's residual (the closest to the error alone)
     best = min((f for f in fits.values() if _ok(f)), key=lambda f: f.rms)
+    xs = float("nan")
+    if across is not None:
+        a = np.asarray(across, float)
+        keep = np.isfinite(np.asarray(t, float)) & np.isfinite(np.asarray(d, float))
+        if a.shape == np.shape(t):
+            xs = across_path_scatter(rec.t, rec.d, a[keep], rec.tc0, rec.init["t_still"])
     err = ErrorModel(frame=noise_level(rec.d), still=still, residual=best.rms,
                      tau=correlation_time(best.residual), n=int(rec.t.size),
-                     frame_interval=float(np.median(np.diff(rec.t))))
+                     frame_interval=float(np.median(np.diff(rec.t))), across=xs)
     for f in fits.values():
         if _ok(f):
             scale_stderr(f, err)
@@ -858,7 +870,7 @@ def _update_error(r: RecordFits) -> None:
             for k in f.stderr:
                 if not (k == "stiction_force_N_stderr" and "stiction_force_N_interval" in f.params):
                     f.stderr[k] *= ratio
-    r.err = ErrorModel(r.err.frame, r.err.still, best.rms, tau, r.err.n, r.err.frame_interval)
+    r.err = ErrorModel(r.err.frame, r.err.still, best.rms, tau, r.err.n, r.err.frame_interval, r.err.across)
 
 
 @dataclass
@@ -957,6 +969,10 @@ def signs_disagree(fits, e) -> bool:
     if e not in SIGNED_EFFECTS:
         return False
     name = _PARAMS[e][0]
+    # (each record against its own errors, not the records' spread: opposite signs that each record
+    # measures are the sharper statement, and records that disagree inflate the spread so far that
+    # it would hide them — set 9 of draw 1's three values above give a Birge ratio of 5.3; the
+    # set is then refused by :func:`_admissible` either way)
     signs = {math.copysign(1.0, f.params[name]) for f in fits
              if f is not None and e in f.effects and f.stderr.get(name + "_stderr", 0.0) > 0  # (measured, not held)
              and param_significant(f, e)}
@@ -1009,7 +1025,10 @@ def _practical(records, best, crit, travel, held=()):
             # 2 % "there" but not measured)
             ratio = consistency_ratio([f for f, _ in fits], e)
             shown = [v for v, (f, r) in zip(vals, fits) if param_significant(f, e, ratio)]
-            value, bound = max(v[0] for v in (shown or vals)), max(v[1] for v in vals)
+            # (no record measures it, against the records' spread: the smallest value, not a lone
+            # record's claim — a set reached by pruning is not checked for admissibility again)
+            value = max(v[0] for v in shown) if shown else min(v[0] for v in vals)
+            bound = max(v[1] for v in vals)
             if e in SIGNED_EFFECTS and (pooled := pooled_measure([r.fit(best) for r in records], e, travel)):
                 value, bound = pooled
             thr = PRACTICAL[e][0]
@@ -1061,9 +1080,10 @@ def select(records, travel: float, held=()) -> Selection:
 
 def _unexplained(fit: FitResult, err: ErrorModel) -> bool:
     """Structure beyond the record's own error: the residual is not white and its RMS
-    exceeds ``UNEXPLAINED_FACTOR`` times the error level (still frames, frame noise)."""
+    exceeds ``UNEXPLAINED_FACTOR`` times the error level (still frames, frame noise, and the
+    moving marker's scatter across its path: :attr:`ErrorModel.moving_level`)."""
     from .signal import ljung_box
-    return bool(fit.rms > UNEXPLAINED_FACTOR * err.level and ljung_box(fit.residual) < 1e-6)
+    return bool(fit.rms > UNEXPLAINED_FACTOR * err.moving_level and ljung_box(fit.residual) < 1e-6)
 
 
 def campaign_friction(records, effects):

@@ -257,6 +257,26 @@ def correlation_time(r) -> float:
     return float(min(max(tau, 1.0), n / 5))
 
 
+def across_path_scatter(t, d, x, t_change, t_still) -> float:
+    """Scatter [m] of the marker's across-path coordinate ``x`` [m] about the plate's path while
+    the plate moves (frames between ``t_change`` and ``t_still`` [s]); NaN with fewer than 20.
+
+    The plate moves on a fixed path (the lever's arc seen through the camera): where it is in ``x``
+    is a smooth function of its deflection ``d`` [m], fitted here by a cubic. What is left is the
+    tracker's own error on the moving marker (a smeared image, the pixel grid, the lens model's
+    residual), which the still frames do not show: a witness of the motion's measurement error,
+    across the motion (along it, where the smear is, the error is no smaller).
+    """
+    t, d, x = (np.asarray(a, float) for a in (t, d, x))
+    m = (t > t_change) & (t <= t_still) & np.isfinite(x) & np.isfinite(d)
+    if m.sum() < 20 or np.ptp(d[m]) <= 0:
+        return float("nan")
+    dm, xm = d[m], x[m]
+    u = (dm - dm.mean()) / np.ptp(dm)          # (scaled: a well-conditioned cubic)
+    r = xm - np.polyval(np.polyfit(u, xm, 3), u)
+    return float(np.sqrt(np.mean(r**2)))
+
+
 def still_scatter(t, d, t_change, t_still) -> float:
     """Scatter [m] of the frames where the plate is at rest: before the change and after it stopped.
 

@@ -88,6 +88,11 @@ class ErrorModel:
         Frames fitted.
     frame_interval : float
         Median frame interval [s].
+    across : float
+        Scatter of the marker's across-path coordinate about the plate's path
+        while it moves [m] (:func:`.signal.across_path_scatter`): the
+        tracker's error on the moving marker; NaN where not measured (a track
+        of one coordinate).
     """
 
     frame: float
@@ -96,6 +101,7 @@ class ErrorModel:
     tau: float
     n: int
     frame_interval: float
+    across: float = float("nan")
 
     @property
     def n_eff(self) -> float:
@@ -108,9 +114,16 @@ class ErrorModel:
         and the frame noise (the residual of a complete model is no smaller)."""
         return max(self.frame, self.still if np.isfinite(self.still) else 0.0, 1e-7)
 
+    @property
+    def moving_level(self) -> float:
+        """The error level [m] of the moving frames: :attr:`level`, or the across-path scatter
+        where that is larger (the tracker's error on a moving marker exceeds the still frames')."""
+        return max(self.level, self.across if np.isfinite(self.across) else 0.0)
+
     def to_dict(self) -> dict:
         return {"frame_noise_mm": self.frame * 1e3,
                 "still_scatter_mm": self.still * 1e3 if np.isfinite(self.still) else None,
+                "across_path_scatter_mm": self.across * 1e3 if np.isfinite(self.across) else None,
                 "best_residual_mm": self.residual * 1e3, "correlation_time_frames": self.tau,
                 "correlation_time_s": self.tau * self.frame_interval, "frames": self.n,
                 "effective_samples": self.n_eff,
@@ -158,7 +171,7 @@ def consistency_ratio(fits, e) -> float:
         if f is None or e not in f.effects:
             continue
         s = f.stderr.get(name + "_stderr", 0.0)
-        if np.isfinite(s) and s > 0:
+        if np.isfinite(s) and s > 0 and np.isfinite(f.params[name]):
             v.append(f.params[name])
             w.append(s**-2)
     if len(v) < 2:

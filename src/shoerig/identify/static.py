@@ -206,6 +206,20 @@ def identify_static(points, lever) -> StaticResult:
         if p_val < CUBIC_ALPHA:
             cubic_ok, coef, se, r, cov = True, coef3, se3, r3, cov3
     F0, k, Fc = coef[:3]
+    if (~off).any():
+        # the records taken as on the stop must be where the line says the plate has not left it
+        # (P <= F0 + Fc loading, F0 - Fc unloading); records merely the highest of a campaign with
+        # none on the stop lie on the line itself, the stop then taken at the first of them and
+        # every deflection off by its own (random_protocol seed 1740: loads 138-150 N over a
+        # 131.6 N threshold, the threshold read as 139.9 N and the decays fitted 11-22 mm off)
+        margin = F0 + s[~off] * Fc - P[~off]
+        tol = max(3.0 * float(np.sqrt(np.mean(r**2))), 0.3)
+        if float(margin.max()) < tol:
+            raise ShoerigInputError(
+                f"no static record shows the stop: the highest ones ({', '.join(f'{x:g}' for x in sorted(set(P[~off])))} N) "
+                f"lie on the static line (threshold {F0:.1f} N, within {tol:.2f} N), as records off the stop do; "
+                "the deflection is measured from the stop (CONTRACT §1), which needs a static record at a load "
+                "below the threshold")
     k3 = coef[3] if cubic_ok else 0.0
     k3se = se[3] if cubic_ok else 0.0
     res = StaticResult(

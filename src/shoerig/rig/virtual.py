@@ -384,10 +384,11 @@ def random_protocol(seed: int, f0: float, top: float):
     """A campaign's records drawn from the space of protocols an engineer might run [N, s].
 
     Independent of the shoe's effects (its own random stream of ``seed``): 4-7 static loads
-    between 10 N under the threshold ``f0`` and the ``top`` load (at least three of them 2 N or
-    more above it), each approached from both sides; 2-5 free-vibration records, each a release
+    between 10 N under the threshold ``f0`` and the ``top`` load (one at least 3 N under it, on the
+    stop, and three 2 N or more above it), each approached from both sides; 2-5 free-vibration records, each a release
     (load_after down to 25 N under the threshold: the plate may be thrown onto its stop) or an
-    upward step (from as low as 10 N under it: off the stop), of 3-25 N, changed 0.2-1.0 s after
+    upward step (from as low as 10 N under it: off the stop), of 3-25 N (a step at least 3 N even where
+    it is cut at the top load), changed 0.2-1.0 s after
     the first frame, 3-6 s long. Returns ``(static_tests, dynamic_tests)``.
     """
     rng = np.random.default_rng([seed, 7177])
@@ -396,9 +397,13 @@ def random_protocol(seed: int, f0: float, top: float):
         return float(np.round(rng.uniform(lo, hi), 1))
 
     n_static = int(rng.integers(4, 8))
-    above = [load(f0 + 2.0, top) for _ in range(3)]
-    rest = [load(f0 - 10.0, top) for _ in range(n_static - 3)]
-    static = tuple(StaticTest(ld, d) for ld in sorted(set(above + rest)) for d in ("loading", "unloading"))
+    # one on the stop, under the threshold (the deflection's origin: CONTRACT §1), three off it
+    loads = {load(f0 - 10.0, f0 - 3.0)}
+    while len(loads) < 4:      # (distinct: two draws may round alike)
+        loads.add(load(f0 + 2.0, top))
+    while len(loads) < n_static:
+        loads.add(load(f0 - 10.0, top))
+    static = tuple(StaticTest(ld, d) for ld in sorted(loads) for d in ("loading", "unloading"))
     dynamic, names = [], set()
     for _ in range(int(rng.integers(2, 6))):
         step = float(rng.uniform(3.0, 25.0))
@@ -408,18 +413,14 @@ def random_protocol(seed: int, f0: float, top: float):
             kind = "release"
         else:
             before = load(f0 - 10.0, top - 3.0)
-            after = float(np.round(min(before + step, top), 1))
+            after = float(np.round(min(before + step, top), 1))   # (at least 3 N: before <= top - 3)
             kind = "step"
-        if abs(after - before) < 2.0:
-            continue
         name = f"{kind}_{before:g}_{after:g}"
         while name in names:
             name += "b"
         names.add(name)
         dynamic.append(DynamicTest(name, before, after, t_change=float(np.round(rng.uniform(0.2, 1.0), 2)),
                                    duration=float(np.round(rng.uniform(3.0, 6.0), 1))))
-    if not dynamic:   # (every draw too small: one release of the range's middle)
-        dynamic.append(DynamicTest(f"release_{top:g}_{0.5 * (f0 + top):.1f}", top, float(np.round(0.5 * (f0 + top), 1))))
     return static, tuple(dynamic)
 
 
