@@ -201,7 +201,9 @@ def _flight_frequency(t, d, tc0, d_start, noise, stiffness, threshold_force, loa
     the stop (d < 0), so the plate, released at rest from ``d_start`` [m], reaches the stop at
     ``cos(ω t) = -d_eq / (d_start - d_eq)`` (undamped), before its half period: ``π / t`` would
     overstate ω. (A campaign of such releases only, random_protocol seed 1038: the half period
-    read from the flight started the fits at 2.2 times ω, and they stayed 29-299 µm off.)"""
+    read from the flight started the fits at 2.2 times ω, and they stayed 29-299 µm off. In a
+    campaign the records that oscillate give the start instead, and one of flights only is
+    refused: :func:`.records.identify_dynamic_records`; this start is a lone record's.)"""
     d_eq = (load_after - threshold_force) / stiffness
     if not (d_eq < 0 and d_start > 10.0 * noise):   # (a plate already on its stop has no flight)
         return None
