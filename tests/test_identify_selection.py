@@ -561,6 +561,11 @@ def test_static_records_that_never_show_the_stop_are_refused():
     # one load under the threshold, and the stop is where it rests: the line is the truth's
     S = identify_static(above + [at_rest(125.0, s) for s in ("loading", "unloading")], Lever(0.428, 0.065))
     assert S.threshold_force == pytest.approx(F0, abs=1e-6) and S.plate_stiffness == pytest.approx(k, rel=1e-9)
+    # one just under it, unloading (0.12 N short of where the plate would leave the stop): the
+    # records are exact here, so that is far beyond the line's error (a review: a fixed 0.3 N floor
+    # had refused it)
+    S = identify_static(above + [at_rest(F0 - fc - 0.12, "unloading")], Lever(0.428, 0.065))
+    assert S.threshold_force == pytest.approx(F0, abs=1e-6)
 
 
 def test_a_campaign_whose_records_all_fly_onto_the_stop_is_refused():
@@ -574,6 +579,21 @@ def test_a_campaign_whose_records_all_fly_onto_the_stop_is_refused():
     camp, st, dy, _ = campaign_tracks(cfg, 1925, durations=None)
     with pytest.raises(ShoerigInputError, match="no free-vibration record"):
         identify_records(camp, st, dy)
+
+
+def test_the_static_records_spring_law_is_named_where_the_decays_do_not_show_it():
+    # random_protocol seed 1112 (viscous + quadratic + cubic, k3 -2304 N/m³): seven static loads
+    # measure k3 = -2303 ± 0.9 N/m³, 4.8 % of the spring force over their 75 mm; the dynamic
+    # records are two flights onto the stop and one small decay, whose summed BIC dropped the cubic
+    # term (viscous + quadratic named). The static law is a fact of the shoe: the sets without it
+    # are not chosen where one with it is admissible
+    cfg = draw_config(1112, ALL_EFFECT_SETS[3], protocol="random")
+    assert cfg.effects == ("viscous_damping", "quadratic_damping", "cubic_stiffness")
+    camp, st, dy, _ = campaign_tracks(cfg, 1112, durations=None)
+    out = identify_records(camp, st, dy)
+    assert tuple(out["selection"]["effects"]) == cfg.effects
+    # (the static term itself: 0.1 % of it, 7 loads at the camera error of _synthetic_tracks)
+    assert out["static"]["cubic_stiffness_N_per_m3"] == pytest.approx(cfg.shoe.cubic_stiffness, rel=1e-3)
 
 
 def test_an_effect_matters_where_a_record_measures_it():

@@ -27,6 +27,7 @@ from .joint import JointRecord, joint_fit, start_from_records
 from .selection import (Held, backward_starts, campaign_friction, cross_starts, fit_record, joint_starts, record_result,
                         rescale_record, select)
 from .signal import NoMotion, last_moving_time, locate_change, noise_level, oscillation_frequency
+from .significance import PRACTICAL
 from .static import StaticPoint, against_law, identify_static
 
 __all__ = ["DecayStiffness", "stiffness_from_decays", "published_model", "identify_records", "fit_json"]
@@ -323,11 +324,18 @@ def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: 
                 if min(lb, la) > F0 and step / k >= 5.0 * max(10.0 * nl, 5e-5):
                     held.append(Held(rec.name, step))
             continue
-        # (a release below the threshold rests on the stop: the periods of its bounces there are no
-        # measure of the spring's frequency, and its fit takes the others' as its start)
-        below = rec.load_after is not None and rec.load_after < F0
-        data.append((0 if below else len(periods), rec, tr, ok, d))
-    if data and all(r.load_after is not None and r.load_after < F0 for _, r, *_ in data):
+        # (a release below the threshold that reaches the stop, as selection._flight_frequency
+        # judges it: the periods of its bounces there are no measure of the spring's frequency;
+        # a plate that friction holds short of the stop is not one. Whether it ends resting there
+        # is not the test: stiction may hold it just above after its bounces — seed 2443, whose
+        # bounces then started every record's fit at their frequency)
+        d0 = float(np.median(d[:5])) if d.size >= 5 else float("nan")
+        below = bool(rec.load_after is not None and rec.load_after < F0 and d0 > 0
+                     and float(np.min(d)) <= max(0.1 * d0, 5.0 * nl))
+        data.append((0 if below else len(periods), rec, tr, ok, d, below))
+    flights = [x[5] for x in data]
+    data = [x[:5] for x in data]
+    if data and all(flights):
         # every record that moved released the plate below its threshold: it flies onto the stop
         # and rests there, and no record shows the spring's free vibration. A flight of a few
         # frames does not tell the damping laws apart (random_protocol seeds 1481, 1925, 2295:
@@ -339,6 +347,9 @@ def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: 
             "and rests there; the damping cannot be identified from those flights. Add a release or a "
             "step that ends above the threshold")
     # the records with the most cycles first: their frequency starts the short-lived ones'
+    # (where the cycles tie, the records' own order: a flight's start from its flight time is
+    # exact, a decay that stops within a swing starts from its half periods, and neither is the
+    # better donor always; a review's "flights last" was not kept untested)
     order = sorted(range(len(data)), key=lambda i: -data[i][0])
     prepared, w_hint = [None] * len(data), None
     law = S.cubic_stiffness if k3 is None else k3
@@ -418,8 +429,16 @@ def _select_records(camp, S, prepared, joint, keep, held=()):
     cross_starts([p[4] for p in prepared])  # the same shoe: a hard record starts where an easy one converged
     backward_starts([p[4] for p in prepared])  # a set its superset (improved by those starts) now beats
     travel = max([p["deflection_mm"] * 1e-3 for p in S.points] + [float(np.max(p[3])) for p in prepared])
+    # the spring law the static records measure (their F-test, no stick-slip, and practical over
+    # their own travel): a fact of the shoe the decays need not show (random_protocol seed 1112:
+    # -2303 ± 0.9 N/m³ from seven static loads, 4.8 % of the spring force over 75 mm, and one small
+    # decay beside two flights onto the stop, whose BIC dropped it)
+    static_travel = max([p["deflection_mm"] * 1e-3 for p in S.points] + [0.0])
+    required = (("cubic_stiffness",) if S.cubic_supported and not S.stick_slip and S.plate_stiffness > 0
+                and abs(S.cubic_stiffness) * static_travel**2 / S.plate_stiffness >= PRACTICAL["cubic_stiffness"][0]
+                else ())
     try:
-        sel = select([p[4] for p in prepared], travel, held=held)
+        sel = select([p[4] for p in prepared], travel, held=held, required=required)
     except ValueError as e:
         raise ShoerigInputError(f"{camp.folder}: {e}") from None
     res = []
@@ -455,7 +474,7 @@ def _share_curvature(prepared, k, F0, w_hint):
     k3 = min(cubic, key=lambda f: f.rms).shoe.cubic_stiffness
     redo = [i for i, p in enumerate(prepared) if not p[4].shows_curvature]
     jobs = [dict(t=tr.time[ok], d=d, stiffness=k, threshold_force=F0, load_before=rec.load_before,
-                 load_after=rec.load_after, cubic_stiffness=k3, w_hint=w_hint, curvature=True)
+                 load_after=rec.load_after, cubic_stiffness=k3, w_hint=w_hint, curvature=True, across=tr.x[ok])
             for rec, tr, ok, d, _ in (prepared[i] for i in redo)]
     for i, new in zip(redo, fit_records(jobs)):
         if isinstance(new, ValueError):

@@ -981,6 +981,14 @@ def signs_disagree(fits, e) -> bool:
     return len(signs) > 1
 
 
+def _admissible_effect(records, eff, e) -> bool:
+    """:func:`_admissible`'s test of one effect ``e`` of set ``eff``."""
+    shown = [r.fit(eff) for r in records]
+    ratio = consistency_ratio(shown, e)
+    return (any(f is not None and e in f.effects and param_significant(f, e, ratio) for f in shown)
+            and not signs_disagree(shown, e))
+
+
 def _admissible(records, eff):
     """Every effect of ``eff`` significant on at least one record that can show it, and a signed one
     with one sign wherever it is (:func:`signs_disagree`); significant against the spread of the
@@ -995,13 +1003,15 @@ def _admissible(records, eff):
     return bool(set(eff) & set(DAMPING_LAWS))
 
 
-def _prune(records, best, crit, held=()):
+def _prune(records, best, crit, held=(), required=()):
     """Drop an effect while the set without it is within ``BIC_MARGIN`` (and can hold the
-    ``held`` records)."""
+    ``held`` records); never one of ``required``."""
     changed = True
     while changed and len(best) > 1:
         changed = False
         for e in best:
+            if e in required:
+                continue
             sub = _drop(best, e)
             if (sub in crit and set(sub) & set(DAMPING_LAWS) and crit[sub] < crit[best] + BIC_MARGIN
                     and held_consistent(records, sub, held)):
@@ -1010,13 +1020,15 @@ def _prune(records, best, crit, held=()):
     return best
 
 
-def _practical(records, best, crit, travel, held=()):
+def _practical(records, best, crit, travel, held=(), required=()):
     """Remove effects below their practical threshold (the smallest first); list them as negligible
-    (never one that a ``held`` record needs: :func:`held_consistent`)."""
+    (never one that a ``held`` record needs: :func:`held_consistent`, nor one of ``required``)."""
     negligible = []
     while True:
         worst = None
         for e in best:
+            if e in required:
+                continue
             fits = [(f, r) for r in records if (f := r.fit(best)) is not None and e in f.effects]
             vals = [practical_measure(f, e, r.load_step, travel) for f, r in fits]
             if not vals:
@@ -1045,11 +1057,13 @@ def _practical(records, best, crit, travel, held=()):
                            "measure": PRACTICAL[e][1]})
 
 
-def select(records, travel: float, held=()) -> Selection:
+def select(records, travel: float, held=(), required=()) -> Selection:
     """Choose the effect set jointly over ``records`` (RecordFits); ``travel`` [m] is the
     largest deflection measured (static and dynamic), for the cubic term's threshold; ``held``
     the records whose load changed while the plate never moved (:class:`Held`): only sets that
-    can hold the plate through them are chosen, where any admissible one can."""
+    can hold the plate through them are chosen, where any admissible one can; ``required`` effects
+    that other evidence proves (the static records' spring law): only sets with them are chosen,
+    where any admissible one has them, and they are neither pruned nor called negligible."""
     held = found = list(held)
     sets = list(dict.fromkeys(s for r in records for s in r.fits))
     crit = {s: v for s in sets if (v := _joint(records, s)) is not None}
@@ -1072,11 +1086,18 @@ def select(records, travel: float, held=()) -> Selection:
     if held and not holding:
         held = []   # (no fitted set can hold the plate: the records' fits decide alone)
     adm = holding if held else adm
+    proved = [s for s in crit if all(e in s for e in required) and set(s) & set(DAMPING_LAWS)
+              and (s in adm or all(x in required or _admissible_effect(records, s, x) for x in s))
+              and (not held or held_consistent(records, s, held))]
+    if required and proved:
+        adm = proved
+    else:
+        required = ()
     best = min(adm, key=lambda s: crit[s])
-    best = _prune(records, best, crit, held)
+    best = _prune(records, best, crit, held, required)
     stat = best
-    best, negligible = _practical(records, best, crit, travel, held)
-    best = _prune(records, best, crit, held) if negligible else best
+    best, negligible = _practical(records, best, crit, travel, held, required)
+    best = _prune(records, best, crit, held, required) if negligible else best
     return Selection(best, negligible, {"+".join(s): v for s, v in crit.items()}, stat, found, bool(held))
 
 

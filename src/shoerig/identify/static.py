@@ -211,15 +211,27 @@ def identify_static(points, lever) -> StaticResult:
         # (P <= F0 + Fc loading, F0 - Fc unloading); records merely the highest of a campaign with
         # none on the stop lie on the line itself, the stop then taken at the first of them and
         # every deflection off by its own (random_protocol seed 1740: loads 138-150 N over a
-        # 131.6 N threshold, the threshold read as 139.9 N and the decays fitted 11-22 mm off)
+        # 131.6 N threshold, the threshold read as 139.9 N and the decays fitted 11-22 mm off).
+        # Tolerance: three standard errors of the line at the stop and of a record's own force noise,
+        # or, where the records stick-slip (their rest anywhere in the band, uniform: its half width
+        # is √3 times their scatter), twice the line's scatter
         margin = F0 + s[~off] * Fc - P[~off]
-        tol = max(3.0 * float(np.sqrt(np.mean(r**2))), 0.3)
-        if float(margin.max()) < tol:
+        a = np.column_stack([np.ones(int((~off).sum())), np.zeros(int((~off).sum())), s[~off]]
+                            + ([np.zeros(int((~off).sum()))] if cubic_ok else []))
+        se_line = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", a, cov, a), 0.0))
+        sc_on = np.array([max(p.scatter, 1e-7) / np.sqrt(max(p.n_frames, 1)) for p, o in zip(points, off) if not o])
+        rms_f = float(np.sqrt(np.mean(r**2)))
+        noise_f = float(np.sqrt(np.mean((k * sc_on) ** 2)))
+        tol = 3.0 * (se_line + noise_f)
+        if rms_f > max(STICK_SLIP_MIN, 10 * noise_f):
+            tol = np.maximum(tol, 2.0 * rms_f)
+        if not np.any(margin > tol):
             raise ShoerigInputError(
                 f"no static record shows the stop: the highest ones ({', '.join(f'{x:g}' for x in sorted(set(P[~off])))} N) "
-                f"lie on the static line (threshold {F0:.1f} N, within {tol:.2f} N), as records off the stop do; "
-                "the deflection is measured from the stop (CONTRACT §1), which needs a static record at a load "
-                "below the threshold")
+                f"lie on the static line (threshold {F0:.1f} N; their margin below it {float(margin.max()):.3f} N, "
+                f"within {float(np.max(tol)):.3f} N), as records off the stop do; the deflection is measured from the "
+                f"stop (CONTRACT §1), which needs a static record at a load clearly below the threshold (under "
+                f"{F0 - abs(Fc) - float(np.max(tol)):.1f} N)")
     k3 = coef[3] if cubic_ok else 0.0
     k3se = se[3] if cubic_ok else 0.0
     res = StaticResult(
