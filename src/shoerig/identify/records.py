@@ -24,8 +24,8 @@ from ..errors import ShoerigInputError
 from ..shoegear import EFFECTS, Lever, Shoegear
 from .fitting import _dense_decay, _simulate_record
 from .joint import JointRecord, joint_fit, start_from_records
-from .selection import (Held, backward_starts, campaign_friction, cross_starts, fit_record, joint_starts, record_result,
-                        rescale_record, select)
+from .selection import (Held, backward_starts, campaign_friction, cross_starts, fit_record, flies_onto_stop,
+                        joint_starts, record_result, rescale_record, select)
 from .signal import NoMotion, last_moving_time, locate_change, noise_level, oscillation_frequency
 from .significance import PRACTICAL
 from .static import StaticPoint, against_law, identify_static
@@ -329,9 +329,7 @@ def identify_dynamic_records(camp, dynamic_tracks: dict, S, k, F0, min_quality: 
         # a plate that friction holds short of the stop is not one. Whether it ends resting there
         # is not the test: stiction may hold it just above after its bounces — seed 2443, whose
         # bounces then started every record's fit at their frequency)
-        d0 = float(np.median(d[:5])) if d.size >= 5 else float("nan")
-        below = bool(rec.load_after is not None and rec.load_after < F0 and d0 > 0
-                     and float(np.min(d)) <= max(0.1 * d0, 5.0 * nl))
+        below = d.size >= 5 and flies_onto_stop(d, float(np.median(d[:5])), nl, F0, rec.load_after)
         data.append((0 if below else len(periods), rec, tr, ok, d, below))
     flights = [x[5] for x in data]
     data = [x[:5] for x in data]

@@ -28,7 +28,7 @@ Units: SI (m, s, N, kg).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -195,6 +195,15 @@ def _analyse(t, d, stiffness, threshold_force, load_after, cubic_stiffness, w_hi
 
 
 
+def flies_onto_stop(d, d_start, noise, threshold_force, load_after) -> bool:
+    """Whether a record is a flight onto the stop: released at rest from ``d_start`` [m] to a load
+    below the threshold [N], the plate reaches the stop (its deflections ``d`` [m] after the change
+    come within a tenth of the start, or five noise levels [m], of it). A plate already on its stop
+    has no flight; one that friction holds short of the stop is not one."""
+    return bool(load_after is not None and load_after < threshold_force and d_start > 10.0 * noise
+                and np.size(d) and float(np.min(d)) <= max(0.1 * d_start, 5.0 * noise))
+
+
 def _flight_frequency(t, d, tc0, d_start, noise, stiffness, threshold_force, load_after):
     """The angular frequency [rad/s] a release below the threshold shows by its flight onto the stop
     (None for any other record): the load's equilibrium ``d_eq = (load_after - F0)/k`` lies beyond
@@ -205,14 +214,10 @@ def _flight_frequency(t, d, tc0, d_start, noise, stiffness, threshold_force, loa
     campaign the records that oscillate give the start instead, and one of flights only is
     refused: :func:`.records.identify_dynamic_records`; this start is a lone record's.)"""
     d_eq = (load_after - threshold_force) / stiffness
-    if not (d_eq < 0 and d_start > 10.0 * noise):   # (a plate already on its stop has no flight)
-        return None
     after = t > tc0
-    if after.sum() < 3:
+    if not (after.sum() >= 3 and flies_onto_stop(d[after], d_start, noise, threshold_force, load_after)):
         return None
     d_min = float(np.min(d[after]))
-    if d_min > 0.1 * d_start:      # (it never reached the stop)
-        return None
     hit = np.flatnonzero(after & (d <= d_min + 3.0 * noise + 0.02 * d_start))
     t_flight = float(t[hit[0]] - tc0) if hit.size else 0.0
     if not t_flight > 0:
@@ -872,7 +877,7 @@ def _update_error(r: RecordFits) -> None:
             for k in f.stderr:
                 if not (k == "stiction_force_N_stderr" and "stiction_force_N_interval" in f.params):
                     f.stderr[k] *= ratio
-    r.err = ErrorModel(r.err.frame, r.err.still, best.rms, tau, r.err.n, r.err.frame_interval, r.err.across)
+    r.err = replace(r.err, residual=best.rms, tau=tau)
 
 
 @dataclass
@@ -993,14 +998,7 @@ def _admissible(records, eff):
     """Every effect of ``eff`` significant on at least one record that can show it, and a signed one
     with one sign wherever it is (:func:`signs_disagree`); significant against the spread of the
     records' estimates where that exceeds their errors (:func:`.significance.consistency_ratio`)."""
-    for e in eff:
-        shown = [r.fit(eff) for r in records]
-        ratio = consistency_ratio(shown, e)
-        if not any(f is not None and e in f.effects and param_significant(f, e, ratio) for f in shown):
-            return False
-        if signs_disagree(shown, e):
-            return False
-    return bool(set(eff) & set(DAMPING_LAWS))
+    return all(_admissible_effect(records, eff, e) for e in eff) and bool(set(eff) & set(DAMPING_LAWS))
 
 
 def _prune(records, best, crit, held=(), required=()):
@@ -1210,7 +1208,6 @@ def rescale_fit(f, sigma: float, load_after: float):
     trajectory, hence the residual, the information criterion and the energy shares, are
     unchanged. A restitution and a stop position are not forces. FitResults only; others as given.
     """
-    from dataclasses import replace
     if not _ok(f):
         return f
     sh = f.shoe
@@ -1240,7 +1237,6 @@ def rescale_record(rf: RecordFits, stiffness: float, threshold_force: float, cub
     ``threshold_force`` [N] without refitting (:func:`rescale_fit`: one record cannot tell a force
     scale, so every fit is as good at the new one); its analysis' starting values scaled too.
     ``cubic_stiffness`` [N/m³] becomes the start of later cubic fits."""
-    from dataclasses import replace
     rec = rf.rec
     sigma = stiffness / rec.base["k"]
     P = rec.load_after

@@ -152,6 +152,23 @@ def scale_stderr(fit: FitResult, err: ErrorModel) -> None:
 SHOE_CONSTANTS = ("viscous_damping", "coulomb_friction", "quadratic_damping", "cubic_stiffness")
 
 
+def _measured(fits, e):
+    """Effect ``e``'s parameter over the fits that measure it (a finite value, a finite non-zero
+    standard error: a value the fit held is none): ``(values, weights 1/se², a fit's plate
+    stiffness [N/m] or None)``; ``fits`` may hold None."""
+    name = _PARAMS[e][0]
+    v, w, k = [], [], None
+    for f in fits:
+        if f is None or e not in f.effects:
+            continue
+        s = f.stderr.get(name + "_stderr", 0.0)
+        if np.isfinite(s) and s > 0 and np.isfinite(f.params[name]):
+            v.append(f.params[name])
+            w.append(s**-2)
+            k = getattr(getattr(f, "shoe", None), "stiffness", k)
+    return np.asarray(v, float), np.asarray(w, float), k
+
+
 def consistency_ratio(fits, e) -> float:
     """Birge ratio ``R = max(1, √(χ²/(m−1)))`` [-] of effect ``e``'s parameter over the ``m`` fits
     that measure it (finite, non-zero standard error; ``fits`` may hold None), about their
@@ -165,15 +182,7 @@ def consistency_ratio(fits, e) -> float:
     absent from the still frames, was absorbed by the term. ``R`` = 9.8 there."""
     if e not in SHOE_CONSTANTS:
         return 1.0
-    name = _PARAMS[e][0]
-    v, w = [], []
-    for f in fits:
-        if f is None or e not in f.effects:
-            continue
-        s = f.stderr.get(name + "_stderr", 0.0)
-        if np.isfinite(s) and s > 0 and np.isfinite(f.params[name]):
-            v.append(f.params[name])
-            w.append(s**-2)
+    v, w, _ = _measured(fits, e)
     if len(v) < 2:
         return 1.0
     v, w = np.asarray(v), np.asarray(w)
@@ -251,19 +260,9 @@ def pooled_measure(fits, e, travel: float):
     issue #12, set 19 of draw 0, a 14 mm release gave −520 ± 141 N/m³ (1.1 % of the spring force
     over the 75 mm travel, "practical") where the 65 mm step gave −19 ± 3 (0.04 %). The weighted
     mean, −20 N/m³, is the shoe's. ``fits`` may hold None."""
-    name = _PARAMS[e][0]
-    vals, ws, k = [], [], None
-    for f in fits:
-        if f is None or e not in f.effects:
-            continue
-        s = f.stderr.get(name + "_stderr", 0.0)
-        if np.isfinite(s) and s > 0:
-            vals.append(f.params[name])
-            ws.append(s**-2)
-            k = f.shoe.stiffness
-    if not vals:
+    vals, w, k = _measured(fits, e)
+    if not len(vals):
         return None
-    w = np.asarray(ws)
     mean = float(np.dot(w, vals) / w.sum())
     se = float(w.sum() ** -0.5)
     return abs(mean) * travel**2 / k, (abs(mean) + 2 * se) * travel**2 / k

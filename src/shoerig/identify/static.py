@@ -160,6 +160,33 @@ def _fit(P, d, s, cubic):
     return coef, np.sqrt(np.diag(cov)), r, cov
 
 
+def _check_stop_shown(P, s, res, cov, cubic, noise_force):
+    """Refuse static records none of which shows the stop.
+
+    The records taken as on the stop (loads ``P`` [N], directions ``s`` = ±1) must be where the
+    line says the plate has not left it (P <= F0 + Fc loading, F0 - Fc unloading); records merely
+    the highest of a campaign with none on the stop lie on the line itself, the stop then taken at
+    the first of them and every deflection off by its own (random_protocol seed 1740: loads 138-150
+    N over a 131.6 N threshold, the threshold read as 139.9 N and the decays fitted 11-22 mm off).
+    Tolerance: three standard errors of the line at the stop (``cov``: the fit's covariance) and of
+    those records' force noise ``noise_force`` [N], or, where the records stick-slip (their rest
+    anywhere in the band, uniform: its half width is √3 times their scatter), twice the line's
+    scatter."""
+    F0, Fc = res.threshold_force, res.friction_force
+    margin = F0 + s * Fc - P
+    a = np.column_stack([np.ones_like(P), np.zeros_like(P), s] + ([np.zeros_like(P)] if cubic else []))
+    tol = 3.0 * (np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", a, cov, a), 0.0)) + noise_force)
+    if res.stick_slip:
+        tol = np.maximum(tol, 2.0 * res.rms_residual)
+    if not np.any(margin > tol):
+        raise ShoerigInputError(
+            f"no static record shows the stop: the highest ones ({', '.join(f'{x:g}' for x in sorted(set(P)))} N) "
+            f"lie on the static line (threshold {F0:.1f} N; their margin below it {float(margin.max()):.3f} N, "
+            f"within {float(np.max(tol)):.3f} N), as records off the stop do; the deflection is measured from the "
+            f"stop (CONTRACT §1), which needs a static record at a load clearly below the threshold (under "
+            f"{F0 - abs(Fc) - float(np.max(tol)):.1f} N)")
+
+
 def identify_static(points, lever) -> StaticResult:
     """Identify the static shoegear from static records.
 
@@ -206,32 +233,6 @@ def identify_static(points, lever) -> StaticResult:
         if p_val < CUBIC_ALPHA:
             cubic_ok, coef, se, r, cov = True, coef3, se3, r3, cov3
     F0, k, Fc = coef[:3]
-    if (~off).any():
-        # the records taken as on the stop must be where the line says the plate has not left it
-        # (P <= F0 + Fc loading, F0 - Fc unloading); records merely the highest of a campaign with
-        # none on the stop lie on the line itself, the stop then taken at the first of them and
-        # every deflection off by its own (random_protocol seed 1740: loads 138-150 N over a
-        # 131.6 N threshold, the threshold read as 139.9 N and the decays fitted 11-22 mm off).
-        # Tolerance: three standard errors of the line at the stop and of a record's own force noise,
-        # or, where the records stick-slip (their rest anywhere in the band, uniform: its half width
-        # is √3 times their scatter), twice the line's scatter
-        margin = F0 + s[~off] * Fc - P[~off]
-        a = np.column_stack([np.ones(int((~off).sum())), np.zeros(int((~off).sum())), s[~off]]
-                            + ([np.zeros(int((~off).sum()))] if cubic_ok else []))
-        se_line = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", a, cov, a), 0.0))
-        sc_on = np.array([max(p.scatter, 1e-7) / np.sqrt(max(p.n_frames, 1)) for p, o in zip(points, off) if not o])
-        rms_f = float(np.sqrt(np.mean(r**2)))
-        noise_f = float(np.sqrt(np.mean((k * sc_on) ** 2)))
-        tol = 3.0 * (se_line + noise_f)
-        if rms_f > max(STICK_SLIP_MIN, 10 * noise_f):
-            tol = np.maximum(tol, 2.0 * rms_f)
-        if not np.any(margin > tol):
-            raise ShoerigInputError(
-                f"no static record shows the stop: the highest ones ({', '.join(f'{x:g}' for x in sorted(set(P[~off])))} N) "
-                f"lie on the static line (threshold {F0:.1f} N; their margin below it {float(margin.max()):.3f} N, "
-                f"within {float(np.max(tol)):.3f} N), as records off the stop do; the deflection is measured from the "
-                f"stop (CONTRACT §1), which needs a static record at a load clearly below the threshold (under "
-                f"{F0 - abs(Fc) - float(np.max(tol)):.1f} N)")
     k3 = coef[3] if cubic_ok else 0.0
     k3se = se[3] if cubic_ok else 0.0
     res = StaticResult(
@@ -245,13 +246,15 @@ def identify_static(points, lever) -> StaticResult:
     )
     do = d[off]
     kt = k + 3 * k3 * do**2
-    sc = np.array([max(p.scatter, 1e-7) / np.sqrt(max(p.n_frames, 1)) for p, o in zip(points, off) if o])
-    res.noise_force = float(np.sqrt(np.mean((kt * sc) ** 2)))
+    sc = np.array([max(p.scatter, 1e-7) / np.sqrt(max(p.n_frames, 1)) for p in points])   # [m] a record's mean
+    res.noise_force = float(np.sqrt(np.mean((kt * sc[off]) ** 2)))
     res.rest_forces = P[off] - (F0 + k * do + k3 * do**3)
     # their standard errors from the fit's covariance (F0, k and k3 columns)
     A = np.column_stack([np.ones_like(do), do, np.zeros_like(do)] + ([do**3] if cubic_ok else []))
     res.rest_forces_stderr = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", A, cov, A), 0.0))
     res.stick_slip = bool(res.rms_residual > max(STICK_SLIP_MIN, 10 * res.noise_force))
+    if (~off).any():
+        _check_stop_shown(P[~off], s[~off], res, cov, cubic_ok, float(np.sqrt(np.mean((k * sc[~off]) ** 2))))
     res.points = [{"load_N": p.load, "direction": p.direction, "deflection_mm": float(dd * 1e3),
                    "scatter_mm": p.scatter * 1e3, "frames": p.n_frames} for p, dd in zip(points, d)]
     for load in sorted(set(P)):
